@@ -1,0 +1,46 @@
+//! Command-line interface: one file per subcommand under `cli/`.
+//!
+//! Exit codes (see README): 0 success, 1 a check found problems (e.g. `bddl check`),
+//! 2 an error (bad input, I/O, policy failure) or a usage error.
+
+use clap::{Parser, Subcommand};
+
+/// What a subcommand reports back to `main`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// Everything ran and every check passed.
+    Ok,
+    /// The command ran, but some input failed its check.
+    ChecksFailed,
+}
+
+impl Outcome {
+    /// Process exit code for this outcome.
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Outcome::Ok => 0,
+            Outcome::ChecksFailed => 1,
+        }
+    }
+}
+
+/// Exit code for an error.
+pub const EXIT_ERROR: u8 = 2;
+
+#[derive(Debug, Parser)]
+#[command(name = "safecast", version, about = "Contrast sets for VLA failure detectors")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+}
+
+impl Cli {
+    pub fn run(self) -> anyhow::Result<Outcome> {
+        match self.command {
+        }
+    }
+}

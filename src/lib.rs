@@ -1,0 +1,10 @@
+//! safecast: contrast sets for VLA failure detectors.
+//!
+//! The modules follow the pipeline (see README):
+//! `bddl` → `scene` → `sim` → `render` → `perturb` → `policy` → `rollout` → `record`
+//! → `dtw` → `campaign` → `dataset` → `probe` → `conformal` → `eval` → `report`.
+//!
+//! The pure core (`bddl`, `dtw`, `conformal`, `eval`, …) does no I/O; MuJoCo, sockets and
+//! files stay at the edges.
+
+pub mod cli;
