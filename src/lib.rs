@@ -8,3 +8,5 @@
 //! files stay at the edges.
 
 pub mod cli;
+pub mod scene;
+pub mod sim;

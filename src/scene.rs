@@ -1,0 +1,23 @@
+//! Scenes: MJCF composed from the asset library, with objects placed from a task and a seed.
+
+pub mod compose;
+pub mod place;
+
+use std::path::PathBuf;
+
+pub use compose::{AssetLibrary, ExtraAssets, Placed, VisualQuality};
+
+/// Errors while building a scene.
+#[derive(Debug, thiserror::Error)]
+pub enum SceneError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {what}")]
+    Fragment { path: PathBuf, what: String },
+    #[error("cannot place `{object}`: {what}")]
+    Placement { object: String, what: String },
+}

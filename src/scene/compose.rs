@@ -1,0 +1,230 @@
+//! MJCF composition: the world template plus one fragment per placed thing.
+//!
+//! Fragment files follow the contract in `assets/README.md`: a `<mujoco>` document whose
+//! `<asset>`, `<worldbody>`, `<actuator>` and `<contact>` inner texts are spliced into the
+//! template, with `{name}`, `{pos}` and `{quat}` substituted.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::SceneError;
+
+/// Offscreen rendering quality baked into the compiled model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct VisualQuality {
+    /// Largest offscreen image side, in pixels.
+    pub offscreen_px: u32,
+    /// Shadow map size (0 disables shadow mapping cost at the model level).
+    pub shadow_size: u32,
+    /// Multisampling of the offscreen buffer.
+    pub offsamples: u32,
+}
+
+impl Default for VisualQuality {
+    fn default() -> Self {
+        Self {
+            offscreen_px: 512,
+            shadow_size: 1024,
+            offsamples: 0,
+        }
+    }
+}
+
+/// One placed instance of a fragment.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Placed {
+    /// Instance name, e.g. `akita_black_bowl_1`.
+    pub name: String,
+    /// Fragment path relative to the assets root, e.g. `objects/akita_black_bowl.xml`.
+    pub fragment: String,
+    /// Body origin (the object's bottom centre) in the world frame.
+    pub pos_m: Vector3<f64>,
+    /// Body orientation in the world frame.
+    pub quat: UnitQuaternion<f64>,
+}
+
+/// Extra asset text (e.g. a generated texture) spliced into `<asset>`.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct ExtraAssets(pub String);
+
+/// The library of MJCF files under `assets/`.
+#[derive(Debug, Clone)]
+pub struct AssetLibrary {
+    root: PathBuf,
+}
+
+/// Sections of one fragment file.
+#[derive(Debug, Clone, Default)]
+struct Fragment {
+    asset: String,
+    worldbody: String,
+    actuator: String,
+    contact: String,
+}
+
+impl AssetLibrary {
+    /// A library rooted at `root` (normally the repository's `assets/`).
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
+    /// The library shipped with this checkout.
+    pub fn bundled() -> Self {
+        Self::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("assets"))
+    }
+
+    /// Root folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// Whether a fragment exists.
+    pub fn has(&self, fragment: &str) -> bool {
+        self.root.join(fragment).is_file()
+    }
+
+    fn read(&self, rel: &str) -> Result<String, SceneError> {
+        let path = self.root.join(rel);
+        std::fs::read_to_string(&path).map_err(|source| SceneError::Io { path, source })
+    }
+
+    fn fragment(&self, rel: &str) -> Result<Fragment, SceneError> {
+        let text = self.read(rel)?;
+        let path = self.root.join(rel);
+        let worldbody = section(&text, "worldbody").ok_or_else(|| SceneError::Fragment {
+            path: path.clone(),
+            what: "no <worldbody> section".to_string(),
+        })?;
+        Ok(Fragment {
+            asset: section(&text, "asset").unwrap_or_default(),
+            worldbody,
+            actuator: section(&text, "actuator").unwrap_or_default(),
+            contact: section(&text, "contact").unwrap_or_default(),
+        })
+    }
+
+    /// Composes the full MJCF of a scene.
+    pub fn compose(
+        &self,
+        robot_base_m: &Vector3<f64>,
+        placed: &[Placed],
+        quality: &VisualQuality,
+        extra: &ExtraAssets,
+    ) -> Result<String, SceneError> {
+        let mut template = self.read("scene_base.xml")?;
+        let mut assets = String::new();
+        let mut bodies = String::new();
+        let mut actuators = String::new();
+        let mut contacts = String::new();
+        // Asset sections are shared by kind: include each fragment's assets once.
+        let mut seen: BTreeMap<&str, ()> = BTreeMap::new();
+        let robot = Placed {
+            name: "panda".to_string(),
+            fragment: "robot/panda.xml".to_string(),
+            pos_m: *robot_base_m,
+            quat: UnitQuaternion::identity(),
+        };
+        for item in std::iter::once(&robot).chain(placed.iter()) {
+            let frag = self.fragment(&item.fragment)?;
+            if seen.insert(item.fragment.as_str(), ()).is_none() {
+                assets.push_str(&frag.asset);
+            }
+            let subst = |s: &str| substitute(s, item);
+            bodies.push_str(&subst(&frag.worldbody));
+            actuators.push_str(&subst(&frag.actuator));
+            contacts.push_str(&subst(&frag.contact));
+        }
+        assets.push_str(&extra.0);
+        for (key, value) in [
+            ("{offwidth}", quality.offscreen_px),
+            ("{offheight}", quality.offscreen_px),
+            ("{shadowsize}", quality.shadow_size),
+            ("{offsamples}", quality.offsamples),
+        ] {
+            template = template.replace(key, &value.to_string());
+        }
+        for (marker, text) in [
+            ("<!-- SAFECAST:ASSETS -->", &assets),
+            ("<!-- SAFECAST:WORLDBODY -->", &bodies),
+            ("<!-- SAFECAST:ACTUATORS -->", &actuators),
+            ("<!-- SAFECAST:CONTACTS -->", &contacts),
+        ] {
+            if !template.contains(marker) {
+                return Err(SceneError::Fragment {
+                    path: self.root.join("scene_base.xml"),
+                    what: format!("missing marker {marker}"),
+                });
+            }
+            template = template.replace(marker, text);
+        }
+        Ok(template)
+    }
+}
+
+fn substitute(text: &str, item: &Placed) -> String {
+    let q = item.quat.quaternion();
+    let mut pos = String::new();
+    let _ = write!(pos, "{} {} {}", item.pos_m.x, item.pos_m.y, item.pos_m.z);
+    let mut quat = String::new();
+    let _ = write!(quat, "{} {} {} {}", q.w, q.i, q.j, q.k);
+    text.replace("{name}", &item.name)
+        .replace("{pos}", &pos)
+        .replace("{quat}", &quat)
+}
+
+/// Inner text of the first `<tag ...>…</tag>` element; `None` when absent or self-closed.
+fn section(text: &str, tag: &str) -> Option<String> {
+    let open = format!("<{tag}");
+    let close = format!("</{tag}>");
+    let mut from = 0;
+    while let Some(rel) = text[from..].find(&open) {
+        let start = from + rel;
+        let after = start + open.len();
+        // Make sure the tag name ends here (`<asset` must not match `<assets`).
+        let next = text[after..].chars().next()?;
+        if next == '>' || next.is_whitespace() {
+            let gt = after + text[after..].find('>')?;
+            if text[..gt].ends_with('/') {
+                return None;
+            }
+            let end = gt + 1 + text[gt + 1..].find(&close)?;
+            return Some(text[gt + 1..end].to_string());
+        }
+        from = after;
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn section_finds_inner_text() {
+        let xml = "<mujoco><asset><material name=\"m\"/></asset><worldbody><body/></worldbody></mujoco>";
+        assert_eq!(section(xml, "asset").as_deref(), Some("<material name=\"m\"/>"));
+        assert_eq!(section(xml, "worldbody").as_deref(), Some("<body/>"));
+        assert_eq!(section(xml, "actuator"), None);
+    }
+
+    #[test]
+    fn section_ignores_longer_tag_names() {
+        let xml = "<assets>x</assets><asset>y</asset>";
+        assert_eq!(section(xml, "asset").as_deref(), Some("y"));
+    }
+
+    #[test]
+    fn substitute_fills_placeholders() {
+        let item = Placed {
+            name: "bowl_1".into(),
+            fragment: "objects/x.xml".into(),
+            pos_m: Vector3::new(0.1, -0.2, 0.9),
+            quat: UnitQuaternion::identity(),
+        };
+        let out = substitute("<body name=\"{name}\" pos=\"{pos}\" quat=\"{quat}\">", &item);
+        assert_eq!(out, "<body name=\"bowl_1\" pos=\"0.1 -0.2 0.9\" quat=\"1 0 0 0\">");
+    }
+}

@@ -1,0 +1,433 @@
+//! MuJoCo simulation of a composed scene: the Panda arm, its controller and the objects.
+//!
+//! Actions follow LIBERO: 7-D `[Δpos (3), Δaxis-angle (3), gripper]` at 20 Hz, where ±1
+//! maps to ±0.05 m and ±0.5 rad, and the gripper input is −1 open, +1 close. Each action
+//! runs as 25 physics substeps of 2 ms; every substep the DLS controller updates the arm's
+//! joint-position targets toward the commanded tool pose.
+
+pub mod controller;
+
+use std::sync::Arc;
+
+use mujoco_rs::mujoco_c::mjtWarning;
+use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
+use nalgebra::{SMatrix, UnitQuaternion, Vector3};
+
+use controller::{ARM_DOF, ControllerGains, dls_step, quat_from_mat, rotation_error};
+
+/// Physics substeps per control step.
+pub const SUBSTEPS: usize = 25;
+/// Control rate.
+pub const CONTROL_HZ: f64 = 20.0;
+/// Tool translation for an action input of 1.
+pub const MAX_DPOS_M: f64 = 0.05;
+/// Tool rotation for an action input of 1.
+pub const MAX_DROT_RAD: f64 = 0.5;
+/// Finger opening (per finger) of a fully open gripper.
+pub const FINGER_OPEN_M: f64 = 0.04;
+/// The Panda's initial joints (LIBERO).
+pub const PANDA_INIT_QPOS: [f64; ARM_DOF] = [
+    0.0,
+    -0.161,
+    0.0,
+    -2.445,
+    0.0,
+    2.227,
+    std::f64::consts::FRAC_PI_4,
+];
+
+/// The dummy action LIBERO sends while objects settle.
+pub const SETTLE_ACTION: [f64; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
+
+/// A 7-D action.
+pub type Action = [f64; 7];
+
+/// Errors of the simulation layer.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("MuJoCo could not load the scene: {0}")]
+    Load(String),
+    #[error("the scene has no {kind} named `{name}`")]
+    MissingName { kind: &'static str, name: String },
+    #[error("action component {index} is not finite ({value})")]
+    NonFiniteAction { index: usize, value: f64 },
+    #[error("the simulation went unstable at t = {time_secs:.3} s: {what}")]
+    Unstable { time_secs: f64, what: String },
+    #[error("body `{name}` has no free joint")]
+    NotFree { name: String },
+}
+
+/// Indices of the arm in the compiled model.
+#[derive(Debug, Clone)]
+struct ArmIndex {
+    qpos_adr: [usize; ARM_DOF],
+    dof_adr: [usize; ARM_DOF],
+    actuator: [usize; ARM_DOF],
+    gripper_actuator: usize,
+    finger_qpos_adr: [usize; 2],
+    grip_site: usize,
+}
+
+/// A running simulation.
+pub struct Sim {
+    data: MjData<Arc<MjModel>>,
+    arm: ArmIndex,
+    gains: ControllerGains,
+    /// Commanded tool pose in the world frame.
+    target_pos_m: Vector3<f64>,
+    target_quat: UnitQuaternion<f64>,
+    gripper_ctrl_m: f64,
+    bad_qacc_count: i32,
+}
+
+impl std::fmt::Debug for Sim {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Sim")
+            .field("time_secs", &self.time_secs())
+            .finish_non_exhaustive()
+    }
+}
+
+fn id_of(model: &MjModel, kind: MjtObjBase, kind_name: &'static str, name: &str) -> Result<usize, SimError> {
+    model.name_to_id(kind, name).ok_or_else(|| SimError::MissingName {
+        kind: kind_name,
+        name: name.to_string(),
+    })
+}
+
+impl Sim {
+    /// Compiles an MJCF string and resolves the arm.
+    pub fn from_xml(xml: &str) -> Result<Self, SimError> {
+        let model = MjModel::from_xml_string(xml).map_err(|e| SimError::Load(e.to_string()))?;
+        Self::from_model(Arc::new(model))
+    }
+
+    /// Wraps an already compiled model.
+    pub fn from_model(model: Arc<MjModel>) -> Result<Self, SimError> {
+        let mut qpos_adr = [0; ARM_DOF];
+        let mut dof_adr = [0; ARM_DOF];
+        let mut actuator = [0; ARM_DOF];
+        for i in 0..ARM_DOF {
+            let joint = id_of(&model, MjtObjBase::mjOBJ_JOINT, "joint", &format!("panda_joint{}", i + 1))?;
+            qpos_adr[i] = model.jnt_qposadr()[joint] as usize;
+            dof_adr[i] = model.jnt_dofadr()[joint] as usize;
+            actuator[i] = id_of(&model, MjtObjBase::mjOBJ_ACTUATOR, "actuator", &format!("panda_act{}", i + 1))?;
+        }
+        let mut finger_qpos_adr = [0; 2];
+        for (i, adr) in finger_qpos_adr.iter_mut().enumerate() {
+            let joint = id_of(
+                &model,
+                MjtObjBase::mjOBJ_JOINT,
+                "joint",
+                &format!("panda_finger_joint{}", i + 1),
+            )?;
+            *adr = model.jnt_qposadr()[joint] as usize;
+        }
+        let arm = ArmIndex {
+            qpos_adr,
+            dof_adr,
+            actuator,
+            gripper_actuator: id_of(&model, MjtObjBase::mjOBJ_ACTUATOR, "actuator", "panda_gripper")?,
+            finger_qpos_adr,
+            grip_site: id_of(&model, MjtObjBase::mjOBJ_SITE, "site", "panda_grip_site")?,
+        };
+        let data = MjData::new(model);
+        let mut sim = Self {
+            data,
+            arm,
+            gains: ControllerGains::default(),
+            target_pos_m: Vector3::zeros(),
+            target_quat: UnitQuaternion::identity(),
+            gripper_ctrl_m: FINGER_OPEN_M,
+            bad_qacc_count: 0,
+        };
+        sim.set_arm_qpos(&PANDA_INIT_QPOS);
+        Ok(sim)
+    }
+
+    /// The compiled model.
+    pub fn model(&self) -> &MjModel {
+        self.data.model()
+    }
+
+    /// Shared handle to the compiled model.
+    pub fn model_arc(&self) -> Arc<MjModel> {
+        self.data.model_clone()
+    }
+
+    /// Raw MuJoCo data, for rendering and inspection.
+    pub fn data(&self) -> &MjData<Arc<MjModel>> {
+        &self.data
+    }
+
+    /// Mutable raw data (renderers sync from it).
+    pub fn data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+        &mut self.data
+    }
+
+    /// Simulated time.
+    pub fn time_secs(&self) -> f64 {
+        self.data.time()
+    }
+
+    /// Sets the arm joints, zeroes velocities, opens the gripper and holds that pose.
+    pub fn set_arm_qpos(&mut self, qpos: &[f64; ARM_DOF]) {
+        let arm = self.arm.clone();
+        {
+            let q = self.data.qpos_mut();
+            for i in 0..ARM_DOF {
+                q[arm.qpos_adr[i]] = qpos[i];
+            }
+            for adr in arm.finger_qpos_adr {
+                q[adr] = FINGER_OPEN_M;
+            }
+        }
+        for i in 0..ARM_DOF {
+            self.data.qvel_mut()[arm.dof_adr[i]] = 0.0;
+        }
+        {
+            let ctrl = self.data.ctrl_mut();
+            for i in 0..ARM_DOF {
+                ctrl[arm.actuator[i]] = qpos[i];
+            }
+            ctrl[arm.gripper_actuator] = FINGER_OPEN_M;
+        }
+        self.gripper_ctrl_m = FINGER_OPEN_M;
+        self.data.forward();
+        self.target_pos_m = self.tool_pos_m();
+        self.target_quat = self.tool_quat();
+    }
+
+    /// Arm joint positions.
+    pub fn arm_qpos(&self) -> [f64; ARM_DOF] {
+        let q = self.data.qpos();
+        std::array::from_fn(|i| q[self.arm.qpos_adr[i]])
+    }
+
+    /// Finger joint positions (per-finger opening).
+    pub fn finger_qpos(&self) -> [f64; 2] {
+        let q = self.data.qpos();
+        [q[self.arm.finger_qpos_adr[0]], q[self.arm.finger_qpos_adr[1]]]
+    }
+
+    /// Tool centre point in the world frame.
+    pub fn tool_pos_m(&self) -> Vector3<f64> {
+        let p = self.data.site_xpos()[self.arm.grip_site];
+        Vector3::new(p[0], p[1], p[2])
+    }
+
+    /// Tool orientation in the world frame.
+    pub fn tool_quat(&self) -> UnitQuaternion<f64> {
+        quat_from_mat(&self.data.site_xmat()[self.arm.grip_site])
+    }
+
+    /// The 8-float proprio state: tool pos (3), tool axis-angle (3), finger qpos (2).
+    pub fn proprio(&self) -> [f32; 8] {
+        let p = self.tool_pos_m();
+        let aa = controller::axis_angle(&self.tool_quat());
+        let f = self.finger_qpos();
+        [
+            p.x as f32,
+            p.y as f32,
+            p.z as f32,
+            aa.x as f32,
+            aa.y as f32,
+            aa.z as f32,
+            f[0] as f32,
+            f[1] as f32,
+        ]
+    }
+
+    /// Id of a named body.
+    pub fn body_id(&self, name: &str) -> Result<usize, SimError> {
+        id_of(self.model(), MjtObjBase::mjOBJ_BODY, "body", name)
+    }
+
+    /// Id of a named site.
+    pub fn site_id(&self, name: &str) -> Result<usize, SimError> {
+        id_of(self.model(), MjtObjBase::mjOBJ_SITE, "site", name)
+    }
+
+    /// Id of a named joint.
+    pub fn joint_id(&self, name: &str) -> Result<usize, SimError> {
+        id_of(self.model(), MjtObjBase::mjOBJ_JOINT, "joint", name)
+    }
+
+    /// World position of a body frame.
+    pub fn body_pos_m(&self, body: usize) -> Vector3<f64> {
+        let p = self.data.xpos()[body];
+        Vector3::new(p[0], p[1], p[2])
+    }
+
+    /// World orientation of a body frame.
+    pub fn body_quat(&self, body: usize) -> UnitQuaternion<f64> {
+        let q = self.data.xquat()[body];
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]))
+    }
+
+    /// World position of a site.
+    pub fn site_pos_m(&self, site: usize) -> Vector3<f64> {
+        let p = self.data.site_xpos()[site];
+        Vector3::new(p[0], p[1], p[2])
+    }
+
+    /// World orientation of a site.
+    pub fn site_quat(&self, site: usize) -> UnitQuaternion<f64> {
+        quat_from_mat(&self.data.site_xmat()[site])
+    }
+
+    /// Half sizes of a site.
+    pub fn site_size_m(&self, site: usize) -> Vector3<f64> {
+        let s = self.model().site_size()[site];
+        Vector3::new(s[0], s[1], s[2])
+    }
+
+    /// The body a site is attached to.
+    pub fn site_body(&self, site: usize) -> usize {
+        self.model().site_bodyid()[site] as usize
+    }
+
+    /// The world-child ancestor of a body (the object or fixture it belongs to).
+    pub fn root_body(&self, body: usize) -> usize {
+        self.model().body_rootid()[body] as usize
+    }
+
+    /// Position of a scalar joint (slide or hinge).
+    pub fn joint_qpos(&self, joint: usize) -> f64 {
+        self.data.qpos()[self.model().jnt_qposadr()[joint] as usize]
+    }
+
+    /// Sets a scalar joint's position.
+    pub fn set_joint_qpos(&mut self, joint: usize, value: f64) {
+        let adr = self.model().jnt_qposadr()[joint] as usize;
+        self.data.qpos_mut()[adr] = value;
+    }
+
+    /// Places a free body and zeroes its velocity.
+    pub fn set_free_pose(
+        &mut self,
+        body: usize,
+        pos_m: &Vector3<f64>,
+        quat: &UnitQuaternion<f64>,
+    ) -> Result<(), SimError> {
+        let model = self.model();
+        let jnt = model.body_jntadr()[body];
+        if jnt < 0 || model.jnt_type()[jnt as usize] != mujoco_rs::prelude::MjtJoint::mjJNT_FREE {
+            let name = model.id_to_name(MjtObjBase::mjOBJ_BODY, body).unwrap_or("?").to_string();
+            return Err(SimError::NotFree { name });
+        }
+        let qadr = model.jnt_qposadr()[jnt as usize] as usize;
+        let dadr = model.jnt_dofadr()[jnt as usize] as usize;
+        let q = quat.quaternion();
+        let qpos = self.data.qpos_mut();
+        qpos[qadr..qadr + 3].copy_from_slice(&[pos_m.x, pos_m.y, pos_m.z]);
+        qpos[qadr + 3..qadr + 7].copy_from_slice(&[q.w, q.i, q.j, q.k]);
+        self.data.qvel_mut()[dadr..dadr + 6].fill(0.0);
+        Ok(())
+    }
+
+    /// Recomputes positions and contacts after a state edit.
+    pub fn forward(&mut self) {
+        self.data.forward();
+    }
+
+    /// Whether any geom of `root_a`'s tree touches any geom of `root_b`'s tree.
+    pub fn roots_in_contact(&self, root_a: usize, root_b: usize) -> bool {
+        let model = self.model();
+        let body_of = model.geom_bodyid();
+        let root_of = model.body_rootid();
+        self.data.contact().iter().any(|c| {
+            let ra = root_of[body_of[c.geom[0] as usize] as usize] as usize;
+            let rb = root_of[body_of[c.geom[1] as usize] as usize] as usize;
+            (ra == root_a && rb == root_b) || (ra == root_b && rb == root_a)
+        })
+    }
+
+    /// Whether any geom of body `body` touches any geom of the tree rooted at `root`.
+    pub fn body_touches_root(&self, body: usize, root: usize) -> bool {
+        let model = self.model();
+        let body_of = model.geom_bodyid();
+        let root_of = model.body_rootid();
+        self.data.contact().iter().any(|c| {
+            let ba = body_of[c.geom[0] as usize] as usize;
+            let bb = body_of[c.geom[1] as usize] as usize;
+            (ba == body && root_of[bb] as usize == root) || (bb == body && root_of[ba] as usize == root)
+        })
+    }
+
+    /// Runs one 20 Hz control step: 25 substeps tracking the commanded pose.
+    pub fn step_action(&mut self, action: &Action) -> Result<(), SimError> {
+        for (index, &value) in action.iter().enumerate() {
+            if !value.is_finite() {
+                return Err(SimError::NonFiniteAction { index, value });
+            }
+        }
+        let clip = |v: f64| v.clamp(-1.0, 1.0);
+        let dpos = Vector3::new(clip(action[0]), clip(action[1]), clip(action[2])) * MAX_DPOS_M;
+        let drot = Vector3::new(clip(action[3]), clip(action[4]), clip(action[5])) * MAX_DROT_RAD;
+        self.target_pos_m = self.tool_pos_m() + dpos;
+        self.target_quat = UnitQuaternion::from_scaled_axis(drot) * self.tool_quat();
+        self.gripper_ctrl_m = FINGER_OPEN_M * (1.0 - clip(action[6])) / 2.0;
+        for _ in 0..SUBSTEPS {
+            self.substep()?;
+        }
+        Ok(())
+    }
+
+    /// Runs `n` raw physics steps with the current controls (no controller update).
+    pub fn raw_steps(&mut self, n: usize) {
+        for _ in 0..n {
+            self.data.step();
+        }
+    }
+
+    fn substep(&mut self) -> Result<(), SimError> {
+        let (jp, jr) = self.data.jac_site(true, true, self.arm.grip_site);
+        let nv = self.model().ffi().nv as usize;
+        let mut jac_pos = SMatrix::<f64, 3, ARM_DOF>::zeros();
+        let mut jac_rot = SMatrix::<f64, 3, ARM_DOF>::zeros();
+        for r in 0..3 {
+            for (c, &dof) in self.arm.dof_adr.iter().enumerate() {
+                jac_pos[(r, c)] = jp[r * nv + dof];
+                jac_rot[(r, c)] = jr[r * nv + dof];
+            }
+        }
+        let pos_err = self.target_pos_m - self.tool_pos_m();
+        let rot_err = rotation_error(&self.target_quat, &self.tool_quat());
+        let dq = dls_step(&jac_pos, &jac_rot, &pos_err, &rot_err, &self.gains);
+        let q = self.arm_qpos();
+        let arm = &self.arm;
+        let ctrl = self.data.ctrl_mut();
+        for i in 0..ARM_DOF {
+            ctrl[arm.actuator[i]] = q[i] + dq[i];
+        }
+        ctrl[arm.gripper_actuator] = self.gripper_ctrl_m;
+        self.data.step();
+        self.check_stable()
+    }
+
+    fn check_stable(&mut self) -> Result<(), SimError> {
+        let bad = self.data.warning()[mjtWarning::mjWARN_BADQACC as usize].number;
+        if bad != self.bad_qacc_count {
+            self.bad_qacc_count = bad;
+            return Err(SimError::Unstable {
+                time_secs: self.time_secs(),
+                what: "MuJoCo reported a bad acceleration (mjWARN_BADQACC)".to_string(),
+            });
+        }
+        if let Some(i) = self.data.qpos().iter().position(|v| !v.is_finite()) {
+            return Err(SimError::Unstable {
+                time_secs: self.time_secs(),
+                what: format!("qpos[{i}] is not finite"),
+            });
+        }
+        Ok(())
+    }
+
+    /// Full physics state (qpos then qvel), for determinism checks and snapshots.
+    pub fn state(&self) -> Vec<f64> {
+        let mut s = self.data.qpos().to_vec();
+        s.extend_from_slice(self.data.qvel());
+        s
+    }
+}
