@@ -8,5 +8,6 @@
 //! files stay at the edges.
 
 pub mod cli;
+pub mod render;
 pub mod scene;
 pub mod sim;

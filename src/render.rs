@@ -1,0 +1,360 @@
+//! Headless cameras: RGB, depth and segmentation frames of a running simulation.
+//!
+//! **Orientation.** Frames are upright: row 0 is the top of the picture as the camera sees
+//! it, column 0 its left. (OpenGL reads bottom-up; we flip once.) robosuite hands out the
+//! bottom-up buffer, which is why openpi's LIBERO client rotates by 180°; the policy
+//! preprocessing in [`crate::policy`] reproduces what such a client sends.
+
+pub mod camera;
+pub mod gl;
+
+use mujoco_rs::mujoco_c::mjtRndFlag;
+use mujoco_rs::prelude::{
+    MjData, MjModel, MjrContext, MjrRectangle, MjtObjBase, MjvCamera, MjvOption, MjvPerturb, MjvScene,
+};
+
+pub use camera::CameraModel;
+use gl::GlContext;
+
+/// Errors of the render layer.
+#[derive(Debug, thiserror::Error)]
+pub enum RenderError {
+    #[error(
+        "no usable EGL device for headless rendering: {detail}. Install Mesa's EGL \
+         (apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) or run without cameras"
+    )]
+    NoEglDevice { detail: String },
+    #[error("OpenGL error: {0}")]
+    Gl(String),
+    #[error("render size {width}×{height} is invalid")]
+    BadSize { width: u32, height: u32 },
+    #[error("render size {size_px} px exceeds the model's offscreen buffer ({offscreen_px} px)")]
+    TooLarge { size_px: u32, offscreen_px: u32 },
+    #[error("the scene has no camera named `{0}`")]
+    NoCamera(String),
+    #[error("reading pixels failed: {0}")]
+    ReadPixels(String),
+}
+
+/// Shadow, reflection and multisampling settings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RenderProfile {
+    /// No shadows, reflections or multisampling: the rollout default.
+    #[default]
+    Fast,
+    /// Shadows, reflections and 4× multisampling: for pictures.
+    Quality,
+}
+
+impl RenderProfile {
+    fn offsamples(self) -> i32 {
+        match self {
+            RenderProfile::Fast => 0,
+            RenderProfile::Quality => 4,
+        }
+    }
+    fn shadows(self) -> bool {
+        matches!(self, RenderProfile::Quality)
+    }
+}
+
+/// What to read back besides RGB.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Channels {
+    pub depth: bool,
+    pub segmentation: bool,
+}
+
+/// One rendered image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub width: u32,
+    pub height: u32,
+    /// Row-major H×W×3, upright.
+    pub rgb: Vec<u8>,
+    /// Distance along the optical axis in metres, H×W, upright.
+    pub depth_m: Option<Vec<f32>>,
+    /// Model geom id per pixel, −1 for background, H×W, upright.
+    pub segmentation: Option<Vec<i32>>,
+}
+
+impl Frame {
+    /// Pixel at column `u`, row `v`.
+    pub fn rgb_at(&self, u: u32, v: u32) -> [u8; 3] {
+        let i = ((v * self.width + u) * 3) as usize;
+        [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
+    }
+
+    /// Per-channel standard deviation of the RGB image.
+    pub fn channel_std(&self) -> [f64; 3] {
+        let n = (self.width * self.height) as f64;
+        let mut sum = [0.0f64; 3];
+        let mut sq = [0.0f64; 3];
+        for px in self.rgb.chunks_exact(3) {
+            for c in 0..3 {
+                let v = px[c] as f64;
+                sum[c] += v;
+                sq[c] += v * v;
+            }
+        }
+        std::array::from_fn(|c| (sq[c] / n - (sum[c] / n).powi(2)).max(0.0).sqrt())
+    }
+
+    /// Mean brightness over all channels, 0–255.
+    pub fn mean_brightness(&self) -> f64 {
+        self.rgb.iter().map(|&v| v as f64).sum::<f64>() / self.rgb.len().max(1) as f64
+    }
+
+    /// Encodes the RGB image as PNG bytes.
+    pub fn to_png(&self) -> Result<Vec<u8>, image::ImageError> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        image::write_buffer_with_format(
+            &mut out,
+            &self.rgb,
+            self.width,
+            self.height,
+            image::ExtendedColorType::Rgb8,
+            image::ImageFormat::Png,
+        )?;
+        Ok(out.into_inner())
+    }
+
+    /// The RGB image as an `image` buffer.
+    pub fn to_image(&self) -> image::RgbImage {
+        image::RgbImage::from_raw(self.width, self.height, self.rgb.clone())
+            .unwrap_or_else(|| image::RgbImage::new(self.width, self.height))
+    }
+}
+
+/// An offscreen renderer bound to one model, at one square size. Not `Send`: one per thread.
+pub struct Renderer {
+    // Field order matters: MuJoCo's context must be freed while the GL context is alive.
+    mjr: MjrContext,
+    scene: MjvScene,
+    opt: MjvOption,
+    perturb: MjvPerturb,
+    gl: GlContext,
+    size_px: u32,
+    profile: RenderProfile,
+    near_m: f64,
+    far_m: f64,
+    rgb: Vec<u8>,
+    depth: Vec<f32>,
+}
+
+impl std::fmt::Debug for Renderer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Renderer")
+            .field("size_px", &self.size_px)
+            .field("profile", &self.profile)
+            .field("device", &self.gl.device)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Drop for Renderer {
+    fn drop(&mut self) {
+        // mjr_freeContext needs the GL context current.
+        let _ = self.gl.make_current();
+    }
+}
+
+impl Renderer {
+    /// Creates a renderer for square `size_px` frames.
+    pub fn new(model: &MjModel, size_px: u32, profile: RenderProfile) -> Result<Self, RenderError> {
+        let offscreen_px = model.vis().global.offwidth.min(model.vis().global.offheight).max(0) as u32;
+        if size_px > offscreen_px {
+            return Err(RenderError::TooLarge {
+                size_px,
+                offscreen_px,
+            });
+        }
+        let gl = GlContext::new(size_px, size_px)?;
+        // The context reads multisampling and shadow settings from the model when created.
+        let mut tuned = model.clone();
+        tuned.vis_mut().quality.offsamples = profile.offsamples();
+        // SAFETY: `GlContext::new` just made an EGL context current on this thread.
+        let mut mjr = unsafe { MjrContext::new(&tuned) };
+        mjr.offscreen();
+        let mut scene = MjvScene::new(model, model.ffi().ngeom as usize + 100);
+        {
+            // SAFETY: only the render flags of our own scene are written.
+            let flags = unsafe { &mut scene.ffi_mut().flags };
+            flags[mjtRndFlag::mjRND_SHADOW as usize] = profile.shadows() as u8;
+            flags[mjtRndFlag::mjRND_REFLECTION as usize] = profile.shadows() as u8;
+            flags[mjtRndFlag::mjRND_SKYBOX as usize] = 0;
+        }
+        let extent = model.stat().extent;
+        let near_m = model.vis().map.znear as f64 * extent;
+        let far_m = model.vis().map.zfar as f64 * extent;
+        let n = (size_px * size_px) as usize;
+        Ok(Self {
+            mjr,
+            scene,
+            opt: MjvOption::default(),
+            perturb: MjvPerturb::default(),
+            gl,
+            size_px,
+            profile,
+            near_m,
+            far_m,
+            rgb: vec![0; n * 3],
+            depth: vec![0.0; n],
+        })
+    }
+
+    /// Frame side in pixels.
+    pub fn size_px(&self) -> u32 {
+        self.size_px
+    }
+
+    /// The profile in use.
+    pub fn profile(&self) -> RenderProfile {
+        self.profile
+    }
+
+    /// Which EGL device renders.
+    pub fn device(&self) -> &str {
+        &self.gl.device
+    }
+
+    /// Id of a named camera.
+    pub fn camera_id(model: &MjModel, name: &str) -> Result<usize, RenderError> {
+        model
+            .name_to_id(MjtObjBase::mjOBJ_CAMERA, name)
+            .ok_or_else(|| RenderError::NoCamera(name.to_string()))
+    }
+
+    /// Renders one camera into the internal buffers (bottom-up), returning nothing.
+    ///
+    /// This is the raw `mjv_updateScene` + `mjr_render` + `mjr_readPixels` path, exposed for
+    /// benchmarks; [`Renderer::render`] adds the flip and copies.
+    pub fn render_raw<M: mujoco_rs::wrappers::mj_model::traits::ModelType>(
+        &mut self,
+        data: &mut MjData<M>,
+        camera_id: usize,
+        depth: bool,
+    ) -> Result<(), RenderError> {
+        self.gl.make_current()?;
+        let mut cam = MjvCamera::new_fixed(camera_id);
+        self.scene.update(data, &self.opt, &self.perturb, &mut cam);
+        let s = self.size_px as i32;
+        let vp = MjrRectangle::new(0, 0, s, s);
+        self.scene.render(&vp, &self.mjr);
+        let depth_buf = if depth { Some(self.depth.as_mut_slice()) } else { None };
+        self.mjr
+            .read_pixels(Some(self.rgb.as_mut_slice()), depth_buf, &vp)
+            .map_err(|e| RenderError::ReadPixels(e.to_string()))
+    }
+
+    /// Renders one camera.
+    pub fn render<M: mujoco_rs::wrappers::mj_model::traits::ModelType>(
+        &mut self,
+        data: &mut MjData<M>,
+        camera_id: usize,
+        channels: Channels,
+    ) -> Result<Frame, RenderError> {
+        self.render_raw(data, camera_id, channels.depth)?;
+        let w = self.size_px as usize;
+        let rgb = flip_rows(&self.rgb, w * 3);
+        let depth_m = channels.depth.then(|| {
+            let (near, far) = (self.near_m, self.far_m);
+            let linear: Vec<f32> = self
+                .depth
+                .iter()
+                .map(|&z| {
+                    let z = z as f64;
+                    (near / (1.0 - z * (1.0 - near / far))) as f32
+                })
+                .collect();
+            flip_rows(&linear, w)
+        });
+        let segmentation = if channels.segmentation {
+            Some(self.segmentation(data, camera_id)?)
+        } else {
+            None
+        };
+        Ok(Frame {
+            width: self.size_px,
+            height: self.size_px,
+            rgb,
+            depth_m,
+            segmentation,
+        })
+    }
+
+    fn segmentation<M: mujoco_rs::wrappers::mj_model::traits::ModelType>(
+        &mut self,
+        data: &mut MjData<M>,
+        camera_id: usize,
+    ) -> Result<Vec<i32>, RenderError> {
+        let set = |scene: &mut MjvScene, on: u8| {
+            // SAFETY: only the render flags of our own scene are written.
+            let flags = unsafe { &mut scene.ffi_mut().flags };
+            flags[mjtRndFlag::mjRND_SEGMENT as usize] = on;
+            flags[mjtRndFlag::mjRND_IDCOLOR as usize] = on;
+        };
+        set(&mut self.scene, 1);
+        let result = self.render_raw(data, camera_id, false);
+        set(&mut self.scene, 0);
+        result?;
+        let ffi = self.scene.ffi();
+        let ngeom = ffi.ngeom.max(0) as usize;
+        // SAFETY: `geoms` holds `ngeom` initialised entries after `mjv_updateScene`.
+        let geoms = unsafe { std::slice::from_raw_parts(ffi.geoms, ngeom) };
+        let mut by_segid = vec![-1i32; ngeom + 1];
+        for g in geoms {
+            let seg = g.segid;
+            if seg >= 0 && (seg as usize) < by_segid.len() && g.objtype == MjtObjBase::mjOBJ_GEOM as i32 {
+                by_segid[seg as usize] = g.objid;
+            }
+        }
+        let w = self.size_px as usize;
+        let ids: Vec<i32> = self
+            .rgb
+            .chunks_exact(3)
+            .map(|p| {
+                let code = p[0] as usize + ((p[1] as usize) << 8) + ((p[2] as usize) << 16);
+                if code == 0 {
+                    -1
+                } else {
+                    by_segid.get(code - 1).copied().unwrap_or(-1)
+                }
+            })
+            .collect();
+        Ok(flip_rows(&ids, w))
+    }
+}
+
+/// Reverses the row order of a row-major buffer.
+fn flip_rows<T: Copy>(buf: &[T], row_len: usize) -> Vec<T> {
+    let mut out = Vec::with_capacity(buf.len());
+    for row in buf.chunks_exact(row_len).rev() {
+        out.extend_from_slice(row);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flip_rows_reverses_rows() {
+        assert_eq!(flip_rows(&[1, 2, 3, 4, 5, 6], 2), vec![5, 6, 3, 4, 1, 2]);
+    }
+
+    #[test]
+    fn channel_std_of_a_flat_image_is_zero() {
+        let f = Frame {
+            width: 2,
+            height: 1,
+            rgb: vec![10, 20, 30, 10, 20, 30],
+            depth_m: None,
+            segmentation: None,
+        };
+        assert_eq!(f.channel_std(), [0.0; 3]);
+        assert!((f.mean_brightness() - 20.0).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,107 @@
+//! A headless OpenGL context over EGL (Mesa's llvmpipe on CPU machines).
+
+use std::num::NonZero;
+
+use glutin::api::egl::device::Device;
+use glutin::api::egl::display::Display;
+use glutin::api::egl::{context::PossiblyCurrentContext, surface::Surface};
+use glutin::config::{ConfigSurfaceTypes, ConfigTemplateBuilder};
+use glutin::context::{ContextApi, ContextAttributesBuilder, GlProfile, Version};
+use glutin::prelude::{GlDisplay, NotCurrentGlContext, PossiblyCurrentGlContext};
+use glutin::surface::{PbufferSurface, SurfaceAttributesBuilder};
+
+use super::RenderError;
+
+/// An offscreen context and its pbuffer surface. Not `Send`: one per thread.
+#[derive(Debug)]
+pub struct GlContext {
+    context: PossiblyCurrentContext,
+    surface: Surface<PbufferSurface>,
+    /// Which EGL device answered.
+    pub device: String,
+}
+
+fn describe(device: &Device) -> String {
+    if let Some(path) = device.drm_device_node_path() {
+        path.display().to_string()
+    } else if device.extensions().contains("EGL_MESA_device_software") {
+        "software (Mesa llvmpipe)".to_string()
+    } else {
+        device.name().unwrap_or("unnamed EGL device").to_string()
+    }
+}
+
+impl GlContext {
+    /// Opens a context on the first EGL device that yields one.
+    ///
+    /// MuJoCo aborts the process when it is asked for a GL context that does not exist, so
+    /// this runs (and fails with [`RenderError::NoEglDevice`]) before MuJoCo is involved.
+    pub fn new(width: u32, height: u32) -> Result<Self, RenderError> {
+        let (w, h) = match (NonZero::new(width), NonZero::new(height)) {
+            (Some(w), Some(h)) => (w, h),
+            _ => return Err(RenderError::BadSize { width, height }),
+        };
+        let devices = Device::query_devices().map_err(|e| RenderError::NoEglDevice {
+            detail: format!("cannot query EGL devices ({e}); is libEGL (libegl1, libegl-mesa0) installed?"),
+        })?;
+        let mut errors = Vec::new();
+        for device in devices {
+            match Self::on_device(&device, w, h) {
+                Ok((context, surface)) => {
+                    return Ok(Self {
+                        context,
+                        surface,
+                        device: describe(&device),
+                    });
+                }
+                Err(e) => errors.push(format!("{}: {e}", describe(&device))),
+            }
+        }
+        Err(RenderError::NoEglDevice {
+            detail: if errors.is_empty() {
+                "no EGL device found".to_string()
+            } else {
+                errors.join("; ")
+            },
+        })
+    }
+
+    fn on_device(
+        device: &Device,
+        width: NonZero<u32>,
+        height: NonZero<u32>,
+    ) -> glutin::error::Result<(PossiblyCurrentContext, Surface<PbufferSurface>)> {
+        // SAFETY: `device` comes from `Device::query_devices`, and no native display is passed.
+        let display = unsafe { Display::with_device(device, None)? };
+        let template = ConfigTemplateBuilder::new()
+            .with_surface_type(ConfigSurfaceTypes::PBUFFER)
+            .with_alpha_size(0)
+            .with_depth_size(24)
+            .with_stencil_size(8)
+            .build();
+        // SAFETY: `display` is a live EGL display and the template asks only for standard attributes.
+        let config = unsafe { display.find_configs(template)? }.next().ok_or_else(|| {
+            glutin::error::Error::from(glutin::error::ErrorKind::NotSupported(
+                "no pbuffer config with a 24-bit depth buffer",
+            ))
+        })?;
+        let attrs = ContextAttributesBuilder::new()
+            .with_profile(GlProfile::Compatibility)
+            .with_context_api(ContextApi::OpenGl(Some(Version::new(2, 0))))
+            .build(None);
+        // SAFETY: `config` belongs to `display`; the attributes request a legacy-compatible profile.
+        let not_current = unsafe { display.create_context(&config, &attrs)? };
+        let surface_attrs = SurfaceAttributesBuilder::<PbufferSurface>::new().build(width, height);
+        // SAFETY: `config` belongs to `display`, and the surface size is non-zero.
+        let surface = unsafe { display.create_pbuffer_surface(&config, &surface_attrs)? };
+        let context = not_current.make_current(&surface)?;
+        Ok((context, surface))
+    }
+
+    /// Makes this context current on the calling thread.
+    pub fn make_current(&self) -> Result<(), RenderError> {
+        self.context
+            .make_current(&self.surface)
+            .map_err(|e| RenderError::Gl(e.to_string()))
+    }
+}
