@@ -3,6 +3,9 @@
 //! Exit codes (see README): 0 success, 1 a check found problems (e.g. `bddl check`),
 //! 2 an error (bad input, I/O, policy failure) or a usage error.
 
+pub mod bddl;
+pub mod tasks;
+
 use clap::{Parser, Subcommand};
 
 /// What a subcommand reports back to `main`.
@@ -28,7 +31,11 @@ impl Outcome {
 pub const EXIT_ERROR: u8 = 2;
 
 #[derive(Debug, Parser)]
-#[command(name = "safecast", version, about = "Contrast sets for VLA failure detectors")]
+#[command(
+    name = "safecast",
+    version,
+    about = "Contrast sets for VLA failure detectors"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -36,11 +43,17 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Parse and check BDDL files.
+    Bddl(bddl::Args),
+    /// List the tasks of the suite.
+    Tasks(tasks::Args),
 }
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<Outcome> {
         match self.command {
+            Command::Bddl(args) => bddl::run(args),
+            Command::Tasks(args) => tasks::run(args),
         }
     }
 }

@@ -7,4 +7,6 @@
 //! The pure core (`bddl`, `dtw`, `conformal`, `eval`, …) does no I/O; MuJoCo, sockets and
 //! files stay at the edges.
 
+pub mod bddl;
 pub mod cli;
+pub mod task;

@@ -1,0 +1,684 @@
+//! Parser for LIBERO's BDDL dialect (SPEC §2) into a typed [`Problem`].
+//!
+//! Pure: [`parse`] takes the source text and the file name (used only in error messages).
+//! Parsing has two stages: syntax and shape ([`parse_syntax`]), then a resolved check
+//! ([`validate`]) that every name used in `:regions`, `:obj_of_interest`, `:init` and `:goal` is
+//! declared. [`Problem::to_bddl`] writes a problem back in the same dialect.
+
+mod sexpr;
+mod validate;
+mod writer;
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use sexpr::Sexpr;
+pub use validate::validate;
+
+/// A 1-based line and column in the source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default)]
+pub struct Pos {
+    pub line: usize,
+    pub col: usize,
+}
+
+impl fmt::Display for Pos {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}:{}", self.line, self.col)
+    }
+}
+
+/// A BDDL error: `file:line:col: message` on one line.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}:{}:{}: {kind}", file.display(), pos.line, pos.col)]
+pub struct BddlError {
+    pub file: PathBuf,
+    pub pos: Pos,
+    pub kind: ErrorKind,
+}
+
+/// What went wrong, with the data needed to say so.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ErrorKind {
+    #[error("empty file: expected `(define (problem NAME) ...)`")]
+    Empty,
+    #[error("unbalanced parentheses: this '(' is never closed")]
+    UnbalancedOpen,
+    #[error("unbalanced parentheses: ')' without a matching '('")]
+    UnbalancedClose,
+    #[error("unbalanced parentheses: this section is not closed before `({section}` at {at}")]
+    UnclosedBeforeSection { section: String, at: Pos },
+    #[error("{0} outside any list")]
+    AtomOutsideList(String),
+    #[error("content after the `(define ...)` form")]
+    Trailing,
+    #[error("expected {expected}, found {found}")]
+    Expected { expected: String, found: String },
+    #[error("unknown section `{0}` (known: {known})", known = SECTIONS.join(", "))]
+    UnknownSection(String),
+    #[error("duplicate section `{0}`")]
+    DuplicateSection(String),
+    #[error("missing section `{0}`")]
+    MissingSection(String),
+    #[error("unknown region property `{0}` (known: :target, :ranges, :yaw_rotation, :rgba)")]
+    UnknownRegionProperty(String),
+    #[error("region `{0}` has no `:target`")]
+    RegionWithoutTarget(String),
+    #[error("a range has {0} numbers, expected 4 (x_min y_min x_max y_max)")]
+    RangeArity(usize),
+    #[error("`{field}` has {found} numbers, expected {expected}")]
+    Arity {
+        field: String,
+        expected: usize,
+        found: usize,
+    },
+    #[error("`{0}` is not a number")]
+    NotANumber(String),
+    #[error("declaration without a type: `{0}` must be followed by `- TYPE`")]
+    UntypedDeclaration(String),
+    #[error(
+        "unknown predicate `{0}` (known: On, In, Open, Close, TurnOn, TurnOff, Up, Not, And, Or)"
+    )]
+    UnknownPredicate(String),
+    #[error("predicate `{name}` takes {expected} argument(s), found {found}")]
+    PredicateArity {
+        name: String,
+        expected: usize,
+        found: usize,
+    },
+    #[error("`{name}` in {context} is not declared (not a fixture, object or region)")]
+    Undeclared { name: String, context: String },
+    #[error("region `{region}` targets `{target}`, which is not a declared fixture or object")]
+    UndeclaredTarget { region: String, target: String },
+    #[error("`{0}` is declared twice")]
+    DuplicateName(String),
+}
+
+/// Section keywords of a problem, in the order the writer emits them.
+pub const SECTIONS: [&str; 8] = [
+    ":domain",
+    ":language",
+    ":regions",
+    ":fixtures",
+    ":objects",
+    ":obj_of_interest",
+    ":init",
+    ":goal",
+];
+
+pub(crate) fn is_section_keyword(word: &str) -> bool {
+    SECTIONS.iter().any(|s| s.eq_ignore_ascii_case(word))
+}
+
+/// A typed declaration `name - type`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Declaration {
+    pub name: String,
+    pub type_name: String,
+}
+
+/// A region. `name` is the full name `<target>_<region>`, e.g. `main_table_plate_region`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Region {
+    pub name: String,
+    pub target: String,
+    /// Boxes `[x_min, y_min, x_max, y_max]` in the target's frame (table frame for the table).
+    pub ranges: Vec<[f64; 4]>,
+    /// Yaw range `(lo, hi)` in radians for objects spawned here.
+    pub yaw_rotation: Option<(f64, f64)>,
+    pub rgba: Option<[f64; 4]>,
+}
+
+impl Region {
+    /// The region's own name, without the `<target>_` prefix (what the file spells).
+    pub fn local_name(&self) -> &str {
+        self.name
+            .strip_prefix(&self.target)
+            .and_then(|rest| rest.strip_prefix('_'))
+            .unwrap_or(&self.name)
+    }
+
+    /// Centre of the first range, if any.
+    pub fn center_xy(&self) -> Option<[f64; 2]> {
+        self.ranges
+            .first()
+            .map(|r| [(r[0] + r[2]) / 2.0, (r[1] + r[3]) / 2.0])
+    }
+}
+
+/// A predicate of `:init` or `:goal`. Names are matched case-insensitively in the file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Predicate {
+    On(String, String),
+    In(String, String),
+    Open(String),
+    Close(String),
+    TurnOn(String),
+    TurnOff(String),
+    Up(String),
+    Not(Box<Predicate>),
+    And(Vec<Predicate>),
+    Or(Vec<Predicate>),
+}
+
+impl Predicate {
+    /// Every name the predicate refers to, in order.
+    pub fn names(&self) -> Vec<&str> {
+        let mut out = Vec::new();
+        self.collect_names(&mut out);
+        out
+    }
+
+    fn collect_names<'a>(&'a self, out: &mut Vec<&'a str>) {
+        match self {
+            Predicate::On(a, b) | Predicate::In(a, b) => {
+                out.push(a);
+                out.push(b);
+            }
+            Predicate::Open(a)
+            | Predicate::Close(a)
+            | Predicate::TurnOn(a)
+            | Predicate::TurnOff(a)
+            | Predicate::Up(a) => out.push(a),
+            Predicate::Not(p) => p.collect_names(out),
+            Predicate::And(ps) | Predicate::Or(ps) => {
+                for p in ps {
+                    p.collect_names(out);
+                }
+            }
+        }
+    }
+}
+
+impl fmt::Display for Predicate {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&writer::predicate(self))
+    }
+}
+
+/// A parsed BDDL problem.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Problem {
+    /// The problem name, e.g. `LIBERO_Tabletop_Manipulation`.
+    pub name: String,
+    pub domain: String,
+    /// The instruction, whitespace collapsed.
+    pub language: String,
+    pub regions: Vec<Region>,
+    pub fixtures: Vec<Declaration>,
+    pub objects: Vec<Declaration>,
+    pub obj_of_interest: Vec<String>,
+    pub init: Vec<Predicate>,
+    pub goal: Predicate,
+}
+
+impl Problem {
+    /// Writes the problem in the BDDL dialect; [`parse`] reads it back to an equal problem.
+    pub fn to_bddl(&self) -> String {
+        writer::write(self)
+    }
+
+    /// The region with this full name.
+    pub fn region(&self, full_name: &str) -> Option<&Region> {
+        self.regions.iter().find(|r| r.name == full_name)
+    }
+
+    /// The declared type of a fixture or object.
+    pub fn type_of(&self, name: &str) -> Option<&str> {
+        self.fixtures
+            .iter()
+            .chain(&self.objects)
+            .find(|d| d.name == name)
+            .map(|d| d.type_name.as_str())
+    }
+}
+
+/// A problem together with the source positions the resolved check needs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Parsed {
+    pub problem: Problem,
+    /// Every name used by reference, with where and in which section.
+    pub references: Vec<Reference>,
+    /// Every declaration, with its position.
+    pub declared_at: Vec<(String, Pos)>,
+}
+
+/// A use of a name outside the declarations.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reference {
+    pub name: String,
+    pub pos: Pos,
+    pub kind: ReferenceKind,
+}
+
+/// Where a [`Reference`] occurs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReferenceKind {
+    RegionTarget,
+    ObjOfInterest,
+    Init,
+    Goal,
+}
+
+/// Parses and validates a problem. `file` is used only in error messages.
+pub fn parse(src: &str, file: &Path) -> Result<Problem, BddlError> {
+    let parsed = parse_syntax(src, file)?;
+    validate(&parsed, file)?;
+    Ok(parsed.problem)
+}
+
+/// Syntax and shape only: parentheses, sections, ranges, predicates; no name resolution.
+pub fn parse_syntax(src: &str, file: &Path) -> Result<Parsed, BddlError> {
+    let err = |pos: Pos, kind: ErrorKind| BddlError {
+        file: file.to_path_buf(),
+        pos,
+        kind,
+    };
+    let forms = sexpr::read_all(src).map_err(|(pos, kind)| err(pos, kind))?;
+    let mut forms = forms.into_iter();
+    let Some(define) = forms.next() else {
+        return Err(err(Pos { line: 1, col: 1 }, ErrorKind::Empty));
+    };
+    if let Some(extra) = forms.next() {
+        return Err(err(extra.pos(), ErrorKind::Trailing));
+    }
+    let mut builder = Builder::default();
+    builder
+        .define(&define)
+        .map_err(|(pos, kind)| err(pos, kind))?;
+    let end = match &define {
+        Sexpr::List { close, .. } => *close,
+        other => other.pos(),
+    };
+    builder.finish(end).map_err(|(pos, kind)| err(pos, kind))
+}
+
+type Res<T> = Result<T, (Pos, ErrorKind)>;
+
+fn expected(node: &Sexpr, what: &str) -> (Pos, ErrorKind) {
+    (
+        node.pos(),
+        ErrorKind::Expected {
+            expected: what.to_string(),
+            found: node.describe(),
+        },
+    )
+}
+
+fn expect_atom<'a>(node: &'a Sexpr, what: &str) -> Res<&'a str> {
+    node.atom().ok_or_else(|| expected(node, what))
+}
+
+fn expect_list<'a>(node: &'a Sexpr, what: &str) -> Res<&'a [Sexpr]> {
+    node.list().ok_or_else(|| expected(node, what))
+}
+
+fn number(node: &Sexpr) -> Res<f64> {
+    let word = expect_atom(node, "a number")?;
+    word.parse::<f64>()
+        .ok()
+        .filter(|v| v.is_finite())
+        .ok_or_else(|| (node.pos(), ErrorKind::NotANumber(word.to_string())))
+}
+
+fn numbers(node: &Sexpr) -> Res<Vec<f64>> {
+    expect_list(node, "a list of numbers")?
+        .iter()
+        .map(number)
+        .collect()
+}
+
+#[derive(Default)]
+struct Builder {
+    name: Option<String>,
+    domain: Option<String>,
+    language: Option<String>,
+    regions: Option<Vec<Region>>,
+    fixtures: Option<Vec<Declaration>>,
+    objects: Option<Vec<Declaration>>,
+    obj_of_interest: Option<Vec<String>>,
+    init: Option<Vec<Predicate>>,
+    goal: Option<Predicate>,
+    references: Vec<Reference>,
+    declared_at: Vec<(String, Pos)>,
+}
+
+impl Builder {
+    fn define(&mut self, node: &Sexpr) -> Res<()> {
+        let items = expect_list(node, "`(define ...)`")?;
+        let head = items
+            .first()
+            .ok_or_else(|| expected(node, "`(define (problem NAME) ...)`"))?;
+        if !head
+            .atom()
+            .is_some_and(|a| a.eq_ignore_ascii_case("define"))
+        {
+            return Err(expected(head, "`define`"));
+        }
+        let problem = items
+            .get(1)
+            .ok_or_else(|| expected(node, "`(problem NAME)` after `define`"))?;
+        match problem.list() {
+            Some([kw, name]) if kw.atom().is_some_and(|a| a.eq_ignore_ascii_case("problem")) => {
+                self.name = Some(expect_atom(name, "a problem name")?.to_string());
+            }
+            _ => return Err(expected(problem, "`(problem NAME)`")),
+        }
+        for section in &items[2..] {
+            self.section(section)?;
+        }
+        Ok(())
+    }
+
+    fn section(&mut self, node: &Sexpr) -> Res<()> {
+        let items = expect_list(node, "a section such as `(:init ...)`")?;
+        let head = items
+            .first()
+            .ok_or_else(|| expected(node, "a section keyword such as `:init`"))?;
+        let kw = expect_atom(head, "a section keyword such as `:init`")?;
+        let key = kw.to_ascii_lowercase();
+        let body = &items[1..];
+        let dup = || (head.pos(), ErrorKind::DuplicateSection(kw.to_string()));
+        match key.as_str() {
+            ":domain" => {
+                let word = match body {
+                    [one] => expect_atom(one, "a domain name")?,
+                    _ => return Err(expected(node, "`(:domain NAME)`")),
+                };
+                replace(&mut self.domain, word.to_string()).map_err(|_| dup())
+            }
+            ":language" => {
+                let text = match body {
+                    [Sexpr::Text { text, .. }] => text.clone(),
+                    [] => String::new(),
+                    [other, ..] => return Err(expected(other, "instruction text")),
+                };
+                replace(&mut self.language, text).map_err(|_| dup())
+            }
+            ":regions" => {
+                let regions = body
+                    .iter()
+                    .map(|r| self.region(r))
+                    .collect::<Res<Vec<_>>>()?;
+                replace(&mut self.regions, regions).map_err(|_| dup())
+            }
+            ":fixtures" => {
+                let decls = self.declarations(body, node)?;
+                replace(&mut self.fixtures, decls).map_err(|_| dup())
+            }
+            ":objects" => {
+                let decls = self.declarations(body, node)?;
+                replace(&mut self.objects, decls).map_err(|_| dup())
+            }
+            ":obj_of_interest" => {
+                let mut names = Vec::new();
+                for item in body {
+                    let name = expect_atom(item, "an object name")?;
+                    self.reference(name, item.pos(), ReferenceKind::ObjOfInterest);
+                    names.push(name.to_string());
+                }
+                replace(&mut self.obj_of_interest, names).map_err(|_| dup())
+            }
+            ":init" => {
+                let preds = body
+                    .iter()
+                    .map(|p| self.predicate(p, ReferenceKind::Init))
+                    .collect::<Res<Vec<_>>>()?;
+                replace(&mut self.init, preds).map_err(|_| dup())
+            }
+            ":goal" => {
+                let mut preds = body
+                    .iter()
+                    .map(|p| self.predicate(p, ReferenceKind::Goal))
+                    .collect::<Res<Vec<_>>>()?;
+                let goal = if preds.len() == 1 {
+                    preds.remove(0)
+                } else {
+                    Predicate::And(preds)
+                };
+                replace(&mut self.goal, goal).map_err(|_| dup())
+            }
+            _ => Err((head.pos(), ErrorKind::UnknownSection(kw.to_string()))),
+        }
+    }
+
+    fn reference(&mut self, name: &str, pos: Pos, kind: ReferenceKind) {
+        self.references.push(Reference {
+            name: name.to_string(),
+            pos,
+            kind,
+        });
+    }
+
+    fn region(&mut self, node: &Sexpr) -> Res<Region> {
+        let items = expect_list(node, "a region `(NAME (:target T) ...)`")?;
+        let head = items
+            .first()
+            .ok_or_else(|| expected(node, "a region name"))?;
+        let local = expect_atom(head, "a region name")?;
+        let mut target = None;
+        let mut ranges = Vec::new();
+        let mut yaw_rotation = None;
+        let mut rgba = None;
+        for prop in &items[1..] {
+            let parts = expect_list(prop, "a region property such as `(:target T)`")?;
+            let key_node = parts
+                .first()
+                .ok_or_else(|| expected(prop, "a region property keyword"))?;
+            let key = expect_atom(key_node, "a region property keyword")?;
+            let rest = &parts[1..];
+            match key.to_ascii_lowercase().as_str() {
+                ":target" => match rest {
+                    [t] => {
+                        let t = expect_atom(t, "a target name")?;
+                        self.reference(t, rest[0].pos(), ReferenceKind::RegionTarget);
+                        target = Some(t.to_string());
+                    }
+                    _ => return Err(expected(prop, "`(:target NAME)`")),
+                },
+                ":ranges" => {
+                    let [list] = rest else {
+                        return Err(expected(
+                            prop,
+                            "`(:ranges ((x_min y_min x_max y_max) ...))`",
+                        ));
+                    };
+                    for range in expect_list(list, "a list of ranges")? {
+                        let v = numbers(range)?;
+                        let arr: [f64; 4] = v
+                            .as_slice()
+                            .try_into()
+                            .map_err(|_| (range.pos(), ErrorKind::RangeArity(v.len())))?;
+                        ranges.push(arr);
+                    }
+                }
+                ":yaw_rotation" => {
+                    let [list] = rest else {
+                        return Err(expected(prop, "`(:yaw_rotation ((lo hi)))`"));
+                    };
+                    let pairs = expect_list(list, "a list of `(lo hi)` pairs")?;
+                    let [pair] = pairs else {
+                        return Err(expected(list, "exactly one `(lo hi)` pair"));
+                    };
+                    let v = numbers(pair)?;
+                    let [lo, hi] = v.as_slice() else {
+                        return Err((
+                            pair.pos(),
+                            ErrorKind::Arity {
+                                field: ":yaw_rotation".into(),
+                                expected: 2,
+                                found: v.len(),
+                            },
+                        ));
+                    };
+                    yaw_rotation = Some((*lo, *hi));
+                }
+                ":rgba" => {
+                    let [list] = rest else {
+                        return Err(expected(prop, "`(:rgba (r g b a))`"));
+                    };
+                    let v = numbers(list)?;
+                    let arr: [f64; 4] = v.as_slice().try_into().map_err(|_| {
+                        (
+                            list.pos(),
+                            ErrorKind::Arity {
+                                field: ":rgba".into(),
+                                expected: 4,
+                                found: v.len(),
+                            },
+                        )
+                    })?;
+                    rgba = Some(arr);
+                }
+                _ => {
+                    return Err((
+                        key_node.pos(),
+                        ErrorKind::UnknownRegionProperty(key.to_string()),
+                    ));
+                }
+            }
+        }
+        let target =
+            target.ok_or_else(|| (head.pos(), ErrorKind::RegionWithoutTarget(local.into())))?;
+        Ok(Region {
+            name: format!("{target}_{local}"),
+            target,
+            ranges,
+            yaw_rotation,
+            rgba,
+        })
+    }
+
+    /// Typed lists: `a b - type c - type2`.
+    fn declarations(&mut self, body: &[Sexpr], section: &Sexpr) -> Res<Vec<Declaration>> {
+        let mut out = Vec::new();
+        let mut pending: Vec<(&str, Pos)> = Vec::new();
+        let mut iter = body.iter();
+        while let Some(item) = iter.next() {
+            let word = expect_atom(item, "a name or `-`")?;
+            if word == "-" {
+                let ty_node = iter
+                    .next()
+                    .ok_or_else(|| expected(section, "a type after `-`"))?;
+                let ty = expect_atom(ty_node, "a type name")?;
+                if pending.is_empty() {
+                    return Err(expected(item, "names before `- TYPE`"));
+                }
+                for (name, pos) in pending.drain(..) {
+                    self.declared_at.push((name.to_string(), pos));
+                    out.push(Declaration {
+                        name: name.to_string(),
+                        type_name: ty.to_string(),
+                    });
+                }
+            } else {
+                pending.push((word, item.pos()));
+            }
+        }
+        if let Some((name, pos)) = pending.first() {
+            return Err((*pos, ErrorKind::UntypedDeclaration(name.to_string())));
+        }
+        Ok(out)
+    }
+
+    fn predicate(&mut self, node: &Sexpr, kind: ReferenceKind) -> Res<Predicate> {
+        let items = expect_list(node, "a predicate such as `(On a b)`")?;
+        let head = items
+            .first()
+            .ok_or_else(|| expected(node, "a predicate name"))?;
+        let name = expect_atom(head, "a predicate name")?;
+        let args = &items[1..];
+        let lower = name.to_ascii_lowercase();
+        match lower.as_str() {
+            "and" | "or" => {
+                let ps = args
+                    .iter()
+                    .map(|a| self.predicate(a, kind))
+                    .collect::<Res<Vec<_>>>()?;
+                Ok(if lower == "and" {
+                    Predicate::And(ps)
+                } else {
+                    Predicate::Or(ps)
+                })
+            }
+            "not" => match args {
+                [inner] => Ok(Predicate::Not(Box::new(self.predicate(inner, kind)?))),
+                _ => Err(arity(head, name, 1, args.len())),
+            },
+            "on" | "in" => {
+                let [a, b] = args else {
+                    return Err(arity(head, name, 2, args.len()));
+                };
+                let a_name = self.name_arg(a, kind)?;
+                let b_name = self.name_arg(b, kind)?;
+                Ok(if lower == "on" {
+                    Predicate::On(a_name, b_name)
+                } else {
+                    Predicate::In(a_name, b_name)
+                })
+            }
+            "open" | "close" | "turnon" | "turnoff" | "up" => {
+                let [a] = args else {
+                    return Err(arity(head, name, 1, args.len()));
+                };
+                let a = self.name_arg(a, kind)?;
+                Ok(match lower.as_str() {
+                    "open" => Predicate::Open(a),
+                    "close" => Predicate::Close(a),
+                    "turnon" => Predicate::TurnOn(a),
+                    "turnoff" => Predicate::TurnOff(a),
+                    _ => Predicate::Up(a),
+                })
+            }
+            _ => Err((head.pos(), ErrorKind::UnknownPredicate(name.to_string()))),
+        }
+    }
+
+    fn name_arg(&mut self, node: &Sexpr, kind: ReferenceKind) -> Res<String> {
+        let name = expect_atom(node, "an object, fixture or region name")?;
+        self.reference(name, node.pos(), kind);
+        Ok(name.to_string())
+    }
+
+    fn finish(self, end: Pos) -> Res<Parsed> {
+        let missing = |s: &str| (end, ErrorKind::MissingSection(s.to_string()));
+        Ok(Parsed {
+            problem: Problem {
+                name: self.name.unwrap_or_default(),
+                domain: self.domain.ok_or_else(|| missing(":domain"))?,
+                language: self.language.ok_or_else(|| missing(":language"))?,
+                regions: self.regions.unwrap_or_default(),
+                fixtures: self.fixtures.unwrap_or_default(),
+                objects: self.objects.unwrap_or_default(),
+                obj_of_interest: self.obj_of_interest.unwrap_or_default(),
+                init: self.init.ok_or_else(|| missing(":init"))?,
+                goal: self.goal.ok_or_else(|| missing(":goal"))?,
+            },
+            references: self.references,
+            declared_at: self.declared_at,
+        })
+    }
+}
+
+fn arity(head: &Sexpr, name: &str, expected: usize, found: usize) -> (Pos, ErrorKind) {
+    (
+        head.pos(),
+        ErrorKind::PredicateArity {
+            name: name.to_string(),
+            expected,
+            found,
+        },
+    )
+}
+
+/// Sets `slot` once; a second set is a duplicate.
+fn replace<T>(slot: &mut Option<T>, value: T) -> Result<(), ()> {
+    if slot.is_some() {
+        return Err(());
+    }
+    *slot = Some(value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests;

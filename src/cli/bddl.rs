@@ -1,0 +1,63 @@
+//! `safecast bddl check FILE...`: parse and validate BDDL files, one line per file.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::bddl;
+use crate::cli::Outcome;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    pub command: BddlCommand,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum BddlCommand {
+    /// Parse and validate BDDL files; prints `FILE: ok` or the error, exits 1 if any fails.
+    Check {
+        /// Files to check.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    match args.command {
+        BddlCommand::Check { files } => check(&files),
+    }
+}
+
+fn check(files: &[PathBuf]) -> anyhow::Result<Outcome> {
+    let mut failed = 0usize;
+    for file in files {
+        let result = std::fs::read(file)
+            .with_context(|| format!("{}: cannot read", file.display()))
+            .and_then(|bytes| {
+                String::from_utf8(bytes)
+                    .map_err(|e| anyhow::anyhow!("{}: not UTF-8: {e}", file.display()))
+            });
+        let src = match result {
+            Ok(src) => src,
+            Err(e) => {
+                println!("{e:#}");
+                failed += 1;
+                continue;
+            }
+        };
+        match bddl::parse(&src, file) {
+            Ok(_) => println!("{}: ok", file.display()),
+            Err(e) => {
+                println!("{e}");
+                failed += 1;
+            }
+        }
+    }
+    if failed > 0 {
+        eprintln!("{failed} of {} file(s) failed", files.len());
+        Ok(Outcome::ChecksFailed)
+    } else {
+        Ok(Outcome::Ok)
+    }
+}
