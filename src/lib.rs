@@ -7,7 +7,9 @@
 //! The pure core (`bddl`, `dtw`, `conformal`, `eval`, …) does no I/O; MuJoCo, sockets and
 //! files stay at the edges.
 
+pub mod bddl;
 pub mod cli;
 pub mod render;
 pub mod scene;
 pub mod sim;
+pub mod task;
