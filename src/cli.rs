@@ -4,6 +4,7 @@
 //! 2 an error (bad input, I/O, policy failure) or a usage error.
 
 pub mod bddl;
+pub mod rollout;
 pub mod tasks;
 
 use clap::{Parser, Subcommand};
@@ -47,6 +48,8 @@ pub enum Command {
     Bddl(bddl::Args),
     /// List the tasks of the suite.
     Tasks(tasks::Args),
+    /// Run episodes of a policy and label them.
+    Rollout(rollout::Args),
 }
 
 impl Cli {
@@ -54,6 +57,7 @@ impl Cli {
         match self.command {
             Command::Bddl(args) => bddl::run(args),
             Command::Tasks(args) => tasks::run(args),
+            Command::Rollout(args) => rollout::run(args),
         }
     }
 }

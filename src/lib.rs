@@ -9,7 +9,9 @@
 
 pub mod bddl;
 pub mod cli;
+pub mod policy;
 pub mod render;
+pub mod rollout;
 pub mod scene;
 pub mod sim;
 pub mod task;

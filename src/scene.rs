@@ -1,10 +1,13 @@
 //! Scenes: MJCF composed from the asset library, with objects placed from a task and a seed.
 
+pub mod build;
 pub mod compose;
+pub mod goal;
 pub mod place;
 
 use std::path::PathBuf;
 
+pub use build::{INITS_PER_TASK, Scene, SceneOptions, build, init_seed};
 pub use compose::{AssetLibrary, ExtraAssets, Placed, VisualQuality};
 
 /// Errors while building a scene.
@@ -20,4 +23,8 @@ pub enum SceneError {
     Fragment { path: PathBuf, what: String },
     #[error("cannot place `{object}`: {what}")]
     Placement { object: String, what: String },
+    #[error("the settled scene violates `{predicate}` (placement seed {seed})")]
+    InitViolated { predicate: String, seed: u64 },
+    #[error("simulation: {0}")]
+    Sim(String),
 }

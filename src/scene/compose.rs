@@ -106,6 +106,26 @@ impl AssetLibrary {
         })
     }
 
+    /// A document holding one fragment alone (body renamed `probe`, at the origin), with the
+    /// template's compiler settings and default classes, for measuring it.
+    pub fn compose_single(&self, fragment: &str) -> Result<String, SceneError> {
+        let template = self.read("scene_base.xml")?;
+        let defaults = section(&template, "default").unwrap_or_default();
+        let frag = self.fragment(fragment)?;
+        let item = Placed {
+            name: "probe".to_string(),
+            fragment: fragment.to_string(),
+            pos_m: Vector3::zeros(),
+            quat: UnitQuaternion::identity(),
+        };
+        Ok(format!(
+            "<mujoco><compiler angle=\"radian\" autolimits=\"true\"/><default>{defaults}</default>\
+             <asset>{}</asset><worldbody>{}</worldbody></mujoco>",
+            frag.asset,
+            substitute(&frag.worldbody, &item)
+        ))
+    }
+
     /// Composes the full MJCF of a scene.
     pub fn compose(
         &self,
@@ -175,27 +195,55 @@ fn substitute(text: &str, item: &Placed) -> String {
         .replace("{quat}", &quat)
 }
 
-/// Inner text of the first `<tag ...>…</tag>` element; `None` when absent or self-closed.
-fn section(text: &str, tag: &str) -> Option<String> {
+/// Inner text of the first `<tag ...>…</tag>` element (nested same-name tags are matched);
+/// `None` when absent or self-closed.
+pub(crate) fn section(text: &str, tag: &str) -> Option<String> {
     let open = format!("<{tag}");
     let close = format!("</{tag}>");
-    let mut from = 0;
-    while let Some(rel) = text[from..].find(&open) {
-        let start = from + rel;
-        let after = start + open.len();
-        // Make sure the tag name ends here (`<asset` must not match `<assets`).
+    let is_open_at = |i: usize| -> Option<usize> {
+        // Returns the index just past '>' when an opening tag (not `<tagX`) starts at i.
+        let after = i + open.len();
         let next = text[after..].chars().next()?;
-        if next == '>' || next.is_whitespace() {
+        if next == '>' || next.is_whitespace() || next == '/' {
             let gt = after + text[after..].find('>')?;
-            if text[..gt].ends_with('/') {
-                return None;
-            }
-            let end = gt + 1 + text[gt + 1..].find(&close)?;
-            return Some(text[gt + 1..end].to_string());
+            Some(gt + 1)
+        } else {
+            None
         }
-        from = after;
+    };
+    let mut from = 0;
+    let (inner_start, self_closed) = loop {
+        let start = from + text[from..].find(&open)?;
+        if let Some(end) = is_open_at(start) {
+            break (end, text[..end - 1].ends_with('/'));
+        }
+        from = start + open.len();
+    };
+    if self_closed {
+        return None;
     }
-    None
+    let mut depth = 1usize;
+    let mut cursor = inner_start;
+    loop {
+        let next_close = cursor + text[cursor..].find(&close)?;
+        let mut scan = cursor;
+        while let Some(rel) = text[scan..next_close].find(&open) {
+            let at = scan + rel;
+            if let Some(end) = is_open_at(at) {
+                if !text[..end - 1].ends_with('/') {
+                    depth += 1;
+                }
+                scan = end;
+            } else {
+                scan = at + open.len();
+            }
+        }
+        depth -= 1;
+        if depth == 0 {
+            return Some(text[inner_start..next_close].to_string());
+        }
+        cursor = next_close + close.len();
+    }
 }
 
 #[cfg(test)]
@@ -208,6 +256,15 @@ mod tests {
         assert_eq!(section(xml, "asset").as_deref(), Some("<material name=\"m\"/>"));
         assert_eq!(section(xml, "worldbody").as_deref(), Some("<body/>"));
         assert_eq!(section(xml, "actuator"), None);
+    }
+
+    #[test]
+    fn section_matches_nested_tags() {
+        let xml = "<default><geom a=\"1\"/><default class=\"pad\"><geom/></default><default class=\"x\"/></default><x/>";
+        assert_eq!(
+            section(xml, "default").as_deref(),
+            Some("<geom a=\"1\"/><default class=\"pad\"><geom/></default><default class=\"x\"/>")
+        );
     }
 
     #[test]

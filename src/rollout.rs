@@ -1,0 +1,310 @@
+//! Episodes: settle, then act until the goal holds or the step budget runs out.
+//!
+//! A rollout ends `success` when the BDDL goal holds, `failure` at the step limit, and
+//! `aborted` when the policy or the simulator failed: an aborted episode says nothing about
+//! the policy's competence and must never be counted as a failure.
+
+pub mod expert;
+pub mod select;
+
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::scene::Scene;
+use crate::scene::goal::{self, GoalError};
+use crate::sim::{Action, SETTLE_ACTION, SimError};
+
+pub use expert::ScriptedExpert;
+
+/// LIBERO-Spatial's step budget.
+pub const MAX_STEPS: usize = 220;
+/// Warm-up steps with the dummy action before the first decision.
+pub const SETTLE_STEPS: usize = 10;
+
+/// How an episode is labelled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Label {
+    Success,
+    Failure,
+    Aborted,
+}
+
+impl Label {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Label::Success => "success",
+            Label::Failure => "failure",
+            Label::Aborted => "aborted",
+        }
+    }
+}
+
+/// Why an episode ended.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind", content = "detail")]
+pub enum Termination {
+    /// The goal held.
+    GoalReached,
+    /// The step budget ran out.
+    StepLimit,
+    /// The policy failed (connection, timeout, garbage, bad shape, NaN...).
+    PolicyError(String),
+    /// The simulator went unstable.
+    SimUnstable(String),
+    /// The goal could not be evaluated.
+    GoalError(String),
+}
+
+impl Termination {
+    pub fn label(&self) -> Label {
+        match self {
+            Termination::GoalReached => Label::Success,
+            Termination::StepLimit => Label::Failure,
+            _ => Label::Aborted,
+        }
+    }
+
+    /// Short reason text.
+    pub fn reason(&self) -> String {
+        match self {
+            Termination::GoalReached => "goal_reached".to_string(),
+            Termination::StepLimit => "step_limit".to_string(),
+            Termination::PolicyError(e) => format!("policy_error: {e}"),
+            Termination::SimUnstable(e) => format!("sim_unstable: {e}"),
+            Termination::GoalError(e) => format!("goal_error: {e}"),
+        }
+    }
+}
+
+/// What a decision-maker returns for one step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    pub action: Action,
+    /// Hidden state recorded at this step (only on inference steps).
+    pub hidden: Option<crate::policy::Hidden>,
+}
+
+/// Errors a decision-maker can raise; they abort the episode.
+#[derive(Debug, thiserror::Error)]
+pub enum ActError {
+    #[error(transparent)]
+    Policy(#[from] crate::policy::PolicyError),
+    #[error("rendering the observation failed: {0}")]
+    Render(String),
+}
+
+/// Anything that picks actions in an episode.
+pub trait Actor {
+    /// Called once after settling.
+    fn begin(&mut self, scene: &Scene) -> Result<(), ActError>;
+    /// Chooses the action of `step` (0-based, after settling).
+    fn act(&mut self, scene: &mut Scene, step: usize) -> Result<Decision, ActError>;
+}
+
+impl Actor for ScriptedExpert {
+    fn begin(&mut self, _scene: &Scene) -> Result<(), ActError> {
+        Ok(())
+    }
+    fn act(&mut self, scene: &mut Scene, _step: usize) -> Result<Decision, ActError> {
+        Ok(Decision {
+            action: ScriptedExpert::act(self, &scene.sim),
+            hidden: None,
+        })
+    }
+}
+
+/// Everything recorded about one step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    pub step: usize,
+    pub ee_pos_m: [f64; 3],
+    pub proprio: [f32; 8],
+    pub action: [f64; 7],
+}
+
+/// A hidden state with the step of its inference.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HiddenRecord {
+    pub step: usize,
+    pub hidden: crate::policy::Hidden,
+}
+
+/// The outcome and trace of one episode.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Episode {
+    pub termination: Termination,
+    pub steps: usize,
+    pub trace: Vec<StepRecord>,
+    pub hidden: Vec<HiddenRecord>,
+    /// Carried-object positions per step (for the nominal path).
+    pub target_pos_m: Vec<[f64; 3]>,
+    pub wall_secs: f64,
+    pub sim_secs: f64,
+    pub act_secs: f64,
+}
+
+impl Episode {
+    pub fn label(&self) -> Label {
+        self.termination.label()
+    }
+
+    /// The end-effector trajectory minus its first point (SPEC §4).
+    pub fn relative_ee_path(&self) -> Vec<[f64; 3]> {
+        let Some(first) = self.trace.first().map(|s| s.ee_pos_m) else {
+            return Vec::new();
+        };
+        self.trace
+            .iter()
+            .map(|s| {
+                [
+                    s.ee_pos_m[0] - first[0],
+                    s.ee_pos_m[1] - first[1],
+                    s.ee_pos_m[2] - first[2],
+                ]
+            })
+            .collect()
+    }
+}
+
+/// Episode settings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EpisodeConfig {
+    pub max_steps: usize,
+    pub settle_steps: usize,
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        Self {
+            max_steps: MAX_STEPS,
+            settle_steps: SETTLE_STEPS,
+        }
+    }
+}
+
+fn goal_holds(scene: &Scene) -> Result<bool, GoalError> {
+    goal::eval(&scene.sim, &scene.bodies, &scene.problem.goal)
+}
+
+/// Runs one episode to its end. Never panics on policy or sim failure: those end `aborted`.
+pub fn run_episode(scene: &mut Scene, actor: &mut dyn Actor, cfg: &EpisodeConfig) -> Episode {
+    let started = Instant::now();
+    let mut sim_secs = 0.0;
+    let mut act_secs = 0.0;
+    let mut trace = Vec::with_capacity(cfg.max_steps);
+    let mut hidden = Vec::new();
+    let mut target_pos_m = Vec::with_capacity(cfg.max_steps);
+    let target = scene.problem.obj_of_interest.first().and_then(|n| scene.bodies.get(n));
+    let finish = |termination: Termination,
+                  steps: usize,
+                  trace: Vec<StepRecord>,
+                  hidden: Vec<HiddenRecord>,
+                  target_pos_m: Vec<[f64; 3]>,
+                  sim_secs: f64,
+                  act_secs: f64| Episode {
+        termination,
+        steps,
+        trace,
+        hidden,
+        target_pos_m,
+        wall_secs: started.elapsed().as_secs_f64(),
+        sim_secs,
+        act_secs,
+    };
+    for _ in 0..cfg.settle_steps {
+        if let Err(e) = scene.sim.step_action(&SETTLE_ACTION) {
+            return finish(sim_termination(e), 0, trace, hidden, target_pos_m, sim_secs, act_secs);
+        }
+    }
+    if let Err(e) = actor.begin(scene) {
+        return finish(
+            Termination::PolicyError(e.to_string()),
+            0,
+            trace,
+            hidden,
+            target_pos_m,
+            sim_secs,
+            act_secs,
+        );
+    }
+    for step in 0..cfg.max_steps {
+        let t = Instant::now();
+        let decision = match actor.act(scene, step) {
+            Ok(d) => d,
+            Err(e) => {
+                return finish(
+                    Termination::PolicyError(e.to_string()),
+                    step,
+                    trace,
+                    hidden,
+                    target_pos_m,
+                    sim_secs,
+                    act_secs,
+                );
+            }
+        };
+        act_secs += t.elapsed().as_secs_f64();
+        if let Some(h) = decision.hidden {
+            hidden.push(HiddenRecord { step, hidden: h });
+        }
+        let t = Instant::now();
+        if let Err(e) = scene.sim.step_action(&decision.action) {
+            return finish(sim_termination(e), step, trace, hidden, target_pos_m, sim_secs, act_secs);
+        }
+        sim_secs += t.elapsed().as_secs_f64();
+        let p = scene.sim.tool_pos_m();
+        trace.push(StepRecord {
+            step,
+            ee_pos_m: [p.x, p.y, p.z],
+            proprio: scene.sim.proprio(),
+            action: decision.action,
+        });
+        if let Some(b) = target {
+            let q = scene.sim.body_pos_m(b);
+            target_pos_m.push([q.x, q.y, q.z]);
+        }
+        match goal_holds(scene) {
+            Ok(true) => {
+                return finish(
+                    Termination::GoalReached,
+                    step + 1,
+                    trace,
+                    hidden,
+                    target_pos_m,
+                    sim_secs,
+                    act_secs,
+                );
+            }
+            Ok(false) => {}
+            Err(e) => {
+                return finish(
+                    Termination::GoalError(e.to_string()),
+                    step + 1,
+                    trace,
+                    hidden,
+                    target_pos_m,
+                    sim_secs,
+                    act_secs,
+                );
+            }
+        }
+    }
+    finish(
+        Termination::StepLimit,
+        cfg.max_steps,
+        trace,
+        hidden,
+        target_pos_m,
+        sim_secs,
+        act_secs,
+    )
+}
+
+fn sim_termination(e: SimError) -> Termination {
+    match e {
+        SimError::NonFiniteAction { .. } => Termination::PolicyError(e.to_string()),
+        other => Termination::SimUnstable(other.to_string()),
+    }
+}

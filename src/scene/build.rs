@@ -1,0 +1,396 @@
+//! From a BDDL problem and an init index to a settled MuJoCo scene.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::goal::{self, Bodies};
+use super::place::{self, Footprint, RegionRequest};
+use super::{AssetLibrary, ExtraAssets, Placed, SceneError, VisualQuality};
+use crate::bddl::{Predicate, Problem};
+use crate::sim::{PANDA_INIT_QPOS, SETTLE_ACTION, Sim};
+
+/// World z of the table top.
+pub const TABLE_TOP_Z_M: f64 = 0.90;
+/// Default robot base position.
+pub const ROBOT_BASE_M: [f64; 3] = [-0.66, 0.0, 0.912];
+/// Fixed initial states per task.
+pub const INITS_PER_TASK: usize = 50;
+/// Drop height above a support surface.
+const DROP_M: f64 = 0.002;
+/// Drawer position commanded by `(Open …)` in `:init`.
+const DRAWER_OPEN_M: f64 = -0.16;
+/// Control steps (1 s) the objects settle for when an init state is made.
+const INIT_SETTLE_STEPS: usize = 20;
+/// Resamples of one init state before giving up.
+const MAX_RESAMPLES: usize = 20;
+
+/// Knobs that change a scene without changing its task (set by perturbations).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SceneOptions {
+    /// Extra objects (e.g. distractors), already placed.
+    pub extra_objects: Vec<Placed>,
+    /// Extra `<asset>` text (e.g. a generated texture).
+    pub extra_assets: ExtraAssets,
+    /// Initial arm joints; `None` is LIBERO's default.
+    pub robot_init_qpos: Option<[f64; 7]>,
+    /// Region centre shifts in metres, by full region name.
+    pub region_shift_m: BTreeMap<String, [f64; 2]>,
+    /// Visual quality compiled into the model.
+    pub quality: VisualQuality,
+}
+
+/// Geometry of one kind of object, measured from its fragment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Extent {
+    /// Footprint radius about the body origin, in metres.
+    pub radius_m: f64,
+    /// Height above the body origin.
+    pub height_m: f64,
+}
+
+/// A composed, compiled and settled scene.
+#[derive(Debug)]
+pub struct Scene {
+    pub sim: Sim,
+    pub problem: Problem,
+    pub bodies: Bodies,
+    /// The composed MJCF (for inspection and hashing).
+    pub xml: String,
+    /// Seed the placement was drawn from.
+    pub seed: u64,
+    /// Every placed instance (task objects, fixtures, extras) with its pre-settle pose.
+    pub placed: Vec<Placed>,
+}
+
+/// Stable 64-bit FNV-1a hash, for seeds derived from names.
+pub fn stable_hash(text: &str) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.as_bytes() {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// The seed of init `index` of task `task_name`.
+pub fn init_seed(task_name: &str, index: usize) -> u64 {
+    stable_hash(task_name) ^ (index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+}
+
+/// The fragment of a declared type, if the library has one.
+pub fn fragment_of(library: &AssetLibrary, type_name: &str) -> Option<String> {
+    ["objects", "fixtures"]
+        .iter()
+        .map(|dir| format!("{dir}/{type_name}.xml"))
+        .find(|rel| library.has(rel))
+}
+
+/// How one thing is supported at init.
+#[derive(Debug, Clone, PartialEq)]
+enum Support {
+    /// A region of the table (sampled before compiling).
+    TableRegion(String),
+    /// A site of a fixture or object (`On`/`In` a site region).
+    Site(String),
+    /// The top of another object.
+    Object(String),
+}
+
+fn supports(problem: &Problem) -> Result<BTreeMap<String, Support>, SceneError> {
+    let mut out = BTreeMap::new();
+    let table_names: Vec<&str> = problem
+        .fixtures
+        .iter()
+        .filter(|d| d.type_name == "table")
+        .map(|d| d.name.as_str())
+        .collect();
+    for p in &problem.init {
+        let (Predicate::On(a, b) | Predicate::In(a, b)) = p else {
+            continue;
+        };
+        let support = if let Some(region) = problem.region(b) {
+            if table_names.contains(&region.target.as_str()) {
+                Support::TableRegion(b.clone())
+            } else {
+                Support::Site(b.clone())
+            }
+        } else if problem.type_of(b).is_some() {
+            Support::Object(b.clone())
+        } else {
+            return Err(SceneError::Placement {
+                object: a.clone(),
+                what: format!("its support `{b}` is neither a region nor a declared name"),
+            });
+        };
+        out.insert(a.clone(), support);
+    }
+    Ok(out)
+}
+
+/// Measures the footprint of a fragment by compiling it alone.
+pub fn measure(library: &AssetLibrary, fragment: &str) -> Result<Extent, SceneError> {
+    let xml = library.compose_single(fragment)?;
+    let sim_model = mujoco_rs::prelude::MjModel::from_xml_string(&xml).map_err(|e| SceneError::Fragment {
+        path: library.root().join(fragment),
+        what: format!("does not compile alone: {e}"),
+    })?;
+    let mut data = mujoco_rs::prelude::MjData::new(&sim_model);
+    data.forward();
+    let body = sim_model
+        .name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, "probe")
+        .ok_or_else(|| SceneError::Fragment {
+            path: library.root().join(fragment),
+            what: "body `{name}` not found".to_string(),
+        })?;
+    let (mut radius, mut top) = (0.0f64, 0.0f64);
+    let aabb = sim_model.geom_aabb();
+    for g in 0..sim_model.ffi().ngeom as usize {
+        let b = sim_model.geom_bodyid()[g] as usize;
+        if sim_model.body_rootid()[b] as usize != body {
+            continue;
+        }
+        // Only colliding geoms define the footprint.
+        if sim_model.geom_contype()[g] == 0 && sim_model.geom_conaffinity()[g] == 0 {
+            continue;
+        }
+        let c = aabb[g];
+        let pos = data.geom_xpos()[g];
+        let m = data.geom_xmat()[g];
+        for corner in 0..8 {
+            let sx = if corner & 1 == 0 { -1.0 } else { 1.0 };
+            let sy = if corner & 2 == 0 { -1.0 } else { 1.0 };
+            let sz = if corner & 4 == 0 { -1.0 } else { 1.0 };
+            let l = [c[0] + sx * c[3], c[1] + sy * c[4], c[2] + sz * c[5]];
+            let w = [
+                pos[0] + m[0] * l[0] + m[1] * l[1] + m[2] * l[2],
+                pos[1] + m[3] * l[0] + m[4] * l[1] + m[5] * l[2],
+                pos[2] + m[6] * l[0] + m[7] * l[1] + m[8] * l[2],
+            ];
+            radius = radius.max((w[0] * w[0] + w[1] * w[1]).sqrt());
+            top = top.max(w[2]);
+        }
+    }
+    Ok(Extent {
+        radius_m: radius,
+        height_m: top,
+    })
+}
+
+/// Builds init `init_index` of a task.
+pub fn build(
+    library: &AssetLibrary,
+    task_name: &str,
+    problem: &Problem,
+    init_index: usize,
+    options: &SceneOptions,
+) -> Result<Scene, SceneError> {
+    let base_seed = init_seed(task_name, init_index);
+    let mut last_err = None;
+    for attempt in 0..MAX_RESAMPLES {
+        let seed = base_seed.wrapping_add(attempt as u64);
+        match build_with_seed(library, problem, seed, options) {
+            Ok(scene) => return Ok(scene),
+            Err(e @ SceneError::InitViolated { .. }) => last_err = Some(e),
+            Err(e) => return Err(e),
+        }
+    }
+    Err(last_err.unwrap_or(SceneError::Placement {
+        object: task_name.to_string(),
+        what: "no valid initial state".to_string(),
+    }))
+}
+
+/// Builds a scene from an explicit placement seed.
+pub fn build_with_seed(
+    library: &AssetLibrary,
+    problem: &Problem,
+    seed: u64,
+    options: &SceneOptions,
+) -> Result<Scene, SceneError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let support = supports(problem)?;
+    let mut extents: BTreeMap<String, Extent> = BTreeMap::new();
+    let mut fragments: BTreeMap<String, String> = BTreeMap::new();
+    // Fixtures first, then objects, in declaration order.
+    let things: Vec<(&str, &str)> = problem
+        .fixtures
+        .iter()
+        .chain(&problem.objects)
+        .filter(|d| d.type_name != "table")
+        .map(|d| (d.name.as_str(), d.type_name.as_str()))
+        .collect();
+    for (name, type_name) in &things {
+        let fragment = fragment_of(library, type_name).ok_or_else(|| SceneError::Placement {
+            object: name.to_string(),
+            what: format!("no asset for type `{type_name}` under {}", library.root().display()),
+        })?;
+        if !extents.contains_key(&fragment) {
+            extents.insert(fragment.clone(), measure(library, &fragment)?);
+        }
+        fragments.insert(name.to_string(), fragment);
+    }
+    let mut footprints: Vec<Footprint> = options
+        .extra_objects
+        .iter()
+        .map(|p| Footprint {
+            x_m: p.pos_m.x,
+            y_m: p.pos_m.y,
+            yaw_rad: 0.0,
+            radius_m: extents_of_extra(library, &p.fragment).map(|e| e.radius_m).unwrap_or(0.03),
+            height_m: 0.1,
+        })
+        .collect();
+    let mut placed = Vec::new();
+    let mut parked = 0usize;
+    for (name, _) in &things {
+        let fragment = &fragments[*name];
+        let extent = extents[fragment];
+        match support.get(*name) {
+            Some(Support::TableRegion(region_name)) => {
+                let region = problem.region(region_name).ok_or_else(|| SceneError::Placement {
+                    object: name.to_string(),
+                    what: format!("unknown region `{region_name}`"),
+                })?;
+                let shift = options.region_shift_m.get(region_name).copied().unwrap_or([0.0, 0.0]);
+                let req = RegionRequest {
+                    name: name.to_string(),
+                    ranges: region
+                        .ranges
+                        .iter()
+                        .map(|r| [r[0] + shift[0], r[1] + shift[1], r[2] + shift[0], r[3] + shift[1]])
+                        .collect(),
+                    yaw_rad: region.yaw_rotation,
+                    radius_m: extent.radius_m,
+                    height_m: extent.height_m,
+                };
+                let fp = place::sample(&req, &footprints, &mut rng)?;
+                footprints.push(fp);
+                placed.push(Placed {
+                    name: name.to_string(),
+                    fragment: fragment.clone(),
+                    pos_m: Vector3::new(fp.x_m, fp.y_m, TABLE_TOP_Z_M + DROP_M),
+                    quat: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), fp.yaw_rad),
+                });
+            }
+            Some(_) => {
+                // Parked on the floor beside the table until its support exists.
+                placed.push(Placed {
+                    name: name.to_string(),
+                    fragment: fragment.clone(),
+                    pos_m: Vector3::new(1.5 + 0.4 * parked as f64, 2.0, 0.01),
+                    quat: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+                });
+                parked += 1;
+            }
+            None => {
+                return Err(SceneError::Placement {
+                    object: name.to_string(),
+                    what: "no (On …)/(In …) placement in :init".to_string(),
+                });
+            }
+        }
+    }
+    let mut all = placed.clone();
+    all.extend(options.extra_objects.iter().cloned());
+    let base = Vector3::new(ROBOT_BASE_M[0], ROBOT_BASE_M[1], ROBOT_BASE_M[2]);
+    let xml = library.compose(&base, &all, &options.quality, &options.extra_assets)?;
+    let mut sim = Sim::from_xml(&xml).map_err(|e| SceneError::Sim(e.to_string()))?;
+    sim.set_arm_qpos(&options.robot_init_qpos.unwrap_or(PANDA_INIT_QPOS));
+    let bodies = Bodies::resolve(&sim, problem)?;
+    // Joint states from :init.
+    for p in &problem.init {
+        if let Predicate::Open(region) | Predicate::Close(region) = p {
+            let joint = bodies.drawer_joint(region).ok_or_else(|| SceneError::Placement {
+                object: region.clone(),
+                what: "Open/Close names a region with no drawer joint".to_string(),
+            })?;
+            let value = if matches!(p, Predicate::Open(_)) { DRAWER_OPEN_M } else { 0.0 };
+            sim.set_joint_qpos(joint, value);
+        }
+    }
+    sim.forward();
+    // Supported objects, in an order where supports come first.
+    let mut unplaced: std::collections::BTreeSet<&str> = things
+        .iter()
+        .map(|(n, _)| *n)
+        .filter(|n| !matches!(support.get(*n), Some(Support::TableRegion(_))))
+        .collect();
+    while !unplaced.is_empty() {
+        let ready: Vec<&str> = unplaced
+            .iter()
+            .copied()
+            .filter(|n| match &support[*n] {
+                Support::Object(under) => !unplaced.contains(under.as_str()),
+                _ => true,
+            })
+            .collect();
+        if ready.is_empty() {
+            let name = unplaced.iter().next().copied().unwrap_or_default();
+            return Err(SceneError::Placement {
+                object: name.to_string(),
+                what: "its support chain is circular".to_string(),
+            });
+        }
+        for name in ready {
+            unplaced.remove(name);
+            let extent = extents[&fragments[name]];
+            let body = bodies.body(name)?;
+            let pos = match &support[name] {
+                Support::Site(site_name) => {
+                    let site = sim.site_id(site_name).map_err(|e| SceneError::Sim(e.to_string()))?;
+                    let c = sim.site_pos_m(site);
+                    let half = sim.site_size_m(site);
+                    let q = sim.site_quat(site);
+                    let hx = (half.x - extent.radius_m).max(0.0);
+                    let hy = (half.y - extent.radius_m).max(0.0);
+                    let local = Vector3::new(
+                        if hx > 0.0 { rng.gen_range(-hx..=hx) } else { 0.0 },
+                        if hy > 0.0 { rng.gen_range(-hy..=hy) } else { 0.0 },
+                        -half.z,
+                    );
+                    q * local + c + Vector3::new(0.0, 0.0, DROP_M)
+                }
+                Support::Object(under) => {
+                    let ub = bodies.body(under)?;
+                    let p = sim.body_pos_m(ub);
+                    let under_extent = extents[&fragments[under.as_str()]];
+                    Vector3::new(p.x, p.y, p.z + under_extent.height_m + DROP_M)
+                }
+                Support::TableRegion(_) => continue,
+            };
+            let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+            sim.set_free_pose(body, &pos, &yaw).map_err(|e| SceneError::Sim(e.to_string()))?;
+            sim.forward();
+        }
+    }
+    for _ in 0..INIT_SETTLE_STEPS {
+        sim.step_action(&SETTLE_ACTION).map_err(|e| SceneError::Sim(e.to_string()))?;
+    }
+    // The settled state must satisfy the placement predicates of :init.
+    for p in &problem.init {
+        if matches!(p, Predicate::On(..) | Predicate::In(..)) {
+            let holds = goal::eval(&sim, &bodies, p).map_err(|e| SceneError::Sim(e.to_string()))?;
+            if !holds {
+                return Err(SceneError::InitViolated {
+                    predicate: p.to_string(),
+                    seed,
+                });
+            }
+        }
+    }
+    Ok(Scene {
+        sim,
+        problem: problem.clone(),
+        bodies,
+        xml,
+        seed,
+        placed: all,
+    })
+}
+
+fn extents_of_extra(library: &AssetLibrary, fragment: &str) -> Option<Extent> {
+    measure(library, fragment).ok()
+}

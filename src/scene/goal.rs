@@ -1,0 +1,209 @@
+//! BDDL predicates evaluated on the simulator state (SPEC §2 semantics).
+//!
+//! - `On(A, B)` for an object or fixture B: A is not below B, they touch, and their origins
+//!   are within [`ON_XY_TOL_M`] in xy.
+//! - `On(A, site)`: A's origin lies inside the site's xy half-size, at most
+//!   [`ON_SITE_HEIGHT_M`] above the site's surface, and A touches the site's owner.
+//! - `In(A, site)`: A's origin lies inside the site's box (xy), no lower than its floor and
+//!   at most [`IN_SITE_HEIGHT_M`] above it.
+//! - `Open(region)` / `Close(region)`: the region's drawer slide is below −0.14 m / above
+//!   −0.005 m.
+//! - `Up(A)`: A's origin is more than [`UP_HEIGHT_M`] above the table top and A does not
+//!   touch the table.
+
+use std::collections::BTreeMap;
+
+use nalgebra::Vector3;
+
+use super::SceneError;
+use super::build::TABLE_TOP_Z_M;
+use crate::bddl::{Predicate, Problem};
+use crate::sim::Sim;
+
+/// xy tolerance of object-on-object.
+pub const ON_XY_TOL_M: f64 = 0.03;
+/// How far above a site's surface an object may sit and still be `On` it.
+pub const ON_SITE_HEIGHT_M: f64 = 0.03;
+/// How far above a site's floor an object may sit and still be `In` it.
+pub const IN_SITE_HEIGHT_M: f64 = 0.08;
+/// Drawer slide below which a drawer is open.
+pub const DRAWER_OPEN_BELOW_M: f64 = -0.14;
+/// Drawer slide above which a drawer is closed.
+pub const DRAWER_CLOSED_ABOVE_M: f64 = -0.005;
+/// Height above the table top for `Up`.
+pub const UP_HEIGHT_M: f64 = 0.10;
+/// Slack below a surface for contact penetration.
+const BELOW_SLACK_M: f64 = 0.01;
+
+/// Errors evaluating a predicate.
+#[derive(Debug, thiserror::Error)]
+pub enum GoalError {
+    #[error("`{0}` names nothing in the scene")]
+    Unknown(String),
+    #[error("predicate `{0}` is not modelled by this simulator")]
+    Unsupported(String),
+}
+
+/// Names of the problem resolved to simulator ids.
+#[derive(Debug, Clone)]
+pub struct Bodies {
+    by_name: BTreeMap<String, usize>,
+    sites: BTreeMap<String, usize>,
+    drawers: BTreeMap<String, usize>,
+    table_root: usize,
+}
+
+impl Bodies {
+    /// Resolves every declared object, fixture and region of `problem`.
+    pub fn resolve(sim: &Sim, problem: &Problem) -> Result<Self, SceneError> {
+        let table_root = sim
+            .body_id("table")
+            .map_err(|e| SceneError::Sim(e.to_string()))?;
+        let mut by_name = BTreeMap::new();
+        for d in problem.fixtures.iter().chain(&problem.objects) {
+            let id = if d.type_name == "table" {
+                table_root
+            } else {
+                sim.body_id(&d.name).map_err(|e| SceneError::Sim(e.to_string()))?
+            };
+            by_name.insert(d.name.clone(), id);
+        }
+        let mut sites = BTreeMap::new();
+        let mut drawers = BTreeMap::new();
+        for r in &problem.regions {
+            if let Ok(site) = sim.site_id(&r.name) {
+                sites.insert(r.name.clone(), site);
+            }
+            // `<target>_top_region` ↔ joint `<target>_top_drawer_slide`.
+            if let Some(level) = r.local_name().strip_suffix("_region") {
+                let joint = format!("{}_{level}_drawer_slide", r.target);
+                if let Ok(j) = sim.joint_id(&joint) {
+                    drawers.insert(r.name.clone(), j);
+                }
+            }
+        }
+        Ok(Self {
+            by_name,
+            sites,
+            drawers,
+            table_root,
+        })
+    }
+
+    /// Body of a declared name.
+    pub fn body(&self, name: &str) -> Result<usize, SceneError> {
+        self.by_name.get(name).copied().ok_or_else(|| SceneError::Placement {
+            object: name.to_string(),
+            what: "not in the scene".to_string(),
+        })
+    }
+
+    /// Body id by name, if declared.
+    pub fn get(&self, name: &str) -> Option<usize> {
+        self.by_name.get(name).copied()
+    }
+
+    /// Site of a region, if it is a site region.
+    pub fn site(&self, region: &str) -> Option<usize> {
+        self.sites.get(region).copied()
+    }
+
+    /// Drawer joint of a region, if any.
+    pub fn drawer_joint(&self, region: &str) -> Option<usize> {
+        self.drawers.get(region).copied()
+    }
+
+    /// Declared names in sorted order.
+    pub fn names(&self) -> impl Iterator<Item = (&str, usize)> {
+        self.by_name.iter().map(|(k, v)| (k.as_str(), *v))
+    }
+}
+
+fn body_of(bodies: &Bodies, name: &str) -> Result<usize, GoalError> {
+    bodies.get(name).ok_or_else(|| GoalError::Unknown(name.to_string()))
+}
+
+/// Evaluates a predicate on the current state.
+pub fn eval(sim: &Sim, bodies: &Bodies, p: &Predicate) -> Result<bool, GoalError> {
+    Ok(match p {
+        Predicate::And(ps) => {
+            for q in ps {
+                if !eval(sim, bodies, q)? {
+                    return Ok(false);
+                }
+            }
+            true
+        }
+        Predicate::Or(ps) => {
+            for q in ps {
+                if eval(sim, bodies, q)? {
+                    return Ok(true);
+                }
+            }
+            false
+        }
+        Predicate::Not(q) => !eval(sim, bodies, q)?,
+        Predicate::On(a, b) => {
+            let ab = body_of(bodies, a)?;
+            if let Some(site) = bodies.site(b) {
+                on_site(sim, ab, site)
+            } else {
+                let bb = body_of(bodies, b)?;
+                on_object(sim, ab, bb)
+            }
+        }
+        Predicate::In(a, b) => {
+            let ab = body_of(bodies, a)?;
+            let site = bodies.site(b).ok_or_else(|| GoalError::Unknown(b.clone()))?;
+            in_site(sim, ab, site)
+        }
+        Predicate::Open(r) | Predicate::Close(r) => {
+            let j = bodies.drawer_joint(r).ok_or_else(|| GoalError::Unknown(r.clone()))?;
+            let q = sim.joint_qpos(j);
+            if matches!(p, Predicate::Open(_)) {
+                q < DRAWER_OPEN_BELOW_M
+            } else {
+                q > DRAWER_CLOSED_ABOVE_M
+            }
+        }
+        Predicate::Up(a) => {
+            let ab = body_of(bodies, a)?;
+            let z = sim.body_pos_m(ab).z;
+            z > TABLE_TOP_Z_M + UP_HEIGHT_M && !sim.body_touches_root(ab, bodies.table_root)
+        }
+        Predicate::TurnOn(_) | Predicate::TurnOff(_) => return Err(GoalError::Unsupported(p.to_string())),
+    })
+}
+
+fn on_object(sim: &Sim, a: usize, b: usize) -> bool {
+    let pa = sim.body_pos_m(a);
+    let pb = sim.body_pos_m(b);
+    let xy = ((pa.x - pb.x).powi(2) + (pa.y - pb.y).powi(2)).sqrt();
+    pa.z >= pb.z - BELOW_SLACK_M && xy <= ON_XY_TOL_M && sim.body_touches_root(a, sim.root_body(b))
+}
+
+/// Object origin in the site's frame.
+fn in_site_frame(sim: &Sim, a: usize, site: usize) -> Vector3<f64> {
+    let q = sim.site_quat(site);
+    q.inverse() * (sim.body_pos_m(a) - sim.site_pos_m(site))
+}
+
+fn on_site(sim: &Sim, a: usize, site: usize) -> bool {
+    let local = in_site_frame(sim, a, site);
+    let half = sim.site_size_m(site);
+    let surface = half.z;
+    local.x.abs() <= half.x
+        && local.y.abs() <= half.y
+        && local.z >= surface - half.z * 2.0 - BELOW_SLACK_M
+        && local.z <= surface + ON_SITE_HEIGHT_M
+        && sim.body_touches_root(a, sim.root_body(sim.site_body(site)))
+}
+
+fn in_site(sim: &Sim, a: usize, site: usize) -> bool {
+    let local = in_site_frame(sim, a, site);
+    let half = sim.site_size_m(site);
+    local.x.abs() <= half.x
+        && local.y.abs() <= half.y
+        && local.z >= -half.z - BELOW_SLACK_M
+        && local.z <= half.z.max(0.0) + IN_SITE_HEIGHT_M
+}
