@@ -63,8 +63,8 @@
       <site name="table_top_side" type="box" class="region" size="0.5 0.6 0.001" pos="0 0 0.9"/>
     </body>
 
-    <!-- Looks back at the robot over the table, 40 degrees below horizontal, aimed at (-0.25, 0, 0.85). -->
-    <camera name="agentview" mode="fixed" pos="0.6586 0 1.6104" xyaxes="0 1 0 -0.6418 0 0.7669" fovy="45"/>
+    <!-- Looks back at the robot over the table, 38.9 degrees below horizontal (LIBERO-like). -->
+    <camera name="agentview" mode="fixed" pos="0.6586 0 1.6104" xyaxes="0 1 0 -0.628 0 0.778" fovy="45"/>
 
     <!-- SAFECAST:WORLDBODY -->
   </worldbody>
