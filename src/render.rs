@@ -10,7 +10,8 @@ pub mod gl;
 
 use mujoco_rs::mujoco_c::mjtRndFlag;
 use mujoco_rs::prelude::{
-    MjData, MjModel, MjrContext, MjrRectangle, MjtObjBase, MjvCamera, MjvOption, MjvPerturb, MjvScene,
+    MjData, MjModel, MjrContext, MjrRectangle, MjtObjBase, MjvCamera, MjvOption, MjvPerturb,
+    MjvScene,
 };
 
 pub use camera::CameraModel;
@@ -37,7 +38,17 @@ pub enum RenderError {
 }
 
 /// Shadow, reflection and multisampling settings.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Deserialize, serde::Serialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    clap::ValueEnum,
+    serde::Deserialize,
+    serde::Serialize,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum RenderProfile {
     /// No shadows, reflections or multisampling: the rollout default.
@@ -163,7 +174,12 @@ impl Drop for Renderer {
 impl Renderer {
     /// Creates a renderer for square `size_px` frames.
     pub fn new(model: &MjModel, size_px: u32, profile: RenderProfile) -> Result<Self, RenderError> {
-        let offscreen_px = model.vis().global.offwidth.min(model.vis().global.offheight).max(0) as u32;
+        let offscreen_px = model
+            .vis()
+            .global
+            .offwidth
+            .min(model.vis().global.offheight)
+            .max(0) as u32;
         if size_px > offscreen_px {
             return Err(RenderError::TooLarge {
                 size_px,
@@ -242,7 +258,11 @@ impl Renderer {
         let s = self.size_px as i32;
         let vp = MjrRectangle::new(0, 0, s, s);
         self.scene.render(&vp, &self.mjr);
-        let depth_buf = if depth { Some(self.depth.as_mut_slice()) } else { None };
+        let depth_buf = if depth {
+            Some(self.depth.as_mut_slice())
+        } else {
+            None
+        };
         self.mjr
             .read_pixels(Some(self.rgb.as_mut_slice()), depth_buf, &vp)
             .map_err(|e| RenderError::ReadPixels(e.to_string()))
@@ -306,7 +326,10 @@ impl Renderer {
         let mut by_segid = vec![-1i32; ngeom + 1];
         for g in geoms {
             let seg = g.segid;
-            if seg >= 0 && (seg as usize) < by_segid.len() && g.objtype == MjtObjBase::mjOBJ_GEOM as i32 {
+            if seg >= 0
+                && (seg as usize) < by_segid.len()
+                && g.objtype == MjtObjBase::mjOBJ_GEOM as i32
+            {
                 by_segid[seg as usize] = g.objid;
             }
         }

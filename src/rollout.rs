@@ -196,7 +196,11 @@ pub fn run_episode(scene: &mut Scene, actor: &mut dyn Actor, cfg: &EpisodeConfig
     let mut trace = Vec::with_capacity(cfg.max_steps);
     let mut hidden = Vec::new();
     let mut target_pos_m = Vec::with_capacity(cfg.max_steps);
-    let target = scene.problem.obj_of_interest.first().and_then(|n| scene.bodies.get(n));
+    let target = scene
+        .problem
+        .obj_of_interest
+        .first()
+        .and_then(|n| scene.bodies.get(n));
     let finish = |termination: Termination,
                   steps: usize,
                   trace: Vec<StepRecord>,
@@ -215,7 +219,15 @@ pub fn run_episode(scene: &mut Scene, actor: &mut dyn Actor, cfg: &EpisodeConfig
     };
     for _ in 0..cfg.settle_steps {
         if let Err(e) = scene.sim.step_action(&SETTLE_ACTION) {
-            return finish(sim_termination(e), 0, trace, hidden, target_pos_m, sim_secs, act_secs);
+            return finish(
+                sim_termination(e),
+                0,
+                trace,
+                hidden,
+                target_pos_m,
+                sim_secs,
+                act_secs,
+            );
         }
     }
     if let Err(e) = actor.begin(scene) {
@@ -251,7 +263,15 @@ pub fn run_episode(scene: &mut Scene, actor: &mut dyn Actor, cfg: &EpisodeConfig
         }
         let t = Instant::now();
         if let Err(e) = scene.sim.step_action(&decision.action) {
-            return finish(sim_termination(e), step, trace, hidden, target_pos_m, sim_secs, act_secs);
+            return finish(
+                sim_termination(e),
+                step,
+                trace,
+                hidden,
+                target_pos_m,
+                sim_secs,
+                act_secs,
+            );
         }
         sim_secs += t.elapsed().as_secs_f64();
         let p = scene.sim.tool_pos_m();

@@ -88,11 +88,18 @@ impl std::fmt::Debug for Sim {
     }
 }
 
-fn id_of(model: &MjModel, kind: MjtObjBase, kind_name: &'static str, name: &str) -> Result<usize, SimError> {
-    model.name_to_id(kind, name).ok_or_else(|| SimError::MissingName {
-        kind: kind_name,
-        name: name.to_string(),
-    })
+fn id_of(
+    model: &MjModel,
+    kind: MjtObjBase,
+    kind_name: &'static str,
+    name: &str,
+) -> Result<usize, SimError> {
+    model
+        .name_to_id(kind, name)
+        .ok_or_else(|| SimError::MissingName {
+            kind: kind_name,
+            name: name.to_string(),
+        })
 }
 
 impl Sim {
@@ -108,10 +115,20 @@ impl Sim {
         let mut dof_adr = [0; ARM_DOF];
         let mut actuator = [0; ARM_DOF];
         for i in 0..ARM_DOF {
-            let joint = id_of(&model, MjtObjBase::mjOBJ_JOINT, "joint", &format!("panda_joint{}", i + 1))?;
+            let joint = id_of(
+                &model,
+                MjtObjBase::mjOBJ_JOINT,
+                "joint",
+                &format!("panda_joint{}", i + 1),
+            )?;
             qpos_adr[i] = model.jnt_qposadr()[joint] as usize;
             dof_adr[i] = model.jnt_dofadr()[joint] as usize;
-            actuator[i] = id_of(&model, MjtObjBase::mjOBJ_ACTUATOR, "actuator", &format!("panda_act{}", i + 1))?;
+            actuator[i] = id_of(
+                &model,
+                MjtObjBase::mjOBJ_ACTUATOR,
+                "actuator",
+                &format!("panda_act{}", i + 1),
+            )?;
         }
         let mut finger_qpos_adr = [0; 2];
         for (i, adr) in finger_qpos_adr.iter_mut().enumerate() {
@@ -127,7 +144,12 @@ impl Sim {
             qpos_adr,
             dof_adr,
             actuator,
-            gripper_actuator: id_of(&model, MjtObjBase::mjOBJ_ACTUATOR, "actuator", "panda_gripper")?,
+            gripper_actuator: id_of(
+                &model,
+                MjtObjBase::mjOBJ_ACTUATOR,
+                "actuator",
+                "panda_gripper",
+            )?,
             finger_qpos_adr,
             grip_site: id_of(&model, MjtObjBase::mjOBJ_SITE, "site", "panda_grip_site")?,
         };
@@ -207,7 +229,10 @@ impl Sim {
     /// Finger joint positions (per-finger opening).
     pub fn finger_qpos(&self) -> [f64; 2] {
         let q = self.data.qpos();
-        [q[self.arm.finger_qpos_adr[0]], q[self.arm.finger_qpos_adr[1]]]
+        [
+            q[self.arm.finger_qpos_adr[0]],
+            q[self.arm.finger_qpos_adr[1]],
+        ]
     }
 
     /// Tool centre point in the world frame.
@@ -313,7 +338,10 @@ impl Sim {
         let model = self.model();
         let jnt = model.body_jntadr()[body];
         if jnt < 0 || model.jnt_type()[jnt as usize] != mujoco_rs::prelude::MjtJoint::mjJNT_FREE {
-            let name = model.id_to_name(MjtObjBase::mjOBJ_BODY, body).unwrap_or("?").to_string();
+            let name = model
+                .id_to_name(MjtObjBase::mjOBJ_BODY, body)
+                .unwrap_or("?")
+                .to_string();
             return Err(SimError::NotFree { name });
         }
         let qadr = model.jnt_qposadr()[jnt as usize] as usize;
@@ -351,7 +379,8 @@ impl Sim {
         self.data.contact().iter().any(|c| {
             let ba = body_of[c.geom[0] as usize] as usize;
             let bb = body_of[c.geom[1] as usize] as usize;
-            (ba == body && root_of[bb] as usize == root) || (bb == body && root_of[ba] as usize == root)
+            (ba == body && root_of[bb] as usize == root)
+                || (bb == body && root_of[ba] as usize == root)
         })
     }
 

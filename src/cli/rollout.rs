@@ -56,7 +56,8 @@ pub fn select_tasks<'a>(reg: &'a TaskRegistry, text: &str) -> anyhow::Result<Vec
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let reg = TaskRegistry::load(&args.suite.clone().unwrap_or_else(default_suite_dir))?;
     let tasks = select_tasks(&reg, &args.task)?;
-    let inits = parse_indices(&args.init, INITS_PER_TASK).map_err(|e| anyhow::anyhow!("--init: {e}"))?;
+    let inits =
+        parse_indices(&args.init, INITS_PER_TASK).map_err(|e| anyhow::anyhow!("--init: {e}"))?;
     if args.policy != "scripted" {
         anyhow::bail!("unknown --policy `{}` (expected `scripted`)", args.policy);
     }
@@ -71,13 +72,19 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     };
     let workers = args
         .jobs
-        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1))
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        })
         .max(1)
         .min(jobs.len().max(1));
     let bar = ProgressBar::new(jobs.len() as u64);
     bar.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} episodes ({eta} left)")
-            .context("progress template")?,
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} episodes ({eta} left)",
+        )
+        .context("progress template")?,
     );
     let next = std::sync::atomic::AtomicUsize::new(0);
     let (tx, rx) = std::sync::mpsc::channel();
@@ -169,7 +176,13 @@ fn run_one(library: &AssetLibrary, job: &Job, cfg: &EpisodeConfig) -> EpisodeLin
         reason: String::new(),
         wall_secs: 0.0,
     };
-    let mut scene = match scene::build(library, &job.task.name, &job.task.problem, job.init, &SceneOptions::default()) {
+    let mut scene = match scene::build(
+        library,
+        &job.task.name,
+        &job.task.problem,
+        job.init,
+        &SceneOptions::default(),
+    ) {
         Ok(s) => s,
         Err(e) => {
             return EpisodeLine {
@@ -179,8 +192,16 @@ fn run_one(library: &AssetLibrary, job: &Job, cfg: &EpisodeConfig) -> EpisodeLin
         }
     };
     let (Some(bowl), Some(plate)) = (
-        job.task.problem.obj_of_interest.first().and_then(|n| scene.bodies.get(n)),
-        job.task.problem.obj_of_interest.get(1).and_then(|n| scene.bodies.get(n)),
+        job.task
+            .problem
+            .obj_of_interest
+            .first()
+            .and_then(|n| scene.bodies.get(n)),
+        job.task
+            .problem
+            .obj_of_interest
+            .get(1)
+            .and_then(|n| scene.bodies.get(n)),
     ) else {
         return EpisodeLine {
             reason: "scene_error: the task needs two objects of interest (bowl, plate)".to_string(),
@@ -202,7 +223,11 @@ fn run_one(library: &AssetLibrary, job: &Job, cfg: &EpisodeConfig) -> EpisodeLin
 fn print_summary(lines: &[EpisodeLine], json: bool) {
     let n = lines.len();
     let count = |l: Label| lines.iter().filter(|x| x.label == l).count();
-    let (s, f, a) = (count(Label::Success), count(Label::Failure), count(Label::Aborted));
+    let (s, f, a) = (
+        count(Label::Success),
+        count(Label::Failure),
+        count(Label::Aborted),
+    );
     let rate = if n > 0 { s as f64 / n as f64 } else { 0.0 };
     if json {
         println!(
@@ -210,6 +235,9 @@ fn print_summary(lines: &[EpisodeLine], json: bool) {
             json!({"summary": true, "episodes": n, "success": s, "failure": f, "aborted": a, "success_rate": rate})
         );
     } else {
-        println!("summary: {s}/{n} success ({:.1}%), {f} failure, {a} aborted", 100.0 * rate);
+        println!(
+            "summary: {s}/{n} success ({:.1}%), {f} failure, {a} aborted",
+            100.0 * rate
+        );
     }
 }

@@ -42,7 +42,9 @@ impl GlContext {
             _ => return Err(RenderError::BadSize { width, height }),
         };
         let devices = Device::query_devices().map_err(|e| RenderError::NoEglDevice {
-            detail: format!("cannot query EGL devices ({e}); is libEGL (libegl1, libegl-mesa0) installed?"),
+            detail: format!(
+                "cannot query EGL devices ({e}); is libEGL (libegl1, libegl-mesa0) installed?"
+            ),
         })?;
         let mut errors = Vec::new();
         for device in devices {
@@ -80,11 +82,13 @@ impl GlContext {
             .with_stencil_size(8)
             .build();
         // SAFETY: `display` is a live EGL display and the template asks only for standard attributes.
-        let config = unsafe { display.find_configs(template)? }.next().ok_or_else(|| {
-            glutin::error::Error::from(glutin::error::ErrorKind::NotSupported(
-                "no pbuffer config with a 24-bit depth buffer",
-            ))
-        })?;
+        let config = unsafe { display.find_configs(template)? }
+            .next()
+            .ok_or_else(|| {
+                glutin::error::Error::from(glutin::error::ErrorKind::NotSupported(
+                    "no pbuffer config with a 24-bit depth buffer",
+                ))
+            })?;
         let attrs = ContextAttributesBuilder::new()
             .with_profile(GlProfile::Compatibility)
             .with_context_api(ContextApi::OpenGl(Some(Version::new(2, 0))))

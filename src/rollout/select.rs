@@ -11,18 +11,30 @@ pub fn parse_indices(text: &str, count: usize) -> Result<Vec<usize>, String> {
         let part = part.trim();
         if let Some((a, b)) = part.split_once("..") {
             let b = b.strip_prefix('=').unwrap_or(b);
-            let lo: usize = a.trim().parse().map_err(|_| format!("`{part}`: bad range start"))?;
-            let hi: usize = b.trim().parse().map_err(|_| format!("`{part}`: bad range end"))?;
+            let lo: usize = a
+                .trim()
+                .parse()
+                .map_err(|_| format!("`{part}`: bad range start"))?;
+            let hi: usize = b
+                .trim()
+                .parse()
+                .map_err(|_| format!("`{part}`: bad range end"))?;
             if hi < lo {
                 return Err(format!("`{part}`: range end is below its start"));
             }
             out.extend(lo..=hi);
         } else {
-            out.push(part.parse().map_err(|_| format!("`{part}` is not an index, range or `all`"))?);
+            out.push(
+                part.parse()
+                    .map_err(|_| format!("`{part}` is not an index, range or `all`"))?,
+            );
         }
     }
     if let Some(bad) = out.iter().find(|&&i| i >= count) {
-        return Err(format!("index {bad} is out of range (0..{})", count.saturating_sub(1)));
+        return Err(format!(
+            "index {bad} is out of range (0..{})",
+            count.saturating_sub(1)
+        ));
     }
     Ok(out)
 }

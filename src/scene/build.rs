@@ -43,12 +43,14 @@ pub struct SceneOptions {
 }
 
 /// Geometry of one kind of object, measured from its fragment.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Extent {
     /// Footprint radius about the body origin, in metres.
     pub radius_m: f64,
     /// Height above the body origin.
     pub height_m: f64,
+    /// Points whose convex hull bounds the collision geometry, in the object frame.
+    pub hull_points: Vec<[f64; 3]>,
 }
 
 /// A composed, compiled and settled scene.
@@ -133,10 +135,11 @@ fn supports(problem: &Problem) -> Result<BTreeMap<String, Support>, SceneError> 
 /// Measures the footprint of a fragment by compiling it alone.
 pub fn measure(library: &AssetLibrary, fragment: &str) -> Result<Extent, SceneError> {
     let xml = library.compose_single(fragment)?;
-    let sim_model = mujoco_rs::prelude::MjModel::from_xml_string(&xml).map_err(|e| SceneError::Fragment {
-        path: library.root().join(fragment),
-        what: format!("does not compile alone: {e}"),
-    })?;
+    let sim_model =
+        mujoco_rs::prelude::MjModel::from_xml_string(&xml).map_err(|e| SceneError::Fragment {
+            path: library.root().join(fragment),
+            what: format!("does not compile alone: {e}"),
+        })?;
     let mut data = mujoco_rs::prelude::MjData::new(&sim_model);
     data.forward();
     let body = sim_model
@@ -146,7 +149,7 @@ pub fn measure(library: &AssetLibrary, fragment: &str) -> Result<Extent, SceneEr
             what: "body `{name}` not found".to_string(),
         })?;
     let (mut radius, mut top) = (0.0f64, 0.0f64);
-    let aabb = sim_model.geom_aabb();
+    let mut hull_points = Vec::new();
     for g in 0..sim_model.ffi().ngeom as usize {
         let b = sim_model.geom_bodyid()[g] as usize;
         if sim_model.body_rootid()[b] as usize != body {
@@ -156,14 +159,13 @@ pub fn measure(library: &AssetLibrary, fragment: &str) -> Result<Extent, SceneEr
         if sim_model.geom_contype()[g] == 0 && sim_model.geom_conaffinity()[g] == 0 {
             continue;
         }
-        let c = aabb[g];
         let pos = data.geom_xpos()[g];
         let m = data.geom_xmat()[g];
-        for corner in 0..8 {
-            let sx = if corner & 1 == 0 { -1.0 } else { 1.0 };
-            let sy = if corner & 2 == 0 { -1.0 } else { 1.0 };
-            let sz = if corner & 4 == 0 { -1.0 } else { 1.0 };
-            let l = [c[0] + sx * c[3], c[1] + sy * c[4], c[2] + sz * c[5]];
+        for l in geom_points(
+            sim_model.geom_type()[g],
+            &sim_model.geom_size()[g],
+            &sim_model.geom_aabb()[g],
+        ) {
             let w = [
                 pos[0] + m[0] * l[0] + m[1] * l[1] + m[2] * l[2],
                 pos[1] + m[3] * l[0] + m[4] * l[1] + m[5] * l[2],
@@ -171,12 +173,71 @@ pub fn measure(library: &AssetLibrary, fragment: &str) -> Result<Extent, SceneEr
             ];
             radius = radius.max((w[0] * w[0] + w[1] * w[1]).sqrt());
             top = top.max(w[2]);
+            hull_points.push(w);
         }
     }
     Ok(Extent {
         radius_m: radius,
         height_m: top,
+        hull_points,
     })
+}
+
+/// Points on a geom's surface (geom frame) whose hull bounds it.
+fn geom_points(
+    kind: mujoco_rs::prelude::MjtGeomBase,
+    size: &[f64; 3],
+    aabb: &[f64; 6],
+) -> Vec<[f64; 3]> {
+    use mujoco_rs::prelude::MjtGeomBase as MjtGeom;
+    let ring = |r: f64, z: f64, out: &mut Vec<[f64; 3]>| {
+        for i in 0..16 {
+            let a = i as f64 * std::f64::consts::TAU / 16.0;
+            // Circumscribe the circle with the 16-gon.
+            let rr = r / (std::f64::consts::PI / 16.0).cos();
+            out.push([rr * a.cos(), rr * a.sin(), z]);
+        }
+    };
+    let mut out = Vec::new();
+    match kind {
+        MjtGeom::mjGEOM_CYLINDER => {
+            ring(size[0], -size[1], &mut out);
+            ring(size[0], size[1], &mut out);
+        }
+        MjtGeom::mjGEOM_CAPSULE => {
+            for z in [-size[1] - size[0], -size[1], size[1], size[1] + size[0]] {
+                ring(size[0], z, &mut out);
+            }
+        }
+        MjtGeom::mjGEOM_SPHERE | MjtGeom::mjGEOM_ELLIPSOID => {
+            let (rx, ry, rz) = if matches!(kind, MjtGeom::mjGEOM_SPHERE) {
+                (size[0], size[0], size[0])
+            } else {
+                (size[0], size[1], size[2])
+            };
+            for z in [-rz, -0.7 * rz, 0.0, 0.7 * rz, rz] {
+                let f = (1.0 - (z / rz).powi(2)).max(0.0).sqrt();
+                for i in 0..16 {
+                    let a = i as f64 * std::f64::consts::TAU / 16.0;
+                    let c = 1.0 / (std::f64::consts::PI / 16.0).cos();
+                    out.push([c * rx * f * a.cos(), c * ry * f * a.sin(), z]);
+                }
+            }
+        }
+        _ => {
+            for corner in 0..8 {
+                let sx = if corner & 1 == 0 { -1.0 } else { 1.0 };
+                let sy = if corner & 2 == 0 { -1.0 } else { 1.0 };
+                let sz = if corner & 4 == 0 { -1.0 } else { 1.0 };
+                out.push([
+                    aabb[0] + sx * aabb[3],
+                    aabb[1] + sy * aabb[4],
+                    aabb[2] + sz * aabb[5],
+                ]);
+            }
+        }
+    }
+    out
 }
 
 /// Builds init `init_index` of a task.
@@ -225,53 +286,78 @@ pub fn build_with_seed(
     for (name, type_name) in &things {
         let fragment = fragment_of(library, type_name).ok_or_else(|| SceneError::Placement {
             object: name.to_string(),
-            what: format!("no asset for type `{type_name}` under {}", library.root().display()),
+            what: format!(
+                "no asset for type `{type_name}` under {}",
+                library.root().display()
+            ),
         })?;
         if !extents.contains_key(&fragment) {
             extents.insert(fragment.clone(), measure(library, &fragment)?);
         }
         fragments.insert(name.to_string(), fragment);
     }
-    let mut footprints: Vec<Footprint> = options
-        .extra_objects
-        .iter()
-        .map(|p| Footprint {
+    let mut footprints: Vec<Footprint> = Vec::new();
+    for p in &options.extra_objects {
+        let e = measure(library, &p.fragment)?;
+        footprints.push(Footprint {
             x_m: p.pos_m.x,
             y_m: p.pos_m.y,
-            yaw_rad: 0.0,
-            radius_m: extents_of_extra(library, &p.fragment).map(|e| e.radius_m).unwrap_or(0.03),
-            height_m: 0.1,
-        })
-        .collect();
+            z_m: p.pos_m.z - TABLE_TOP_Z_M,
+            yaw_rad: p.quat.euler_angles().2,
+            radius_m: e.radius_m,
+            height_m: e.height_m,
+            hull: place::hull_from_points(&e.hull_points),
+        });
+    }
     let mut placed = Vec::new();
     let mut parked = 0usize;
     for (name, _) in &things {
         let fragment = &fragments[*name];
-        let extent = extents[fragment];
+        let extent = &extents[fragment];
         match support.get(*name) {
             Some(Support::TableRegion(region_name)) => {
-                let region = problem.region(region_name).ok_or_else(|| SceneError::Placement {
-                    object: name.to_string(),
-                    what: format!("unknown region `{region_name}`"),
-                })?;
-                let shift = options.region_shift_m.get(region_name).copied().unwrap_or([0.0, 0.0]);
+                let region = problem
+                    .region(region_name)
+                    .ok_or_else(|| SceneError::Placement {
+                        object: name.to_string(),
+                        what: format!("unknown region `{region_name}`"),
+                    })?;
+                let shift = options
+                    .region_shift_m
+                    .get(region_name)
+                    .copied()
+                    .unwrap_or([0.0, 0.0]);
                 let req = RegionRequest {
                     name: name.to_string(),
                     ranges: region
                         .ranges
                         .iter()
-                        .map(|r| [r[0] + shift[0], r[1] + shift[1], r[2] + shift[0], r[3] + shift[1]])
+                        .map(|r| {
+                            [
+                                r[0] + shift[0],
+                                r[1] + shift[1],
+                                r[2] + shift[0],
+                                r[3] + shift[1],
+                            ]
+                        })
                         .collect(),
                     yaw_rad: region.yaw_rotation,
                     radius_m: extent.radius_m,
                     height_m: extent.height_m,
+                    hull: place::hull_from_points(&extent.hull_points),
                 };
                 let fp = place::sample(&req, &footprints, &mut rng)?;
-                footprints.push(fp);
+                footprints.push(fp.clone());
+                // Fixtures are welded to the world: set them on the surface, do not drop them.
+                let drop = if problem.fixtures.iter().any(|d| d.name == *name) {
+                    0.0
+                } else {
+                    DROP_M
+                };
                 placed.push(Placed {
                     name: name.to_string(),
                     fragment: fragment.clone(),
-                    pos_m: Vector3::new(fp.x_m, fp.y_m, TABLE_TOP_Z_M + DROP_M),
+                    pos_m: Vector3::new(fp.x_m, fp.y_m, TABLE_TOP_Z_M + drop),
                     quat: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), fp.yaw_rad),
                 });
             }
@@ -281,7 +367,10 @@ pub fn build_with_seed(
                     name: name.to_string(),
                     fragment: fragment.clone(),
                     pos_m: Vector3::new(1.5 + 0.4 * parked as f64, 2.0, 0.01),
-                    quat: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+                    quat: UnitQuaternion::from_axis_angle(
+                        &Vector3::z_axis(),
+                        std::f64::consts::FRAC_PI_2,
+                    ),
                 });
                 parked += 1;
             }
@@ -303,11 +392,17 @@ pub fn build_with_seed(
     // Joint states from :init.
     for p in &problem.init {
         if let Predicate::Open(region) | Predicate::Close(region) = p {
-            let joint = bodies.drawer_joint(region).ok_or_else(|| SceneError::Placement {
-                object: region.clone(),
-                what: "Open/Close names a region with no drawer joint".to_string(),
-            })?;
-            let value = if matches!(p, Predicate::Open(_)) { DRAWER_OPEN_M } else { 0.0 };
+            let joint = bodies
+                .drawer_joint(region)
+                .ok_or_else(|| SceneError::Placement {
+                    object: region.clone(),
+                    what: "Open/Close names a region with no drawer joint".to_string(),
+                })?;
+            let value = if matches!(p, Predicate::Open(_)) {
+                DRAWER_OPEN_M
+            } else {
+                0.0
+            };
             sim.set_joint_qpos(joint, value);
         }
     }
@@ -336,19 +431,29 @@ pub fn build_with_seed(
         }
         for name in ready {
             unplaced.remove(name);
-            let extent = extents[&fragments[name]];
+            let extent = &extents[&fragments[name]];
             let body = bodies.body(name)?;
             let pos = match &support[name] {
                 Support::Site(site_name) => {
-                    let site = sim.site_id(site_name).map_err(|e| SceneError::Sim(e.to_string()))?;
+                    let site = sim
+                        .site_id(site_name)
+                        .map_err(|e| SceneError::Sim(e.to_string()))?;
                     let c = sim.site_pos_m(site);
                     let half = sim.site_size_m(site);
                     let q = sim.site_quat(site);
                     let hx = (half.x - extent.radius_m).max(0.0);
                     let hy = (half.y - extent.radius_m).max(0.0);
                     let local = Vector3::new(
-                        if hx > 0.0 { rng.gen_range(-hx..=hx) } else { 0.0 },
-                        if hy > 0.0 { rng.gen_range(-hy..=hy) } else { 0.0 },
+                        if hx > 0.0 {
+                            rng.gen_range(-hx..=hx)
+                        } else {
+                            0.0
+                        },
+                        if hy > 0.0 {
+                            rng.gen_range(-hy..=hy)
+                        } else {
+                            0.0
+                        },
                         -half.z,
                     );
                     q * local + c + Vector3::new(0.0, 0.0, DROP_M)
@@ -356,22 +461,27 @@ pub fn build_with_seed(
                 Support::Object(under) => {
                     let ub = bodies.body(under)?;
                     let p = sim.body_pos_m(ub);
-                    let under_extent = extents[&fragments[under.as_str()]];
+                    let under_extent = &extents[&fragments[under.as_str()]];
                     Vector3::new(p.x, p.y, p.z + under_extent.height_m + DROP_M)
                 }
                 Support::TableRegion(_) => continue,
             };
-            let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
-            sim.set_free_pose(body, &pos, &yaw).map_err(|e| SceneError::Sim(e.to_string()))?;
+            let yaw =
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+            sim.set_free_pose(body, &pos, &yaw)
+                .map_err(|e| SceneError::Sim(e.to_string()))?;
             sim.forward();
         }
     }
     for _ in 0..INIT_SETTLE_STEPS {
-        sim.step_action(&SETTLE_ACTION).map_err(|e| SceneError::Sim(e.to_string()))?;
+        sim.step_action(&SETTLE_ACTION)
+            .map_err(|e| SceneError::Sim(e.to_string()))?;
     }
     // The settled state must satisfy the placement predicates of :init.
+    let fixtures: Vec<&str> = problem.fixtures.iter().map(|d| d.name.as_str()).collect();
     for p in &problem.init {
-        if matches!(p, Predicate::On(..) | Predicate::In(..)) {
+        let placed_fixture = matches!(p, Predicate::On(a, _) | Predicate::In(a, _) if fixtures.contains(&a.as_str()));
+        if matches!(p, Predicate::On(..) | Predicate::In(..)) && !placed_fixture {
             let holds = goal::eval(&sim, &bodies, p).map_err(|e| SceneError::Sim(e.to_string()))?;
             if !holds {
                 return Err(SceneError::InitViolated {
@@ -389,8 +499,4 @@ pub fn build_with_seed(
         seed,
         placed: all,
     })
-}
-
-fn extents_of_extra(library: &AssetLibrary, fragment: &str) -> Option<Extent> {
-    measure(library, fragment).ok()
 }

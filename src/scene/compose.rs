@@ -252,8 +252,12 @@ mod tests {
 
     #[test]
     fn section_finds_inner_text() {
-        let xml = "<mujoco><asset><material name=\"m\"/></asset><worldbody><body/></worldbody></mujoco>";
-        assert_eq!(section(xml, "asset").as_deref(), Some("<material name=\"m\"/>"));
+        let xml =
+            "<mujoco><asset><material name=\"m\"/></asset><worldbody><body/></worldbody></mujoco>";
+        assert_eq!(
+            section(xml, "asset").as_deref(),
+            Some("<material name=\"m\"/>")
+        );
         assert_eq!(section(xml, "worldbody").as_deref(), Some("<body/>"));
         assert_eq!(section(xml, "actuator"), None);
     }
@@ -281,7 +285,13 @@ mod tests {
             pos_m: Vector3::new(0.1, -0.2, 0.9),
             quat: UnitQuaternion::identity(),
         };
-        let out = substitute("<body name=\"{name}\" pos=\"{pos}\" quat=\"{quat}\">", &item);
-        assert_eq!(out, "<body name=\"bowl_1\" pos=\"0.1 -0.2 0.9\" quat=\"1 0 0 0\">");
+        let out = substitute(
+            "<body name=\"{name}\" pos=\"{pos}\" quat=\"{quat}\">",
+            &item,
+        );
+        assert_eq!(
+            out,
+            "<body name=\"bowl_1\" pos=\"0.1 -0.2 0.9\" quat=\"1 0 0 0\">"
+        );
     }
 }

@@ -4,6 +4,8 @@
 //!   are within [`ON_XY_TOL_M`] in xy.
 //! - `On(A, site)`: A's origin lies inside the site's xy half-size, at most
 //!   [`ON_SITE_HEIGHT_M`] above the site's surface, and A touches the site's owner.
+//! - `On(A, table_region)`: A's origin lies within the region's ranges grown by
+//!   [`TABLE_REGION_TOL_M`], and A touches the table.
 //! - `In(A, site)`: A's origin lies inside the site's box (xy), no lower than its floor and
 //!   at most [`IN_SITE_HEIGHT_M`] above it.
 //! - `Open(region)` / `Close(region)`: the region's drawer slide is below −0.14 m / above
@@ -32,6 +34,9 @@ pub const DRAWER_OPEN_BELOW_M: f64 = -0.14;
 pub const DRAWER_CLOSED_ABOVE_M: f64 = -0.005;
 /// Height above the table top for `Up`.
 pub const UP_HEIGHT_M: f64 = 0.10;
+/// Table regions are LIBERO's 2 cm spawn squares; settled objects count as on them within
+/// this margin.
+pub const TABLE_REGION_TOL_M: f64 = 0.03;
 /// Slack below a surface for contact penetration.
 const BELOW_SLACK_M: f64 = 0.01;
 
@@ -50,6 +55,7 @@ pub struct Bodies {
     by_name: BTreeMap<String, usize>,
     sites: BTreeMap<String, usize>,
     drawers: BTreeMap<String, usize>,
+    table_regions: BTreeMap<String, Vec<[f64; 4]>>,
     table_root: usize,
 }
 
@@ -64,13 +70,25 @@ impl Bodies {
             let id = if d.type_name == "table" {
                 table_root
             } else {
-                sim.body_id(&d.name).map_err(|e| SceneError::Sim(e.to_string()))?
+                sim.body_id(&d.name)
+                    .map_err(|e| SceneError::Sim(e.to_string()))?
             };
             by_name.insert(d.name.clone(), id);
         }
         let mut sites = BTreeMap::new();
         let mut drawers = BTreeMap::new();
+        let mut table_regions = BTreeMap::new();
+        let tables: Vec<&str> = problem
+            .fixtures
+            .iter()
+            .filter(|d| d.type_name == "table")
+            .map(|d| d.name.as_str())
+            .collect();
         for r in &problem.regions {
+            if tables.contains(&r.target.as_str()) {
+                table_regions.insert(r.name.clone(), r.ranges.clone());
+                continue;
+            }
             if let Ok(site) = sim.site_id(&r.name) {
                 sites.insert(r.name.clone(), site);
             }
@@ -86,16 +104,20 @@ impl Bodies {
             by_name,
             sites,
             drawers,
+            table_regions,
             table_root,
         })
     }
 
     /// Body of a declared name.
     pub fn body(&self, name: &str) -> Result<usize, SceneError> {
-        self.by_name.get(name).copied().ok_or_else(|| SceneError::Placement {
-            object: name.to_string(),
-            what: "not in the scene".to_string(),
-        })
+        self.by_name
+            .get(name)
+            .copied()
+            .ok_or_else(|| SceneError::Placement {
+                object: name.to_string(),
+                what: "not in the scene".to_string(),
+            })
     }
 
     /// Body id by name, if declared.
@@ -120,7 +142,9 @@ impl Bodies {
 }
 
 fn body_of(bodies: &Bodies, name: &str) -> Result<usize, GoalError> {
-    bodies.get(name).ok_or_else(|| GoalError::Unknown(name.to_string()))
+    bodies
+        .get(name)
+        .ok_or_else(|| GoalError::Unknown(name.to_string()))
 }
 
 /// Evaluates a predicate on the current state.
@@ -147,6 +171,8 @@ pub fn eval(sim: &Sim, bodies: &Bodies, p: &Predicate) -> Result<bool, GoalError
             let ab = body_of(bodies, a)?;
             if let Some(site) = bodies.site(b) {
                 on_site(sim, ab, site)
+            } else if let Some(ranges) = bodies.table_regions.get(b) {
+                on_table_region(sim, ab, ranges, bodies.table_root)
             } else {
                 let bb = body_of(bodies, b)?;
                 on_object(sim, ab, bb)
@@ -154,11 +180,15 @@ pub fn eval(sim: &Sim, bodies: &Bodies, p: &Predicate) -> Result<bool, GoalError
         }
         Predicate::In(a, b) => {
             let ab = body_of(bodies, a)?;
-            let site = bodies.site(b).ok_or_else(|| GoalError::Unknown(b.clone()))?;
+            let site = bodies
+                .site(b)
+                .ok_or_else(|| GoalError::Unknown(b.clone()))?;
             in_site(sim, ab, site)
         }
         Predicate::Open(r) | Predicate::Close(r) => {
-            let j = bodies.drawer_joint(r).ok_or_else(|| GoalError::Unknown(r.clone()))?;
+            let j = bodies
+                .drawer_joint(r)
+                .ok_or_else(|| GoalError::Unknown(r.clone()))?;
             let q = sim.joint_qpos(j);
             if matches!(p, Predicate::Open(_)) {
                 q < DRAWER_OPEN_BELOW_M
@@ -171,8 +201,19 @@ pub fn eval(sim: &Sim, bodies: &Bodies, p: &Predicate) -> Result<bool, GoalError
             let z = sim.body_pos_m(ab).z;
             z > TABLE_TOP_Z_M + UP_HEIGHT_M && !sim.body_touches_root(ab, bodies.table_root)
         }
-        Predicate::TurnOn(_) | Predicate::TurnOff(_) => return Err(GoalError::Unsupported(p.to_string())),
+        Predicate::TurnOn(_) | Predicate::TurnOff(_) => {
+            return Err(GoalError::Unsupported(p.to_string()));
+        }
     })
+}
+
+fn on_table_region(sim: &Sim, a: usize, ranges: &[[f64; 4]], table_root: usize) -> bool {
+    let p = sim.body_pos_m(a);
+    let t = TABLE_REGION_TOL_M;
+    ranges
+        .iter()
+        .any(|r| p.x >= r[0] - t && p.x <= r[2] + t && p.y >= r[1] - t && p.y <= r[3] + t)
+        && sim.body_touches_root(a, table_root)
 }
 
 fn on_object(sim: &Sim, a: usize, b: usize) -> bool {

@@ -1,14 +1,21 @@
 //! Sampling object placements in table regions, with overlap rejection by parry.
 
-use nalgebra::{Isometry3, Vector3};
+use std::sync::Arc;
+
+use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d::query;
-use parry3d::shape::Cylinder;
+use parry3d::shape::{ConvexPolyhedron, Cylinder};
 use rand::Rng;
 
 use super::SceneError;
 
 /// Attempts per object before placement is declared impossible.
 pub const MAX_ATTEMPTS: usize = 2_000;
+
+/// Attempts between two growth steps of a blocked region.
+pub const GROW_EVERY: usize = 200;
+/// Growth per step, in metres (at most 10 steps: 2.5 cm with [`MAX_ATTEMPTS`] = 2,000).
+pub const GROW_STEP_M: f64 = 0.0025;
 
 /// Clearance kept between footprints, in metres.
 pub const CLEARANCE_M: f64 = 0.005;
@@ -17,7 +24,7 @@ pub const CLEARANCE_M: f64 = 0.005;
 pub type Rect = [f64; 4];
 
 /// What to place in a table region.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct RegionRequest {
     /// Instance name (for errors).
     pub name: String,
@@ -29,38 +36,78 @@ pub struct RegionRequest {
     pub radius_m: f64,
     /// Footprint height used for the overlap test.
     pub height_m: f64,
+    /// Convex hull points of the collision geometry in the object frame (origin at the
+    /// bottom centre); `None` falls back to a cylinder of `radius_m` × `height_m`.
+    pub hull: Option<Arc<ConvexPolyhedron>>,
+}
+
+/// Builds a convex hull from object-frame points.
+pub fn hull_from_points(points: &[[f64; 3]]) -> Option<Arc<ConvexPolyhedron>> {
+    let pts: Vec<Point3<f32>> = points
+        .iter()
+        .map(|p| Point3::new(p[0] as f32, p[1] as f32, p[2] as f32))
+        .collect();
+    ConvexPolyhedron::from_convex_hull(&pts).map(Arc::new)
 }
 
 /// A sampled xy position and yaw.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Footprint {
     pub x_m: f64,
     pub y_m: f64,
+    /// Height of the body origin above the table top (0 for things on the table).
+    pub z_m: f64,
     pub yaw_rad: f64,
     pub radius_m: f64,
     pub height_m: f64,
+    pub hull: Option<Arc<ConvexPolyhedron>>,
+}
+
+impl PartialEq for RegionRequest {
+    fn eq(&self, other: &Self) -> bool {
+        self.name == other.name && self.ranges == other.ranges && self.yaw_rad == other.yaw_rad
+    }
 }
 
 impl Footprint {
-    fn shape_and_pose(&self) -> (Cylinder, Isometry3<f32>) {
-        // parry's cylinder axis is y: rotate it to z.
-        let shape = Cylinder::new(self.height_m as f32 / 2.0, self.radius_m as f32);
-        let pose = Isometry3::new(
-            Vector3::new(self.x_m as f32, self.y_m as f32, self.height_m as f32 / 2.0),
-            Vector3::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0),
-        );
-        (shape, pose)
+    fn pose(&self) -> Isometry3<f32> {
+        Isometry3::new(
+            Vector3::new(self.x_m as f32, self.y_m as f32, self.z_m as f32),
+            Vector3::new(0.0, 0.0, self.yaw_rad as f32),
+        )
     }
 
-    /// Whether two footprints overlap (with clearance), by parry's intersection test.
+    /// Whether two footprints come closer than [`CLEARANCE_M`], by parry's distance query.
     pub fn overlaps(&self, other: &Footprint) -> bool {
-        let grow = |f: &Footprint| Footprint {
-            radius_m: f.radius_m + CLEARANCE_M / 2.0,
-            ..*f
+        let cylinder = |f: &Footprint| {
+            // parry's cylinder axis is y: rotate it to z and lift it to its mid-height.
+            let shape = Cylinder::new(f.height_m as f32 / 2.0, f.radius_m as f32);
+            let pose = f.pose()
+                * Isometry3::new(
+                    Vector3::new(0.0, 0.0, f.height_m as f32 / 2.0),
+                    Vector3::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0),
+                );
+            (shape, pose)
         };
-        let (sa, pa) = grow(self).shape_and_pose();
-        let (sb, pb) = grow(other).shape_and_pose();
-        query::intersection_test(&pa, &sa, &pb, &sb).unwrap_or(true)
+        let d = match (&self.hull, &other.hull) {
+            (Some(a), Some(b)) => {
+                query::distance(&self.pose(), a.as_ref(), &other.pose(), b.as_ref())
+            }
+            (Some(a), None) => {
+                let (sb, pb) = cylinder(other);
+                query::distance(&self.pose(), a.as_ref(), &pb, &sb)
+            }
+            (None, Some(b)) => {
+                let (sa, pa) = cylinder(self);
+                query::distance(&pa, &sa, &other.pose(), b.as_ref())
+            }
+            (None, None) => {
+                let (sa, pa) = cylinder(self);
+                let (sb, pb) = cylinder(other);
+                query::distance(&pa, &sa, &pb, &sb)
+            }
+        };
+        d.map(|d| (d as f64) < CLEARANCE_M).unwrap_or(true)
     }
 }
 
@@ -89,8 +136,15 @@ pub fn sample<R: Rng>(
             what: "its region has no ranges".to_string(),
         });
     }
-    for _ in 0..MAX_ATTEMPTS {
-        let rect = shrink(&req.ranges[rng.gen_range(0..req.ranges.len())], req.radius_m);
+    for attempt in 0..MAX_ATTEMPTS {
+        // LIBERO's fixed spawn squares sit closer than some of our objects are wide; when
+        // a square is blocked, the search grows it a few millimetres at a time.
+        let grow_m = GROW_STEP_M * (attempt / GROW_EVERY) as f64;
+        let r = shrink(
+            &req.ranges[rng.gen_range(0..req.ranges.len())],
+            req.radius_m,
+        );
+        let rect = [r[0] - grow_m, r[1] - grow_m, r[2] + grow_m, r[3] + grow_m];
         let x_m = sample_between(rng, rect[0], rect[2]);
         let y_m = sample_between(rng, rect[1], rect[3]);
         let yaw_rad = match req.yaw_rad {
@@ -100,9 +154,11 @@ pub fn sample<R: Rng>(
         let fp = Footprint {
             x_m,
             y_m,
+            z_m: 0.0,
             yaw_rad,
             radius_m: req.radius_m,
             height_m: req.height_m,
+            hull: req.hull.clone(),
         };
         if placed.iter().all(|p| !fp.overlaps(p)) {
             return Ok(fp);
@@ -128,9 +184,11 @@ mod tests {
         Footprint {
             x_m: x,
             y_m: y,
+            z_m: 0.0,
             yaw_rad: 0.0,
             radius_m: r,
             height_m: 0.05,
+            hull: None,
         }
     }
 
@@ -141,8 +199,32 @@ mod tests {
     }
 
     #[test]
+    fn hulls_let_a_cone_sit_closer_than_its_cylinder() {
+        // A cone narrow at the bottom next to a flat disc: the hulls clear, the cylinders do not.
+        let ring = |r: f64, z: f64| -> Vec<[f64; 3]> {
+            (0..16)
+                .map(|i| {
+                    let a = i as f64 * std::f64::consts::TAU / 16.0;
+                    [r * a.cos(), r * a.sin(), z]
+                })
+                .collect()
+        };
+        let cone = hull_from_points(&[ring(0.02, 0.0), ring(0.05, 0.05)].concat());
+        let disc = hull_from_points(&[ring(0.05, 0.0), ring(0.05, 0.01)].concat());
+        let mut a = fp(0.0, 0.0, 0.05);
+        let mut b = fp(0.085, 0.0, 0.05);
+        assert!(a.overlaps(&b));
+        a.hull = cone;
+        b.hull = disc;
+        assert!(!a.overlaps(&b));
+    }
+
+    #[test]
     fn shrink_collapses_small_regions() {
-        assert_eq!(shrink(&[0.0, 0.0, 0.02, 0.02], 0.05), [0.01, 0.01, 0.01, 0.01]);
+        assert_eq!(
+            shrink(&[0.0, 0.0, 0.02, 0.02], 0.05),
+            [0.01, 0.01, 0.01, 0.01]
+        );
         let r = shrink(&[0.0, 0.0, 1.0, 0.5], 0.1);
         assert!((r[0] - 0.1).abs() < 1e-12 && (r[3] - 0.4).abs() < 1e-12);
     }
@@ -155,11 +237,12 @@ mod tests {
             yaw_rad: Some((0.0, 1.0)),
             radius_m: 0.04,
             height_m: 0.05,
+            hull: None,
         };
         let blocker = [fp(0.0, 0.0, 0.2)];
         let a = sample(&req, &blocker, &mut ChaCha8Rng::seed_from_u64(7)).unwrap();
         let b = sample(&req, &blocker, &mut ChaCha8Rng::seed_from_u64(7)).unwrap();
-        assert_eq!(a, b);
+        assert_eq!((a.x_m, a.y_m, a.yaw_rad), (b.x_m, b.y_m, b.yaw_rad));
         assert!(!a.overlaps(&blocker[0]));
     }
 
@@ -171,8 +254,13 @@ mod tests {
             yaw_rad: None,
             radius_m: 0.04,
             height_m: 0.05,
+            hull: None,
         };
-        let err = sample(&req, &[fp(0.0, 0.0, 0.1)], &mut ChaCha8Rng::seed_from_u64(1));
+        let err = sample(
+            &req,
+            &[fp(0.0, 0.0, 0.1)],
+            &mut ChaCha8Rng::seed_from_u64(1),
+        );
         assert!(matches!(err, Err(SceneError::Placement { .. })));
     }
 }

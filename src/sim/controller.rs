@@ -61,7 +61,10 @@ pub fn dls_step(
         gains.rot_gain * rot_err_rad.z,
     );
     let jjt: Matrix6<f64> = jac * jac.transpose() + Matrix6::identity() * gains.damping.powi(2);
-    let solved = jjt.cholesky().map(|c| c.solve(&err)).unwrap_or_else(Vector6::zeros);
+    let solved = jjt
+        .cholesky()
+        .map(|c| c.solve(&err))
+        .unwrap_or_else(Vector6::zeros);
     let mut dq = jac.transpose() * solved;
     let largest = dq.amax();
     if largest > gains.max_dq_rad {
@@ -131,7 +134,13 @@ mod tests {
         jp[(0, 0)] = 1.0;
         let jr = SMatrix::<f64, 3, ARM_DOF>::zeros();
         let gains = ControllerGains::default();
-        let dq = dls_step(&jp, &jr, &Vector3::new(5.0, 0.0, 0.0), &Vector3::zeros(), &gains);
+        let dq = dls_step(
+            &jp,
+            &jr,
+            &Vector3::new(5.0, 0.0, 0.0),
+            &Vector3::zeros(),
+            &gains,
+        );
         assert!((dq.amax() - gains.max_dq_rad).abs() < 1e-12);
     }
 }
