@@ -4,6 +4,7 @@
 //! 2 an error (bad input, I/O, policy failure) or a usage error.
 
 pub mod bddl;
+pub mod render;
 pub mod rollout;
 pub mod tasks;
 
@@ -50,6 +51,8 @@ pub enum Command {
     Tasks(tasks::Args),
     /// Run episodes of a policy and label them.
     Rollout(rollout::Args),
+    /// Render camera frames and contact sheets.
+    Render(render::Args),
 }
 
 impl Cli {
@@ -58,6 +61,7 @@ impl Cli {
             Command::Bddl(args) => bddl::run(args),
             Command::Tasks(args) => tasks::run(args),
             Command::Rollout(args) => rollout::run(args),
+            Command::Render(args) => render::run(args),
         }
     }
 }

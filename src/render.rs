@@ -7,6 +7,7 @@
 
 pub mod camera;
 pub mod gl;
+pub mod sheet;
 
 use mujoco_rs::mujoco_c::mjtRndFlag;
 use mujoco_rs::prelude::{
