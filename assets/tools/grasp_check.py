@@ -28,10 +28,11 @@ PLACE_DZ = 0.008 + 0.012  # extra height above plate top for release
 R_DOWN = np.diag([1.0, -1.0, -1.0])
 
 
-def ik(m, d_scratch, q_init, p_des, R_des, site, iters=8, lam=0.05):
+def ik(m, d_scratch, qpos_full, p_des, R_des, site, iters=8, lam=0.05):
+    """DLS IK for the 7 arm joints (the first 7 qpos entries), starting from the current state."""
     d = d_scratch
-    d.qpos[:] = 0
-    d.qpos[:7] = q_init
+    d.qpos[:] = qpos_full
+    q_init = qpos_full[:7]
     jp = np.zeros((3, m.nv))
     jr = np.zeros((3, m.nv))
     q = q_init.copy()
@@ -54,14 +55,23 @@ def ik(m, d_scratch, q_init, p_des, R_des, site, iters=8, lam=0.05):
     return q
 
 
+def hand_rot(u):
+    """Hand orientation pointing down with the finger axis (hand y) along the horizontal unit vector u."""
+    y = np.array([u[0], u[1], 0.0]) / math.hypot(u[0], u[1])
+    z = np.array([0.0, 0.0, -1.0])
+    return np.column_stack([np.cross(y, z), y, z])
+
+
 class Sim:
-    def __init__(self, bowl_xy, plate_xy):
-        self.m = compose.load([
-            ("objects/akita_black_bowl", "akita_black_bowl_1", (bowl_xy[0], bowl_xy[1], TABLE_Z), (1, 0, 0, 0)),
-            ("objects/plate", "plate_1", (plate_xy[0], plate_xy[1], TABLE_Z), (1, 0, 0, 0)),
-        ])
-        m = self.m
-        self.d = mujoco.MjData(m)
+    def __init__(self, bowl_xy=None, plate_xy=None, model=None, data=None):
+        if model is None:
+            model = compose.load([
+                ("objects/akita_black_bowl", "akita_black_bowl_1", (bowl_xy[0], bowl_xy[1], TABLE_Z), (1, 0, 0, 0)),
+                ("objects/plate", "plate_1", (plate_xy[0], plate_xy[1], TABLE_Z), (1, 0, 0, 0)),
+            ])
+        self.m = m = model
+        self.R_des = R_DOWN
+        self.d = data if data is not None else mujoco.MjData(m)
         self.ds = mujoco.MjData(m)
         self.site = m.site("panda_grip_site").id
         self.bowl = m.body("akita_black_bowl_1").id
@@ -69,10 +79,11 @@ class Sim:
         self.hand = m.body("panda_hand").id
         self.j1 = m.joint("panda_finger_joint1").qposadr[0]
         self.j2 = m.joint("panda_finger_joint2").qposadr[0]
-        self.d.qpos[:7] = Q0
-        self.d.qpos[self.j1] = self.d.qpos[self.j2] = 0.04
-        self.d.ctrl[:7] = Q0
-        self.d.ctrl[7] = 0.04
+        if data is None:
+            self.d.qpos[:7] = Q0
+            self.d.qpos[self.j1] = self.d.qpos[self.j2] = 0.04
+            self.d.ctrl[:7] = Q0
+            self.d.ctrl[7] = 0.04
         mujoco.mj_forward(m, self.d)
         self.q_cmd = Q0.copy()
         self.log = []
@@ -83,7 +94,7 @@ class Sim:
         return self.d.site_xpos[self.site].copy()
 
     def step(self, p_des, grip):
-        self.q_cmd = ik(self.m, self.ds, self.d.qpos[:7].copy(), p_des, R_DOWN, self.site)
+        self.q_cmd = ik(self.m, self.ds, self.d.qpos.copy(), p_des, self.R_des, self.site)
         self.d.ctrl[:7] = self.q_cmd
         self.d.ctrl[7] = grip
         for _ in range(SUBSTEPS):
