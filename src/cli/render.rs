@@ -7,8 +7,8 @@ use indicatif::ProgressBar;
 
 use crate::cli::Outcome;
 use crate::cli::rollout::select_tasks;
-use crate::render::{Channels, Frame, RenderProfile, Renderer};
 use crate::render::sheet::{ContactSheet, Tile};
+use crate::render::{Channels, Frame, RenderProfile, Renderer};
 use crate::rollout::SETTLE_STEPS;
 use crate::scene::{self, AssetLibrary, SceneOptions};
 use crate::sim::SETTLE_ACTION;
@@ -90,7 +90,10 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                 args.size,
                 args.profile,
             )?;
-            let labels = [format!("{}: agentview", task.index), format!("{}: eye_in_hand", task.index)];
+            let labels = [
+                format!("{}: agentview", task.index),
+                format!("{}: eye_in_hand", task.index),
+            ];
             for (frame, label) in frames.iter().zip(labels) {
                 sheet.push(Tile {
                     image: frame.to_image(),
@@ -106,9 +109,18 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             .into_iter()
             .next()
             .context("no task selected")?;
-        let frames = first_frame(&library, task, args.init, &options, &[&args.camera], args.size, args.profile)?;
+        let frames = first_frame(
+            &library,
+            task,
+            args.init,
+            &options,
+            &[&args.camera],
+            args.size,
+            args.profile,
+        )?;
         let frame = frames.first().context("no frame")?;
-        std::fs::write(&args.out, frame.to_png()?).with_context(|| format!("writing {}", args.out.display()))?;
+        std::fs::write(&args.out, frame.to_png()?)
+            .with_context(|| format!("writing {}", args.out.display()))?;
     }
     eprintln!("wrote {}", args.out.display());
     Ok(Outcome::Ok)

@@ -9,7 +9,7 @@ use serde_json::json;
 
 use crate::cli::Outcome;
 use crate::rollout::select::parse_indices;
-use crate::rollout::{EpisodeConfig, Label, ScriptedExpert, run_episode};
+use crate::rollout::{EpisodeConfig, Label, run_episode};
 use crate::scene::{self, AssetLibrary, INITS_PER_TASK, SceneOptions};
 use crate::task::{Task, TaskRegistry, default_suite_dir};
 
@@ -191,24 +191,12 @@ fn run_one(library: &AssetLibrary, job: &Job, cfg: &EpisodeConfig) -> EpisodeLin
             };
         }
     };
-    let (Some(bowl), Some(plate)) = (
-        job.task
-            .problem
-            .obj_of_interest
-            .first()
-            .and_then(|n| scene.bodies.get(n)),
-        job.task
-            .problem
-            .obj_of_interest
-            .get(1)
-            .and_then(|n| scene.bodies.get(n)),
-    ) else {
+    let Some(mut expert) = crate::rollout::expert::for_scene(&scene) else {
         return EpisodeLine {
             reason: "scene_error: the task needs two objects of interest (bowl, plate)".to_string(),
             ..base
         };
     };
-    let mut expert = ScriptedExpert::new(bowl, plate);
     let ep = run_episode(&mut scene, &mut expert, cfg);
     EpisodeLine {
         seed: scene.seed,

@@ -101,7 +101,8 @@ pub fn draw_text(
                 outline.draw(|gx, gy, cov| {
                     let px = b.min.x as i64 + gx as i64;
                     let py = b.min.y as i64 + gy as i64;
-                    if px >= 0 && py >= 0 && (px as u32) < img.width() && (py as u32) < img.height() {
+                    if px >= 0 && py >= 0 && (px as u32) < img.width() && (py as u32) < img.height()
+                    {
                         let p = img.get_pixel_mut(px as u32, py as u32);
                         for ch in 0..3 {
                             let bg = p.0[ch] as f32;
@@ -139,15 +140,25 @@ impl ContactSheet {
         let rows = (self.tiles.len() as u32).div_ceil(self.columns);
         let cell_w = self.tile_px + pad;
         let cell_h = self.tile_px + caption_h + pad;
-        let mut img = RgbImage::from_pixel(cell_w * self.columns + pad, cell_h * rows + pad, Rgb([255, 255, 255]));
+        let mut img = RgbImage::from_pixel(
+            cell_w * self.columns + pad,
+            cell_h * rows + pad,
+            Rgb([255, 255, 255]),
+        );
         for (i, tile) in self.tiles.iter().enumerate() {
             let (c, r) = (i as u32 % self.columns, i as u32 / self.columns);
             let (x0, y0) = (pad + c * cell_w, pad + r * cell_h);
-            let resized = if tile.image.width() == self.tile_px && tile.image.height() == self.tile_px {
-                tile.image.clone()
-            } else {
-                image::imageops::resize(&tile.image, self.tile_px, self.tile_px, image::imageops::FilterType::Triangle)
-            };
+            let resized =
+                if tile.image.width() == self.tile_px && tile.image.height() == self.tile_px {
+                    tile.image.clone()
+                } else {
+                    image::imageops::resize(
+                        &tile.image,
+                        self.tile_px,
+                        self.tile_px,
+                        image::imageops::FilterType::Triangle,
+                    )
+                };
             image::imageops::replace(&mut img, &resized, x0 as i64, y0 as i64);
             draw_text(
                 &mut img,
@@ -165,9 +176,11 @@ impl ContactSheet {
 
     /// Writes the sheet as PNG.
     pub fn save(&self, path: &Path) -> Result<(), SheetError> {
-        self.compose()?.save(path).map_err(|source| SheetError::Write {
-            path: path.to_path_buf(),
-            source,
-        })
+        self.compose()?
+            .save(path)
+            .map_err(|source| SheetError::Write {
+                path: path.to_path_buf(),
+                source,
+            })
     }
 }

@@ -9,26 +9,90 @@ use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use crate::sim::controller::rotation_error;
 use crate::sim::{Action, MAX_DPOS_M, MAX_DROT_RAD, Sim};
 
-/// Grasp point relative to the bowl origin: wall centre line 35 mm up, on the −y side.
-pub const GRASP_OFFSET_M: [f64; 3] = [0.0, -0.0483, 0.035];
+/// Radius of the bowl wall's centre line at the grasp height.
+pub const GRASP_RADIUS_M: f64 = 0.0483;
+/// Grasp height above the bowl origin.
+pub const GRASP_HEIGHT_M: f64 = 0.035;
+/// Per-finger opening while approaching (half open keeps the outer finger close to the wall).
+const APPROACH_GRIPPER: f64 = 0.0;
 /// Pre-grasp height above the grasp point.
 const PREGRASP_UP_M: f64 = 0.085;
 /// Lift above the grasp point.
 const LIFT_UP_M: f64 = 0.15;
 /// Lowest TCP height while carrying.
 const MIN_CARRY_Z_M: f64 = 1.10;
+/// Where the outer finger sits, beyond the grasp radius.
+const OUTER_FINGER_M: f64 = 0.03;
+/// Farthest comfortable grasp x for a top-down grasp at table height.
+const REACH_X_M: f64 = 0.11;
+/// Pads reach down to this height above the bowl origin: lower things do not block them.
+const PAD_BOTTOM_M: f64 = 0.024;
+
+/// An obstacle for the hand, as a disc in the table plane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Obstacle {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub radius_m: f64,
+}
+
+/// Picks the finger axis whose outer finger lands farthest from every obstacle, with a
+/// mild preference for the arm's natural −y axis.
+///
+/// `drawer_width_axis` (the drawer's width direction, for a bowl inside a drawer) overrides
+/// the search: the fingers then close across the drawer, clear of its front and back.
+pub fn choose_axis(
+    bowl_xy: [f64; 2],
+    obstacles: &[Obstacle],
+    drawer_width_axis: Option<Vector3<f64>>,
+) -> Vector3<f64> {
+    let natural = Vector3::new(0.0, -1.0, 0.0);
+    if let Some(w) = drawer_width_axis {
+        let w = Vector3::new(w.x, w.y, 0.0).normalize();
+        return if w.dot(&natural) >= 0.0 { w } else { -w };
+    }
+    let mut best = (f64::NEG_INFINITY, natural);
+    // Grasps closing along world y are the ones validated (assets/tools/expert_check.py);
+    // with the fingers along x the hand meets the wall before the pads straddle it.
+    for u in [natural, -natural] {
+        let finger = [
+            bowl_xy[0] + u.x * (GRASP_RADIUS_M + OUTER_FINGER_M),
+            bowl_xy[1] + u.y * (GRASP_RADIUS_M + OUTER_FINGER_M),
+        ];
+        let clearance = obstacles
+            .iter()
+            .map(|o| {
+                ((finger[0] - o.x_m).powi(2) + (finger[1] - o.y_m).powi(2)).sqrt() - o.radius_m
+            })
+            .fold(f64::INFINITY, f64::min)
+            .min(0.10);
+        let turn = u.angle(&natural);
+        // Top-down grasps at table height reach only to x ≈ 0.13 (assets/README.md).
+        let grasp_x = bowl_xy[0] + u.x * GRASP_RADIUS_M;
+        let reach_penalty = 10.0 * (grasp_x - REACH_X_M).max(0.0);
+        let score = clearance - 0.01 * turn - reach_penalty;
+        if score > best.0 {
+            best = (score, u);
+        }
+    }
+    best.1
+}
 /// Release height of the grasp point above the plate origin.
 const RELEASE_ABOVE_PLATE_M: f64 = 0.008 + 0.035 + 0.012;
 
-/// The gripper orientation used throughout: hand z down, fingers along world y.
-pub fn grasp_orientation() -> UnitQuaternion<f64> {
-    let r = Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0);
+/// Gripper orientation with hand z down and the fingers closing along `axis` (xy unit vector).
+pub fn grasp_orientation(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
+    let y = Vector3::new(axis.x, axis.y, 0.0).normalize();
+    let z = Vector3::new(0.0, 0.0, -1.0);
+    let x = y.cross(&z);
+    let r = Matrix3::from_columns(&[x, y, z]);
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Gripper {
     Open,
+    HalfOpen,
     Closed,
 }
 
@@ -52,6 +116,9 @@ enum Phase {
 pub struct ScriptedExpert {
     bowl: usize,
     plate: usize,
+    /// Finger axis: the grasp point lies on the bowl wall in this direction.
+    axis: Vector3<f64>,
+    orientation: UnitQuaternion<f64>,
     phase: Phase,
     plan: Vec<Segment>,
     seg: usize,
@@ -65,11 +132,15 @@ fn min_jerk(s: f64) -> f64 {
 }
 
 impl ScriptedExpert {
-    /// An expert that moves body `bowl` onto body `plate`.
-    pub fn new(bowl: usize, plate: usize) -> Self {
+    /// An expert that moves body `bowl` onto body `plate`, grasping the wall on the side
+    /// `axis` points to (an xy direction; see [`choose_axis`]).
+    pub fn new(bowl: usize, plate: usize, axis: Vector3<f64>) -> Self {
+        let axis = Vector3::new(axis.x, axis.y, 0.0).normalize();
         Self {
             bowl,
             plate,
+            axis,
+            orientation: grasp_orientation(&axis),
             phase: Phase::Reach,
             plan: Vec::new(),
             seg: 0,
@@ -79,7 +150,9 @@ impl ScriptedExpert {
     }
 
     fn plan_reach(&mut self, sim: &Sim) {
-        let g = sim.body_pos_m(self.bowl) + Vector3::from(GRASP_OFFSET_M);
+        let g = sim.body_pos_m(self.bowl)
+            + self.axis * GRASP_RADIUS_M
+            + Vector3::new(0.0, 0.0, GRASP_HEIGHT_M);
         let tcp = sim.tool_pos_m();
         let pre = g + Vector3::new(0.0, 0.0, PREGRASP_UP_M);
         let safe_z = tcp.z.max(pre.z);
@@ -92,17 +165,17 @@ impl ScriptedExpert {
             Segment {
                 to_m: Vector3::new(pre.x, pre.y, safe_z),
                 steps: 30,
-                gripper: Gripper::Open,
+                gripper: Gripper::HalfOpen,
             },
             Segment {
                 to_m: pre,
                 steps: 8,
-                gripper: Gripper::Open,
+                gripper: Gripper::HalfOpen,
             },
             Segment {
                 to_m: g,
                 steps: 20,
-                gripper: Gripper::Open,
+                gripper: Gripper::HalfOpen,
             },
             Segment {
                 to_m: g,
@@ -194,9 +267,10 @@ impl ScriptedExpert {
             _ => (sim.tool_pos_m(), Gripper::Open),
         };
         let dpos = (target - sim.tool_pos_m()) / MAX_DPOS_M;
-        let drot = rotation_error(&grasp_orientation(), &sim.tool_quat()) / MAX_DROT_RAD;
+        let drot = rotation_error(&self.orientation, &sim.tool_quat()) / MAX_DROT_RAD;
         let g = match gripper {
             Gripper::Open => -1.0,
+            Gripper::HalfOpen => APPROACH_GRIPPER,
             Gripper::Closed => 1.0,
         };
         [
@@ -214,4 +288,49 @@ impl ScriptedExpert {
     pub fn finished(&self) -> bool {
         self.phase == Phase::Done
     }
+}
+
+/// Builds the expert for a scene whose first two objects of interest are the bowl and
+/// the plate; `None` when the task has no such pair.
+pub fn for_scene(scene: &crate::scene::Scene) -> Option<ScriptedExpert> {
+    use crate::bddl::Predicate;
+    let problem = &scene.problem;
+    let bowl_name = problem.obj_of_interest.first()?;
+    let plate_name = problem.obj_of_interest.get(1)?;
+    let bowl = scene.bodies.get(bowl_name)?;
+    let plate = scene.bodies.get(plate_name)?;
+    let bowl_pos = scene.sim.body_pos_m(bowl);
+    let mut obstacles = Vec::new();
+    for (name, extent) in &scene.extents {
+        if name == bowl_name {
+            continue;
+        }
+        let Some(body) = scene
+            .bodies
+            .get(name)
+            .or_else(|| scene.sim.body_id(name).ok())
+        else {
+            continue;
+        };
+        let p = scene.sim.body_pos_m(body);
+        // Things the bowl stands on cannot block the fingers.
+        if p.z + extent.height_m <= bowl_pos.z + PAD_BOTTOM_M {
+            continue;
+        }
+        obstacles.push(Obstacle {
+            x_m: p.x,
+            y_m: p.y,
+            radius_m: extent.radius_m,
+        });
+    }
+    let drawer_axis = problem.init.iter().find_map(|p| match p {
+        Predicate::In(a, region) if a == bowl_name => {
+            scene.bodies.drawer_joint(region)?;
+            let site = scene.bodies.site(region)?;
+            Some(scene.sim.site_quat(site) * Vector3::y())
+        }
+        _ => None,
+    });
+    let axis = choose_axis([bowl_pos.x, bowl_pos.y], &obstacles, drawer_axis);
+    Some(ScriptedExpert::new(bowl, plate, axis))
 }

@@ -65,6 +65,8 @@ pub struct Scene {
     pub seed: u64,
     /// Every placed instance (task objects, fixtures, extras) with its pre-settle pose.
     pub placed: Vec<Placed>,
+    /// Measured extent of each placed instance, by name.
+    pub extents: BTreeMap<String, Extent>,
 }
 
 /// Stable 64-bit FNV-1a hash, for seeds derived from names.
@@ -454,7 +456,7 @@ pub fn build_with_seed(
                         } else {
                             0.0
                         },
-                        -half.z,
+                        0.0,
                     );
                     q * local + c + Vector3::new(0.0, 0.0, DROP_M)
                 }
@@ -491,6 +493,14 @@ pub fn build_with_seed(
             }
         }
     }
+    let mut by_name = BTreeMap::new();
+    for p in &all {
+        let e = match extents.get(&p.fragment) {
+            Some(e) => e.clone(),
+            None => measure(library, &p.fragment)?,
+        };
+        by_name.insert(p.name.clone(), e);
+    }
     Ok(Scene {
         sim,
         problem: problem.clone(),
@@ -498,5 +508,6 @@ pub fn build_with_seed(
         xml,
         seed,
         placed: all,
+        extents: by_name,
     })
 }

@@ -7,7 +7,8 @@
 //! - `On(A, table_region)`: A's origin lies within the region's ranges grown by
 //!   [`TABLE_REGION_TOL_M`], and A touches the table.
 //! - `In(A, site)`: A's origin lies inside the site's box (xy), no lower than its floor and
-//!   at most [`IN_SITE_HEIGHT_M`] above it.
+//!   at most its half height (or [`IN_SITE_HEIGHT_M`]) above it. Region sites are centred on
+//!   their supporting surface.
 //! - `Open(region)` / `Close(region)`: the region's drawer slide is below −0.14 m / above
 //!   −0.005 m.
 //! - `Up(A)`: A's origin is more than [`UP_HEIGHT_M`] above the table top and A does not
@@ -229,14 +230,14 @@ fn in_site_frame(sim: &Sim, a: usize, site: usize) -> Vector3<f64> {
     q.inverse() * (sim.body_pos_m(a) - sim.site_pos_m(site))
 }
 
+// Region sites are centred on their supporting surface (assets/README.md).
 fn on_site(sim: &Sim, a: usize, site: usize) -> bool {
     let local = in_site_frame(sim, a, site);
     let half = sim.site_size_m(site);
-    let surface = half.z;
     local.x.abs() <= half.x
         && local.y.abs() <= half.y
-        && local.z >= surface - half.z * 2.0 - BELOW_SLACK_M
-        && local.z <= surface + ON_SITE_HEIGHT_M
+        && local.z >= -BELOW_SLACK_M
+        && local.z <= ON_SITE_HEIGHT_M
         && sim.body_touches_root(a, sim.root_body(sim.site_body(site)))
 }
 
@@ -245,6 +246,6 @@ fn in_site(sim: &Sim, a: usize, site: usize) -> bool {
     let half = sim.site_size_m(site);
     local.x.abs() <= half.x
         && local.y.abs() <= half.y
-        && local.z >= -half.z - BELOW_SLACK_M
-        && local.z <= half.z.max(0.0) + IN_SITE_HEIGHT_M
+        && local.z >= -BELOW_SLACK_M
+        && local.z <= half.z.max(IN_SITE_HEIGHT_M)
 }

@@ -111,12 +111,22 @@ impl Footprint {
     }
 }
 
-/// Shrinks a rectangle by `radius` on each side; a rectangle too small collapses to its centre.
+/// Shrinks a rectangle by `radius` on each side so the object stays inside it.
+///
+/// A side shorter than the object is wide is LIBERO's spawn-square idiom (a 2 cm square
+/// of admissible centres): that side is kept as it is.
 pub fn shrink(rect: &Rect, radius_m: f64) -> Rect {
     let [x0, y0, x1, y1] = *rect;
     let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-    let hx = ((x1 - x0) / 2.0 - radius_m).max(0.0);
-    let hy = ((y1 - y0) / 2.0 - radius_m).max(0.0);
+    let keep = |half: f64| {
+        if half > radius_m {
+            half - radius_m
+        } else {
+            half
+        }
+    };
+    let hx = keep((x1 - x0) / 2.0);
+    let hy = keep((y1 - y0) / 2.0);
     [cx - hx, cy - hy, cx + hx, cy + hy]
 }
 
@@ -220,7 +230,7 @@ mod tests {
     }
 
     #[test]
-    fn shrink_collapses_small_regions() {
+    fn shrink_keeps_spawn_squares_and_shrinks_large_regions() {
         assert_eq!(
             shrink(&[0.0, 0.0, 0.02, 0.02], 0.05),
             [0.01, 0.01, 0.01, 0.01]
