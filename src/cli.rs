@@ -28,19 +28,21 @@ impl Outcome {
 pub const EXIT_ERROR: u8 = 2;
 
 #[derive(Debug, Parser)]
-#[command(name = "safecast", version, about = "Contrast sets for VLA failure detectors")]
+#[command(
+    name = "safecast",
+    version,
+    about = "Contrast sets for VLA failure detectors"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
 }
 
 #[derive(Debug, Subcommand)]
-pub enum Command {
-}
+pub enum Command {}
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<Outcome> {
-        match self.command {
-        }
+        match self.command {}
     }
 }

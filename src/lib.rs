@@ -8,3 +8,5 @@
 //! files stay at the edges.
 
 pub mod cli;
+pub mod dtw;
+pub mod policy;

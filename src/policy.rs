@@ -1,0 +1,546 @@
+//! The policy hook: a [`Policy`] trait, observations as openpi's LIBERO client builds them,
+//! and clients for remote VLAs (openpi websocket, OpenVLA REST) plus in-process policies.
+//!
+//! Use [`connect`] with an address (`ws://HOST:PORT`, `http://HOST:PORT/act`, or an in-process
+//! name such as `scripted-noise`) and wrap the result in a [`ChunkedPolicy`] to replan every
+//! k steps, as openpi's LIBERO client does.
+
+pub mod config;
+pub mod msgpack_numpy;
+pub mod openpi;
+pub mod rest;
+pub mod scripted;
+pub mod server;
+pub mod websocket;
+
+pub use config::{PolicyAddress, PolicyConfig, PolicyConfigFile};
+
+/// An RGB image, row-major H×W×3 u8.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+}
+
+impl Image {
+    /// A black image.
+    pub fn black(width: u32, height: u32) -> Self {
+        Self {
+            width,
+            height,
+            rgb: vec![0; width as usize * height as usize * 3],
+        }
+    }
+
+    /// True when the buffer length matches width × height × 3.
+    pub fn is_consistent(&self) -> bool {
+        self.rgb.len() == self.width as usize * self.height as usize * 3
+    }
+}
+
+/// One observation sent to the policy (openpi LIBERO keys, SPEC §6).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    /// `observation/image`, already preprocessed by [`preprocess`] if the client wants it.
+    pub agentview: Option<Image>,
+    /// `observation/wrist_image`.
+    pub wrist: Option<Image>,
+    /// `observation/state`: eef pos (3), eef axis-angle (3), 2 finger qpos.
+    pub state: [f32; 8],
+    /// `prompt`.
+    pub prompt: String,
+}
+
+/// A hidden state: a vector `[D]` or per-token states `[K, D]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hidden {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+/// Timing of one inference.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Timing {
+    /// Wall time of the call as the client saw it (ms).
+    pub infer_ms: f64,
+    /// The server's own figure (`policy_timing.infer_ms`), when it sends one.
+    pub server_ms: Option<f64>,
+}
+
+/// The reply to one observation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Inference {
+    /// The action chunk, `[H, 7]`: Δpos (3), Δaxis-angle (3), gripper.
+    pub actions: Vec<[f32; 7]>,
+    pub hidden: Option<Hidden>,
+    pub timing: Timing,
+}
+
+/// The dummy action sent during the settle steps: no motion, gripper open.
+pub const DUMMY_ACTION: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
+/// Settle steps with [`DUMMY_ACTION`] before the first inference.
+pub const SETTLE_STEPS: usize = 10;
+/// Default replanning period (steps).
+pub const DEFAULT_REPLAN_EVERY: usize = 5;
+
+/// Errors from policies. Every variant aborts the episode (label `aborted`, never `failure`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PolicyError {
+    #[error("cannot connect to policy server {address} after {attempts} attempt(s): {detail}")]
+    Connect {
+        address: String,
+        attempts: u32,
+        detail: String,
+    },
+    #[error("policy server {address} did not answer within {timeout_secs} s while {phase}")]
+    Timeout {
+        address: String,
+        phase: &'static str,
+        timeout_secs: f64,
+    },
+    #[error("policy server {address} closed the connection (code {code:?}): {reason}")]
+    Closed {
+        address: String,
+        code: Option<u16>,
+        reason: String,
+    },
+    #[error("policy server {address} reported an error (close code {close_code:?}):\n{message}")]
+    ServerError {
+        address: String,
+        message: String,
+        close_code: Option<u16>,
+    },
+    #[error("malformed reply from {address}: {detail}")]
+    Malformed { address: String, detail: String },
+    #[error("policy returned actions of shape {shape:?}; expected [H, 7] (or [7]) with H >= 1")]
+    ActionShape { shape: Vec<usize> },
+    #[error("policy returned a non-finite action at chunk row {row}, dimension {dim}")]
+    NonFiniteAction { row: usize, dim: usize },
+    #[error("a frame of {size} bytes exceeds the limit of {limit} bytes")]
+    FrameTooLarge { limit: usize, size: usize },
+    #[error("bad policy address `{address}`: {reason}")]
+    BadAddress { address: String, reason: String },
+    #[error("policy config {path}: {detail}")]
+    Config { path: String, detail: String },
+    #[error("HTTP {status} from {url}: {body}")]
+    Http {
+        url: String,
+        status: u16,
+        body: String,
+    },
+    #[error("I/O with {address}: {detail}")]
+    Io { address: String, detail: String },
+    #[error("bad observation: {detail}")]
+    BadObservation { detail: String },
+    #[error("in-process policy `{name}` failed: {detail}")]
+    InProcess { name: String, detail: String },
+}
+
+/// A policy: `reset` at the start of an episode, then `infer` per replanning step.
+pub trait Policy: Send {
+    /// What the policy says about itself (openpi's metadata frame for remote policies).
+    fn metadata(&self) -> serde_json::Value;
+    /// Starts an episode.
+    fn reset(&mut self, task: &str, prompt: &str) -> Result<(), PolicyError>;
+    /// One inference: an action chunk, maybe a hidden state, and timing.
+    fn infer(&mut self, obs: &Observation) -> Result<Inference, PolicyError>;
+}
+
+impl<P: Policy + ?Sized> Policy for Box<P> {
+    fn metadata(&self) -> serde_json::Value {
+        (**self).metadata()
+    }
+    fn reset(&mut self, task: &str, prompt: &str) -> Result<(), PolicyError> {
+        (**self).reset(task, prompt)
+    }
+    fn infer(&mut self, obs: &Observation) -> Result<Inference, PolicyError> {
+        (**self).infer(obs)
+    }
+}
+
+/// Checks an action array: shape `[H, 7]` or `[7]`, H ≥ 1, all values finite.
+pub fn actions_from_array(shape: &[usize], values: &[f32]) -> Result<Vec<[f32; 7]>, PolicyError> {
+    let rows = match shape {
+        [7] => 1,
+        [h, 7] if *h >= 1 => *h,
+        _ => {
+            return Err(PolicyError::ActionShape {
+                shape: shape.to_vec(),
+            });
+        }
+    };
+    if values.len() != rows * 7 {
+        return Err(PolicyError::ActionShape {
+            shape: shape.to_vec(),
+        });
+    }
+    let mut out = Vec::with_capacity(rows);
+    for (row, chunk) in values.chunks_exact(7).enumerate() {
+        let mut a = [0f32; 7];
+        for (dim, (dst, &v)) in a.iter_mut().zip(chunk).enumerate() {
+            if !v.is_finite() {
+                return Err(PolicyError::NonFiniteAction { row, dim });
+            }
+            *dst = v;
+        }
+        out.push(a);
+    }
+    Ok(out)
+}
+
+/// Checks a hidden state: shape `[D]` or `[K, D]` matching the data length.
+pub fn hidden_from_array(shape: &[usize], data: Vec<f32>) -> Result<Hidden, String> {
+    let n: usize = shape.iter().product();
+    if !(1..=2).contains(&shape.len()) || n != data.len() || n == 0 {
+        return Err(format!(
+            "hidden state of shape {shape:?} with {} values; expected [D] or [K, D]",
+            data.len()
+        ));
+    }
+    Ok(Hidden {
+        shape: shape.to_vec(),
+        data,
+    })
+}
+
+/// Image preprocessing of openpi's LIBERO client.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PreprocessConfig {
+    /// Rotate by 180° (`img[::-1, ::-1]`).
+    pub rotate_180: bool,
+    /// Resize with padding to a square of this side; `None` keeps the size.
+    pub size: Option<u32>,
+}
+
+impl Default for PreprocessConfig {
+    fn default() -> Self {
+        Self {
+            rotate_180: true,
+            size: Some(224),
+        }
+    }
+}
+
+/// Rotates 180° and resizes with padding, as openpi's LIBERO example does.
+pub fn preprocess(img: &Image, cfg: &PreprocessConfig) -> Image {
+    let rotated = if cfg.rotate_180 {
+        rotate_180(img)
+    } else {
+        img.clone()
+    };
+    match cfg.size {
+        Some(s) => resize_with_pad(&rotated, s, s),
+        None => rotated,
+    }
+}
+
+/// Rotates an image by 180°.
+pub fn rotate_180(img: &Image) -> Image {
+    let mut rgb = Vec::with_capacity(img.rgb.len());
+    for px in img.rgb.chunks_exact(3).rev() {
+        rgb.extend_from_slice(px);
+    }
+    Image {
+        width: img.width,
+        height: img.height,
+        rgb,
+    }
+}
+
+/// Bilinear (triangle-filter, antialiased when shrinking, as PIL does) resampling along one
+/// axis: returns, per output index, the first input index and normalised weights.
+fn resample_weights(in_len: usize, out_len: usize) -> Vec<(usize, Vec<f64>)> {
+    let scale = in_len as f64 / out_len as f64;
+    let filter_scale = scale.max(1.0);
+    let support = filter_scale;
+    (0..out_len)
+        .map(|x| {
+            let center = (x as f64 + 0.5) * scale;
+            let xmin = ((center - support + 0.5).floor().max(0.0)) as usize;
+            let xmax = ((center + support + 0.5).floor() as usize).min(in_len);
+            let mut w: Vec<f64> = (xmin..xmax)
+                .map(|i| {
+                    let t = ((i as f64 - center + 0.5) / filter_scale).abs();
+                    (1.0 - t).max(0.0)
+                })
+                .collect();
+            let total: f64 = w.iter().sum();
+            if total > 0.0 {
+                for v in &mut w {
+                    *v /= total;
+                }
+            }
+            (xmin, w)
+        })
+        .collect()
+}
+
+/// Resizes `img` to fit `width × height` keeping its aspect ratio, then pads with black
+/// (openpi `image_tools.resize_with_pad`). An image of the target size is returned as is.
+pub fn resize_with_pad(img: &Image, width: u32, height: u32) -> Image {
+    if img.width == width && img.height == height {
+        return img.clone();
+    }
+    if img.width == 0 || img.height == 0 || !img.is_consistent() {
+        return Image::black(width, height);
+    }
+    let ratio = (img.width as f64 / width as f64).max(img.height as f64 / height as f64);
+    let rw = ((img.width as f64 / ratio) as u32).clamp(1, width);
+    let rh = ((img.height as f64 / ratio) as u32).clamp(1, height);
+    let (iw, ih) = (img.width as usize, img.height as usize);
+    // Horizontal pass into f64 rows, then vertical pass.
+    let wx = resample_weights(iw, rw as usize);
+    let wy = resample_weights(ih, rh as usize);
+    let mut tmp = vec![0f64; ih * rw as usize * 3];
+    for y in 0..ih {
+        for (x, (start, ws)) in wx.iter().enumerate() {
+            for c in 0..3 {
+                let mut acc = 0.0;
+                for (k, w) in ws.iter().enumerate() {
+                    acc += w * f64::from(img.rgb[(y * iw + start + k) * 3 + c]);
+                }
+                tmp[(y * rw as usize + x) * 3 + c] = acc;
+            }
+        }
+    }
+    let mut out = Image::black(width, height);
+    let pad_x = ((width - rw) / 2) as usize;
+    let pad_y = ((height - rh) / 2) as usize;
+    for (y, (start, ws)) in wy.iter().enumerate() {
+        for x in 0..rw as usize {
+            for c in 0..3 {
+                let mut acc = 0.0;
+                for (k, w) in ws.iter().enumerate() {
+                    acc += w * tmp[((start + k) * rw as usize + x) * 3 + c];
+                }
+                let dst = ((y + pad_y) * width as usize + x + pad_x) * 3 + c;
+                out.rgb[dst] = acc.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+    }
+    out
+}
+
+/// What happened at one control step of a [`ChunkedPolicy`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ChunkStep {
+    /// The action to apply now.
+    pub action: [f32; 7],
+    /// Set on steps where a new chunk was requested: the inference's hidden state and timing.
+    pub inference: Option<InferenceInfo>,
+}
+
+/// Details of one inference made by a [`ChunkedPolicy`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct InferenceInfo {
+    /// 0-based inference count since `reset`.
+    pub index: usize,
+    pub hidden: Option<Hidden>,
+    pub timing: Timing,
+    /// Length H of the chunk returned.
+    pub chunk_len: usize,
+}
+
+/// Replans every `replan_every` steps: asks for a chunk, plays its first k actions (fewer if the
+/// chunk is shorter), then asks again.
+pub struct ChunkedPolicy {
+    inner: Box<dyn Policy>,
+    replan_every: usize,
+    plan: Vec<[f32; 7]>,
+    cursor: usize,
+    inferences: usize,
+}
+
+impl ChunkedPolicy {
+    /// Wraps a policy; `replan_every` 0 is taken as 1.
+    pub fn new(inner: Box<dyn Policy>, replan_every: usize) -> Self {
+        Self {
+            inner,
+            replan_every: replan_every.max(1),
+            plan: Vec::new(),
+            cursor: 0,
+            inferences: 0,
+        }
+    }
+
+    /// The wrapped policy's metadata.
+    pub fn metadata(&self) -> serde_json::Value {
+        self.inner.metadata()
+    }
+
+    /// Starts an episode: drops any pending plan.
+    pub fn reset(&mut self, task: &str, prompt: &str) -> Result<(), PolicyError> {
+        self.plan.clear();
+        self.cursor = 0;
+        self.inferences = 0;
+        self.inner.reset(task, prompt)
+    }
+
+    /// Number of inferences since `reset`.
+    pub fn inferences(&self) -> usize {
+        self.inferences
+    }
+
+    /// The action for this control step, inferring a new chunk when the plan is used up.
+    pub fn step(&mut self, obs: &Observation) -> Result<ChunkStep, PolicyError> {
+        let mut info = None;
+        if self.cursor >= self.plan.len() {
+            let inf = self.inner.infer(obs)?;
+            let chunk_len = inf.actions.len();
+            if chunk_len == 0 {
+                return Err(PolicyError::ActionShape { shape: vec![0, 7] });
+            }
+            self.plan = inf.actions;
+            self.plan.truncate(self.replan_every);
+            self.cursor = 0;
+            info = Some(InferenceInfo {
+                index: self.inferences,
+                hidden: inf.hidden,
+                timing: inf.timing,
+                chunk_len,
+            });
+            self.inferences += 1;
+        }
+        let action = self.plan[self.cursor];
+        self.cursor += 1;
+        Ok(ChunkStep {
+            action,
+            inference: info,
+        })
+    }
+}
+
+/// Opens a policy from an address: `ws://HOST:PORT[/path]` (openpi websocket),
+/// `http://HOST:PORT/act` (OpenVLA REST) or an in-process name (`scripted-noise`).
+pub fn connect(address: &str, cfg: &PolicyConfig) -> Result<Box<dyn Policy>, PolicyError> {
+    match PolicyAddress::parse(address)? {
+        PolicyAddress::WebSocket { .. } => {
+            Ok(Box::new(websocket::WebSocketPolicy::connect(address, cfg)?))
+        }
+        PolicyAddress::Rest { url } => Ok(Box::new(rest::RestPolicy::new(&url, cfg))),
+        PolicyAddress::InProcess { name } => scripted::by_name(&name, cfg),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gradient(w: u32, h: u32) -> Image {
+        let mut rgb = Vec::new();
+        for y in 0..h {
+            for x in 0..w {
+                rgb.extend_from_slice(&[(x * 255 / w.max(1)) as u8, (y * 255 / h.max(1)) as u8, 7]);
+            }
+        }
+        Image {
+            width: w,
+            height: h,
+            rgb,
+        }
+    }
+
+    #[test]
+    fn rotate_is_a_180_flip() {
+        let img = gradient(3, 2);
+        let r = rotate_180(&img);
+        // Pixel (x, y) lands at (w-1-x, h-1-y).
+        for y in 0..2usize {
+            for x in 0..3usize {
+                let src = &img.rgb[(y * 3 + x) * 3..][..3];
+                let dst = &r.rgb[((1 - y) * 3 + (2 - x)) * 3..][..3];
+                assert_eq!(src, dst);
+            }
+        }
+        assert_eq!(rotate_180(&r), img);
+    }
+
+    #[test]
+    fn resize_with_pad_keeps_aspect_and_pads() {
+        let img = gradient(256, 128);
+        let out = resize_with_pad(&img, 224, 224);
+        assert_eq!((out.width, out.height), (224, 224));
+        // Content is 224×112 centred: rows 0..56 and 168..224 are black.
+        let px = |x: usize, y: usize| &out.rgb[(y * 224 + x) * 3..][..3];
+        assert_eq!(px(100, 10), &[0, 0, 0]);
+        assert_eq!(px(100, 200), &[0, 0, 0]);
+        assert_eq!(px(100, 100)[2], 7, "a constant channel stays constant");
+        // Horizontal gradient is preserved roughly.
+        assert!(px(10, 100)[0] < px(200, 100)[0]);
+    }
+
+    #[test]
+    fn same_size_is_identity_and_constant_images_stay_constant() {
+        let img = gradient(224, 224);
+        assert_eq!(resize_with_pad(&img, 224, 224), img);
+        let flat = Image {
+            width: 128,
+            height: 128,
+            rgb: vec![100; 128 * 128 * 3],
+        };
+        let up = resize_with_pad(&flat, 224, 224);
+        assert!(up.rgb.iter().all(|&v| v == 100));
+    }
+
+    #[test]
+    fn action_checks() {
+        assert_eq!(actions_from_array(&[7], &[0.0; 7]).unwrap().len(), 1);
+        assert_eq!(actions_from_array(&[2, 7], &[0.5; 14]).unwrap()[1][6], 0.5);
+        assert_eq!(
+            actions_from_array(&[2, 6], &[0.0; 12]),
+            Err(PolicyError::ActionShape { shape: vec![2, 6] })
+        );
+        let mut v = [0.0; 14];
+        v[9] = f32::NAN;
+        assert_eq!(
+            actions_from_array(&[2, 7], &v),
+            Err(PolicyError::NonFiniteAction { row: 1, dim: 2 })
+        );
+    }
+
+    struct Counter(usize);
+    impl Policy for Counter {
+        fn metadata(&self) -> serde_json::Value {
+            serde_json::json!({})
+        }
+        fn reset(&mut self, _: &str, _: &str) -> Result<(), PolicyError> {
+            self.0 = 0;
+            Ok(())
+        }
+        fn infer(&mut self, _: &Observation) -> Result<Inference, PolicyError> {
+            self.0 += 1;
+            let actions = (0..10)
+                .map(|h| [self.0 as f32, h as f32, 0., 0., 0., 0., 0.])
+                .collect();
+            Ok(Inference {
+                actions,
+                hidden: None,
+                timing: Timing::default(),
+            })
+        }
+    }
+
+    #[test]
+    fn chunked_replans_every_k() {
+        let mut p = ChunkedPolicy::new(Box::new(Counter(0)), 5);
+        p.reset("t", "p").unwrap();
+        let obs = Observation {
+            agentview: None,
+            wrist: None,
+            state: [0.0; 8],
+            prompt: "p".into(),
+        };
+        let steps: Vec<_> = (0..12).map(|_| p.step(&obs).unwrap()).collect();
+        let firsts: Vec<bool> = steps.iter().map(|s| s.inference.is_some()).collect();
+        assert_eq!(
+            firsts,
+            [
+                true, false, false, false, false, true, false, false, false, false, true, false
+            ]
+        );
+        assert_eq!(steps[4].action[..2], [1.0, 4.0]);
+        assert_eq!(steps[5].action[..2], [2.0, 0.0]);
+        assert_eq!(p.inferences(), 3);
+    }
+}

@@ -1,0 +1,408 @@
+//! Policy settings: a TOML file that only parses ([`PolicyConfigFile`]), resolved into
+//! [`PolicyConfig`] with defaults, and address parsing ([`PolicyAddress`]).
+//!
+//! ```toml
+//! [policy]
+//! address = "ws://gpu-node:8000"
+//! api_key_env = "SAFECAST_API_KEY"   # or api_key = "..."
+//! connect_timeout_secs = 10.0
+//! read_timeout_secs = 60.0
+//! connect_attempts = 5
+//! retry_backoff_secs = 0.5
+//! max_frame_bytes = 67108864
+//! hidden_key = "hidden_state"
+//! replan_every = 5
+//! image_size = 224          # 0 keeps the rendered size
+//! rotate_180 = true
+//! unnorm_key = "libero_spatial"   # OpenVLA REST only
+//! seed = 0                  # in-process policies
+//! hidden_dim = 64
+//! horizon = 10
+//! ```
+
+use std::path::Path;
+
+use super::{PolicyError, PreprocessConfig};
+
+/// The `[policy]` table as written; every field is optional.
+#[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyConfigFile {
+    pub address: Option<String>,
+    pub api_key: Option<String>,
+    pub api_key_env: Option<String>,
+    pub connect_timeout_secs: Option<f64>,
+    pub read_timeout_secs: Option<f64>,
+    pub connect_attempts: Option<u32>,
+    pub retry_backoff_secs: Option<f64>,
+    pub max_frame_bytes: Option<usize>,
+    pub hidden_key: Option<String>,
+    pub replan_every: Option<usize>,
+    pub image_size: Option<u32>,
+    pub rotate_180: Option<bool>,
+    pub unnorm_key: Option<String>,
+    pub seed: Option<u64>,
+    pub hidden_dim: Option<usize>,
+    pub horizon: Option<usize>,
+}
+
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Document {
+    policy: PolicyConfigFile,
+}
+
+impl PolicyConfigFile {
+    /// Parses a TOML document with a `[policy]` table.
+    pub fn parse(text: &str, path: &str) -> Result<Self, PolicyError> {
+        toml::from_str::<Document>(text)
+            .map(|d| d.policy)
+            .map_err(|e| PolicyError::Config {
+                path: path.to_string(),
+                detail: e.to_string(),
+            })
+    }
+
+    /// Reads and parses a TOML file.
+    pub fn load(path: &Path) -> Result<Self, PolicyError> {
+        let text = std::fs::read_to_string(path).map_err(|e| PolicyError::Config {
+            path: path.display().to_string(),
+            detail: e.to_string(),
+        })?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// Applies defaults and checks ranges. `env` looks environment variables up (pass
+    /// `|k| std::env::var(k).ok()`), so this stays testable.
+    pub fn resolve(
+        &self,
+        path: &str,
+        env: impl Fn(&str) -> Option<String>,
+    ) -> Result<PolicyConfig, PolicyError> {
+        let d = PolicyConfig::default();
+        let err = |detail: String| PolicyError::Config {
+            path: path.to_string(),
+            detail,
+        };
+        let positive = |name: &str, v: Option<f64>, default: f64| -> Result<f64, PolicyError> {
+            match v {
+                None => Ok(default),
+                Some(x) if x.is_finite() && x > 0.0 => Ok(x),
+                Some(x) => Err(err(format!("{name} must be a positive number, got {x}"))),
+            }
+        };
+        let api_key = match (&self.api_key, &self.api_key_env) {
+            (Some(_), Some(_)) => {
+                return Err(err("set either api_key or api_key_env, not both".into()));
+            }
+            (Some(k), None) => Some(k.clone()),
+            (None, Some(var)) => Some(
+                env(var)
+                    .ok_or_else(|| err(format!("api_key_env names `{var}`, which is not set")))?,
+            ),
+            (None, None) => None,
+        };
+        if let Some(a) = &self.address {
+            PolicyAddress::parse(a)?;
+        }
+        let replan_every = self.replan_every.unwrap_or(d.replan_every);
+        if replan_every == 0 {
+            return Err(err("replan_every must be at least 1".into()));
+        }
+        let hidden_dim = self.hidden_dim.unwrap_or(d.hidden_dim);
+        let horizon = self.horizon.unwrap_or(d.horizon);
+        if hidden_dim == 0 || horizon == 0 {
+            return Err(err("hidden_dim and horizon must be at least 1".into()));
+        }
+        let hidden_key = self.hidden_key.clone().unwrap_or(d.hidden_key);
+        if hidden_key.is_empty() {
+            return Err(err("hidden_key must not be empty".into()));
+        }
+        Ok(PolicyConfig {
+            address: self.address.clone(),
+            api_key,
+            connect_timeout_secs: positive(
+                "connect_timeout_secs",
+                self.connect_timeout_secs,
+                d.connect_timeout_secs,
+            )?,
+            read_timeout_secs: positive(
+                "read_timeout_secs",
+                self.read_timeout_secs,
+                d.read_timeout_secs,
+            )?,
+            connect_attempts: self.connect_attempts.unwrap_or(d.connect_attempts).max(1),
+            retry_backoff_secs: positive(
+                "retry_backoff_secs",
+                self.retry_backoff_secs,
+                d.retry_backoff_secs,
+            )?,
+            max_frame_bytes: self.max_frame_bytes.unwrap_or(d.max_frame_bytes),
+            hidden_key,
+            replan_every,
+            preprocess: PreprocessConfig {
+                rotate_180: self.rotate_180.unwrap_or(d.preprocess.rotate_180),
+                size: match self.image_size {
+                    None => d.preprocess.size,
+                    Some(0) => None,
+                    Some(s) => Some(s),
+                },
+            },
+            unnorm_key: self.unnorm_key.clone().or(d.unnorm_key),
+            seed: self.seed.unwrap_or(d.seed),
+            hidden_dim,
+            horizon,
+        })
+    }
+}
+
+/// Resolved policy settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyConfig {
+    /// Address from the file, if any (a `--policy` flag overrides it).
+    pub address: Option<String>,
+    /// Sent as `Authorization: Api-Key <key>`.
+    pub api_key: Option<String>,
+    pub connect_timeout_secs: f64,
+    pub read_timeout_secs: f64,
+    /// Connection attempts (≥ 1); waits `retry_backoff_secs × 2^k` between them.
+    pub connect_attempts: u32,
+    pub retry_backoff_secs: f64,
+    /// Largest websocket message or HTTP body accepted.
+    pub max_frame_bytes: usize,
+    /// Response key holding the hidden state.
+    pub hidden_key: String,
+    pub replan_every: usize,
+    pub preprocess: PreprocessConfig,
+    /// OpenVLA `unnorm_key`.
+    pub unnorm_key: Option<String>,
+    /// Seed of in-process policies.
+    pub seed: u64,
+    /// Hidden size of in-process policies.
+    pub hidden_dim: usize,
+    /// Chunk length H of in-process policies.
+    pub horizon: usize,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        Self {
+            address: None,
+            api_key: None,
+            connect_timeout_secs: 10.0,
+            read_timeout_secs: 60.0,
+            connect_attempts: 5,
+            retry_backoff_secs: 0.5,
+            max_frame_bytes: 64 << 20,
+            hidden_key: "hidden_state".into(),
+            replan_every: super::DEFAULT_REPLAN_EVERY,
+            preprocess: PreprocessConfig::default(),
+            unnorm_key: Some("libero_spatial".into()),
+            seed: 0,
+            hidden_dim: 64,
+            horizon: 10,
+        }
+    }
+}
+
+/// Where a policy lives.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum PolicyAddress {
+    /// openpi websocket server.
+    WebSocket {
+        host: String,
+        port: u16,
+        path: String,
+    },
+    /// OpenVLA-style REST endpoint (full URL, e.g. `http://host:8000/act`).
+    Rest { url: String },
+    /// A policy compiled into safecast, by name.
+    InProcess { name: String },
+}
+
+fn split_host_port(
+    address: &str,
+    rest: &str,
+    default_port: u16,
+) -> Result<(String, u16, String), PolicyError> {
+    let bad = |reason: &str| PolicyError::BadAddress {
+        address: address.to_string(),
+        reason: reason.to_string(),
+    };
+    let (authority, path) = match rest.find('/') {
+        Some(i) => (&rest[..i], &rest[i..]),
+        None => (rest, ""),
+    };
+    if authority.is_empty() {
+        return Err(bad("missing host"));
+    }
+    let (host, port) = if let Some(stripped) = authority.strip_prefix('[') {
+        // [v6]:port
+        let end = stripped
+            .find(']')
+            .ok_or_else(|| bad("unclosed `[` in host"))?;
+        let host = &stripped[..end];
+        let after = &stripped[end + 1..];
+        let port = match after.strip_prefix(':') {
+            Some(p) => p
+                .parse::<u16>()
+                .map_err(|_| bad("port is not a number 0-65535"))?,
+            None if after.is_empty() => default_port,
+            None => return Err(bad("junk after `]`")),
+        };
+        (host.to_string(), port)
+    } else {
+        match authority.rsplit_once(':') {
+            Some((h, p)) => (
+                h.to_string(),
+                p.parse::<u16>()
+                    .map_err(|_| bad("port is not a number 0-65535"))?,
+            ),
+            None => (authority.to_string(), default_port),
+        }
+    };
+    if host.is_empty() {
+        return Err(bad("missing host"));
+    }
+    Ok((host, port, path.to_string()))
+}
+
+impl PolicyAddress {
+    /// Parses `ws://HOST[:PORT][/path]` (port 8000 by default), `http://HOST[:PORT]/path`, or a
+    /// name of lowercase letters, digits and `-`.
+    pub fn parse(address: &str) -> Result<Self, PolicyError> {
+        let bad = |reason: &str| PolicyError::BadAddress {
+            address: address.to_string(),
+            reason: reason.to_string(),
+        };
+        if let Some(rest) = address.strip_prefix("ws://") {
+            let (host, port, path) = split_host_port(address, rest, 8000)?;
+            return Ok(PolicyAddress::WebSocket {
+                host,
+                port,
+                path: if path.is_empty() { "/".into() } else { path },
+            });
+        }
+        if let Some(rest) = address.strip_prefix("http://") {
+            let (_, _, path) = split_host_port(address, rest, 80)?;
+            if path.is_empty() || path == "/" {
+                return Err(bad(
+                    "a REST address needs the endpoint path, e.g. http://HOST:8000/act",
+                ));
+            }
+            return Ok(PolicyAddress::Rest {
+                url: address.to_string(),
+            });
+        }
+        if address.starts_with("wss://") || address.starts_with("https://") {
+            return Err(bad(
+                "TLS is not supported; use ws:// or http:// (e.g. through an SSH tunnel)",
+            ));
+        }
+        if address.contains("://") {
+            return Err(bad(
+                "unknown scheme; use ws://, http:// or an in-process name",
+            ));
+        }
+        if address.is_empty()
+            || !address
+                .chars()
+                .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '-')
+        {
+            return Err(bad(
+                "not ws://HOST:PORT, http://HOST:PORT/act, or an in-process name like scripted-noise",
+            ));
+        }
+        Ok(PolicyAddress::InProcess {
+            name: address.to_string(),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_addresses() {
+        assert_eq!(
+            PolicyAddress::parse("ws://127.0.0.1:8765").unwrap(),
+            PolicyAddress::WebSocket {
+                host: "127.0.0.1".into(),
+                port: 8765,
+                path: "/".into()
+            }
+        );
+        assert_eq!(
+            PolicyAddress::parse("ws://gpu").unwrap(),
+            PolicyAddress::WebSocket {
+                host: "gpu".into(),
+                port: 8000,
+                path: "/".into()
+            }
+        );
+        assert_eq!(
+            PolicyAddress::parse("ws://[::1]:9/x").unwrap(),
+            PolicyAddress::WebSocket {
+                host: "::1".into(),
+                port: 9,
+                path: "/x".into()
+            }
+        );
+        assert_eq!(
+            PolicyAddress::parse("http://h:8000/act").unwrap(),
+            PolicyAddress::Rest {
+                url: "http://h:8000/act".into()
+            }
+        );
+        assert_eq!(
+            PolicyAddress::parse("scripted-noise").unwrap(),
+            PolicyAddress::InProcess {
+                name: "scripted-noise".into()
+            }
+        );
+        for bad in [
+            "ws://",
+            "ws://h:99999",
+            "http://h:8000",
+            "wss://h",
+            "ftp://x",
+            "Bad Name",
+            "",
+        ] {
+            assert!(
+                matches!(
+                    PolicyAddress::parse(bad),
+                    Err(PolicyError::BadAddress { .. })
+                ),
+                "{bad}"
+            );
+        }
+    }
+
+    #[test]
+    fn file_resolves_with_defaults_and_env() {
+        let f = PolicyConfigFile::parse(
+            "[policy]\naddress = \"ws://h:1\"\napi_key_env = \"K\"\nreplan_every = 8\nimage_size = 0\n",
+            "p.toml",
+        )
+        .unwrap();
+        let c = f
+            .resolve("p.toml", |k| (k == "K").then(|| "secret".to_string()))
+            .unwrap();
+        assert_eq!(c.api_key.as_deref(), Some("secret"));
+        assert_eq!(c.replan_every, 8);
+        assert_eq!(c.preprocess.size, None);
+        assert_eq!(c.hidden_key, "hidden_state");
+        assert!(f.resolve("p.toml", |_| None).is_err());
+    }
+
+    #[test]
+    fn rejects_unknown_fields_and_bad_values() {
+        assert!(PolicyConfigFile::parse("[policy]\nadress = \"x\"\n", "p").is_err());
+        let f = PolicyConfigFile::parse("[policy]\nread_timeout_secs = -1.0\n", "p").unwrap();
+        assert!(f.resolve("p", |_| None).is_err());
+        let f = PolicyConfigFile::parse("[policy]\nreplan_every = 0\n", "p").unwrap();
+        assert!(f.resolve("p", |_| None).is_err());
+    }
+}
