@@ -1,63 +1,45 @@
-use nalgebra::{UnitQuaternion, Vector3};
-use safecast::render::{Channels, RenderProfile, Renderer};
-use safecast::scene::{AssetLibrary, ExtraAssets, Placed, VisualQuality};
-use safecast::sim::Sim;
-
+use safecast::rollout::expert;
+use safecast::scene::{self, AssetLibrary, SceneOptions};
+use safecast::task::TaskRegistry;
 fn main() -> anyhow::Result<()> {
+    let t: usize = std::env::args().nth(1).unwrap_or("6".into()).parse()?;
+    let reg = TaskRegistry::load_default()?;
+    let task = &reg.tasks[t];
     let lib = AssetLibrary::bundled();
-    let placed = vec![
-        Placed {
-            name: "akita_black_bowl_1".into(),
-            fragment: "objects/akita_black_bowl.xml".into(),
-            pos_m: Vector3::new(-0.05, 0.2, 0.902),
-            quat: UnitQuaternion::identity(),
-        },
-        Placed {
-            name: "plate_1".into(),
-            fragment: "objects/plate.xml".into(),
-            pos_m: Vector3::new(0.06, 0.2, 0.902),
-            quat: UnitQuaternion::identity(),
-        },
-    ];
-    let xml = lib.compose(
-        &Vector3::new(-0.66, 0.0, 0.912),
-        &placed,
-        &VisualQuality::default(),
-        &ExtraAssets::default(),
-    )?;
-    let mut sim = Sim::from_xml(&xml)?;
-    let t = std::time::Instant::now();
-    for _ in 0..50 {
-        sim.step_action(&[0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0])?;
+    let mut sc = scene::build(&lib, &task.name, &task.problem, 0, &SceneOptions::default())?;
+    for _ in 0..10 {
+        sc.sim.step_action(&safecast::sim::SETTLE_ACTION)?;
     }
-    println!("50 steps {:?} tool {:?}", t.elapsed(), sim.tool_pos_m());
-    for _ in 0..20 {
-        sim.step_action(&[0.5, 0.0, -0.3, 0.0, 0.0, 0.0, -1.0])?;
+    let mut ex = expert::for_scene(&sc).unwrap();
+    if let Ok(a) = std::env::var("AXIS") {
+        let v: Vec<f64> = a.split(",").map(|x| x.parse().unwrap()).collect();
+        ex = expert::ScriptedExpert::new(
+            sc.bodies.get("akita_black_bowl_1").unwrap(),
+            sc.bodies.get("plate_1").unwrap(),
+            nalgebra::Vector3::new(v[0], v[1], 0.0),
+        );
     }
-    println!("tool after move {:?}", sim.tool_pos_m());
-    let model = sim.model_arc();
-    let mut r = Renderer::new(&model, 256, RenderProfile::Fast)?;
-    let cam = Renderer::camera_id(&model, "agentview")?;
-    let f = r.render(
-        sim.data_mut(),
-        cam,
-        Channels {
-            depth: true,
-            segmentation: true,
-        },
-    )?;
-    std::fs::write("/tmp/agentview.png", f.to_png()?)?;
-    let cam2 = Renderer::camera_id(&model, "eye_in_hand")?;
-    let f2 = r.render(sim.data_mut(), cam2, Channels::default())?;
-    std::fs::write("/tmp/wrist.png", f2.to_png()?)?;
-    let t = std::time::Instant::now();
-    for _ in 0..50 {
-        r.render(sim.data_mut(), cam, Channels::default())?;
+    println!("{:?}", ex);
+    let bowl = sc.bodies.get("akita_black_bowl_1").unwrap();
+    println!("bowl {:?}", sc.sim.body_pos_m(bowl).as_slice());
+    for step in 0..220 {
+        let a = ex.act(&sc.sim);
+        sc.sim.step_action(&a)?;
+        if step % 10 == 0 {
+            let p = sc.sim.tool_pos_m();
+            let b = sc.sim.body_pos_m(bowl);
+            println!(
+                "{step:3} tcp {:.3} {:.3} {:.3} bowl {:.3} {:.3} {:.3} fing {:.4?} a {:.2?}",
+                p.x,
+                p.y,
+                p.z,
+                b.x,
+                b.y,
+                b.z,
+                sc.sim.finger_qpos(),
+                &a[..3]
+            );
+        }
     }
-    println!(
-        "render 256: {:?}/frame, device {}",
-        t.elapsed() / 50,
-        r.device()
-    );
     Ok(())
 }

@@ -9,6 +9,7 @@
 
 pub mod bddl;
 pub mod cli;
+pub mod dtw;
 pub mod policy;
 pub mod render;
 pub mod rollout;
