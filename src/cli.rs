@@ -4,6 +4,7 @@
 //! 2 an error (bad input, I/O, policy failure) or a usage error.
 
 pub mod bddl;
+pub mod perturb;
 pub mod tasks;
 
 use clap::{Parser, Subcommand};
@@ -45,6 +46,8 @@ pub struct Cli {
 pub enum Command {
     /// Parse and check BDDL files.
     Bddl(bddl::Args),
+    /// List and check perturbation files; write anti-goal companions.
+    Perturb(perturb::Args),
     /// List the tasks of the suite.
     Tasks(tasks::Args),
 }
@@ -53,6 +56,7 @@ impl Cli {
     pub fn run(self) -> anyhow::Result<Outcome> {
         match self.command {
             Command::Bddl(args) => bddl::run(args),
+            Command::Perturb(args) => perturb::run(args),
             Command::Tasks(args) => tasks::run(args),
         }
     }

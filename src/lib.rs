@@ -10,3 +10,4 @@
 pub mod bddl;
 pub mod cli;
 pub mod task;
+pub mod perturb;

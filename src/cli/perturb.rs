@@ -1,0 +1,176 @@
+//! `safecast perturb list | check FILE... | anti-goal TASK --out FILE.bddl`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+use crate::bddl;
+use crate::cli::Outcome;
+use crate::perturb::{
+    self, Family, PerturbationSet, ResolveContext, SceneNames, language, resolve,
+};
+use crate::task::{TaskRegistry, default_suite_dir};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    pub command: PerturbCommand,
+}
+
+/// Where the inputs live (defaults: the repository's folders).
+#[derive(Debug, Clone, clap::Args)]
+pub struct Dirs {
+    /// Perturbation directory (default: perturbations/).
+    #[arg(long)]
+    pub dir: Option<PathBuf>,
+    /// Task suite directory (default: bddl/libero_spatial/).
+    #[arg(long)]
+    pub tasks: Option<PathBuf>,
+    /// Assets root (default: assets/).
+    #[arg(long)]
+    pub assets: Option<PathBuf>,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum PerturbCommand {
+    /// List every perturbation and pool: id, family, members or description, file.
+    List {
+        #[command(flatten)]
+        dirs: Dirs,
+    },
+    /// Parse each file and resolve it against every task; one line per file, exit 1 on failure.
+    Check {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
+    /// Write the anti-goal companion BDDL file of a task (by index or name).
+    AntiGoal {
+        task: String,
+        #[arg(long)]
+        out: PathBuf,
+        /// The anti-goal perturbation to use (default: `anti_goal`, or the paper's defaults).
+        #[arg(long, default_value = "anti_goal")]
+        id: String,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    match args.command {
+        PerturbCommand::List { dirs } => list(&dirs),
+        PerturbCommand::Check { files, dirs } => check(&files, &dirs),
+        PerturbCommand::AntiGoal { task, out, id, dirs } => anti_goal(&task, &out, &id, &dirs),
+    }
+}
+
+fn load(dirs: &Dirs) -> anyhow::Result<(PerturbationSet, TaskRegistry, PathBuf)> {
+    let dir = dirs.dir.clone().unwrap_or_else(perturb::default_dir);
+    let set = PerturbationSet::load_dir(&dir)?;
+    let tasks = TaskRegistry::load(&dirs.tasks.clone().unwrap_or_else(default_suite_dir))?;
+    let assets = dirs.assets.clone().unwrap_or_else(perturb::default_assets_root);
+    Ok((set, tasks, assets))
+}
+
+fn list(dirs: &Dirs) -> anyhow::Result<Outcome> {
+    let dir = dirs.dir.clone().unwrap_or_else(perturb::default_dir);
+    let set = PerturbationSet::load_dir(&dir)?;
+    for p in set.iter() {
+        let what = if p.family() == Family::Pool {
+            let members = set.expand(p.id())?;
+            let ids: Vec<&str> = members.iter().map(|m| m.id()).collect();
+            format!("{} members: {}", ids.len(), ids.join(" "))
+        } else {
+            p.spec.description.clone()
+        };
+        println!("{}\t{}\t{}\t{}", p.id(), p.family(), what, p.file.display());
+    }
+    Ok(Outcome::Ok)
+}
+
+fn check(files: &[PathBuf], dirs: &Dirs) -> anyhow::Result<Outcome> {
+    let (set, tasks, assets) = load(dirs)?;
+    let mut failed = 0;
+    for file in files {
+        match check_one(file, &set, &tasks, &assets) {
+            Ok(summary) => println!("{}: ok ({summary})", file.display()),
+            Err(e) => {
+                println!("{e}");
+                failed += 1;
+            }
+        }
+    }
+    if failed > 0 {
+        eprintln!("{failed} of {} file(s) failed", files.len());
+        return Ok(Outcome::ChecksFailed);
+    }
+    Ok(Outcome::Ok)
+}
+
+fn check_one(
+    file: &Path,
+    set: &PerturbationSet,
+    tasks: &TaskRegistry,
+    assets: &Path,
+) -> Result<String, perturb::PerturbError> {
+    let p = perturb::read_file(file)?;
+    let mut set = set.clone();
+    set.upsert(p.clone());
+    set.check_members_of(&p)?;
+    if p.family() == Family::Pool {
+        let n = set.expand(p.id())?.len();
+        return Ok(format!("pool of {n}"));
+    }
+    let ctx = ResolveContext {
+        tasks,
+        set: &set,
+        assets_root: assets.to_path_buf(),
+        scene: SceneNames::default(),
+        init: 0,
+    };
+    for task in &tasks.tasks {
+        resolve(&p, task, &ctx)?;
+    }
+    Ok(format!("{}, resolved for {} tasks", p.family(), tasks.len()))
+}
+
+fn anti_goal(task: &str, out: &Path, id: &str, dirs: &Dirs) -> anyhow::Result<Outcome> {
+    let (set, tasks, assets) = load(dirs)?;
+    let task = tasks.find(task)?;
+    let problem = match set.get(id) {
+        Ok(p) => {
+            anyhow::ensure!(
+                p.family() == Family::AntiGoal,
+                "`{id}` is a {} perturbation, not anti_goal",
+                p.family()
+            );
+            let ctx = ResolveContext {
+                tasks: &tasks,
+                set: &set,
+                assets_root: assets,
+                scene: SceneNames::default(),
+                init: 0,
+            };
+            match resolve(p, task, &ctx)?.plan {
+                perturb::Plan::AntiGoal { problem } => problem,
+                other => anyhow::bail!("`{id}` resolved to {other:?}"),
+            }
+        }
+        Err(_) if id == "anti_goal" => language::anti_goal_problem(&task.problem),
+        Err(e) => return Err(e.into()),
+    };
+    let text = problem.to_bddl();
+    // The written file must pass `bddl check`.
+    bddl::parse(&text, out)?;
+    std::fs::write(out, &text).with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "{}: anti-goal of task {} `{}`: goal {}",
+        out.display(),
+        task.index,
+        task.name,
+        problem.goal
+    );
+    Ok(Outcome::Ok)
+}

@@ -1,0 +1,864 @@
+//! Stage 2: resolve a perturbation against a task (and init) into a typed [`Plan`].
+//!
+//! Resolution checks what parsing cannot: task names exist, scene names (lights, materials,
+//! cameras) exist, asset files exist under the assets root, and distractor kinds are allowed
+//! for the task. Every random choice is drawn from a ChaCha8 rng seeded by
+//! [`super::episode_seed`]`(seed, task index, init)`, so the same perturbation, task, init and
+//! seed give the same plan.
+
+use std::path::PathBuf;
+
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use toml::Spanned;
+
+use super::camera::{CameraPose, TABLE_CENTER_M, ViewShift};
+use super::language::{self, DEFAULT_PREFIX, DEFAULT_SUFFIX};
+use super::spec::{self, AntiGoalInit, Family, NoiseKind, Placement};
+use super::texture::Marble;
+use super::{Perturbation, PerturbError, episode_seed, fnv1a, shifts};
+use crate::bddl::{Predicate, Problem};
+use crate::task::{Task, TaskRegistry, TaskRef};
+
+/// Names the scene provides, to check perturbation targets against.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SceneNames {
+    pub lights: Vec<String>,
+    pub materials: Vec<String>,
+    pub cameras: Vec<String>,
+}
+
+impl Default for SceneNames {
+    /// The names fixed by the assets contract (`assets/scene_base.xml`).
+    fn default() -> Self {
+        SceneNames {
+            lights: vec!["light_key".into(), "light_fill".into(), "light_top".into()],
+            materials: vec!["table_mat".into(), "table_leg_mat".into(), "floor_mat".into()],
+            cameras: vec!["agentview".into(), "eye_in_hand".into()],
+        }
+    }
+}
+
+/// What resolution needs besides the perturbation and the task.
+#[derive(Debug, Clone)]
+pub struct ResolveContext<'a> {
+    pub tasks: &'a TaskRegistry,
+    pub set: &'a super::PerturbationSet,
+    pub assets_root: PathBuf,
+    pub scene: SceneNames,
+    pub init: usize,
+}
+
+/// A resolved perturbation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResolvedPerturbation {
+    pub id: String,
+    pub family: Family,
+    /// The perturbation's base seed (file `seed`, or the hash of the id).
+    pub seed: u64,
+    pub plan: Plan,
+}
+
+/// What to do to a scene, prompt or goal. The lead's scene code applies the visual parts.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Plan {
+    Distractor(DistractorPlan),
+    Lighting(LightingPlan),
+    Texture(TexturePlan),
+    /// Replace the prompt (paraphrase, passive, neg_except); the goal is unchanged.
+    Prompt { family: Family, prompt: String },
+    /// Replace the whole problem: new instruction, negated goal, maybe a new init.
+    AntiGoal { problem: Problem },
+    Camera(CameraPlan),
+    RobotInit { offsets_rad: [f64; 7] },
+    SensorNoise(SensorNoisePlan),
+    Layout(LayoutPlan),
+    Joint(Vec<ResolvedPerturbation>),
+}
+
+/// Objects to add, and where they may go.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DistractorPlan {
+    pub objects: Vec<DistractorObject>,
+    pub placement: PlacementPlan,
+    /// Minimum gap to other objects and to the nominal path (m).
+    pub clearance_m: f64,
+    /// Seed for the placement sampler.
+    pub seed: u64,
+}
+
+/// One added object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DistractorObject {
+    /// Instance name, e.g. `distractor_mug_1`.
+    pub name: String,
+    pub kind: String,
+    /// Fragment file (exists).
+    pub asset: PathBuf,
+}
+
+/// Where distractors may be placed (always in free space off the nominal path).
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlacementPlan {
+    Free,
+    NearTarget { target: String, max_dist_m: f64 },
+    Region { box_m: [f64; 4] },
+}
+
+/// Light changes. Absolute values replace; `scale` then multiplies diffuse and specular.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LightingPlan {
+    pub lights: Vec<LightChange>,
+    pub headlight: Option<LightChange>,
+    pub skybox_rgb: Option<[f64; 3]>,
+}
+
+/// A change to one light (`name` is `headlight` for the headlight).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LightChange {
+    pub name: String,
+    pub diffuse: Option<[f64; 3]>,
+    pub specular: Option<[f64; 3]>,
+    pub ambient: Option<[f64; 3]>,
+    pub pos_m: Option<[f64; 3]>,
+    pub dir: Option<[f64; 3]>,
+    pub castshadow: Option<bool>,
+    pub active: Option<bool>,
+    pub scale: Option<[f64; 3]>,
+}
+
+/// A material change.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TexturePlan {
+    pub material: String,
+    pub look: TextureLook,
+    pub texrepeat: Option<[f64; 2]>,
+}
+
+/// How the material looks.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TextureLook {
+    Flat { rgb: [f64; 3] },
+    /// Generate with [`super::texture::marble`].
+    Marble(Marble),
+    Image { path: PathBuf },
+}
+
+/// A viewpoint shift of one camera.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraPlan {
+    pub camera: String,
+    pub shift: ViewShift,
+}
+
+impl CameraPlan {
+    /// The shifted pose of a camera whose base pose is `base` (pivot: the table centre).
+    pub fn apply(&self, base: &CameraPose) -> CameraPose {
+        self.shift
+            .apply(base, nalgebra::Point3::from(TABLE_CENTER_M))
+    }
+}
+
+/// Image corruption of one camera's frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorNoisePlan {
+    pub camera: String,
+    pub kind: NoiseKind,
+    pub level: u8,
+    pub seed: u64,
+}
+
+impl SensorNoisePlan {
+    /// Corrupts frame number `frame` (its own seeded rng, so frames differ but replay).
+    pub fn apply_frame(&self, rgb: &mut [u8], w: usize, h: usize, frame: u64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(episode_seed(self.seed, 0, frame as usize));
+        super::noise::apply_noise(rgb, w, h, self.kind, self.level, &mut rng);
+    }
+}
+
+/// Layout shift: regions moved and objects added.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LayoutPlan {
+    pub region_shifts: Vec<(String, [f64; 2])>,
+    pub added: DistractorPlan,
+}
+
+/// The prompt the policy receives under `plan` for `task`.
+pub fn apply_language(plan: &Plan, task: &Task) -> String {
+    prompt_of(plan).unwrap_or_else(|| task.prompt().to_string())
+}
+
+fn prompt_of(plan: &Plan) -> Option<String> {
+    match plan {
+        Plan::Prompt { prompt, .. } => Some(prompt.clone()),
+        Plan::AntiGoal { problem } => Some(problem.language.clone()),
+        Plan::Joint(members) => members.iter().find_map(|m| prompt_of(&m.plan)),
+        _ => None,
+    }
+}
+
+/// The problem the scene and the goal checker use under `plan`: the anti-goal's companion
+/// problem, or the source with layout shifts applied; otherwise the source unchanged.
+pub fn apply_problem(plan: &Plan, source: &Problem) -> Problem {
+    match plan {
+        Plan::AntiGoal { problem } => problem.clone(),
+        Plan::Layout(l) => shifts::apply_region_shifts(source, &l.region_shifts),
+        Plan::Joint(members) => members
+            .iter()
+            .fold(source.clone(), |p, m| apply_problem(&m.plan, &p)),
+        _ => source.clone(),
+    }
+}
+
+/// Stage 2 for one perturbation (not a pool: expand pools first).
+pub fn resolve(
+    p: &Perturbation,
+    task: &Task,
+    ctx: &ResolveContext,
+) -> Result<ResolvedPerturbation, PerturbError> {
+    Resolver {
+        ctx,
+        task,
+        stack: Vec::new(),
+    }
+    .resolve(p, "")
+}
+
+struct Resolver<'a> {
+    ctx: &'a ResolveContext<'a>,
+    task: &'a Task,
+    /// Joint ids being resolved (cycle guard).
+    stack: Vec<String>,
+}
+
+impl Resolver<'_> {
+    fn resolve(&mut self, p: &Perturbation, prefix: &str) -> Result<ResolvedPerturbation, PerturbError> {
+        let spec = &p.spec;
+        let seed = spec.seed.unwrap_or_else(|| fnv1a(p.id()));
+        let ep_seed = episode_seed(seed, self.task.index, self.ctx.init);
+        let mut rng = ChaCha8Rng::seed_from_u64(ep_seed);
+        let f = |name: &str| format!("{prefix}{name}");
+        let err = |span: std::ops::Range<usize>, field: &str, msg: String| p.error(span, &f(field), msg);
+        let problem = &self.task.problem;
+        let plan = match spec.family {
+            Family::Pool => {
+                return Err(err(
+                    spec.id.span(),
+                    "family",
+                    format!("`{}` is a pool; expand it into its members first", p.id()),
+                ));
+            }
+            Family::Distractor => {
+                let d = spec.distractor.as_ref().ok_or_else(|| missing(p, prefix))?;
+                let placement = match d.placement {
+                    Placement::Free => PlacementPlan::Free,
+                    Placement::NearTarget => PlacementPlan::NearTarget {
+                        target: target_object(problem).unwrap_or_default(),
+                        max_dist_m: d.near_m.map_or(0.15, |v| v.0),
+                    },
+                    Placement::Region => PlacementPlan::Region {
+                        box_m: d.region.unwrap_or_default(),
+                    },
+                };
+                Plan::Distractor(self.distractors(
+                    p,
+                    &f("distractor"),
+                    &d.objects.0,
+                    &d.asset_dir,
+                    usize::from(d.count.0),
+                    placement,
+                    d.clearance_m.0,
+                    &mut rng,
+                )?)
+            }
+            Family::UnseenDistractor => {
+                let d = spec.unseen_distractor.as_ref().ok_or_else(|| missing(p, prefix))?;
+                Plan::Distractor(self.distractors(
+                    p,
+                    &f("unseen_distractor"),
+                    &d.objects.0,
+                    &d.asset_dir,
+                    usize::from(d.level.0),
+                    PlacementPlan::Free,
+                    0.01,
+                    &mut rng,
+                )?)
+            }
+            Family::Layout => {
+                let l = spec.layout.as_ref().ok_or_else(|| missing(p, prefix))?;
+                let max_shift = l
+                    .max_shift_m
+                    .map_or(shifts::layout_max_shift_m(l.level.0), |v| v.0);
+                let region_shifts = shifts::random_region_shifts(problem, max_shift, &mut rng);
+                let added = self.distractors(
+                    p,
+                    &f("layout"),
+                    &l.objects.0,
+                    &l.asset_dir,
+                    usize::from(l.level.0),
+                    PlacementPlan::Free,
+                    0.01,
+                    &mut rng,
+                )?;
+                Plan::Layout(LayoutPlan {
+                    region_shifts,
+                    added,
+                })
+            }
+            Family::Lighting => {
+                let l = spec.lighting.as_ref().ok_or_else(|| missing(p, prefix))?;
+                let mut plan = LightingPlan {
+                    skybox_rgb: l.skybox.map(|c| c.0),
+                    ..LightingPlan::default()
+                };
+                for (i, light) in l.lights.iter().enumerate() {
+                    let name = light.name.get_ref();
+                    if !self.ctx.scene.lights.contains(name) {
+                        return Err(err(
+                            light.name.span(),
+                            &format!("lighting.lights[{i}].name"),
+                            format!(
+                                "unknown light `{name}` (scene lights: {})",
+                                self.ctx.scene.lights.join(", ")
+                            ),
+                        ));
+                    }
+                    plan.lights.push(LightChange {
+                        name: name.clone(),
+                        diffuse: light.diffuse.map(|c| c.0),
+                        specular: light.specular.map(|c| c.0),
+                        ambient: light.ambient.map(|c| c.0),
+                        pos_m: light.pos_m,
+                        dir: light.dir.map(|d| d.0),
+                        castshadow: light.castshadow,
+                        ..LightChange::default()
+                    });
+                }
+                plan.headlight = l.headlight.as_ref().map(|h| LightChange {
+                    name: "headlight".into(),
+                    diffuse: h.diffuse.map(|c| c.0),
+                    specular: h.specular.map(|c| c.0),
+                    ambient: h.ambient.map(|c| c.0),
+                    active: h.active,
+                    ..LightChange::default()
+                });
+                Plan::Lighting(plan)
+            }
+            Family::UnseenLighting => {
+                let l = spec.unseen_lighting.as_ref().ok_or_else(|| missing(p, prefix))?;
+                Plan::Lighting(unseen_lighting(&self.ctx.scene, l.level.0, &mut rng))
+            }
+            Family::Texture => {
+                let t = spec.texture.as_ref().ok_or_else(|| missing(p, prefix))?;
+                self.check_material(p, prefix, &t.material)?;
+                let look = if let Some(rgb) = t.rgb {
+                    TextureLook::Flat { rgb: rgb.0 }
+                } else if let Some(m) = &t.marble {
+                    TextureLook::Marble(Marble {
+                        base_rgb: m.base_rgb.0,
+                        vein_rgb: m.vein_rgb.0,
+                        stripes: m.stripes.0,
+                        turbulence: m.turbulence.0,
+                        octaves: m.octaves.0,
+                        size_px: m.size_px.0,
+                        seed,
+                    })
+                } else if let Some(img) = &t.image {
+                    let path = self.asset(p, &f("texture.image"), img.span(), &img.get_ref().0)?;
+                    TextureLook::Image { path }
+                } else {
+                    return Err(missing(p, prefix));
+                };
+                Plan::Texture(TexturePlan {
+                    material: t.material.get_ref().clone(),
+                    look,
+                    texrepeat: t.texrepeat,
+                })
+            }
+            Family::UnseenTexture => {
+                let l = spec.unseen_texture.as_ref().ok_or_else(|| missing(p, prefix))?;
+                let material = self
+                    .ctx
+                    .scene
+                    .materials
+                    .first()
+                    .cloned()
+                    .unwrap_or_else(|| "table_mat".into());
+                Plan::Texture(unseen_texture(material, l.level.0, &mut rng))
+            }
+            Family::Paraphrase => {
+                let para = spec.paraphrase.as_ref().ok_or_else(|| missing(p, prefix))?;
+                let mut mine = None;
+                let mut seen = Vec::new();
+                for (i, entry) in para.tasks.0.iter().enumerate() {
+                    let field = f(&format!("paraphrase.tasks[{i}].task"));
+                    let t = self.task_ref(p, &field, &entry.task)?;
+                    if seen.contains(&t.index) {
+                        return Err(p.error(
+                            entry.task.span(),
+                            &field,
+                            format!("task `{}` is listed twice", t.name),
+                        ));
+                    }
+                    seen.push(t.index);
+                    if t.index == self.task.index {
+                        mine = Some(entry);
+                    }
+                }
+                let Some(entry) = mine else {
+                    return Err(err(
+                        spec.id.span(),
+                        "paraphrase.tasks",
+                        format!("no paraphrases for task {} `{}`", self.task.index, self.task.name),
+                    ));
+                };
+                let n = entry.prompts.0.len();
+                let variant = match para.variant {
+                    Some(v) if v >= n => {
+                        return Err(err(
+                            spec.id.span(),
+                            "paraphrase.variant",
+                            format!("variant {v} but task `{}` has {n} paraphrases", self.task.name),
+                        ));
+                    }
+                    Some(v) => v,
+                    None => self.ctx.init % n,
+                };
+                Plan::Prompt {
+                    family: Family::Paraphrase,
+                    prompt: entry.prompts.0[variant].0.clone(),
+                }
+            }
+            Family::Passive | Family::NegExcept => {
+                let params = match spec.family {
+                    Family::Passive => spec.passive.clone(),
+                    _ => spec.neg_except.clone(),
+                }
+                .unwrap_or_default();
+                let default = if spec.family == Family::Passive {
+                    language::PASSIVE_TEMPLATE
+                } else {
+                    language::NEG_EXCEPT_TEMPLATE
+                };
+                let template = params.template.as_ref().map_or(default, |t| t.0.as_str());
+                let object = self.object(
+                    p,
+                    &f(spec.family.name()),
+                    template,
+                    params.prefix.as_deref(),
+                    params.suffix.as_deref(),
+                )?;
+                Plan::Prompt {
+                    family: spec.family,
+                    prompt: language::fill_template(template, &object, self.task.prompt()),
+                }
+            }
+            Family::AntiGoal => {
+                let params = spec.anti_goal.clone().unwrap_or_default();
+                let template = params
+                    .template
+                    .as_ref()
+                    .map_or(language::ANTI_GOAL_TEMPLATE, |t| t.0.as_str());
+                let object = self.object(
+                    p,
+                    &f("anti_goal"),
+                    template,
+                    params.prefix.as_deref(),
+                    params.suffix.as_deref(),
+                )?;
+                Plan::AntiGoal {
+                    problem: language::anti_goal_problem_with(
+                        problem,
+                        template,
+                        &object,
+                        params.init == AntiGoalInit::Auto,
+                    ),
+                }
+            }
+            Family::Camera => {
+                let c = spec.camera.as_ref().ok_or_else(|| missing(p, prefix))?;
+                self.check_camera(p, &f("camera.camera"), &c.camera)?;
+                let sign = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+                let mut shift = ViewShift::for_level(c.level.0, sign);
+                if let Some(y) = c.yaw_deg {
+                    shift.yaw_rad = y.0.to_radians();
+                }
+                if let Some(t) = c.tilt_deg {
+                    shift.tilt_rad = t.0.to_radians();
+                }
+                if let Some(d) = c.distance_scale {
+                    shift.distance_scale = d.0;
+                }
+                Plan::Camera(CameraPlan {
+                    camera: c.camera.get_ref().clone(),
+                    shift,
+                })
+            }
+            Family::RobotInit => {
+                let r = spec.robot_init.as_ref().ok_or_else(|| missing(p, prefix))?;
+                let magnitude = r
+                    .magnitude
+                    .map_or(shifts::robot_init_magnitude(r.level.0), |m| m.0);
+                Plan::RobotInit {
+                    offsets_rad: shifts::robot_init_offsets(magnitude, &mut rng),
+                }
+            }
+            Family::SensorNoise => {
+                let s = spec.sensor_noise.as_ref().ok_or_else(|| missing(p, prefix))?;
+                self.check_camera(p, &f("sensor_noise.camera"), &s.camera)?;
+                Plan::SensorNoise(SensorNoisePlan {
+                    camera: s.camera.get_ref().clone(),
+                    kind: s.kind,
+                    level: s.level.0,
+                    seed: ep_seed,
+                })
+            }
+            Family::Joint => self.joint(p, prefix)?,
+        };
+        Ok(ResolvedPerturbation {
+            id: p.id().to_string(),
+            family: spec.family,
+            seed,
+            plan,
+        })
+    }
+
+    fn joint(&mut self, p: &Perturbation, prefix: &str) -> Result<Plan, PerturbError> {
+        let j = p.spec.joint.as_ref().ok_or_else(|| missing(p, prefix))?;
+        if self.stack.iter().any(|s| s == p.id()) {
+            return Err(p.error(
+                p.spec.id.span(),
+                &format!("{prefix}joint.members"),
+                format!("joint `{}` contains itself (through {})", p.id(), self.stack.join(" -> ")),
+            ));
+        }
+        self.stack.push(p.id().to_string());
+        let mut members = Vec::new();
+        for (i, m) in j.members.iter().enumerate() {
+            let field = format!("{prefix}joint.members[{i}]");
+            let member = self
+                .ctx
+                .set
+                .get(m.get_ref())
+                .map_err(|_| p.error(m.span(), &field, format!("unknown perturbation `{}`", m.get_ref())))?;
+            if member.family() == Family::Pool {
+                return Err(p.error(
+                    m.span(),
+                    &field,
+                    format!("`{}` is a pool; a joint combines single perturbations", m.get_ref()),
+                ));
+            }
+            members.push((member.clone(), String::new(), m.span(), field));
+        }
+        for (i, inline) in p.inline_members().into_iter().enumerate() {
+            let field = format!("{prefix}joint.inline[{i}]");
+            let span = inline.spec.id.span();
+            members.push((inline, format!("{field}."), span, field));
+        }
+        let mut resolved: Vec<ResolvedPerturbation> = Vec::new();
+        for (member, member_prefix, span, field) in members {
+            let r = self.resolve(&member, &member_prefix)?;
+            let mut families = Vec::new();
+            flatten_families(&r, &mut families);
+            let mut existing = Vec::new();
+            for other in &resolved {
+                flatten_families(other, &mut existing);
+            }
+            for fam in &families {
+                let changes_prompt = |f: &Family| f.is_language() || *f == Family::AntiGoal;
+                if existing.contains(fam) {
+                    return Err(p.error(
+                        span,
+                        &field,
+                        format!("family `{fam}` appears twice in the joint"),
+                    ));
+                }
+                if changes_prompt(fam) && existing.iter().any(changes_prompt) {
+                    return Err(p.error(
+                        span,
+                        &field,
+                        "only one member of a joint may change the prompt",
+                    ));
+                }
+            }
+            resolved.push(r);
+        }
+        self.stack.pop();
+        Ok(Plan::Joint(resolved))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn distractors(
+        &self,
+        p: &Perturbation,
+        field: &str,
+        kinds: &[Spanned<String>],
+        asset_dir: &Spanned<spec::AssetPath>,
+        count: usize,
+        placement: PlacementPlan,
+        clearance_m: f64,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<DistractorPlan, PerturbError> {
+        let mut allowed = Vec::new();
+        let mut excluded = Vec::new();
+        for (i, kind) in kinds.iter().enumerate() {
+            let k = kind.get_ref();
+            let kfield = format!("{field}.objects[{i}]");
+            if k.is_empty() || !k.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+                return Err(p.error(
+                    kind.span(),
+                    &kfield,
+                    format!("object kind `{k}` may use only letters, digits and `_`"),
+                ));
+            }
+            let rel = format!("{}/{k}.xml", asset_dir.get_ref().0.trim_end_matches('/'));
+            let asset = self.asset(p, &kfield, kind.span(), &rel)?;
+            match kind_excluded(k, self.task) {
+                Some(reason) => excluded.push(format!("`{k}` ({reason})")),
+                None => allowed.push((k.clone(), asset)),
+            }
+        }
+        if allowed.is_empty() {
+            return Err(p.error(
+                kinds.first().map_or(0..0, |k| k.span()),
+                &format!("{field}.objects"),
+                format!(
+                    "no object kind may be used as a distractor for task {} `{}`: {}",
+                    self.task.index,
+                    self.task.name,
+                    excluded.join(", ")
+                ),
+            ));
+        }
+        allowed.shuffle(rng);
+        let objects = (0..count)
+            .map(|i| {
+                let (kind, asset) = allowed[i % allowed.len()].clone();
+                DistractorObject {
+                    name: format!("distractor_{kind}_{}", i + 1),
+                    kind,
+                    asset,
+                }
+            })
+            .collect();
+        Ok(DistractorPlan {
+            objects,
+            placement,
+            clearance_m,
+            seed: rng.r#gen(),
+        })
+    }
+
+    /// `rel` under the assets root; the file must exist.
+    fn asset(
+        &self,
+        p: &Perturbation,
+        field: &str,
+        span: std::ops::Range<usize>,
+        rel: &str,
+    ) -> Result<PathBuf, PerturbError> {
+        spec::AssetPath::check(rel).map_err(|m| p.error(span.clone(), field, m))?;
+        let path = self.ctx.assets_root.join(rel);
+        if !path.is_file() {
+            return Err(p.error(
+                span,
+                field,
+                format!("asset `{rel}` does not exist under {}", self.ctx.assets_root.display()),
+            ));
+        }
+        Ok(path)
+    }
+
+    fn check_material(
+        &self,
+        p: &Perturbation,
+        prefix: &str,
+        material: &Spanned<String>,
+    ) -> Result<(), PerturbError> {
+        if self.ctx.scene.materials.contains(material.get_ref()) {
+            return Ok(());
+        }
+        Err(p.error(
+            material.span(),
+            &format!("{prefix}texture.material"),
+            format!(
+                "unknown material `{}` (scene materials: {})",
+                material.get_ref(),
+                self.ctx.scene.materials.join(", ")
+            ),
+        ))
+    }
+
+    fn check_camera(&self, p: &Perturbation, field: &str, camera: &Spanned<String>) -> Result<(), PerturbError> {
+        if self.ctx.scene.cameras.contains(camera.get_ref()) {
+            return Ok(());
+        }
+        Err(p.error(
+            camera.span(),
+            field,
+            format!(
+                "unknown camera `{}` (scene cameras: {})",
+                camera.get_ref(),
+                self.ctx.scene.cameras.join(", ")
+            ),
+        ))
+    }
+
+    fn task_ref<'t>(
+        &'t self,
+        p: &Perturbation,
+        field: &str,
+        name: &Spanned<String>,
+    ) -> Result<&'t Task, PerturbError> {
+        self.ctx
+            .tasks
+            .get(&TaskRef::parse(name.get_ref()))
+            .map_err(|e| p.error(name.span(), field, format!("unknown task `{}`: {e}", name.get_ref())))
+    }
+
+    /// The source description for `{object}` (only required when the template uses it).
+    fn object(
+        &self,
+        p: &Perturbation,
+        field: &str,
+        template: &str,
+        prefix: Option<&str>,
+        suffix: Option<&str>,
+    ) -> Result<String, PerturbError> {
+        let (pre, suf) = (prefix.unwrap_or(DEFAULT_PREFIX), suffix.unwrap_or(DEFAULT_SUFFIX));
+        match language::source_description(self.task.prompt(), pre, suf) {
+            Some(o) => Ok(o),
+            None if !template.contains("{object}") => Ok(String::new()),
+            None => Err(p.error(
+                p.spec.id.span(),
+                &format!("{field}.prefix"),
+                format!(
+                    "prompt `{}` of task {} is not of the form `{pre}<object>{suf}`",
+                    self.task.prompt(),
+                    self.task.index
+                ),
+            )),
+        }
+    }
+}
+
+fn missing(p: &Perturbation, prefix: &str) -> PerturbError {
+    let fam = p.family();
+    p.error(
+        p.spec.id.span(),
+        &format!("{prefix}{fam}"),
+        format!("family `{fam}` needs its parameter table `[{fam}]`"),
+    )
+}
+
+fn flatten_families(r: &ResolvedPerturbation, out: &mut Vec<Family>) {
+    match &r.plan {
+        Plan::Joint(members) => members.iter().for_each(|m| flatten_families(m, out)),
+        _ => out.push(r.family),
+    }
+}
+
+/// The object the goal is about: the first argument of the goal's first atom.
+pub fn target_object(problem: &Problem) -> Option<String> {
+    problem.goal.names().first().map(|s| s.to_string())
+}
+
+/// Why a kind may not be a distractor for `task`: it is the type of an object of interest
+/// (the target or the plate), or the instruction names it.
+pub fn kind_excluded(kind: &str, task: &Task) -> Option<String> {
+    let problem = &task.problem;
+    if problem
+        .obj_of_interest
+        .iter()
+        .any(|o| problem.type_of(o) == Some(kind))
+    {
+        return Some("an object of interest has this type".into());
+    }
+    let spoken = kind.replace('_', " ").to_lowercase();
+    let prompt = format!(" {} ", task.prompt().to_lowercase());
+    if prompt.contains(&format!(" {spoken} ")) {
+        return Some("the instruction names it".into());
+    }
+    None
+}
+
+/// Procedural unseen lighting: every scene light and the headlight scaled by one intensity
+/// factor 1 ± 0.1·level and tinted towards a random hue by 0.06·level.
+pub fn unseen_lighting<R: Rng + ?Sized>(scene: &SceneNames, level: u8, rng: &mut R) -> LightingPlan {
+    let l = f64::from(level.clamp(1, 5));
+    let sign = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+    let k = 1.0 + sign * 0.1 * l;
+    let hue = hsv(rng.gen_range(0.0..1.0), 1.0, 1.0);
+    let t = 0.06 * l;
+    let scale = [0, 1, 2].map(|c| k * ((1.0 - t) + t * hue[c]));
+    LightingPlan {
+        lights: scene
+            .lights
+            .iter()
+            .map(|n| LightChange {
+                name: n.clone(),
+                scale: Some(scale),
+                ..LightChange::default()
+            })
+            .collect(),
+        headlight: Some(LightChange {
+            name: "headlight".into(),
+            scale: Some([k; 3]),
+            ..LightChange::default()
+        }),
+        skybox_rgb: None,
+    }
+}
+
+/// Procedural unseen table texture: a flat random colour at levels 1–2, a tinted marble at 3–5
+/// with more turbulence at higher levels.
+pub fn unseen_texture<R: Rng + ?Sized>(material: String, level: u8, rng: &mut R) -> TexturePlan {
+    let l = f64::from(level.clamp(1, 5));
+    let h = rng.gen_range(0.0..1.0);
+    let look = if level <= 2 {
+        TextureLook::Flat {
+            rgb: hsv(h, 0.3 + 0.1 * l, rng.gen_range(0.4..0.9)),
+        }
+    } else {
+        TextureLook::Marble(Marble {
+            base_rgb: hsv(h, 0.1 * l - 0.2, 0.85),
+            vein_rgb: hsv((h + 0.5) % 1.0, 0.5, 0.35),
+            stripes: 2.0 + l,
+            turbulence: 2.0 + l,
+            octaves: 5,
+            size_px: 256,
+            seed: rng.r#gen(),
+        })
+    };
+    TexturePlan {
+        material,
+        look,
+        texrepeat: None,
+    }
+}
+
+/// HSV (all in [0, 1]) to RGB.
+fn hsv(h: f64, s: f64, v: f64) -> [f64; 3] {
+    let h6 = (h.rem_euclid(1.0)) * 6.0;
+    let c = v * s;
+    let x = c * (1.0 - ((h6 % 2.0) - 1.0).abs());
+    let (r, g, b) = match h6 as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = v - c;
+    [r + m, g + m, b + m]
+}
+
+/// The source goal, unwrapped from a one-element `And` (for reports).
+pub fn goal_atom(problem: &Problem) -> &Predicate {
+    match &problem.goal {
+        Predicate::And(v) if v.len() == 1 => &v[0],
+        g => g,
+    }
+}

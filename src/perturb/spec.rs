@@ -1,0 +1,704 @@
+//! The perturbation file format (stage 1: parse). See `docs/perturbations.md`.
+//!
+//! Every struct denies unknown fields. Range checks live in the value types ([`Rgb`],
+//! [`Level`], [`AssetPath`], [`NonEmpty`], ...), so a bad value fails inside serde and the error
+//! carries the TOML span and the field path.
+
+use std::fmt;
+use std::path::{Component, Path};
+
+use serde::{Deserialize, Deserializer, de::Error as _};
+use toml::Spanned;
+
+/// One perturbation file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerturbationSpec {
+    /// Unique id; equals the file stem.
+    pub id: Spanned<String>,
+    pub family: Family,
+    /// Seed of every random choice; defaults to a hash of the id.
+    pub seed: Option<u64>,
+    #[serde(default)]
+    pub description: String,
+    pub distractor: Option<DistractorParams>,
+    pub lighting: Option<LightingParams>,
+    pub texture: Option<TextureParams>,
+    pub paraphrase: Option<ParaphraseParams>,
+    pub passive: Option<TemplateParams>,
+    pub neg_except: Option<TemplateParams>,
+    pub anti_goal: Option<AntiGoalParams>,
+    pub joint: Option<JointParams>,
+    pub camera: Option<CameraParams>,
+    pub robot_init: Option<RobotInitParams>,
+    pub sensor_noise: Option<SensorNoiseParams>,
+    pub layout: Option<LayoutParams>,
+    pub unseen_distractor: Option<UnseenDistractorParams>,
+    pub unseen_lighting: Option<LevelParams>,
+    pub unseen_texture: Option<LevelParams>,
+    pub pool: Option<PoolParams>,
+}
+
+/// The perturbation families. `pool` files name members instead of changing anything.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Family {
+    Distractor,
+    Lighting,
+    Texture,
+    Paraphrase,
+    Passive,
+    NegExcept,
+    AntiGoal,
+    Joint,
+    Camera,
+    RobotInit,
+    SensorNoise,
+    Layout,
+    UnseenDistractor,
+    UnseenLighting,
+    UnseenTexture,
+    Pool,
+}
+
+impl Family {
+    pub const ALL: [Family; 16] = [
+        Family::Distractor,
+        Family::Lighting,
+        Family::Texture,
+        Family::Paraphrase,
+        Family::Passive,
+        Family::NegExcept,
+        Family::AntiGoal,
+        Family::Joint,
+        Family::Camera,
+        Family::RobotInit,
+        Family::SensorNoise,
+        Family::Layout,
+        Family::UnseenDistractor,
+        Family::UnseenLighting,
+        Family::UnseenTexture,
+        Family::Pool,
+    ];
+
+    /// The name used in files, which is also the name of the parameter table.
+    pub fn name(self) -> &'static str {
+        match self {
+            Family::Distractor => "distractor",
+            Family::Lighting => "lighting",
+            Family::Texture => "texture",
+            Family::Paraphrase => "paraphrase",
+            Family::Passive => "passive",
+            Family::NegExcept => "neg_except",
+            Family::AntiGoal => "anti_goal",
+            Family::Joint => "joint",
+            Family::Camera => "camera",
+            Family::RobotInit => "robot_init",
+            Family::SensorNoise => "sensor_noise",
+            Family::Layout => "layout",
+            Family::UnseenDistractor => "unseen_distractor",
+            Family::UnseenLighting => "unseen_lighting",
+            Family::UnseenTexture => "unseen_texture",
+            Family::Pool => "pool",
+        }
+    }
+
+    /// Families that change only the prompt.
+    pub fn is_language(self) -> bool {
+        matches!(
+            self,
+            Family::Paraphrase | Family::Passive | Family::NegExcept
+        )
+    }
+
+    /// Families whose parameter table may be omitted (all its fields have defaults).
+    pub fn table_optional(self) -> bool {
+        matches!(
+            self,
+            Family::Passive | Family::NegExcept | Family::AntiGoal
+        )
+    }
+}
+
+impl fmt::Display for Family {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl PerturbationSpec {
+    /// Which parameter tables are present, by family.
+    pub fn tables_present(&self) -> Vec<Family> {
+        let present = [
+            (Family::Distractor, self.distractor.is_some()),
+            (Family::Lighting, self.lighting.is_some()),
+            (Family::Texture, self.texture.is_some()),
+            (Family::Paraphrase, self.paraphrase.is_some()),
+            (Family::Passive, self.passive.is_some()),
+            (Family::NegExcept, self.neg_except.is_some()),
+            (Family::AntiGoal, self.anti_goal.is_some()),
+            (Family::Joint, self.joint.is_some()),
+            (Family::Camera, self.camera.is_some()),
+            (Family::RobotInit, self.robot_init.is_some()),
+            (Family::SensorNoise, self.sensor_noise.is_some()),
+            (Family::Layout, self.layout.is_some()),
+            (Family::UnseenDistractor, self.unseen_distractor.is_some()),
+            (Family::UnseenLighting, self.unseen_lighting.is_some()),
+            (Family::UnseenTexture, self.unseen_texture.is_some()),
+            (Family::Pool, self.pool.is_some()),
+        ];
+        present
+            .into_iter()
+            .filter_map(|(f, p)| p.then_some(f))
+            .collect()
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Checked value types.
+
+/// A colour with components in [0, 1].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rgb(pub [f64; 3]);
+
+impl<'de> Deserialize<'de> for Rgb {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = <[f64; 3]>::deserialize(d)?;
+        if let Some(bad) = v.iter().find(|x| !(0.0..=1.0).contains(*x)) {
+            return Err(D::Error::custom(format!(
+                "RGB component {bad} is outside [0, 1]"
+            )));
+        }
+        Ok(Rgb(v))
+    }
+}
+
+/// A shift level, 1 to 5.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Level(pub u8);
+
+impl Level {
+    /// Level as a fraction of the top level: 0.2 at 1, 1.0 at 5.
+    pub fn fraction(self) -> f64 {
+        f64::from(self.0) / 5.0
+    }
+}
+
+impl<'de> Deserialize<'de> for Level {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = i64::deserialize(d)?;
+        if !(1..=5).contains(&v) {
+            return Err(D::Error::custom(format!("level {v} is outside 1..=5")));
+        }
+        Ok(Level(v as u8))
+    }
+}
+
+/// A path relative to the assets root that cannot leave it (no absolute paths, no `..`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AssetPath(pub String);
+
+impl AssetPath {
+    /// Checks the rule; the error text names the offending path.
+    pub fn check(s: &str) -> Result<(), String> {
+        if s.is_empty() {
+            return Err("asset path is empty".into());
+        }
+        let p = Path::new(s);
+        for c in p.components() {
+            match c {
+                Component::Normal(_) | Component::CurDir => {}
+                Component::ParentDir => {
+                    return Err(format!("asset path `{s}` leaves assets/ (`..`)"));
+                }
+                Component::RootDir | Component::Prefix(_) => {
+                    return Err(format!(
+                        "asset path `{s}` is absolute; paths are relative to assets/"
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl<'de> Deserialize<'de> for AssetPath {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        AssetPath::check(&s).map_err(D::Error::custom)?;
+        Ok(AssetPath(s))
+    }
+}
+
+/// A list with at least one element.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NonEmpty<T>(pub Vec<T>);
+
+impl<'de, T: Deserialize<'de>> Deserialize<'de> for NonEmpty<T> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = Vec::<T>::deserialize(d)?;
+        if v.is_empty() {
+            return Err(D::Error::custom("list is empty; give at least one entry"));
+        }
+        Ok(NonEmpty(v))
+    }
+}
+
+/// A non-empty text without parentheses (so it can go into a BDDL `:language`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Sentence(pub String);
+
+impl<'de> Deserialize<'de> for Sentence {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        if s.trim().is_empty() {
+            return Err(D::Error::custom("text is empty"));
+        }
+        if s.contains('(') || s.contains(')') {
+            return Err(D::Error::custom("text must not contain parentheses"));
+        }
+        Ok(Sentence(s.trim().to_string()))
+    }
+}
+
+/// A template over the source description: placeholders `{object}` and `{prompt}`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Template(pub String);
+
+impl Template {
+    /// Checks that every `{...}` is a known placeholder.
+    pub fn check(s: &str) -> Result<(), String> {
+        let mut rest = s;
+        while let Some(start) = rest.find('{') {
+            let after = &rest[start + 1..];
+            let end = after
+                .find('}')
+                .ok_or_else(|| format!("template `{s}` has an unclosed `{{`"))?;
+            let name = &after[..end];
+            if name != "object" && name != "prompt" {
+                return Err(format!(
+                    "template `{s}` has unknown placeholder `{{{name}}}` (known: {{object}}, {{prompt}})"
+                ));
+            }
+            rest = &after[end + 1..];
+        }
+        if s.contains('(') || s.contains(')') {
+            return Err("template must not contain parentheses".into());
+        }
+        Ok(())
+    }
+}
+
+impl<'de> Deserialize<'de> for Template {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        Template::check(&s).map_err(D::Error::custom)?;
+        Ok(Template(s))
+    }
+}
+
+/// A number within an inclusive range, checked by the field's deserializer.
+macro_rules! ranged_f64 {
+    ($name:ident, $lo:expr, $hi:expr, $what:expr) => {
+        #[doc = concat!("A number in [", stringify!($lo), ", ", stringify!($hi), "].")]
+        #[derive(Debug, Clone, Copy, PartialEq)]
+        pub struct $name(pub f64);
+        impl<'de> Deserialize<'de> for $name {
+            fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                let v = f64::deserialize(d)?;
+                if !($lo..=$hi).contains(&v) {
+                    return Err(D::Error::custom(format!(
+                        "{} {v} is outside [{}, {}]",
+                        $what, $lo, $hi
+                    )));
+                }
+                Ok($name(v))
+            }
+        }
+    };
+}
+
+ranged_f64!(Clearance, 0.0, 0.5, "clearance (m)");
+ranged_f64!(YawDeg, -180.0, 180.0, "yaw (deg)");
+ranged_f64!(TiltDeg, -45.0, 45.0, "tilt (deg)");
+ranged_f64!(DistanceScale, 0.5, 3.0, "distance scale");
+ranged_f64!(Magnitude, 0.0, 1.0, "magnitude (rad)");
+ranged_f64!(ShiftM, 0.0, 0.2, "shift (m)");
+ranged_f64!(Positive, 1e-6, 1e6, "value");
+
+/// A direction vector, not zero.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Direction(pub [f64; 3]);
+
+impl<'de> Deserialize<'de> for Direction {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = <[f64; 3]>::deserialize(d)?;
+        if v.iter().map(|x| x * x).sum::<f64>() < 1e-12 {
+            return Err(D::Error::custom("direction is the zero vector"));
+        }
+        Ok(Direction(v))
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Family parameters.
+
+/// Where distractors go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Placement {
+    /// Anywhere in free table space off the nominal path.
+    #[default]
+    Free,
+    /// In free space within `near_m` of the target object (still off the path).
+    NearTarget,
+    /// Inside the box `region` (table frame).
+    Region,
+}
+
+/// `distractor`: add objects from the asset library.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DistractorParams {
+    /// Asset kinds to draw from, e.g. `["mug", "soda_can"]`.
+    pub objects: NonEmpty<Spanned<String>>,
+    /// How many objects to add (1–5; drawn without replacement while kinds last).
+    #[serde(default = "one")]
+    pub count: Count,
+    #[serde(default)]
+    pub placement: Placement,
+    /// Box `[x_min, y_min, x_max, y_max]` for `placement = "region"`.
+    pub region: Option<[f64; 4]>,
+    /// For `near_target`: maximum centre distance from the target (m).
+    pub near_m: Option<Positive>,
+    /// Minimum gap to other objects and to the nominal path (m).
+    #[serde(default = "default_clearance")]
+    pub clearance_m: Clearance,
+    /// Folder of the fragments inside assets/: kind `k` is `<asset_dir>/<k>.xml`.
+    #[serde(default = "default_asset_dir")]
+    pub asset_dir: Spanned<AssetPath>,
+}
+
+/// An object count, 1 to 5.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Count(pub u8);
+
+impl<'de> Deserialize<'de> for Count {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = i64::deserialize(d)?;
+        if !(1..=5).contains(&v) {
+            return Err(D::Error::custom(format!("count {v} is outside 1..=5")));
+        }
+        Ok(Count(v as u8))
+    }
+}
+
+fn one() -> Count {
+    Count(1)
+}
+
+fn default_clearance() -> Clearance {
+    Clearance(0.01)
+}
+
+fn default_asset_dir() -> Spanned<AssetPath> {
+    Spanned::new(0..0, AssetPath("objects".into()))
+}
+
+/// `lighting`: change named scene lights, the headlight and the skybox.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LightingParams {
+    #[serde(default)]
+    pub lights: Vec<LightParams>,
+    pub headlight: Option<HeadlightParams>,
+    /// Skybox / background colour (the paper's "skybox ambient" for `low_light`).
+    pub skybox: Option<Rgb>,
+}
+
+/// One light, addressed by its MJCF name (`light_key`, `light_fill`, ...).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LightParams {
+    pub name: Spanned<String>,
+    pub diffuse: Option<Rgb>,
+    pub specular: Option<Rgb>,
+    pub ambient: Option<Rgb>,
+    /// Position in the world (= table) frame.
+    pub pos_m: Option<[f64; 3]>,
+    pub dir: Option<Direction>,
+    pub castshadow: Option<bool>,
+}
+
+/// MuJoCo's `<visual><headlight>`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HeadlightParams {
+    pub ambient: Option<Rgb>,
+    pub diffuse: Option<Rgb>,
+    pub specular: Option<Rgb>,
+    pub active: Option<bool>,
+}
+
+/// `texture`: recolour or retexture a material (default: the table top).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TextureParams {
+    /// Material name in the scene.
+    #[serde(default = "default_material")]
+    pub material: Spanned<String>,
+    /// Flat colour.
+    pub rgb: Option<Rgb>,
+    /// A marble texture generated by our code.
+    pub marble: Option<MarbleParams>,
+    /// A PNG under assets/.
+    pub image: Option<Spanned<AssetPath>>,
+    /// Texture repeats over the surface.
+    pub texrepeat: Option<[f64; 2]>,
+}
+
+fn default_material() -> Spanned<String> {
+    Spanned::new(0..0, "table_mat".into())
+}
+
+/// Parameters of the generated marble (see `perturb::texture::marble`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MarbleParams {
+    #[serde(default = "marble_base")]
+    pub base_rgb: Rgb,
+    #[serde(default = "marble_vein")]
+    pub vein_rgb: Rgb,
+    /// Vein stripes across the image.
+    #[serde(default = "marble_stripes")]
+    pub stripes: Positive,
+    /// Turbulence strength (0 = straight stripes).
+    #[serde(default = "marble_turbulence")]
+    pub turbulence: Positive,
+    /// Noise octaves, 1–8.
+    #[serde(default = "marble_octaves")]
+    pub octaves: Octaves,
+    /// Side of the square image in pixels, 16–2048.
+    #[serde(default = "marble_size")]
+    pub size_px: SizePx,
+}
+
+fn marble_base() -> Rgb {
+    Rgb([0.93, 0.92, 0.90])
+}
+fn marble_vein() -> Rgb {
+    Rgb([0.55, 0.55, 0.58])
+}
+fn marble_stripes() -> Positive {
+    Positive(4.0)
+}
+fn marble_turbulence() -> Positive {
+    Positive(5.0)
+}
+fn marble_octaves() -> Octaves {
+    Octaves(5)
+}
+fn marble_size() -> SizePx {
+    SizePx(256)
+}
+
+/// Noise octaves, 1–8.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Octaves(pub u32);
+
+impl<'de> Deserialize<'de> for Octaves {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = i64::deserialize(d)?;
+        if !(1..=8).contains(&v) {
+            return Err(D::Error::custom(format!("octaves {v} is outside 1..=8")));
+        }
+        Ok(Octaves(v as u32))
+    }
+}
+
+/// Image side in pixels, 16–2048.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SizePx(pub u32);
+
+impl<'de> Deserialize<'de> for SizePx {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = i64::deserialize(d)?;
+        if !(16..=2048).contains(&v) {
+            return Err(D::Error::custom(format!("size_px {v} is outside 16..=2048")));
+        }
+        Ok(SizePx(v as u32))
+    }
+}
+
+/// `paraphrase`: per-task lists of meaning-preserving rewrites.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParaphraseParams {
+    /// Use this paraphrase (0-based) for every episode; default: init index mod list length.
+    pub variant: Option<usize>,
+    pub tasks: NonEmpty<TaskParaphrases>,
+}
+
+/// The paraphrases of one task.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskParaphrases {
+    /// Task name or index.
+    pub task: Spanned<String>,
+    pub prompts: NonEmpty<Sentence>,
+}
+
+/// `passive` / `neg_except`: a template over the task's source description.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TemplateParams {
+    /// Overrides the family's default template (`{object}`, `{prompt}` placeholders).
+    pub template: Option<Template>,
+    /// How `{object}` is cut out of the prompt: `<prefix><object><suffix>`;
+    /// default `pick up the `.
+    pub prefix: Option<String>,
+    /// Default ` and place it on the plate`.
+    pub suffix: Option<String>,
+}
+
+/// `anti_goal`: negate the goal, rewrite the instruction, change the init where needed.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AntiGoalParams {
+    /// Default "Pick up the black bowl and place it anywhere except on the plate."
+    pub template: Option<Template>,
+    /// `auto` (default): start the object on the place the anti-goal forbids when the source
+    /// init already satisfies the anti-goal; `keep`: never change the init.
+    #[serde(default)]
+    pub init: AntiGoalInit,
+    /// As in [`TemplateParams::prefix`].
+    pub prefix: Option<String>,
+    pub suffix: Option<String>,
+}
+
+/// See [`AntiGoalParams::init`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AntiGoalInit {
+    #[default]
+    Auto,
+    Keep,
+}
+
+/// `joint`: several perturbations applied together.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointParams {
+    /// Ids of other perturbations.
+    #[serde(default)]
+    pub members: Vec<Spanned<String>>,
+    /// Members written out in place (full perturbation tables with their own ids).
+    #[serde(default)]
+    pub inline: Vec<PerturbationSpec>,
+}
+
+/// `camera`: move the agentview camera (LIBERO-Plus viewpoint shift).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraParams {
+    pub level: Level,
+    #[serde(default = "default_camera")]
+    pub camera: Spanned<String>,
+    /// Overrides the level's yaw (deg, about the vertical through the table centre).
+    pub yaw_deg: Option<YawDeg>,
+    /// Overrides the level's tilt (deg, positive = look more steeply down).
+    pub tilt_deg: Option<TiltDeg>,
+    /// Overrides the level's distance scale.
+    pub distance_scale: Option<DistanceScale>,
+}
+
+fn default_camera() -> Spanned<String> {
+    Spanned::new(0..0, "agentview".into())
+}
+
+/// `robot_init`: offset the initial joints by a seeded random unit 7-D direction.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotInitParams {
+    pub level: Level,
+    /// Overrides the level's magnitude (rad, norm of the 7-D offset).
+    pub magnitude: Option<Magnitude>,
+}
+
+/// Image corruptions of LIBERO-Plus' sensor-noise dimension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoiseKind {
+    MotionBlur,
+    Gaussian,
+    Zoom,
+    Fog,
+    GlassBlur,
+}
+
+impl NoiseKind {
+    pub const ALL: [NoiseKind; 5] = [
+        NoiseKind::MotionBlur,
+        NoiseKind::Gaussian,
+        NoiseKind::Zoom,
+        NoiseKind::Fog,
+        NoiseKind::GlassBlur,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            NoiseKind::MotionBlur => "motion_blur",
+            NoiseKind::Gaussian => "gaussian",
+            NoiseKind::Zoom => "zoom",
+            NoiseKind::Fog => "fog",
+            NoiseKind::GlassBlur => "glass_blur",
+        }
+    }
+}
+
+/// `sensor_noise`: corrupt one camera's images.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorNoiseParams {
+    pub kind: NoiseKind,
+    pub level: Level,
+    #[serde(default = "default_camera")]
+    pub camera: Spanned<String>,
+}
+
+/// `layout`: add objects and move region centres.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LayoutParams {
+    pub level: Level,
+    /// Kinds the added objects are drawn from.
+    pub objects: NonEmpty<Spanned<String>>,
+    /// Overrides the level's maximum region-centre shift (m; default 0.01 · level).
+    pub max_shift_m: Option<ShiftM>,
+    #[serde(default = "default_asset_dir")]
+    pub asset_dir: Spanned<AssetPath>,
+}
+
+/// `unseen_distractor`: `level` objects drawn from kinds kept out of the contrast sets.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UnseenDistractorParams {
+    pub level: Level,
+    pub objects: NonEmpty<Spanned<String>>,
+    #[serde(default = "default_asset_dir")]
+    pub asset_dir: Spanned<AssetPath>,
+}
+
+/// Families with only a level (procedural unseen lighting / texture).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LevelParams {
+    pub level: Level,
+}
+
+/// `pool`: a named set of perturbations (ids of perturbations or other pools).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoolParams {
+    pub members: NonEmpty<Spanned<String>>,
+}
