@@ -5,6 +5,8 @@
 
 pub mod bddl;
 pub mod perturb;
+pub mod render;
+pub mod rollout;
 pub mod tasks;
 
 use clap::{Parser, Subcommand};
@@ -50,6 +52,10 @@ pub enum Command {
     Perturb(perturb::Args),
     /// List the tasks of the suite.
     Tasks(tasks::Args),
+    /// Run episodes of a policy and label them.
+    Rollout(rollout::Args),
+    /// Render camera frames and contact sheets.
+    Render(render::Args),
 }
 
 impl Cli {
@@ -58,6 +64,8 @@ impl Cli {
             Command::Bddl(args) => bddl::run(args),
             Command::Perturb(args) => perturb::run(args),
             Command::Tasks(args) => tasks::run(args),
+            Command::Rollout(args) => rollout::run(args),
+            Command::Render(args) => render::run(args),
         }
     }
 }

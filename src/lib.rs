@@ -9,5 +9,10 @@
 
 pub mod bddl;
 pub mod cli;
-pub mod task;
 pub mod perturb;
+pub mod policy;
+pub mod render;
+pub mod rollout;
+pub mod scene;
+pub mod sim;
+pub mod task;

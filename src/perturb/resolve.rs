@@ -558,7 +558,14 @@ impl Resolver<'_> {
         }
         let mut resolved: Vec<ResolvedPerturbation> = Vec::new();
         for (member, member_prefix, span, field) in members {
-            let r = self.resolve(&member, &member_prefix)?;
+            let r = if member.file == p.file {
+                self.resolve(&member, &member_prefix)?
+            } else {
+                // A member from another file: report it against this file's field.
+                self.resolve(&member, "").map_err(|e| {
+                    p.error(span.clone(), &field, format!("member `{}`: {e}", member.id()))
+                })?
+            };
             let mut families = Vec::new();
             flatten_families(&r, &mut families);
             let mut existing = Vec::new();
