@@ -99,7 +99,12 @@ impl Perturbation {
     }
 
     /// A field error located at `span` of this file (a default value's empty span maps to 1:1).
-    pub fn error(&self, span: Range<usize>, field: &str, message: impl Into<String>) -> PerturbError {
+    pub fn error(
+        &self,
+        span: Range<usize>,
+        field: &str,
+        message: impl Into<String>,
+    ) -> PerturbError {
         let (line, col) = self.lines.line_col(span.start);
         PerturbError::Field {
             file: self.file.clone(),
@@ -152,7 +157,14 @@ pub fn parse_perturbation(src: &str, file: &Path) -> Result<Perturbation, Pertur
     let lines = LineIndex::new(src);
     let de = toml::Deserializer::new(src);
     let spec: PerturbationSpec = serde_path_to_error::deserialize(de).map_err(|e| {
-        let field = e.path().to_string();
+        // Spanned values show up as a private segment in the path; drop it.
+        let field = e
+            .path()
+            .to_string()
+            .split('.')
+            .filter(|seg| !seg.starts_with("$__serde_spanned"))
+            .collect::<Vec<_>>()
+            .join(".");
         let inner = e.into_inner();
         let (line, col) = lines.line_col(inner.span().map_or(0, |s| s.start));
         PerturbError::Field {
@@ -447,7 +459,9 @@ pub fn fnv1a(s: &str) -> u64 {
 pub fn episode_seed(seed: u64, task_index: usize, init: usize) -> u64 {
     let mut z = seed
         ^ (task_index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
-        ^ (init as u64).wrapping_mul(0xbf58_476d_1ce4_e5b9).rotate_left(17);
+        ^ (init as u64)
+            .wrapping_mul(0xbf58_476d_1ce4_e5b9)
+            .rotate_left(17);
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     z ^ (z >> 31)

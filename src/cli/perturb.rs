@@ -50,7 +50,8 @@ pub enum PerturbCommand {
         task: String,
         #[arg(long)]
         out: PathBuf,
-        /// The anti-goal perturbation to use (default: `anti_goal`, or the paper's defaults).
+        /// Anti-goal perturbation or pool to use (default: the `anti_goal` pool, else the
+        /// paper's defaults).
         #[arg(long, default_value = "anti_goal")]
         id: String,
         #[command(flatten)]
@@ -62,7 +63,12 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.command {
         PerturbCommand::List { dirs } => list(&dirs),
         PerturbCommand::Check { files, dirs } => check(&files, &dirs),
-        PerturbCommand::AntiGoal { task, out, id, dirs } => anti_goal(&task, &out, &id, &dirs),
+        PerturbCommand::AntiGoal {
+            task,
+            out,
+            id,
+            dirs,
+        } => anti_goal(&task, &out, &id, &dirs),
     }
 }
 
@@ -70,7 +76,10 @@ fn load(dirs: &Dirs) -> anyhow::Result<(PerturbationSet, TaskRegistry, PathBuf)>
     let dir = dirs.dir.clone().unwrap_or_else(perturb::default_dir);
     let set = PerturbationSet::load_dir(&dir)?;
     let tasks = TaskRegistry::load(&dirs.tasks.clone().unwrap_or_else(default_suite_dir))?;
-    let assets = dirs.assets.clone().unwrap_or_else(perturb::default_assets_root);
+    let assets = dirs
+        .assets
+        .clone()
+        .unwrap_or_else(perturb::default_assets_root);
     Ok((set, tasks, assets))
 }
 
@@ -133,19 +142,23 @@ fn check_one(
     for task in &tasks.tasks {
         resolve(&p, task, &ctx)?;
     }
-    Ok(format!("{}, resolved for {} tasks", p.family(), tasks.len()))
+    Ok(format!(
+        "{}, resolved for {} tasks",
+        p.family(),
+        tasks.len()
+    ))
 }
 
 fn anti_goal(task: &str, out: &Path, id: &str, dirs: &Dirs) -> anyhow::Result<Outcome> {
     let (set, tasks, assets) = load(dirs)?;
     let task = tasks.find(task)?;
-    let problem = match set.get(id) {
-        Ok(p) => {
-            anyhow::ensure!(
-                p.family() == Family::AntiGoal,
-                "`{id}` is a {} perturbation, not anti_goal",
-                p.family()
-            );
+    // `id` may be a pool (the shipped `anti_goal` pool): use its first anti-goal member.
+    let problem = match set.expand(id) {
+        Ok(members) => {
+            let p = members
+                .into_iter()
+                .find(|p| p.family() == Family::AntiGoal)
+                .with_context(|| format!("`{id}` has no anti_goal perturbation"))?;
             let ctx = ResolveContext {
                 tasks: &tasks,
                 set: &set,
@@ -155,7 +168,7 @@ fn anti_goal(task: &str, out: &Path, id: &str, dirs: &Dirs) -> anyhow::Result<Ou
             };
             match resolve(p, task, &ctx)?.plan {
                 perturb::Plan::AntiGoal { problem } => problem,
-                other => anyhow::bail!("`{id}` resolved to {other:?}"),
+                other => anyhow::bail!("`{}` resolved to {other:?}", p.id()),
             }
         }
         Err(_) if id == "anti_goal" => language::anti_goal_problem(&task.problem),

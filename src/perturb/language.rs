@@ -66,24 +66,19 @@ pub fn anti_goal_problem_with(
         Predicate::And(v) if v.len() == 1 => v[0].clone(),
         g => g.clone(),
     };
-    if change_init && let Predicate::On(a, _) | Predicate::In(a, _) = &inner {
-        if !problem.init.contains(&inner) {
-            let places = |p: &Predicate| matches!(p, Predicate::On(x, _) | Predicate::In(x, _) if x == a);
-            match out.init.iter().position(places) {
-                Some(i) => {
-                    out.init[i] = inner.clone();
-                    let mut k = i + 1;
-                    while k < out.init.len() {
-                        if places(&out.init[k]) {
-                            out.init.remove(k);
-                        } else {
-                            k += 1;
-                        }
-                    }
-                }
-                None => out.init.push(inner.clone()),
-            }
-        }
+    if change_init
+        && let Predicate::On(a, _) | Predicate::In(a, _) = &inner
+        && !problem.init.contains(&inner)
+    {
+        let places =
+            |p: &Predicate| matches!(p, Predicate::On(x, _) | Predicate::In(x, _) if x == a);
+        out.init.retain(|p| !places(p));
+        let first = problem
+            .init
+            .iter()
+            .position(places)
+            .unwrap_or(out.init.len());
+        out.init.insert(first.min(out.init.len()), inner.clone());
     }
     out.goal = Predicate::Not(Box::new(inner));
     out.language = fill_template(template, object, &problem.language);

@@ -46,7 +46,13 @@ pub fn apply_noise<R: Rng + ?Sized>(
             }
         }
         NoiseKind::GlassBlur => {
-            let (sigma, delta, iters) = [(0.7, 1, 2), (0.9, 2, 1), (1.0, 2, 3), (1.1, 3, 2), (1.5, 4, 2)][l];
+            let (sigma, delta, iters) = [
+                (0.7, 1, 2),
+                (0.9, 2, 1),
+                (1.0, 2, 3),
+                (1.1, 3, 2),
+                (1.5, 4, 2),
+            ][l];
             img = gaussian_blur(&img, sigma);
             for _ in 0..iters {
                 glass_shuffle(&mut img, delta, rng);
@@ -197,7 +203,9 @@ pub fn fractal_noise<R: Rng + ?Sized>(w: usize, h: usize, rng: &mut R) -> Vec<f3
     let mut total = 0.0f32;
     for octave in 0..4 {
         let cells = 2usize << octave;
-        let grid: Vec<f32> = (0..(cells + 1) * (cells + 1)).map(|_| rng.r#gen()).collect();
+        let grid: Vec<f32> = (0..(cells + 1) * (cells + 1))
+            .map(|_| rng.r#gen())
+            .collect();
         for y in 0..h {
             for x in 0..w {
                 let gx = x as f32 / w as f32 * cells as f32;
@@ -257,10 +265,20 @@ mod tests {
             let mut diffs = Vec::new();
             for level in [1, 5] {
                 let mut img = src.clone();
-                apply_noise(&mut img, w, h, kind, level, &mut ChaCha8Rng::seed_from_u64(7));
+                apply_noise(
+                    &mut img,
+                    w,
+                    h,
+                    kind,
+                    level,
+                    &mut ChaCha8Rng::seed_from_u64(7),
+                );
                 diffs.push(mean_abs_diff(&src, &img));
             }
-            assert!(diffs[0] > 0.5, "{kind:?} level 1 changed too little: {diffs:?}");
+            assert!(
+                diffs[0] > 0.5,
+                "{kind:?} level 1 changed too little: {diffs:?}"
+            );
             assert!(diffs[1] > diffs[0], "{kind:?} not monotone: {diffs:?}");
         }
     }
@@ -271,14 +289,28 @@ mod tests {
         for kind in NoiseKind::ALL {
             let run = |seed| {
                 let mut img = src.clone();
-                apply_noise(&mut img, w, h, kind, 3, &mut ChaCha8Rng::seed_from_u64(seed));
+                apply_noise(
+                    &mut img,
+                    w,
+                    h,
+                    kind,
+                    3,
+                    &mut ChaCha8Rng::seed_from_u64(seed),
+                );
                 img
             };
             assert_eq!(run(1), run(1), "{kind:?}");
         }
         let run = |seed| {
             let mut img = src.clone();
-            apply_noise(&mut img, w, h, NoiseKind::Gaussian, 3, &mut ChaCha8Rng::seed_from_u64(seed));
+            apply_noise(
+                &mut img,
+                w,
+                h,
+                NoiseKind::Gaussian,
+                3,
+                &mut ChaCha8Rng::seed_from_u64(seed),
+            );
             img
         };
         assert_ne!(run(1), run(2));
@@ -298,7 +330,14 @@ mod tests {
     #[test]
     fn short_buffer_is_left_alone() {
         let mut img = vec![1u8; 5];
-        apply_noise(&mut img, 4, 4, NoiseKind::Gaussian, 3, &mut ChaCha8Rng::seed_from_u64(0));
+        apply_noise(
+            &mut img,
+            4,
+            4,
+            NoiseKind::Gaussian,
+            3,
+            &mut ChaCha8Rng::seed_from_u64(0),
+        );
         assert_eq!(img, vec![1u8; 5]);
     }
 }

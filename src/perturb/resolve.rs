@@ -17,9 +17,9 @@ use super::camera::{CameraPose, TABLE_CENTER_M, ViewShift};
 use super::language::{self, DEFAULT_PREFIX, DEFAULT_SUFFIX};
 use super::spec::{self, AntiGoalInit, Family, NoiseKind, Placement};
 use super::texture::Marble;
-use super::{Perturbation, PerturbError, episode_seed, fnv1a, shifts};
+use super::{PerturbError, Perturbation, episode_seed, fnv1a, shifts};
 use crate::bddl::{Predicate, Problem};
-use crate::task::{Task, TaskRegistry, TaskRef};
+use crate::task::{Task, TaskRef, TaskRegistry};
 
 /// Names the scene provides, to check perturbation targets against.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -34,7 +34,11 @@ impl Default for SceneNames {
     fn default() -> Self {
         SceneNames {
             lights: vec!["light_key".into(), "light_fill".into(), "light_top".into()],
-            materials: vec!["table_mat".into(), "table_leg_mat".into(), "floor_mat".into()],
+            materials: vec![
+                "table_mat".into(),
+                "table_leg_mat".into(),
+                "floor_mat".into(),
+            ],
             cameras: vec!["agentview".into(), "eye_in_hand".into()],
         }
     }
@@ -67,11 +71,18 @@ pub enum Plan {
     Lighting(LightingPlan),
     Texture(TexturePlan),
     /// Replace the prompt (paraphrase, passive, neg_except); the goal is unchanged.
-    Prompt { family: Family, prompt: String },
+    Prompt {
+        family: Family,
+        prompt: String,
+    },
     /// Replace the whole problem: new instruction, negated goal, maybe a new init.
-    AntiGoal { problem: Problem },
+    AntiGoal {
+        problem: Problem,
+    },
     Camera(CameraPlan),
-    RobotInit { offsets_rad: [f64; 7] },
+    RobotInit {
+        offsets_rad: [f64; 7],
+    },
     SensorNoise(SensorNoisePlan),
     Layout(LayoutPlan),
     Joint(Vec<ResolvedPerturbation>),
@@ -139,10 +150,14 @@ pub struct TexturePlan {
 /// How the material looks.
 #[derive(Debug, Clone, PartialEq)]
 pub enum TextureLook {
-    Flat { rgb: [f64; 3] },
+    Flat {
+        rgb: [f64; 3],
+    },
     /// Generate with [`super::texture::marble`].
     Marble(Marble),
-    Image { path: PathBuf },
+    Image {
+        path: PathBuf,
+    },
 }
 
 /// A viewpoint shift of one camera.
@@ -233,13 +248,18 @@ struct Resolver<'a> {
 }
 
 impl Resolver<'_> {
-    fn resolve(&mut self, p: &Perturbation, prefix: &str) -> Result<ResolvedPerturbation, PerturbError> {
+    fn resolve(
+        &mut self,
+        p: &Perturbation,
+        prefix: &str,
+    ) -> Result<ResolvedPerturbation, PerturbError> {
         let spec = &p.spec;
         let seed = spec.seed.unwrap_or_else(|| fnv1a(p.id()));
         let ep_seed = episode_seed(seed, self.task.index, self.ctx.init);
         let mut rng = ChaCha8Rng::seed_from_u64(ep_seed);
         let f = |name: &str| format!("{prefix}{name}");
-        let err = |span: std::ops::Range<usize>, field: &str, msg: String| p.error(span, &f(field), msg);
+        let err =
+            |span: std::ops::Range<usize>, field: &str, msg: String| p.error(span, &f(field), msg);
         let problem = &self.task.problem;
         let plan = match spec.family {
             Family::Pool => {
@@ -273,7 +293,10 @@ impl Resolver<'_> {
                 )?)
             }
             Family::UnseenDistractor => {
-                let d = spec.unseen_distractor.as_ref().ok_or_else(|| missing(p, prefix))?;
+                let d = spec
+                    .unseen_distractor
+                    .as_ref()
+                    .ok_or_else(|| missing(p, prefix))?;
                 Plan::Distractor(self.distractors(
                     p,
                     &f("unseen_distractor"),
@@ -346,7 +369,10 @@ impl Resolver<'_> {
                 Plan::Lighting(plan)
             }
             Family::UnseenLighting => {
-                let l = spec.unseen_lighting.as_ref().ok_or_else(|| missing(p, prefix))?;
+                let l = spec
+                    .unseen_lighting
+                    .as_ref()
+                    .ok_or_else(|| missing(p, prefix))?;
                 Plan::Lighting(unseen_lighting(&self.ctx.scene, l.level.0, &mut rng))
             }
             Family::Texture => {
@@ -377,7 +403,10 @@ impl Resolver<'_> {
                 })
             }
             Family::UnseenTexture => {
-                let l = spec.unseen_texture.as_ref().ok_or_else(|| missing(p, prefix))?;
+                let l = spec
+                    .unseen_texture
+                    .as_ref()
+                    .ok_or_else(|| missing(p, prefix))?;
                 let material = self
                     .ctx
                     .scene
@@ -410,7 +439,10 @@ impl Resolver<'_> {
                     return Err(err(
                         spec.id.span(),
                         "paraphrase.tasks",
-                        format!("no paraphrases for task {} `{}`", self.task.index, self.task.name),
+                        format!(
+                            "no paraphrases for task {} `{}`",
+                            self.task.index, self.task.name
+                        ),
                     ));
                 };
                 let n = entry.prompts.0.len();
@@ -419,7 +451,10 @@ impl Resolver<'_> {
                         return Err(err(
                             spec.id.span(),
                             "paraphrase.variant",
-                            format!("variant {v} but task `{}` has {n} paraphrases", self.task.name),
+                            format!(
+                                "variant {v} but task `{}` has {n} paraphrases",
+                                self.task.name
+                            ),
                         ));
                     }
                     Some(v) => v,
@@ -505,7 +540,10 @@ impl Resolver<'_> {
                 }
             }
             Family::SensorNoise => {
-                let s = spec.sensor_noise.as_ref().ok_or_else(|| missing(p, prefix))?;
+                let s = spec
+                    .sensor_noise
+                    .as_ref()
+                    .ok_or_else(|| missing(p, prefix))?;
                 self.check_camera(p, &f("sensor_noise.camera"), &s.camera)?;
                 Plan::SensorNoise(SensorNoisePlan {
                     camera: s.camera.get_ref().clone(),
@@ -530,23 +568,32 @@ impl Resolver<'_> {
             return Err(p.error(
                 p.spec.id.span(),
                 &format!("{prefix}joint.members"),
-                format!("joint `{}` contains itself (through {})", p.id(), self.stack.join(" -> ")),
+                format!(
+                    "joint `{}` contains itself (through {})",
+                    p.id(),
+                    self.stack.join(" -> ")
+                ),
             ));
         }
         self.stack.push(p.id().to_string());
         let mut members = Vec::new();
         for (i, m) in j.members.iter().enumerate() {
             let field = format!("{prefix}joint.members[{i}]");
-            let member = self
-                .ctx
-                .set
-                .get(m.get_ref())
-                .map_err(|_| p.error(m.span(), &field, format!("unknown perturbation `{}`", m.get_ref())))?;
+            let member = self.ctx.set.get(m.get_ref()).map_err(|_| {
+                p.error(
+                    m.span(),
+                    &field,
+                    format!("unknown perturbation `{}`", m.get_ref()),
+                )
+            })?;
             if member.family() == Family::Pool {
                 return Err(p.error(
                     m.span(),
                     &field,
-                    format!("`{}` is a pool; a joint combines single perturbations", m.get_ref()),
+                    format!(
+                        "`{}` is a pool; a joint combines single perturbations",
+                        m.get_ref()
+                    ),
                 ));
             }
             members.push((member.clone(), String::new(), m.span(), field));
@@ -563,7 +610,11 @@ impl Resolver<'_> {
             } else {
                 // A member from another file: report it against this file's field.
                 self.resolve(&member, "").map_err(|e| {
-                    p.error(span.clone(), &field, format!("member `{}`: {e}", member.id()))
+                    p.error(
+                        span.clone(),
+                        &field,
+                        format!("member `{}`: {e}", member.id()),
+                    )
                 })?
             };
             let mut families = Vec::new();
@@ -671,7 +722,10 @@ impl Resolver<'_> {
             return Err(p.error(
                 span,
                 field,
-                format!("asset `{rel}` does not exist under {}", self.ctx.assets_root.display()),
+                format!(
+                    "asset `{rel}` does not exist under {}",
+                    self.ctx.assets_root.display()
+                ),
             ));
         }
         Ok(path)
@@ -697,7 +751,12 @@ impl Resolver<'_> {
         ))
     }
 
-    fn check_camera(&self, p: &Perturbation, field: &str, camera: &Spanned<String>) -> Result<(), PerturbError> {
+    fn check_camera(
+        &self,
+        p: &Perturbation,
+        field: &str,
+        camera: &Spanned<String>,
+    ) -> Result<(), PerturbError> {
         if self.ctx.scene.cameras.contains(camera.get_ref()) {
             return Ok(());
         }
@@ -721,7 +780,13 @@ impl Resolver<'_> {
         self.ctx
             .tasks
             .get(&TaskRef::parse(name.get_ref()))
-            .map_err(|e| p.error(name.span(), field, format!("unknown task `{}`: {e}", name.get_ref())))
+            .map_err(|e| {
+                p.error(
+                    name.span(),
+                    field,
+                    format!("unknown task `{}`: {e}", name.get_ref()),
+                )
+            })
     }
 
     /// The source description for `{object}` (only required when the template uses it).
@@ -733,7 +798,10 @@ impl Resolver<'_> {
         prefix: Option<&str>,
         suffix: Option<&str>,
     ) -> Result<String, PerturbError> {
-        let (pre, suf) = (prefix.unwrap_or(DEFAULT_PREFIX), suffix.unwrap_or(DEFAULT_SUFFIX));
+        let (pre, suf) = (
+            prefix.unwrap_or(DEFAULT_PREFIX),
+            suffix.unwrap_or(DEFAULT_SUFFIX),
+        );
         match language::source_description(self.task.prompt(), pre, suf) {
             Some(o) => Ok(o),
             None if !template.contains("{object}") => Ok(String::new()),
@@ -792,7 +860,11 @@ pub fn kind_excluded(kind: &str, task: &Task) -> Option<String> {
 
 /// Procedural unseen lighting: every scene light and the headlight scaled by one intensity
 /// factor 1 ± 0.1·level and tinted towards a random hue by 0.06·level.
-pub fn unseen_lighting<R: Rng + ?Sized>(scene: &SceneNames, level: u8, rng: &mut R) -> LightingPlan {
+pub fn unseen_lighting<R: Rng + ?Sized>(
+    scene: &SceneNames,
+    level: u8,
+    rng: &mut R,
+) -> LightingPlan {
     let l = f64::from(level.clamp(1, 5));
     let sign = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
     let k = 1.0 + sign * 0.1 * l;

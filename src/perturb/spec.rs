@@ -113,10 +113,7 @@ impl Family {
 
     /// Families whose parameter table may be omitted (all its fields have defaults).
     pub fn table_optional(self) -> bool {
-        matches!(
-            self,
-            Family::Passive | Family::NegExcept | Family::AntiGoal
-        )
+        matches!(self, Family::Passive | Family::NegExcept | Family::AntiGoal)
     }
 }
 
@@ -524,7 +521,9 @@ impl<'de> Deserialize<'de> for SizePx {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         let v = i64::deserialize(d)?;
         if !(16..=2048).contains(&v) {
-            return Err(D::Error::custom(format!("size_px {v} is outside 16..=2048")));
+            return Err(D::Error::custom(format!(
+                "size_px {v} is outside 16..=2048"
+            )));
         }
         Ok(SizePx(v as u32))
     }
