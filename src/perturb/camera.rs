@@ -36,6 +36,20 @@ impl CameraPose {
         }
     }
 
+    /// A pose from MJCF's `pos` and `xyaxes` (camera x and y axes in the world frame; y is
+    /// re-orthogonalised against x, z = x × y).
+    pub fn from_xyaxes(pos_m: [f64; 3], xyaxes: [f64; 6]) -> CameraPose {
+        let x = Vector3::new(xyaxes[0], xyaxes[1], xyaxes[2]).normalize();
+        let y = Vector3::new(xyaxes[3], xyaxes[4], xyaxes[5]);
+        let y = (y - x * x.dot(&y)).normalize();
+        let z = x.cross(&y);
+        let rot = nalgebra::Rotation3::from_basis_unchecked(&[x, y, z]);
+        CameraPose {
+            pos_m: Point3::from(pos_m),
+            world_from_camera: UnitQuaternion::from_rotation_matrix(&rot),
+        }
+    }
+
     /// The viewing direction (camera −z) in the world frame.
     pub fn forward(&self) -> Vector3<f64> {
         self.world_from_camera * -Vector3::z()
@@ -114,6 +128,19 @@ mod tests {
         assert!((cam.forward() - dir).norm() < 1e-9);
         // Camera +y has a positive world z component (image up is world up).
         assert!((cam.world_from_camera * Vector3::y()).z > 0.0);
+    }
+
+    #[test]
+    fn from_xyaxes_matches_the_scene_agentview() {
+        // assets/scene_base.xml: pos="0.6586 0 1.6104" xyaxes="0 1 0 -0.628 0 0.778".
+        let cam =
+            CameraPose::from_xyaxes([0.6586, 0.0, 1.6104], [0.0, 1.0, 0.0, -0.628, 0.0, 0.778]);
+        let f = cam.forward();
+        // Looks back towards the robot (−x) and down.
+        assert!(f.x < -0.7 && f.z < -0.5 && f.y.abs() < 1e-12, "{f}");
+        let shifted = ViewShift::for_level(3, 1.0).apply(&cam, pivot());
+        // Rotations keep the camera's roll: its x axis stays horizontal.
+        assert!((shifted.world_from_camera * Vector3::x()).z.abs() < 1e-9);
     }
 
     #[test]
