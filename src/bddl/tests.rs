@@ -301,3 +301,27 @@ fn libero_files_round_trip_when_available() {
     }
     assert!(count > 0);
 }
+
+/// Every prefix and every one-character deletion of a valid file parses or fails cleanly, and a
+/// failure always reads `file:line:col: message` on one line with a position inside the text.
+#[test]
+fn truncations_and_deletions_never_panic() {
+    let boundaries: Vec<usize> = TASK.char_indices().map(|(i, _)| i).collect();
+    let lines = TASK.lines().count() + 1;
+    let check = |src: &str| {
+        if let Err(e) = parse(src, file()) {
+            let s = e.to_string();
+            assert_eq!(s.lines().count(), 1, "{s}");
+            assert!(
+                e.pos.line >= 1 && e.pos.line <= lines && e.pos.col >= 1,
+                "{s}"
+            );
+        }
+    };
+    for &i in &boundaries {
+        check(&TASK[..i]);
+        let mut s = TASK.to_string();
+        s.remove(i);
+        check(&s);
+    }
+}
