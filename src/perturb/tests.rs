@@ -142,6 +142,7 @@ fn pools_expand_to_the_papers_members() {
         Family::UnseenDistractor,
         Family::UnseenLighting,
         Family::UnseenTexture,
+        Family::Paraphrase,
     ] {
         assert!(eval.contains(&fam), "{fam}");
     }
