@@ -10,6 +10,7 @@
 pub mod bddl;
 pub mod cli;
 pub mod dtw;
+pub mod perturb;
 pub mod policy;
 pub mod render;
 pub mod rollout;
