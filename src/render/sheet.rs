@@ -45,10 +45,11 @@ pub struct ContactSheet {
 /// Loads the first available caption font.
 pub fn load_font() -> Result<FontVec, SheetError> {
     for path in FONT_PATHS {
-        if let Ok(bytes) = std::fs::read(path) {
-            if let Ok(font) = FontVec::try_from_vec(bytes) {
-                return Ok(font);
-            }
+        if let Some(font) = std::fs::read(path)
+            .ok()
+            .and_then(|b| FontVec::try_from_vec(b).ok())
+        {
+            return Ok(font);
         }
     }
     Err(SheetError::NoFont {
@@ -56,17 +57,29 @@ pub fn load_font() -> Result<FontVec, SheetError> {
     })
 }
 
-/// Draws `text` with its top-left corner at (x, y), wrapped at `max_width_px`.
+/// How caption text is drawn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TextStyle {
+    pub size_px: f32,
+    /// Lines wrap at this width.
+    pub max_width_px: u32,
+    pub color: [u8; 3],
+}
+
+/// Draws `text` with its top-left corner at (x, y); returns the height used.
 pub fn draw_text(
     img: &mut RgbImage,
     font: &FontVec,
     text: &str,
     x: u32,
     y: u32,
-    size_px: f32,
-    max_width_px: u32,
-    color: [u8; 3],
+    style: &TextStyle,
 ) -> u32 {
+    let TextStyle {
+        size_px,
+        max_width_px,
+        color,
+    } = *style;
     let scale = PxScale::from(size_px);
     let scaled = font.as_scaled(scale);
     let line_h = (scaled.ascent() - scaled.descent() + scaled.line_gap()).ceil() as u32;
@@ -104,9 +117,9 @@ pub fn draw_text(
                     if px >= 0 && py >= 0 && (px as u32) < img.width() && (py as u32) < img.height()
                     {
                         let p = img.get_pixel_mut(px as u32, py as u32);
-                        for ch in 0..3 {
-                            let bg = p.0[ch] as f32;
-                            p.0[ch] = (bg + (color[ch] as f32 - bg) * cov.clamp(0.0, 1.0)) as u8;
+                        for (dst, &fg) in p.0.iter_mut().zip(color.iter()) {
+                            let bg = *dst as f32;
+                            *dst = (bg + (fg as f32 - bg) * cov.clamp(0.0, 1.0)) as u8;
                         }
                     }
                 });
@@ -160,15 +173,18 @@ impl ContactSheet {
                     )
                 };
             image::imageops::replace(&mut img, &resized, x0 as i64, y0 as i64);
+            let style = TextStyle {
+                size_px: text_px,
+                max_width_px: self.tile_px,
+                color: [20, 20, 20],
+            };
             draw_text(
                 &mut img,
                 &font,
                 &tile.caption,
                 x0,
                 y0 + self.tile_px + 2,
-                text_px,
-                self.tile_px,
-                [20, 20, 20],
+                &style,
             );
         }
         Ok(img)
