@@ -328,3 +328,93 @@ fn sim_termination(e: SimError) -> Termination {
         other => Termination::SimUnstable(other.to_string()),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{AssetLibrary, SceneOptions, build};
+    use crate::task::TaskRegistry;
+
+    fn episode(task: usize, init: usize) -> Episode {
+        let reg = TaskRegistry::load_default().unwrap();
+        let t = &reg.tasks[task];
+        let mut s = build(&AssetLibrary::bundled(), &t.name, &t.problem, init, &SceneOptions::default()).unwrap();
+        let mut expert = expert::for_scene(&s).unwrap();
+        run_episode(&mut s, &mut expert, &EpisodeConfig::default())
+    }
+
+    #[test]
+    fn same_task_and_init_give_bitwise_identical_trajectories() {
+        let a = episode(1, 7);
+        let b = episode(1, 7);
+        assert_eq!(a.trace.len(), b.trace.len());
+        for (x, y) in a.trace.iter().zip(&b.trace) {
+            for k in 0..3 {
+                assert_eq!(x.ee_pos_m[k].to_bits(), y.ee_pos_m[k].to_bits());
+            }
+        }
+        // A different init is a different scene.
+        let c = episode(1, 8);
+        assert_ne!(a.trace.last().map(|s| s.ee_pos_m), c.trace.last().map(|s| s.ee_pos_m));
+    }
+
+    #[test]
+    fn the_expert_solves_a_task_by_friction_alone() {
+        let ep = episode(0, 0);
+        assert_eq!(ep.label(), Label::Success, "{:?}", ep.termination);
+        assert!(ep.steps < MAX_STEPS);
+        // The bowl was lifted clear of the table on the way.
+        let peak = ep.target_pos_m.iter().map(|p| p[2]).fold(f64::MIN, f64::max);
+        assert!(peak > 0.98, "bowl peak z {peak}");
+    }
+
+    #[test]
+    fn an_idle_policy_times_out_as_a_failure() {
+        struct Idle;
+        impl Actor for Idle {
+            fn begin(&mut self, _: &Scene) -> Result<(), ActError> {
+                Ok(())
+            }
+            fn act(&mut self, _: &mut Scene, _: usize) -> Result<Decision, ActError> {
+                Ok(Decision {
+                    action: SETTLE_ACTION,
+                    hidden: None,
+                })
+            }
+        }
+        let reg = TaskRegistry::load_default().unwrap();
+        let t = &reg.tasks[0];
+        let mut s = build(&AssetLibrary::bundled(), &t.name, &t.problem, 0, &SceneOptions::default()).unwrap();
+        let ep = run_episode(
+            &mut s,
+            &mut Idle,
+            &EpisodeConfig {
+                max_steps: 20,
+                settle_steps: 2,
+            },
+        );
+        assert_eq!(ep.label(), Label::Failure);
+        assert_eq!(ep.termination, Termination::StepLimit);
+    }
+
+    #[test]
+    fn a_nan_action_aborts_and_is_not_a_failure() {
+        struct Nan;
+        impl Actor for Nan {
+            fn begin(&mut self, _: &Scene) -> Result<(), ActError> {
+                Ok(())
+            }
+            fn act(&mut self, _: &mut Scene, _: usize) -> Result<Decision, ActError> {
+                Ok(Decision {
+                    action: [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                    hidden: None,
+                })
+            }
+        }
+        let reg = TaskRegistry::load_default().unwrap();
+        let t = &reg.tasks[0];
+        let mut s = build(&AssetLibrary::bundled(), &t.name, &t.problem, 0, &SceneOptions::default()).unwrap();
+        let ep = run_episode(&mut s, &mut Nan, &EpisodeConfig::default());
+        assert_eq!(ep.label(), Label::Aborted);
+    }
+}
