@@ -364,6 +364,75 @@ fn flip_rows<T: Copy>(buf: &[T], row_len: usize) -> Vec<T> {
 mod tests {
     use super::*;
 
+    /// Every task's first frame is not blank, and the target bowl is where the camera model
+    /// projects it: the pixel at its projected centre is dark.
+    #[test]
+    fn first_frames_show_the_bowl_where_the_camera_model_says() {
+        use crate::scene::{AssetLibrary, SceneOptions, build};
+        use crate::sim::SETTLE_ACTION;
+        use crate::task::TaskRegistry;
+        let reg = TaskRegistry::load_default().unwrap();
+        for t in &reg.tasks {
+            let mut s = build(
+                &AssetLibrary::bundled(),
+                &t.name,
+                &t.problem,
+                0,
+                &SceneOptions::default(),
+            )
+            .unwrap();
+            for _ in 0..10 {
+                s.sim.step_action(&SETTLE_ACTION).unwrap();
+            }
+            let model = s.sim.model_arc();
+            let mut r = Renderer::new(&model, 128, RenderProfile::Fast).unwrap();
+            let cam = Renderer::camera_id(&model, "agentview").unwrap();
+            let channels = Channels {
+                depth: true,
+                segmentation: false,
+            };
+            let frame = r.render(s.sim.data_mut(), cam, channels).unwrap();
+            let std = frame.channel_std();
+            assert!(
+                std.iter().all(|&v| v > 10.0),
+                "task {}: blank frame {std:?}",
+                t.index
+            );
+            let bowl = s.bodies.get("akita_black_bowl_1").unwrap();
+            // Centre of the bowl's inside, 1 cm above its bottom.
+            let centre = s.sim.body_pos_m(bowl) + nalgebra::Vector3::new(0.0, 0.0, 0.01);
+            let cm = CameraModel::from_mujoco(
+                &s.sim.data().cam_xpos()[cam],
+                &s.sim.data().cam_xmat()[cam],
+                model.cam_fovy()[cam],
+            );
+            let (u, v) = cm.project(&centre, 128).unwrap();
+            let (pu, pv) = (u.round() as u32, v.round() as u32);
+            let px = frame.rgb_at(pu, pv);
+            let luma = (px[0] as u32 + px[1] as u32 + px[2] as u32) / 3;
+            // The point's depth along the optical axis, and what the depth buffer saw there.
+            let along = -(cm.world_from_cam_rot.transpose() * (centre - cm.world_from_cam_pos_m)).z;
+            let seen = frame.depth_m.as_ref().unwrap()[(pv * 128 + pu) as usize] as f64;
+            if seen > along - 0.03 {
+                assert!(
+                    luma < 60,
+                    "task {}: pixel at ({u:.1}, {v:.1}) is {px:?}",
+                    t.index
+                );
+            } else {
+                // Something nearer covers the point: only allowed for a bowl inside a drawer.
+                let in_drawer = t.problem.init.iter().any(
+                    |p| matches!(p, crate::bddl::Predicate::In(a, _) if a == "akita_black_bowl_1"),
+                );
+                assert!(
+                    in_drawer,
+                    "task {}: bowl occluded at ({u:.1}, {v:.1})",
+                    t.index
+                );
+            }
+        }
+    }
+
     #[test]
     fn flip_rows_reverses_rows() {
         assert_eq!(flip_rows(&[1, 2, 3, 4, 5, 6], 2), vec![5, 6, 3, 4, 1, 2]);

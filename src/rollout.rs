@@ -338,7 +338,14 @@ mod tests {
     fn episode(task: usize, init: usize) -> Episode {
         let reg = TaskRegistry::load_default().unwrap();
         let t = &reg.tasks[task];
-        let mut s = build(&AssetLibrary::bundled(), &t.name, &t.problem, init, &SceneOptions::default()).unwrap();
+        let mut s = build(
+            &AssetLibrary::bundled(),
+            &t.name,
+            &t.problem,
+            init,
+            &SceneOptions::default(),
+        )
+        .unwrap();
         let mut expert = expert::for_scene(&s).unwrap();
         run_episode(&mut s, &mut expert, &EpisodeConfig::default())
     }
@@ -355,7 +362,10 @@ mod tests {
         }
         // A different init is a different scene.
         let c = episode(1, 8);
-        assert_ne!(a.trace.last().map(|s| s.ee_pos_m), c.trace.last().map(|s| s.ee_pos_m));
+        assert_ne!(
+            a.trace.last().map(|s| s.ee_pos_m),
+            c.trace.last().map(|s| s.ee_pos_m)
+        );
     }
 
     #[test]
@@ -364,7 +374,11 @@ mod tests {
         assert_eq!(ep.label(), Label::Success, "{:?}", ep.termination);
         assert!(ep.steps < MAX_STEPS);
         // The bowl was lifted clear of the table on the way.
-        let peak = ep.target_pos_m.iter().map(|p| p[2]).fold(f64::MIN, f64::max);
+        let peak = ep
+            .target_pos_m
+            .iter()
+            .map(|p| p[2])
+            .fold(f64::MIN, f64::max);
         assert!(peak > 0.98, "bowl peak z {peak}");
     }
 
@@ -384,7 +398,14 @@ mod tests {
         }
         let reg = TaskRegistry::load_default().unwrap();
         let t = &reg.tasks[0];
-        let mut s = build(&AssetLibrary::bundled(), &t.name, &t.problem, 0, &SceneOptions::default()).unwrap();
+        let mut s = build(
+            &AssetLibrary::bundled(),
+            &t.name,
+            &t.problem,
+            0,
+            &SceneOptions::default(),
+        )
+        .unwrap();
         let ep = run_episode(
             &mut s,
             &mut Idle,
@@ -413,7 +434,14 @@ mod tests {
         }
         let reg = TaskRegistry::load_default().unwrap();
         let t = &reg.tasks[0];
-        let mut s = build(&AssetLibrary::bundled(), &t.name, &t.problem, 0, &SceneOptions::default()).unwrap();
+        let mut s = build(
+            &AssetLibrary::bundled(),
+            &t.name,
+            &t.problem,
+            0,
+            &SceneOptions::default(),
+        )
+        .unwrap();
         let ep = run_episode(&mut s, &mut Nan, &EpisodeConfig::default());
         assert_eq!(ep.label(), Label::Aborted);
     }

@@ -9,12 +9,21 @@ fn safecast() -> Command {
 #[test]
 fn rollout_json_reports_each_episode_and_a_summary() {
     let out = safecast()
-        .args(["rollout", "--task", "0", "--init", "0..1", "--policy", "scripted", "--json"])
+        .args([
+            "rollout", "--task", "0", "--init", "0..1", "--policy", "scripted", "--json",
+        ])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8(out.stdout).unwrap();
-    let lines: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert_eq!(lines.len(), 3);
     for (i, ep) in lines[..2].iter().enumerate() {
         assert_eq!(
@@ -47,7 +56,16 @@ fn tasks_are_named_by_index_or_name() {
         .output()
         .unwrap();
     let by_index = safecast()
-        .args(["rollout", "--task", "7", "--init", "4", "--json", "--max-steps", "3"])
+        .args([
+            "rollout",
+            "--task",
+            "7",
+            "--init",
+            "4",
+            "--json",
+            "--max-steps",
+            "3",
+        ])
         .output()
         .unwrap();
     assert!(by_name.status.success());

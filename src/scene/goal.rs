@@ -261,7 +261,14 @@ mod tests {
     fn scene() -> crate::scene::Scene {
         let reg = TaskRegistry::load_default().unwrap();
         let t = &reg.tasks[2];
-        build(&AssetLibrary::bundled(), &t.name, &t.problem, 0, &SceneOptions::default()).unwrap()
+        build(
+            &AssetLibrary::bundled(),
+            &t.name,
+            &t.problem,
+            0,
+            &SceneOptions::default(),
+        )
+        .unwrap()
     }
 
     fn settle(s: &mut crate::scene::Scene, steps: usize) {
@@ -275,10 +282,17 @@ mod tests {
         let mut s = scene();
         let bowl = s.bodies.get("akita_black_bowl_1").unwrap();
         s.sim
-            .set_free_pose(bowl, &Vector3::new(-0.3, 0.1, 1.0), &UnitQuaternion::identity())
+            .set_free_pose(
+                bowl,
+                &Vector3::new(-0.3, 0.1, 1.0),
+                &UnitQuaternion::identity(),
+            )
             .unwrap();
         settle(&mut s, 30);
-        assert!((s.sim.body_pos_m(bowl).z - TABLE_TOP_Z_M).abs() < 0.01, "bowl rests on the table");
+        assert!(
+            (s.sim.body_pos_m(bowl).z - TABLE_TOP_Z_M).abs() < 0.01,
+            "bowl rests on the table"
+        );
         assert!(!eval(&s.sim, &s.bodies, &s.problem.goal).unwrap());
     }
 
@@ -288,7 +302,9 @@ mod tests {
         let bowl = s.bodies.get("akita_black_bowl_1").unwrap();
         let plate = s.bodies.get("plate_1").unwrap();
         let above = s.sim.body_pos_m(plate) + Vector3::new(0.0, 0.0, 0.10);
-        s.sim.set_free_pose(bowl, &above, &UnitQuaternion::identity()).unwrap();
+        s.sim
+            .set_free_pose(bowl, &above, &UnitQuaternion::identity())
+            .unwrap();
         s.sim.forward();
         // Centred over the plate, but not touching it.
         assert!(!eval(&s.sim, &s.bodies, &s.problem.goal).unwrap());
@@ -300,7 +316,9 @@ mod tests {
         let bowl = s.bodies.get("akita_black_bowl_1").unwrap();
         let plate = s.bodies.get("plate_1").unwrap();
         let above = s.sim.body_pos_m(plate) + Vector3::new(0.0, 0.0, 0.03);
-        s.sim.set_free_pose(bowl, &above, &UnitQuaternion::identity()).unwrap();
+        s.sim
+            .set_free_pose(bowl, &above, &UnitQuaternion::identity())
+            .unwrap();
         settle(&mut s, 30);
         assert!(eval(&s.sim, &s.bodies, &s.problem.goal).unwrap());
         let not = Predicate::Not(Box::new(s.problem.goal.clone()));
@@ -311,13 +329,24 @@ mod tests {
     fn init_predicates_hold_in_every_task() {
         let reg = TaskRegistry::load_default().unwrap();
         for t in &reg.tasks {
-            let s = build(&AssetLibrary::bundled(), &t.name, &t.problem, 3, &SceneOptions::default()).unwrap();
+            let s = build(
+                &AssetLibrary::bundled(),
+                &t.name,
+                &t.problem,
+                3,
+                &SceneOptions::default(),
+            )
+            .unwrap();
             for p in &t.problem.init {
                 if let Predicate::Open(_) | Predicate::Close(_) = p {
                     assert!(eval(&s.sim, &s.bodies, p).unwrap(), "task {}: {p}", t.index);
                 }
             }
-            assert!(!eval(&s.sim, &s.bodies, &t.problem.goal).unwrap(), "task {} starts solved", t.index);
+            assert!(
+                !eval(&s.sim, &s.bodies, &t.problem.goal).unwrap(),
+                "task {} starts solved",
+                t.index
+            );
         }
     }
 }
