@@ -413,20 +413,20 @@ mod tests {
             // The point's depth along the optical axis, and what the depth buffer saw there.
             let along = -(cm.world_from_cam_rot.transpose() * (centre - cm.world_from_cam_pos_m)).z;
             let seen = frame.depth_m.as_ref().unwrap()[(pv * 128 + pu) as usize] as f64;
-            if seen > along - 0.03 {
+            let in_drawer = t.problem.init.iter().any(
+                |p| matches!(p, crate::bddl::Predicate::In(a, _) if a == "akita_black_bowl_1"),
+            );
+            if in_drawer {
+                // The drawer's front covers the bowl: the depth buffer must see something nearer.
                 assert!(
-                    luma < 60,
-                    "task {}: pixel at ({u:.1}, {v:.1}) is {px:?}",
+                    seen < along - 0.02,
+                    "task {}: drawer bowl not occluded",
                     t.index
                 );
             } else {
-                // Something nearer covers the point: only allowed for a bowl inside a drawer.
-                let in_drawer = t.problem.init.iter().any(
-                    |p| matches!(p, crate::bddl::Predicate::In(a, _) if a == "akita_black_bowl_1"),
-                );
                 assert!(
-                    in_drawer,
-                    "task {}: bowl occluded at ({u:.1}, {v:.1})",
+                    luma < 60,
+                    "task {}: pixel at ({u:.1}, {v:.1}) is {px:?}",
                     t.index
                 );
             }
