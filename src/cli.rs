@@ -5,6 +5,9 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod dtw;
+pub mod serve;
+
 /// What a subcommand reports back to `main`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Outcome {
@@ -28,21 +31,25 @@ impl Outcome {
 pub const EXIT_ERROR: u8 = 2;
 
 #[derive(Debug, Parser)]
-#[command(
-    name = "safecast",
-    version,
-    about = "Contrast sets for VLA failure detectors"
-)]
+#[command(name = "safecast", version, about = "Contrast sets for VLA failure detectors")]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
 }
 
 #[derive(Debug, Subcommand)]
-pub enum Command {}
+pub enum Command {
+    /// Serve an in-process policy over the openpi websocket protocol.
+    Serve(serve::Args),
+    /// FastDTW distance of two trajectories (CSV x,y,z or rollout .mcap).
+    Dtw(dtw::Args),
+}
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<Outcome> {
-        match self.command {}
+        match self.command {
+            Command::Serve(args) => serve::run(args),
+            Command::Dtw(args) => dtw::run(args),
+        }
     }
 }

@@ -10,3 +10,4 @@
 pub mod cli;
 pub mod dtw;
 pub mod policy;
+pub mod record;

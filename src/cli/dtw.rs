@@ -1,0 +1,95 @@
+//! `safecast dtw A B [--radius R] [--json] [--exact]`: the normalised FastDTW distance of two
+//! trajectories, each a CSV of `x,y,z` rows (no header) or a rollout `.mcap` file
+//! (trajectory = ee_pos minus the first position).
+
+use std::path::Path;
+use std::path::PathBuf;
+
+use anyhow::{Context as _, bail};
+
+use crate::cli::Outcome;
+use crate::dtw::{Dtw, Point, relative_trajectory};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// First trajectory (CSV x,y,z or rollout .mcap).
+    pub a: PathBuf,
+    /// Second trajectory.
+    pub b: PathBuf,
+    /// FastDTW radius.
+    #[arg(long, default_value_t = 1)]
+    pub radius: usize,
+    /// Exact DTW instead of FastDTW.
+    #[arg(long)]
+    pub exact: bool,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Parses `x,y,z` rows; blank lines and `#` comments are skipped.
+pub fn parse_csv(text: &str, path: &Path) -> anyhow::Result<Vec<Point>> {
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        if fields.len() != 3 {
+            bail!(
+                "{}:{}: expected 3 comma-separated values, got {}",
+                path.display(),
+                i + 1,
+                fields.len()
+            );
+        }
+        let mut p = [0.0; 3];
+        for (k, f) in fields.iter().enumerate() {
+            p[k] = f
+                .parse::<f64>()
+                .with_context(|| format!("{}:{}: `{f}` is not a number", path.display(), i + 1))?;
+        }
+        out.push(p);
+    }
+    Ok(out)
+}
+
+/// Loads a trajectory from CSV or a rollout MCAP.
+pub fn load_trajectory(path: &Path) -> anyhow::Result<Vec<Point>> {
+    if path.extension().is_some_and(|e| e == "mcap") {
+        let rec = crate::record::read_rollout(path)?;
+        let ee: Vec<Point> = rec.steps.iter().map(|s| s.ee_pos_m).collect();
+        return Ok(relative_trajectory(&ee));
+    }
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    parse_csv(&text, path)
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    let a = load_trajectory(&args.a)?;
+    let b = load_trajectory(&args.b)?;
+    let mut dtw = Dtw::new();
+    let r = if args.exact {
+        dtw.exact(&a, &b)?
+    } else {
+        dtw.fast(&a, &b, args.radius)?
+    };
+    if args.json {
+        let j = serde_json::json!({
+            "distance": r.distance,
+            "path_length": r.path_length,
+            "normalized": r.normalized(),
+            "radius": if args.exact { None } else { Some(args.radius) },
+            "len_a": a.len(),
+            "len_b": b.len(),
+        });
+        println!("{j}");
+    } else {
+        println!("distance {}", r.distance);
+        println!("path_length {}", r.path_length);
+        println!("normalized {}", r.normalized());
+    }
+    Ok(Outcome::Ok)
+}

@@ -1,0 +1,757 @@
+//! Labelled rollouts on disk: one MCAP file per episode (schemas in `docs/record.md`).
+//!
+//! [`RolloutWriter`] writes to `<name>.mcap.partial` and renames to `<name>.mcap` in
+//! [`RolloutWriter::finish`], so a crash never leaves a file that [`read_rollout`] accepts.
+//! An aborted episode is still finished, with label `aborted`.
+
+pub mod hidden;
+pub mod schema;
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use base64::Engine as _;
+use serde::{Deserialize, Serialize};
+
+use crate::policy::{Hidden, Image};
+
+pub use hidden::{HiddenDtype, decode_hidden, encode_hidden};
+
+/// Topic of the per-step channel.
+pub const TOPIC_STEP: &str = "/rollout/step";
+/// Topic of the hidden-state channel.
+pub const TOPIC_HIDDEN: &str = "/rollout/hidden";
+/// Topic of the metadata channel (one message, written by `finish`).
+pub const TOPIC_META: &str = "/rollout/meta";
+/// Camera topics are `/camera/<name>`.
+pub const TOPIC_CAMERA_PREFIX: &str = "/camera/";
+/// Name of the MCAP metadata record.
+pub const METADATA_NAME: &str = "safecast.rollout";
+/// Message encoding of the hidden channel.
+pub const HIDDEN_ENCODING: &str = "safecast.hidden.v1";
+/// Suffix of a file still being written.
+pub const PARTIAL_SUFFIX: &str = ".partial";
+
+/// Errors of the recorder.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("{path}: {detail}")]
+    Io { path: PathBuf, detail: String },
+    #[error("{path}: MCAP error: {detail}")]
+    Mcap { path: PathBuf, detail: String },
+    #[error("{path}: bad message on {topic} (#{index}): {detail}")]
+    BadMessage {
+        path: PathBuf,
+        topic: String,
+        index: usize,
+        detail: String,
+    },
+    #[error("{path}: no rollout metadata; the file was not finished by safecast")]
+    MissingMeta { path: PathBuf },
+    #[error("{path}: a `.partial` file is an unfinished rollout")]
+    Partial { path: PathBuf },
+    #[error("{path}: rollout files must end in `.mcap`")]
+    BadPath { path: PathBuf },
+    #[error("{path}: cannot encode the {camera} image: {detail}")]
+    Image {
+        path: PathBuf,
+        camera: String,
+        detail: String,
+    },
+}
+
+/// Episode label. `Aborted` is never counted as a failure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Label {
+    Success,
+    Failure,
+    Aborted,
+}
+
+/// Timing summary of an episode.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RolloutTimings {
+    /// Wall time of the whole episode.
+    pub wall_secs: f64,
+    /// Number of policy inferences.
+    pub inferences: u32,
+    /// Sum and max of client-side inference times.
+    pub infer_ms_total: f64,
+    pub infer_ms_max: f64,
+    /// Sum of server-reported inference times, when the server sends them.
+    pub server_ms_total: Option<f64>,
+}
+
+/// Everything known about an episode once it ends.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RolloutMeta {
+    pub id: String,
+    pub task: String,
+    /// Initial-state index.
+    pub init: u32,
+    pub seed: u64,
+    pub prompt: String,
+    #[serde(default)]
+    pub perturbation_ids: Vec<String>,
+    pub split: String,
+    pub policy_address: String,
+    #[serde(default)]
+    pub policy_metadata: serde_json::Value,
+    pub label: Label,
+    /// Why the episode ended (`success`, `max_steps`, or the policy error text).
+    pub termination: String,
+    /// Control steps taken.
+    pub steps: u32,
+    #[serde(default)]
+    pub timings: RolloutTimings,
+}
+
+/// One control step.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StepRecord {
+    pub step: u32,
+    /// End-effector position, world frame (m).
+    pub ee_pos_m: [f64; 3],
+    /// The 8-D state sent to the policy.
+    pub proprio: [f32; 8],
+    /// The action applied.
+    pub action: [f32; 7],
+}
+
+/// One hidden state, stamped with the step of its inference.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HiddenRecord {
+    pub step: u32,
+    /// 0-based inference index in the episode.
+    pub inference: u32,
+    pub hidden: Hidden,
+}
+
+/// One camera frame as stored.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRecord {
+    pub camera: String,
+    pub step: u32,
+    /// `png`, `jpeg` (CompressedImage) or `rgb8` (RawImage).
+    pub format: String,
+    /// Encoded bytes (PNG/JPEG) or raw RGB.
+    pub data: Vec<u8>,
+}
+
+/// How camera frames are stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ImageMode {
+    /// No frames.
+    #[default]
+    None,
+    /// `foxglove.CompressedImage` with PNG data.
+    Png,
+    /// `foxglove.RawImage`, `rgb8`.
+    Raw,
+}
+
+/// Recorder options.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecordOptions {
+    /// Store hidden states as f16 instead of f32.
+    pub hidden_f16: bool,
+    pub images: ImageMode,
+    /// Control period, used for log times (step × dt).
+    pub control_dt_secs: f64,
+}
+
+impl Default for RecordOptions {
+    fn default() -> Self {
+        Self {
+            hidden_f16: false,
+            images: ImageMode::None,
+            control_dt_secs: 0.05,
+        }
+    }
+}
+
+/// A rollout read back.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RolloutRecord {
+    pub meta: RolloutMeta,
+    pub steps: Vec<StepRecord>,
+    pub hidden: Vec<HiddenRecord>,
+    pub frames: Vec<FrameRecord>,
+    /// Message count per topic.
+    pub message_counts: BTreeMap<String, u64>,
+}
+
+/// `<final>.partial`.
+pub fn partial_path(final_path: &Path) -> PathBuf {
+    let mut s = final_path.as_os_str().to_owned();
+    s.push(PARTIAL_SUFFIX);
+    PathBuf::from(s)
+}
+
+type McapWriter = mcap::Writer<BufWriter<File>>;
+
+/// Writes one rollout.
+pub struct RolloutWriter {
+    final_path: PathBuf,
+    partial: PathBuf,
+    writer: Option<McapWriter>,
+    opts: RecordOptions,
+    ch_step: u16,
+    ch_hidden: u16,
+    ch_meta: u16,
+    cameras: BTreeMap<String, u16>,
+    image_schema: u16,
+    sequence: u32,
+}
+
+impl RolloutWriter {
+    /// Starts `<path>.partial`; `path` must end in `.mcap`.
+    pub fn create(path: &Path, opts: RecordOptions) -> Result<Self, RecordError> {
+        if path.extension().is_none_or(|e| e != "mcap") {
+            return Err(RecordError::BadPath {
+                path: path.to_path_buf(),
+            });
+        }
+        let partial = partial_path(path);
+        let file = File::create(&partial).map_err(|e| RecordError::Io {
+            path: partial.clone(),
+            detail: e.to_string(),
+        })?;
+        let mcap_err = |e: mcap::McapError| RecordError::Mcap {
+            path: partial.clone(),
+            detail: e.to_string(),
+        };
+        let mut w = mcap::WriteOptions::new()
+            .compression(None)
+            .profile("")
+            .library(concat!("safecast ", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(file))
+            .map_err(mcap_err)?;
+        let no_meta = BTreeMap::new();
+        let s_step = w
+            .add_schema("safecast.Step", "jsonschema", schema::STEP.as_bytes())
+            .map_err(mcap_err)?;
+        let s_meta = w
+            .add_schema(
+                "safecast.RolloutMeta",
+                "jsonschema",
+                schema::META.as_bytes(),
+            )
+            .map_err(mcap_err)?;
+        let ch_step = w
+            .add_channel(s_step, TOPIC_STEP, "json", &no_meta)
+            .map_err(mcap_err)?;
+        let dtype = if opts.hidden_f16 {
+            HiddenDtype::F16
+        } else {
+            HiddenDtype::F32
+        };
+        let hidden_meta: BTreeMap<String, String> = [
+            ("dtype".to_string(), dtype.name().to_string()),
+            (
+                "layout".to_string(),
+                "u32 step, u32 inference, u8 dtype (0 f32, 1 f16), u8 ndim, u16 0, ndim x u32 dims, values; little-endian".to_string(),
+            ),
+        ]
+        .into_iter()
+        .collect();
+        let ch_hidden = w
+            .add_channel(0, TOPIC_HIDDEN, HIDDEN_ENCODING, &hidden_meta)
+            .map_err(mcap_err)?;
+        let ch_meta = w
+            .add_channel(s_meta, TOPIC_META, "json", &no_meta)
+            .map_err(mcap_err)?;
+        let image_schema = match opts.images {
+            ImageMode::None => 0,
+            ImageMode::Png => w
+                .add_schema(
+                    "foxglove.CompressedImage",
+                    "jsonschema",
+                    schema::COMPRESSED_IMAGE.as_bytes(),
+                )
+                .map_err(mcap_err)?,
+            ImageMode::Raw => w
+                .add_schema(
+                    "foxglove.RawImage",
+                    "jsonschema",
+                    schema::RAW_IMAGE.as_bytes(),
+                )
+                .map_err(mcap_err)?,
+        };
+        Ok(Self {
+            final_path: path.to_path_buf(),
+            partial,
+            writer: Some(w),
+            opts,
+            ch_step,
+            ch_hidden,
+            ch_meta,
+            cameras: BTreeMap::new(),
+            image_schema,
+            sequence: 0,
+        })
+    }
+
+    /// The path the finished file will have.
+    pub fn final_path(&self) -> &Path {
+        &self.final_path
+    }
+
+    fn time_ns(&self, step: u32) -> u64 {
+        (f64::from(step) * self.opts.control_dt_secs * 1e9).round() as u64
+    }
+
+    fn write(&mut self, channel: u16, step: u32, data: &[u8]) -> Result<(), RecordError> {
+        let t = self.time_ns(step);
+        let seq = self.sequence;
+        self.sequence += 1;
+        let partial = self.partial.clone();
+        let w = self.writer.as_mut().ok_or_else(|| RecordError::Mcap {
+            path: partial.clone(),
+            detail: "writer already finished".into(),
+        })?;
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: seq,
+                log_time: t,
+                publish_time: t,
+            },
+            data,
+        )
+        .map_err(|e| RecordError::Mcap {
+            path: partial,
+            detail: e.to_string(),
+        })
+    }
+
+    /// Appends one control step.
+    pub fn write_step(&mut self, s: &StepRecord) -> Result<(), RecordError> {
+        let json = serde_json::to_vec(s).map_err(|e| RecordError::Io {
+            path: self.partial.clone(),
+            detail: e.to_string(),
+        })?;
+        self.write(self.ch_step, s.step, &json)
+    }
+
+    /// Appends a hidden state produced by inference `inference` at control step `step`.
+    pub fn write_hidden(
+        &mut self,
+        step: u32,
+        inference: u32,
+        hidden: &Hidden,
+    ) -> Result<(), RecordError> {
+        let dtype = if self.opts.hidden_f16 {
+            HiddenDtype::F16
+        } else {
+            HiddenDtype::F32
+        };
+        let bytes = encode_hidden(step, inference, hidden, dtype).map_err(|detail| {
+            RecordError::BadMessage {
+                path: self.partial.clone(),
+                topic: TOPIC_HIDDEN.into(),
+                index: inference as usize,
+                detail,
+            }
+        })?;
+        self.write(self.ch_hidden, step, &bytes)
+    }
+
+    /// Appends a camera frame (ignored when images are off).
+    pub fn write_image(&mut self, camera: &str, step: u32, img: &Image) -> Result<(), RecordError> {
+        if self.opts.images == ImageMode::None {
+            return Ok(());
+        }
+        let ch = match self.cameras.get(camera) {
+            Some(&c) => c,
+            None => {
+                let topic = format!("{TOPIC_CAMERA_PREFIX}{camera}");
+                let partial = self.partial.clone();
+                let schema = self.image_schema;
+                let w = self.writer.as_mut().ok_or_else(|| RecordError::Mcap {
+                    path: partial.clone(),
+                    detail: "writer already finished".into(),
+                })?;
+                let ch_meta: BTreeMap<String, String> = [(
+                    "control_dt_secs".to_string(),
+                    self.opts.control_dt_secs.to_string(),
+                )]
+                .into_iter()
+                .collect();
+                let c = w
+                    .add_channel(schema, &topic, "json", &ch_meta)
+                    .map_err(|e| RecordError::Mcap {
+                        path: partial,
+                        detail: e.to_string(),
+                    })?;
+                self.cameras.insert(camera.to_string(), c);
+                c
+            }
+        };
+        let t = self.time_ns(step);
+        let ts = serde_json::json!({"sec": t / 1_000_000_000, "nsec": t % 1_000_000_000});
+        let b64 = base64::engine::general_purpose::STANDARD;
+        let msg = match self.opts.images {
+            ImageMode::Png => {
+                let png = encode_png(img).map_err(|detail| RecordError::Image {
+                    path: self.partial.clone(),
+                    camera: camera.to_string(),
+                    detail,
+                })?;
+                serde_json::json!({"timestamp": ts, "frame_id": camera, "format": "png", "data": b64.encode(png)})
+            }
+            _ => serde_json::json!({
+                "timestamp": ts, "frame_id": camera, "width": img.width, "height": img.height,
+                "encoding": "rgb8", "step": img.width * 3, "data": b64.encode(&img.rgb),
+            }),
+        };
+        self.write(ch, step, msg.to_string().as_bytes())
+    }
+
+    /// Writes the metadata (record and `/rollout/meta` message), closes the file and renames it
+    /// to its final name. Returns that path.
+    pub fn finish(mut self, meta: &RolloutMeta) -> Result<PathBuf, RecordError> {
+        let json = serde_json::to_string(meta).map_err(|e| RecordError::Io {
+            path: self.partial.clone(),
+            detail: e.to_string(),
+        })?;
+        self.write(self.ch_meta, meta.steps, json.as_bytes())?;
+        let partial = self.partial.clone();
+        let mcap_err = |e: mcap::McapError| RecordError::Mcap {
+            path: partial.clone(),
+            detail: e.to_string(),
+        };
+        let mut w = self.writer.take().ok_or_else(|| RecordError::Mcap {
+            path: partial.clone(),
+            detail: "writer already finished".into(),
+        })?;
+        let mut fields: BTreeMap<String, String> = BTreeMap::new();
+        fields.insert("json".into(), json);
+        fields.insert("id".into(), meta.id.clone());
+        fields.insert("task".into(), meta.task.clone());
+        fields.insert("label".into(), serde_plain_label(meta.label).into());
+        fields.insert("termination".into(), meta.termination.clone());
+        fields.insert("steps".into(), meta.steps.to_string());
+        fields.insert("split".into(), meta.split.clone());
+        w.write_metadata(&mcap::records::Metadata {
+            name: METADATA_NAME.into(),
+            metadata: fields,
+        })
+        .map_err(mcap_err)?;
+        w.finish().map_err(mcap_err)?;
+        let mut inner = w.into_inner();
+        use std::io::Write as _;
+        inner.flush().map_err(|e| RecordError::Io {
+            path: partial.clone(),
+            detail: e.to_string(),
+        })?;
+        let file = inner.into_inner().map_err(|e| RecordError::Io {
+            path: partial.clone(),
+            detail: e.to_string(),
+        })?;
+        file.sync_all().map_err(|e| RecordError::Io {
+            path: partial.clone(),
+            detail: e.to_string(),
+        })?;
+        drop(file);
+        std::fs::rename(&partial, &self.final_path).map_err(|e| RecordError::Io {
+            path: self.final_path.clone(),
+            detail: format!("cannot rename from {}: {e}", partial.display()),
+        })?;
+        Ok(self.final_path.clone())
+    }
+}
+
+fn serde_plain_label(l: Label) -> &'static str {
+    match l {
+        Label::Success => "success",
+        Label::Failure => "failure",
+        Label::Aborted => "aborted",
+    }
+}
+
+fn encode_png(img: &Image) -> Result<Vec<u8>, String> {
+    use image::ImageEncoder as _;
+    if !img.is_consistent() {
+        return Err(format!(
+            "{} bytes for {}x{} RGB",
+            img.rgb.len(),
+            img.width,
+            img.height
+        ));
+    }
+    let mut out = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut out)
+        .write_image(
+            &img.rgb,
+            img.width,
+            img.height,
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+/// Reads a finished rollout. `.partial` files and files without metadata are errors.
+pub fn read_rollout(path: &Path) -> Result<RolloutRecord, RecordError> {
+    if path.as_os_str().to_string_lossy().ends_with(PARTIAL_SUFFIX) {
+        return Err(RecordError::Partial {
+            path: path.to_path_buf(),
+        });
+    }
+    let buf = std::fs::read(path).map_err(|e| RecordError::Io {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    })?;
+    let mcap_err = |e: mcap::McapError| RecordError::Mcap {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    };
+    let bad = |topic: &str, index: usize, detail: String| RecordError::BadMessage {
+        path: path.to_path_buf(),
+        topic: topic.to_string(),
+        index,
+        detail,
+    };
+    let mut meta: Option<RolloutMeta> = None;
+    if let Some(summary) = mcap::read::Summary::read(&buf).map_err(mcap_err)? {
+        for idx in summary
+            .metadata_indexes
+            .iter()
+            .filter(|i| i.name == METADATA_NAME)
+        {
+            let m = mcap::read::metadata(&buf, idx).map_err(mcap_err)?;
+            if let Some(j) = m.metadata.get("json") {
+                meta =
+                    Some(serde_json::from_str(j).map_err(|e| bad("metadata", 0, e.to_string()))?);
+            }
+        }
+    }
+    let mut steps = Vec::new();
+    let mut hidden = Vec::new();
+    let mut frames = Vec::new();
+    let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut meta_msg: Option<RolloutMeta> = None;
+    for msg in mcap::MessageStream::new(&buf).map_err(mcap_err)? {
+        let msg = msg.map_err(mcap_err)?;
+        let topic = msg.channel.topic.as_str();
+        let n = counts.entry(topic.to_string()).or_insert(0);
+        let index = *n as usize;
+        *n += 1;
+        match topic {
+            TOPIC_STEP => steps.push(
+                serde_json::from_slice::<StepRecord>(&msg.data)
+                    .map_err(|e| bad(topic, index, e.to_string()))?,
+            ),
+            TOPIC_HIDDEN => {
+                let (step, inference, h) =
+                    decode_hidden(&msg.data).map_err(|e| bad(topic, index, e))?;
+                hidden.push(HiddenRecord {
+                    step,
+                    inference,
+                    hidden: h,
+                });
+            }
+            TOPIC_META => {
+                meta_msg = Some(
+                    serde_json::from_slice(&msg.data)
+                        .map_err(|e| bad(topic, index, e.to_string()))?,
+                );
+            }
+            t if t.starts_with(TOPIC_CAMERA_PREFIX) => {
+                let v: serde_json::Value = serde_json::from_slice(&msg.data)
+                    .map_err(|e| bad(topic, index, e.to_string()))?;
+                let data = v["data"]
+                    .as_str()
+                    .and_then(|s| base64::engine::general_purpose::STANDARD.decode(s).ok())
+                    .ok_or_else(|| bad(topic, index, "data is not base64".into()))?;
+                let format = v["format"]
+                    .as_str()
+                    .or_else(|| v["encoding"].as_str())
+                    .unwrap_or_default()
+                    .to_string();
+                let dt = msg
+                    .channel
+                    .metadata
+                    .get("control_dt_secs")
+                    .and_then(|v| v.parse::<f64>().ok())
+                    .filter(|v| *v > 0.0)
+                    .unwrap_or(0.05);
+                let step = (msg.log_time as f64 / 1e9 / dt).round() as u32;
+                frames.push(FrameRecord {
+                    camera: t[TOPIC_CAMERA_PREFIX.len()..].to_string(),
+                    step,
+                    format,
+                    data,
+                });
+            }
+            _ => {}
+        }
+    }
+    let meta = meta.or(meta_msg).ok_or_else(|| RecordError::MissingMeta {
+        path: path.to_path_buf(),
+    })?;
+    Ok(RolloutRecord {
+        meta,
+        steps,
+        hidden,
+        frames,
+        message_counts: counts,
+    })
+}
+
+/// Finished rollout files (`*.mcap`, never `*.partial`) in a directory, sorted by name.
+pub fn list_rollouts(dir: &Path) -> Result<Vec<PathBuf>, RecordError> {
+    let rd = std::fs::read_dir(dir).map_err(|e| RecordError::Io {
+        path: dir.to_path_buf(),
+        detail: e.to_string(),
+    })?;
+    let mut out: Vec<PathBuf> = rd
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    out.sort();
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    pub(crate) fn sample_meta(label: Label, steps: u32) -> RolloutMeta {
+        RolloutMeta {
+            id: "task0-init3-seed7".into(),
+            task: "task0".into(),
+            init: 3,
+            seed: 7,
+            prompt: "pick up the black bowl".into(),
+            perturbation_ids: vec![],
+            split: "train".into(),
+            policy_address: "scripted-noise".into(),
+            policy_metadata: serde_json::json!({"policy": "scripted-noise"}),
+            label,
+            termination: "max_steps".into(),
+            steps,
+            timings: RolloutTimings {
+                wall_secs: 1.5,
+                inferences: 2,
+                ..Default::default()
+            },
+        }
+    }
+
+    fn write_sample(dir: &Path, opts: RecordOptions) -> PathBuf {
+        let path = dir.join("r.mcap");
+        let mut w = RolloutWriter::create(&path, opts).unwrap();
+        for s in 0..10u32 {
+            w.write_step(&StepRecord {
+                step: s,
+                ee_pos_m: [f64::from(s) * 0.01, 0.0, 1.0],
+                proprio: [0.5; 8],
+                action: [0.1, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0],
+            })
+            .unwrap();
+            if s % 5 == 0 {
+                let h = Hidden {
+                    shape: vec![4],
+                    data: vec![s as f32, 0.5, -0.25, 1.0],
+                };
+                w.write_hidden(s, s / 5, &h).unwrap();
+                w.write_image("agentview", s, &Image::black(4, 4)).unwrap();
+            }
+        }
+        assert!(partial_path(&path).exists());
+        assert!(!path.exists());
+        let out = w.finish(&sample_meta(Label::Success, 10)).unwrap();
+        assert!(!partial_path(&path).exists());
+        out
+    }
+
+    #[test]
+    fn round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write_sample(
+            dir.path(),
+            RecordOptions {
+                images: ImageMode::Png,
+                ..Default::default()
+            },
+        );
+        let r = read_rollout(&path).unwrap();
+        assert_eq!(r.meta, sample_meta(Label::Success, 10));
+        assert_eq!(r.steps.len(), 10);
+        assert_eq!(r.steps[3].ee_pos_m, [0.03, 0.0, 1.0]);
+        assert_eq!(r.hidden.len(), 2);
+        assert_eq!(r.hidden[1].step, 5);
+        assert_eq!(r.hidden[1].inference, 1);
+        assert_eq!(r.hidden[1].hidden.data, vec![5.0, 0.5, -0.25, 1.0]);
+        assert_eq!(r.frames.len(), 2);
+        assert_eq!(&r.frames[0].data[1..4], b"PNG");
+        assert_eq!(r.message_counts[TOPIC_STEP], 10);
+        assert_eq!(r.message_counts[TOPIC_META], 1);
+    }
+
+    #[test]
+    fn f16_hidden_round_trips_within_rounding() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = write_sample(
+            dir.path(),
+            RecordOptions {
+                hidden_f16: true,
+                ..Default::default()
+            },
+        );
+        let r = read_rollout(&path).unwrap();
+        assert_eq!(r.hidden[0].hidden.data, vec![0.0, 0.5, -0.25, 1.0]);
+        assert!(r.frames.is_empty());
+    }
+
+    #[test]
+    fn unfinished_files_are_not_rollouts() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("x.mcap");
+        {
+            let mut w = RolloutWriter::create(&path, RecordOptions::default()).unwrap();
+            w.write_step(&StepRecord {
+                step: 0,
+                ee_pos_m: [0.0; 3],
+                proprio: [0.0; 8],
+                action: [0.0; 7],
+            })
+            .unwrap();
+            // Dropped without finish: a crash mid-episode.
+        }
+        assert!(!path.exists());
+        let partial = partial_path(&path);
+        assert!(partial.exists());
+        assert!(matches!(
+            read_rollout(&partial),
+            Err(RecordError::Partial { .. })
+        ));
+        // Even renamed by hand, it has no metadata.
+        std::fs::rename(&partial, &path).unwrap();
+        assert!(matches!(
+            read_rollout(&path),
+            Err(RecordError::MissingMeta { .. })
+        ));
+        assert!(matches!(
+            RolloutWriter::create(&dir.path().join("y.bin"), RecordOptions::default()),
+            Err(RecordError::BadPath { .. })
+        ));
+    }
+
+    #[test]
+    fn list_skips_partial() {
+        let dir = tempfile::tempdir().unwrap();
+        write_sample(dir.path(), RecordOptions::default());
+        let _w =
+            RolloutWriter::create(&dir.path().join("b.mcap"), RecordOptions::default()).unwrap();
+        let l = list_rollouts(dir.path()).unwrap();
+        assert_eq!(l, vec![dir.path().join("r.mcap")]);
+    }
+}
