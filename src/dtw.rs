@@ -245,22 +245,22 @@ impl Dtw {
         self.cost.resize(total, f64::INFINITY);
         self.dir.clear();
         self.dir.resize(total, DIR_DIAG);
-        for i in 0..n {
+        for (i, ai) in a.iter().enumerate() {
             let (lo, hi, off) = (self.lo[i], self.hi[i], self.offset[i]);
             let (plo, phi, poff) = if i > 0 {
                 (self.lo[i - 1], self.hi[i - 1], self.offset[i - 1])
             } else {
                 (1, 0, 0)
             };
-            let ai = &a[i];
-            for j in lo..=hi {
+            for (dj, bj) in b[lo..=hi].iter().enumerate() {
+                let j = lo + dj;
                 let up = if i > 0 && j >= plo && j <= phi {
                     self.cost[poff + j - plo]
                 } else {
                     f64::INFINITY
                 };
-                let left = if j > lo {
-                    self.cost[off + j - 1 - lo]
+                let left = if dj > 0 {
+                    self.cost[off + dj - 1]
                 } else {
                     f64::INFINITY
                 };
@@ -280,8 +280,8 @@ impl Dtw {
                     best = diag;
                     d = DIR_DIAG;
                 }
-                self.cost[off + j - lo] = best + euclid(ai, &b[j]);
-                self.dir[off + j - lo] = d;
+                self.cost[off + dj] = best + euclid(ai, bj);
+                self.dir[off + dj] = d;
             }
         }
         // Backtrack.

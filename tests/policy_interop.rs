@@ -104,8 +104,8 @@ fn episode(
         if let Some(info) = s.inference {
             hidden.push((step, info.hidden.expect("hidden state")));
         }
-        for k in 0..3 {
-            state[k] += 0.05 * s.action[k];
+        for (x, a) in state.iter_mut().zip(&s.action).take(3) {
+            *x += 0.05 * a;
         }
         actions.push(s.action);
     }

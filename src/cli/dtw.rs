@@ -57,7 +57,8 @@ pub fn parse_csv(text: &str, path: &Path) -> anyhow::Result<Vec<Point>> {
 
 /// Loads a trajectory from CSV or a rollout MCAP.
 pub fn load_trajectory(path: &Path) -> anyhow::Result<Vec<Point>> {
-    if path.extension().is_some_and(|e| e == "mcap") {
+    let name = path.to_string_lossy();
+    if name.ends_with(".mcap") || name.ends_with(".mcap.partial") {
         let rec = crate::record::read_rollout(path)?;
         let ee: Vec<Point> = rec.steps.iter().map(|s| s.ee_pos_m).collect();
         return Ok(relative_trajectory(&ee));

@@ -97,33 +97,43 @@ fn numeric(v: &Value) -> Result<(Vec<usize>, Vec<f32>), String> {
     }
 }
 
+/// Why a reply body was refused: bad actions (shape, NaN) or a malformed layout.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ReplyError {
+    Actions(PolicyError),
+    Malformed(String),
+}
+
+/// Actions and optional hidden state of a reply.
+pub type ParsedReply = (Vec<[f32; 7]>, Option<Hidden>);
+
 /// Parses a reply body into actions and an optional hidden state.
-pub fn parse_reply(
-    body: &str,
-    hidden_key: &str,
-) -> Result<(Vec<[f32; 7]>, Option<Hidden>), Result<PolicyError, String>> {
-    let mut v: Value =
-        serde_json::from_str(body).map_err(|e| Err(format!("reply is not JSON: {e}")))?;
+pub fn parse_reply(body: &str, hidden_key: &str) -> Result<ParsedReply, ReplyError> {
+    let mut v: Value = serde_json::from_str(body)
+        .map_err(|e| ReplyError::Malformed(format!("reply is not JSON: {e}")))?;
     if let Value::String(inner) = &v {
         v = serde_json::from_str(inner)
-            .map_err(|e| Err(format!("double-encoded reply is not JSON: {e}")))?;
+            .map_err(|e| ReplyError::Malformed(format!("double-encoded reply is not JSON: {e}")))?;
     }
     let (actions_v, hidden_v) = match &v {
         Value::Object(o) if !o.contains_key("__numpy__") => (
             o.get("actions")
                 .or_else(|| o.get("action"))
-                .ok_or_else(|| Err("reply object has no `action`/`actions` key".to_string()))?,
+                .ok_or_else(|| {
+                    ReplyError::Malformed("reply object has no `action`/`actions` key".to_string())
+                })?,
             o.get(hidden_key),
         ),
         other => (other, None),
     };
-    let (shape, vals) = numeric(actions_v).map_err(Err)?;
-    let actions = actions_from_array(&shape, &vals).map_err(Ok)?;
+    let (shape, vals) = numeric(actions_v).map_err(ReplyError::Malformed)?;
+    let actions = actions_from_array(&shape, &vals).map_err(ReplyError::Actions)?;
     let hidden = match hidden_v {
         None | Some(Value::Null) => None,
         Some(h) => {
-            let (shape, vals) = numeric(h).map_err(|e| Err(format!("{hidden_key}: {e}")))?;
-            Some(hidden_from_array(&shape, vals).map_err(Err)?)
+            let (shape, vals) =
+                numeric(h).map_err(|e| ReplyError::Malformed(format!("{hidden_key}: {e}")))?;
+            Some(hidden_from_array(&shape, vals).map_err(ReplyError::Malformed)?)
         }
     };
     Ok((actions, hidden))
@@ -240,8 +250,8 @@ impl Policy for RestPolicy {
             });
         }
         let (actions, hidden) = parse_reply(&body, &self.cfg.hidden_key).map_err(|e| match e {
-            Ok(err) => err,
-            Err(detail) => PolicyError::Malformed {
+            ReplyError::Actions(err) => err,
+            ReplyError::Malformed(detail) => PolicyError::Malformed {
                 address: self.url.clone(),
                 detail,
             },
@@ -285,9 +295,12 @@ mod tests {
         assert_eq!(hid.unwrap().shape, vec![2, 2]);
         assert!(matches!(
             parse_reply("[1, 2, 3]", "h"),
-            Err(Ok(PolicyError::ActionShape { .. }))
+            Err(ReplyError::Actions(PolicyError::ActionShape { .. }))
         ));
-        assert!(matches!(parse_reply("<html>", "h"), Err(Err(_))));
+        assert!(matches!(
+            parse_reply("<html>", "h"),
+            Err(ReplyError::Malformed(_))
+        ));
     }
 
     /// A one-shot HTTP server on a thread, answering with `reply`; returns the request it got.
