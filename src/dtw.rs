@@ -223,8 +223,9 @@ impl Dtw {
             let high_row = (ei + radius).min(cn - 1);
             let lo = 2 * self.pmin[low_row].saturating_sub(radius);
             let mut hi = 2 * (self.pmax[high_row] + radius) + 1;
-            if hi + 1 >= 2 * cm {
-                // The window reaches the last coarse column: include an odd leftover column.
+            if radius == 0 && self.pmax[high_row] + 1 == cm {
+                // With radius 0 nothing widens the window into an odd leftover column (Python's
+                // fastdtw then fails); include it so the corner stays reachable.
                 hi = m - 1;
             }
             self.lo.push(lo.min(m - 1));
