@@ -378,6 +378,36 @@ mod tests {
     }
 
     #[test]
+    fn api_key_header_is_sent() {
+        let l = TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = l.local_addr().unwrap();
+        let t = std::thread::spawn(move || {
+            let (mut s, _) = l.accept().unwrap();
+            let head = String::from_utf8(read_head(&mut s).unwrap()).unwrap();
+            std::thread::sleep(Duration::from_millis(1500));
+            head
+        });
+        let cfg = PolicyConfig {
+            api_key: Some("s3cret".into()),
+            connect_timeout_secs: 0.5,
+            ..PolicyConfig::default()
+        };
+        // The fake server never answers the handshake: the client times out.
+        let r = WebSocketPolicy::connect(&format!("ws://{addr}"), &cfg);
+        assert!(
+            matches!(r, Err(PolicyError::Timeout { .. })),
+            "{:?}",
+            r.err()
+        );
+        let head = t.join().unwrap();
+        assert!(
+            head.contains("Authorization: Api-Key s3cret\r\n")
+                || head.contains("authorization: Api-Key s3cret\r\n"),
+            "{head}"
+        );
+    }
+
+    #[test]
     fn connect_failure_after_retries() {
         let l = TcpListener::bind("127.0.0.1:0").unwrap();
         let addr = l.local_addr().unwrap();

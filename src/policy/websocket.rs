@@ -57,6 +57,13 @@ fn map_ws_error(
             code: None,
             reason: format!("connection closed while {phase}"),
         },
+        E::Protocol(ProtocolError::HandshakeIncomplete) => PolicyError::Closed {
+            address: address.to_string(),
+            code: None,
+            reason: format!(
+                "the server closed the connection before the handshake ended ({phase})"
+            ),
+        },
         E::Protocol(ProtocolError::ResetWithoutClosingHandshake) => PolicyError::Closed {
             address: address.to_string(),
             code: None,
