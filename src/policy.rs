@@ -159,6 +159,38 @@ impl<P: Policy + ?Sized> Policy for Box<P> {
     }
 }
 
+/// Axis-angle (rotation vector) of a unit quaternion in (x, y, z, w) order, exactly as
+/// robosuite's `quat2axisangle` (which openpi's LIBERO client uses for the state).
+pub fn axis_angle_from_quat_xyzw(q: [f64; 4]) -> [f64; 3] {
+    let w = q[3].clamp(-1.0, 1.0);
+    let den = (1.0 - w * w).sqrt();
+    if den == 0.0 {
+        return [0.0; 3];
+    }
+    let k = 2.0 * w.acos() / den;
+    [q[0] * k, q[1] * k, q[2] * k]
+}
+
+/// The 8-D LIBERO state: eef position (m), eef axis-angle, the two finger joint positions.
+/// MuJoCo stores quaternions as (w, x, y, z): pass `[x, y, z, w]`.
+pub fn libero_state(
+    eef_pos_m: [f64; 3],
+    eef_quat_xyzw: [f64; 4],
+    finger_qpos_m: [f64; 2],
+) -> [f32; 8] {
+    let aa = axis_angle_from_quat_xyzw(eef_quat_xyzw);
+    [
+        eef_pos_m[0] as f32,
+        eef_pos_m[1] as f32,
+        eef_pos_m[2] as f32,
+        aa[0] as f32,
+        aa[1] as f32,
+        aa[2] as f32,
+        finger_qpos_m[0] as f32,
+        finger_qpos_m[1] as f32,
+    ]
+}
+
 /// Checks an action array: shape `[H, 7]` or `[7]`, H ≥ 1, all values finite.
 pub fn actions_from_array(shape: &[usize], values: &[f32]) -> Result<Vec<[f32; 7]>, PolicyError> {
     let rows = match shape {
@@ -481,6 +513,22 @@ mod tests {
         };
         let up = resize_with_pad(&flat, 224, 224);
         assert!(up.rgb.iter().all(|&v| v == 100));
+    }
+
+    #[test]
+    fn axis_angle_of_quaternions() {
+        assert_eq!(axis_angle_from_quat_xyzw([0.0, 0.0, 0.0, 1.0]), [0.0; 3]);
+        // 90° about z: q = (0, 0, sin 45°, cos 45°) -> (0, 0, π/2).
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let aa = axis_angle_from_quat_xyzw([0.0, 0.0, h, h]);
+        assert!(aa[0].abs() < 1e-12 && aa[1].abs() < 1e-12);
+        assert!((aa[2] - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        // 180° about x (the LIBERO gripper-down orientation): (π, 0, 0).
+        let aa = axis_angle_from_quat_xyzw([1.0, 0.0, 0.0, 0.0]);
+        assert!((aa[0] - std::f64::consts::PI).abs() < 1e-12);
+        let s = libero_state([0.1, 0.2, 0.3], [1.0, 0.0, 0.0, 0.0], [0.04, -0.04]);
+        assert_eq!(s[0], 0.1);
+        assert_eq!(s[7], -0.04);
     }
 
     #[test]

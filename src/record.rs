@@ -86,6 +86,18 @@ pub struct RolloutTimings {
     pub server_ms_total: Option<f64>,
 }
 
+impl RolloutTimings {
+    /// Adds one inference's timing.
+    pub fn add_inference(&mut self, t: &crate::policy::Timing) {
+        self.inferences += 1;
+        self.infer_ms_total += t.infer_ms;
+        self.infer_ms_max = self.infer_ms_max.max(t.infer_ms);
+        if let Some(s) = t.server_ms {
+            *self.server_ms_total.get_or_insert(0.0) += s;
+        }
+    }
+}
+
 /// Everything known about an episode once it ends.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RolloutMeta {
