@@ -6,6 +6,7 @@
 use clap::{Parser, Subcommand};
 
 pub mod dtw;
+pub mod ping;
 pub mod serve;
 
 /// What a subcommand reports back to `main`.
@@ -43,6 +44,8 @@ pub enum Command {
     Serve(serve::Args),
     /// FastDTW distance of two trajectories (CSV x,y,z or rollout .mcap).
     Dtw(dtw::Args),
+    /// Check a policy server: metadata, a few inferences, shapes and timings.
+    Ping(ping::Args),
 }
 
 impl Cli {
@@ -50,6 +53,7 @@ impl Cli {
         match self.command {
             Command::Serve(args) => serve::run(args),
             Command::Dtw(args) => dtw::run(args),
+            Command::Ping(args) => ping::run(args),
         }
     }
 }

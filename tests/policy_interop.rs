@@ -320,3 +320,30 @@ fn fault_traceback_text_frame() {
         }
     }
 }
+
+fn ping(address: &str, extra: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_safecast"))
+        .args(["ping", "--policy", address, "--json"])
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn ping_cli_reports_shapes_and_errors() {
+    let server = rust_server(&[]);
+    let out = ping(&server.url, &["--n", "2"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(j["chunk"], serde_json::json!([10, 7]));
+    assert_eq!(j["hidden_shape"], serde_json::json!([64]));
+    assert_eq!(j["inferences"], 2);
+    assert_eq!(j["metadata"]["policy"], "scripted-noise");
+    // An error from the server reaches the user with its traceback; exit code 2.
+    let Some(py) = python() else { return };
+    let bad = python_server(&py, &["--fault", "traceback"]);
+    let out = ping(&bad.url, &[]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("Traceback") && err.contains("injected fault"), "{err}");
+}
