@@ -333,7 +333,11 @@ fn ping(address: &str, extra: &[&str]) -> std::process::Output {
 fn ping_cli_reports_shapes_and_errors() {
     let server = rust_server(&[]);
     let out = ping(&server.url, &["--n", "2"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(j["chunk"], serde_json::json!([10, 7]));
     assert_eq!(j["hidden_shape"], serde_json::json!([64]));
@@ -345,5 +349,8 @@ fn ping_cli_reports_shapes_and_errors() {
     let out = ping(&bad.url, &[]);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("Traceback") && err.contains("injected fault"), "{err}");
+    assert!(
+        err.contains("Traceback") && err.contains("injected fault"),
+        "{err}"
+    );
 }
