@@ -83,6 +83,8 @@ pub struct Dtw {
     offset: Vec<usize>,
     cost: Vec<f64>,
     dir: Vec<u8>,
+    /// Point costs of the current row.
+    row_cost: Vec<f64>,
     /// Warping path, from (0, 0) to (n-1, m-1).
     path: Vec<(u32, u32)>,
     /// Per coarse row, min and max path column.
@@ -248,27 +250,37 @@ impl Dtw {
         self.dir.resize(total, DIR_DIAG);
         for (i, ai) in a.iter().enumerate() {
             let (lo, hi, off) = (self.lo[i], self.hi[i], self.offset[i]);
-            let (plo, phi, poff) = if i > 0 {
-                (self.lo[i - 1], self.hi[i - 1], self.offset[i - 1])
+            let width = hi + 1 - lo;
+            // Point costs of the row first (independent, so they pipeline), then the DP.
+            self.row_cost.clear();
+            self.row_cost
+                .extend(b[lo..=hi].iter().map(|bj| euclid(ai, bj)));
+            let (before, rest) = self.cost.split_at_mut(off);
+            let cur = &mut rest[..width];
+            let dir = &mut self.dir[off..off + width];
+            let (plo, phi, prev): (usize, usize, &[f64]) = if i > 0 {
+                let (plo, phi, poff) = (self.lo[i - 1], self.hi[i - 1], self.offset[i - 1]);
+                (plo, phi, &before[poff..poff + phi + 1 - plo])
             } else {
-                (1, 0, 0)
+                (1, 0, &[])
             };
-            for (dj, bj) in b[lo..=hi].iter().enumerate() {
+            let mut left = f64::INFINITY;
+            for (dj, (&pc, (c, dslot))) in self
+                .row_cost
+                .iter()
+                .zip(cur.iter_mut().zip(dir.iter_mut()))
+                .enumerate()
+            {
                 let j = lo + dj;
-                let up = if i > 0 && j >= plo && j <= phi {
-                    self.cost[poff + j - plo]
-                } else {
-                    f64::INFINITY
-                };
-                let left = if dj > 0 {
-                    self.cost[off + dj - 1]
+                let up = if j >= plo && j <= phi {
+                    prev[j - plo]
                 } else {
                     f64::INFINITY
                 };
                 let diag = if i == 0 && j == 0 {
                     0.0
-                } else if i > 0 && j >= 1 && j > plo && j - 1 <= phi {
-                    self.cost[poff + j - 1 - plo]
+                } else if j > plo && j <= phi + 1 {
+                    prev[j - 1 - plo]
                 } else {
                     f64::INFINITY
                 };
@@ -281,8 +293,10 @@ impl Dtw {
                     best = diag;
                     d = DIR_DIAG;
                 }
-                self.cost[off + dj] = best + euclid(ai, bj);
-                self.dir[off + dj] = d;
+                let v = best + pc;
+                *c = v;
+                *dslot = d;
+                left = v;
             }
         }
         // Backtrack.
