@@ -16,6 +16,8 @@ Protocol (the same as openpi's ``WebsocketPolicyServer``):
   * on an error the server sends the traceback as a text frame and closes with code 1011;
   * ``GET /healthz`` answers 200.
 
+``--rest`` serves OpenVLA's ``POST /act`` (json_numpy) instead, for ``--policy http://HOST:PORT/act``.
+
 To serve a real VLA, replace ``StandInPolicy`` by a class with the same ``infer(obs) -> dict``
 method (see ``VlaPolicy`` below for where the model call and the hidden-state extraction go).
 
@@ -238,6 +240,63 @@ def make_handler(policy, hidden_key: str, fault: Fault):
     return handler
 
 
+def serve_rest(policy, host: str, port: int, hidden_key: str) -> None:
+    """OpenVLA-style REST: POST /act with {"image": json_numpy, "instruction", "unnorm_key"};
+    replies {"action": json_numpy float32 [7], <hidden key>: [D]}. OpenVLA sends no robot state,
+    so the stand-in sees a zero state."""
+    import base64
+    import json
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    def decode(obj):
+        if isinstance(obj, dict) and "__numpy__" in obj:
+            return np.frombuffer(base64.b64decode(obj["__numpy__"]), dtype=np.dtype(obj["dtype"])).reshape(obj["shape"])
+        return obj
+
+    def encode(arr: np.ndarray) -> dict:
+        arr = np.ascontiguousarray(arr)
+        return {"__numpy__": base64.b64encode(arr.tobytes()).decode(), "dtype": arr.dtype.str, "shape": list(arr.shape)}
+
+    class Handler(BaseHTTPRequestHandler):
+        def log_message(self, *args):
+            pass
+
+        def _reply(self, code: int, body: bytes, ctype: str = "application/json"):
+            self.send_response(code)
+            self.send_header("Content-Type", ctype)
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def do_GET(self):
+            if self.path == "/healthz":
+                self._reply(200, b"OK\n", "text/plain")
+            else:
+                self._reply(404, b"not found\n", "text/plain")
+
+        def do_POST(self):
+            if self.path != "/act":
+                self._reply(404, b"not found\n", "text/plain")
+                return
+            try:
+                payload = json.loads(self.rfile.read(int(self.headers.get("Content-Length", 0))))
+                obs = {
+                    "observation/image": decode(payload["image"]),
+                    "observation/state": np.zeros(8, dtype=np.float32),
+                    "prompt": payload["instruction"],
+                }
+                result = policy.infer(obs)
+                body = {"action": encode(np.asarray(result["actions"][0], dtype=np.float32)),
+                        hidden_key: [float(v) for v in result["hidden_state"]]}
+                self._reply(200, json.dumps(body).encode())
+            except Exception:
+                self._reply(500, traceback.format_exc().encode(), "text/plain")
+
+    server = ThreadingHTTPServer((host, port), Handler)
+    print(f"serving scripted-noise on http://{host}:{server.server_address[1]}/act (REST)", flush=True)
+    server.serve_forever()
+
+
 def health_check(connection, request):
     if request.path == "/healthz":
         return connection.respond(http.HTTPStatus.OK, "OK\n")
@@ -257,9 +316,13 @@ async def main() -> None:
         choices=["die-mid-episode", "never-answer", "garbage", "wrong-shape", "nan", "traceback"],
     )
     ap.add_argument("--after", type=int, default=0, help="requests answered normally before the fault")
+    ap.add_argument("--rest", action="store_true", help="serve OpenVLA-style POST /act instead of websockets")
     args = ap.parse_args()
 
     policy = StandInPolicy(args.seed, args.hidden_dim, args.horizon)
+    if args.rest:
+        await asyncio.to_thread(serve_rest, policy, args.host, args.port, args.hidden_key)
+        return
     handler = make_handler(policy, args.hidden_key, Fault(args.fault, args.after))
     async with websockets.asyncio.server.serve(
         handler,

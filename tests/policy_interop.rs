@@ -354,3 +354,44 @@ fn ping_cli_reports_shapes_and_errors() {
         "{err}"
     );
 }
+
+#[test]
+fn rest_client_against_python_rest_server() {
+    let Some(py) = python() else { return };
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/policy_server.py");
+    let mut cmd = Command::new(&py);
+    cmd.arg(script)
+        .args(["--port", "0", "--rest", "--seed", "5"]);
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let mut line = String::new();
+    BufReader::new(stdout).read_line(&mut line).unwrap();
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("http://"))
+        .unwrap_or_else(|| panic!("no address in banner {line:?}"))
+        .to_string();
+    let _guard = Server {
+        child,
+        url: url.clone(),
+    };
+    let c = cfg(5);
+    let obs = Observation {
+        agentview: Some(image(3, 0)),
+        wrist: None,
+        state: [0.0; 8],
+        prompt: "pick up the black bowl".into(),
+    };
+    let remote = connect(&url, &c).unwrap().infer(&obs).unwrap();
+    let local = connect("scripted-noise", &c).unwrap().infer(&obs).unwrap();
+    assert_eq!(remote.actions, vec![local.actions[0]]);
+    let (rh, lh) = (remote.hidden.unwrap(), local.hidden.unwrap());
+    assert_eq!(rh.shape, lh.shape);
+    for (a, b) in rh.data.iter().zip(&lh.data) {
+        assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+    }
+}
