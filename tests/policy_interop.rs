@@ -395,3 +395,51 @@ fn rest_client_against_python_rest_server() {
         assert!((a - b).abs() < 1e-6, "{a} vs {b}");
     }
 }
+
+#[test]
+fn openpi_client_drives_rust_server() {
+    let Some(py) = python() else { return };
+    let server = rust_server(&["--seed", "9"]);
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/openpi_client_check.py");
+    let out = Command::new(&py)
+        .arg(script)
+        .arg(&server.url)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(j["metadata"]["policy"], "scripted-noise");
+    assert_eq!(j["actions_dtype"], "float32");
+    assert!(j["policy_timing"]["infer_ms"].as_f64().is_some());
+    // The same observation in-process.
+    let img = |seed: usize| Image {
+        width: 224,
+        height: 224,
+        rgb: (0..224 * 224 * 3)
+            .map(|i| ((i * 7 + seed) % 256) as u8)
+            .collect(),
+    };
+    let obs = Observation {
+        agentview: Some(img(0)),
+        wrist: Some(img(100)),
+        state: [-0.25, 0.05, 1.15, 3.1, 0.0, 0.0, 0.04, -0.04],
+        prompt: "pick up the black bowl".into(),
+    };
+    let local = connect("scripted-noise", &cfg(9))
+        .unwrap()
+        .infer(&obs)
+        .unwrap();
+    let remote: Vec<Vec<f32>> = serde_json::from_value(j["actions"].clone()).unwrap();
+    let local_rows: Vec<Vec<f32>> = local.actions.iter().map(|a| a.to_vec()).collect();
+    assert_eq!(remote, local_rows);
+    let hidden: Vec<f32> = serde_json::from_value(j["hidden"].clone()).unwrap();
+    assert_eq!(hidden, local.hidden.unwrap().data);
+    let err = j["error"]
+        .as_str()
+        .expect("a server error for the bad request");
+    assert!(err.contains("observation/state"), "{err}");
+}
