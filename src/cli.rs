@@ -4,9 +4,12 @@
 //! 2 an error (bad input, I/O, policy failure) or a usage error.
 
 pub mod bddl;
+pub mod dtw;
 pub mod perturb;
+pub mod ping;
 pub mod render;
 pub mod rollout;
+pub mod serve;
 pub mod tasks;
 
 use clap::{Parser, Subcommand};
@@ -56,6 +59,12 @@ pub enum Command {
     Rollout(rollout::Args),
     /// Render camera frames and contact sheets.
     Render(render::Args),
+    /// Serve an in-process policy over the openpi websocket protocol.
+    Serve(serve::Args),
+    /// FastDTW distance of two trajectories (CSV x,y,z or rollout .mcap).
+    Dtw(dtw::Args),
+    /// Check a policy server: metadata, a few inferences, shapes and timings.
+    Ping(ping::Args),
 }
 
 impl Cli {
@@ -66,6 +75,9 @@ impl Cli {
             Command::Tasks(args) => tasks::run(args),
             Command::Rollout(args) => rollout::run(args),
             Command::Render(args) => render::run(args),
+            Command::Serve(args) => serve::run(args),
+            Command::Dtw(args) => dtw::run(args),
+            Command::Ping(args) => ping::run(args),
         }
     }
 }

@@ -12,6 +12,7 @@ pub mod cli;
 pub mod dtw;
 pub mod perturb;
 pub mod policy;
+pub mod record;
 pub mod render;
 pub mod rollout;
 pub mod scene;
