@@ -79,7 +79,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     };
     if args.sheet {
         let bar = ProgressBar::new(reg.len() as u64);
-        let mut sheet = ContactSheet::new(2, args.size);
+        let mut sheet = ContactSheet::new(4, args.size);
         for task in &reg.tasks {
             let frames = first_frame(
                 &library,
