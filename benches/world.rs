@@ -1,0 +1,100 @@
+//! World benchmark: control steps/s of full episodes against the raw `mj_step` rate of the
+//! same model, and camera rendering against the raw `mjr_render` + read-pixels rate.
+//!
+//! `cargo bench --bench world` prints the figures and their ratios.
+
+use std::time::Instant;
+
+use safecast::render::{Channels, RenderProfile, Renderer};
+use safecast::rollout::{EpisodeConfig, expert, run_episode};
+use safecast::scene::{AssetLibrary, Scene, SceneOptions, build};
+use safecast::sim::{SETTLE_ACTION, SUBSTEPS};
+use safecast::task::TaskRegistry;
+
+fn scene(task: usize, init: usize) -> Scene {
+    let reg = TaskRegistry::load_default().expect("tasks");
+    let t = &reg.tasks[task];
+    build(
+        &AssetLibrary::bundled(),
+        &t.name,
+        &t.problem,
+        init,
+        &SceneOptions::default(),
+    )
+    .expect("scene")
+}
+
+fn main() {
+    // Raw physics: the same compiled model, mj_step only, controls held.
+    let mut raw = scene(0, 0);
+    let n = 20_000;
+    let t = Instant::now();
+    raw.sim.raw_steps(n);
+    let raw_steps_per_s = n as f64 / t.elapsed().as_secs_f64();
+    let raw_control_per_s = raw_steps_per_s / SUBSTEPS as f64;
+
+    // Full episodes: controller, expert and goal check every step.
+    let (mut steps, mut secs) = (0usize, 0.0f64);
+    for init in 0..4 {
+        let mut s = scene(0, init);
+        let mut ex = expert::for_scene(&s).expect("expert");
+        let t = Instant::now();
+        let ep = run_episode(&mut s, &mut ex, &EpisodeConfig::default());
+        secs += t.elapsed().as_secs_f64();
+        steps += ep.steps + EpisodeConfig::default().settle_steps;
+    }
+    let episode_per_s = steps as f64 / secs;
+    println!(
+        "sim: raw mj_step            {raw_steps_per_s:>10.0} steps/s  (= {raw_control_per_s:.0} control steps/s at 25 substeps)"
+    );
+    println!(
+        "sim: full episodes          {episode_per_s:>10.1} control steps/s  (controller + expert + goal check)"
+    );
+    println!(
+        "sim: ratio                  {:>10.3}  (target >= 0.85)",
+        episode_per_s / raw_control_per_s
+    );
+
+    // Rendering.
+    let mut s = scene(0, 0);
+    let model = s.sim.model_arc();
+    let cams = [
+        Renderer::camera_id(&model, "agentview").expect("agentview"),
+        Renderer::camera_id(&model, "eye_in_hand").expect("eye_in_hand"),
+    ];
+    for size in [128u32, 256] {
+        let mut r = Renderer::new(&model, size, RenderProfile::Fast).expect("renderer");
+        let frames = 100;
+        let t = Instant::now();
+        for i in 0..frames {
+            r.render_raw(s.sim.data_mut(), cams[i % 2], false)
+                .expect("raw");
+        }
+        let raw_fps = frames as f64 / t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        for i in 0..frames {
+            r.render(s.sim.data_mut(), cams[i % 2], Channels::default())
+                .expect("render");
+        }
+        let fps = frames as f64 / t.elapsed().as_secs_f64();
+        println!(
+            "render {size:>3}px fast: {fps:>7.1} frames/s, raw mjr_render+readPixels {raw_fps:>7.1} frames/s, ratio {:.3} (target >= 0.85)",
+            fps / raw_fps
+        );
+        // Control steps with both cameras rendered every step.
+        let steps = 60;
+        let t = Instant::now();
+        for _ in 0..steps {
+            s.sim.step_action(&SETTLE_ACTION).expect("step");
+            for &c in &cams {
+                r.render(s.sim.data_mut(), c, Channels::default())
+                    .expect("render");
+            }
+        }
+        let sps = steps as f64 / t.elapsed().as_secs_f64();
+        println!(
+            "render {size:>3}px fast: {sps:>7.1} control steps/s with both cameras every step ({:.1}x robosuite's 6 steps/s)",
+            sps / 6.0
+        );
+    }
+}
