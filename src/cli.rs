@@ -5,6 +5,10 @@
 
 use clap::{Parser, Subcommand};
 
+pub mod bench;
+pub mod experiment;
+pub mod import;
+
 /// What a subcommand reports back to `main`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Outcome {
@@ -28,7 +32,11 @@ impl Outcome {
 pub const EXIT_ERROR: u8 = 2;
 
 #[derive(Debug, Parser)]
-#[command(name = "safecast", version, about = "Contrast sets for VLA failure detectors")]
+#[command(
+    name = "safecast",
+    version,
+    about = "Contrast sets for VLA failure detectors"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -36,11 +44,20 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Import rollouts into a dataset directory (`npz`, `synthetic`).
+    Import(import::Args),
+    /// Train probes, calibrate functional CP and evaluate C1–C4 over seeds and the α grid.
+    Experiment(experiment::Args),
+    /// Benchmarks (`trainer`).
+    Bench(bench::Args),
 }
 
 impl Cli {
     pub fn run(self) -> anyhow::Result<Outcome> {
         match self.command {
+            Command::Import(a) => import::run(a),
+            Command::Experiment(a) => experiment::run(a),
+            Command::Bench(a) => bench::run(a),
         }
     }
 }

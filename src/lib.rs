@@ -8,3 +8,8 @@
 //! files stay at the edges.
 
 pub mod cli;
+pub mod conformal;
+pub mod dataset;
+pub mod eval;
+pub mod probe;
+pub mod report;

@@ -1,0 +1,24 @@
+//! `safecast bench <target>`: speed figures printed to stdout (never asserted in tests).
+
+pub mod trainer;
+
+use crate::cli::Outcome;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    pub target: Target,
+}
+
+/// What to benchmark.
+#[derive(Debug, clap::Subcommand)]
+pub enum Target {
+    /// Probe training, FCP and evaluation on paper-sized synthetic data.
+    Trainer(trainer::Args),
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    match args.target {
+        Target::Trainer(a) => trainer::run(a),
+    }
+}

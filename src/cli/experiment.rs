@@ -1,0 +1,92 @@
+//! `safecast experiment [CONFIG.toml] --data DATASET --out DIR [--seeds N]`: train, calibrate, evaluate
+//! and report.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::cli::Outcome;
+use crate::dataset::Dataset;
+use crate::eval::experiment::{ExperimentConfig, Progress, run as run_experiment};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Experiment TOML (defaults: SAFE-MLP, C1–C4, 30 seeds, the paper's α grid).
+    pub config: Option<PathBuf>,
+    /// Dataset directory (from `safecast import`).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Report directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of seeds (overrides the config).
+    #[arg(long)]
+    pub seeds: Option<usize>,
+    /// Also write `summary.tex`.
+    #[arg(long)]
+    pub latex: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Reads and parses an experiment file (or the defaults).
+pub fn load_config(path: Option<&PathBuf>) -> anyhow::Result<ExperimentConfig> {
+    Ok(match path {
+        None => ExperimentConfig::default(),
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
+        }
+    })
+}
+
+/// A progress bar over probes, showing the current epoch.
+pub fn progress_bar(quiet: bool) -> impl FnMut(Progress) {
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(0)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} probes {pos}/{len} {bar:30} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    move |p| match p {
+        Progress::Start { probes } => bar.set_length(probes as u64),
+        Progress::Epoch { probe, epoch } => bar.set_message(format!("probe {probe} epoch {epoch}")),
+        Progress::ProbeDone { .. } => {
+            bar.inc(1);
+            if bar.position() == bar.length().unwrap_or(0) {
+                bar.finish_and_clear();
+            }
+        }
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    let cfg = load_config(args.config.as_ref())?;
+    let plan = cfg.plan(args.seeds)?;
+    let ds = Dataset::read(&args.data)
+        .with_context(|| format!("reading dataset {}", args.data.display()))?;
+    let res = run_experiment(&ds, &plan, progress_bar(args.quiet))?;
+    crate::report::write_report(&res, &args.out, args.latex)
+        .with_context(|| format!("writing report to {}", args.out.display()))?;
+    let used = toml::to_string(&ExperimentConfig {
+        seeds: plan.seeds.len(),
+        ..cfg
+    })?;
+    std::fs::write(args.out.join("config.toml"), used)?;
+    let summary = std::fs::read_to_string(args.out.join("summary.md"))?;
+    println!("{summary}");
+    println!(
+        "report in {} (train {:.1} s, scoring {:.1} s, FCP+metrics {:.1} s)",
+        args.out.display(),
+        res.timings.train_secs,
+        res.timings.score_secs,
+        res.timings.fcp_eval_secs
+    );
+    Ok(Outcome::Ok)
+}

@@ -1,0 +1,605 @@
+//! Labelled hidden-state rollouts: the trainer's input.
+//!
+//! A [`Dataset`] holds [`RolloutData`] records (id, task, label, split, condition, hidden states and
+//! optional end-effector positions and actions). On disk a dataset is a directory:
+//!
+//! - `manifest.json`: `{"format": "safecast-dataset", "version": 1, "hidden_dim": D, "rollouts": [...]}`,
+//!   one entry per rollout with its metadata, `steps` (T), `tokens` (K, only for per-token hidden states),
+//!   and `has_ee_pos` / `has_actions`;
+//! - `hidden.f32`: every rollout's hidden states, little-endian f32, row-major (T×D or T×K×D), concatenated
+//!   in manifest order;
+//! - `ee_pos.f32` (T×3) and `actions.f32` (T×7): the same for rollouts that have them.
+//!
+//! `safecast import npz` writes this layout; the MCAP rollout recorder can build one with
+//! [`Dataset::push`] and [`Dataset::write`].
+
+pub mod npz;
+pub mod synth;
+
+use std::collections::BTreeSet;
+use std::fmt;
+use std::io::{BufReader, BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// Rollout outcome. Failure is the positive class everywhere.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Label {
+    Success,
+    Failure,
+}
+
+impl Label {
+    /// Parses `"success"` or `"failure"`.
+    pub fn parse(s: &str) -> Option<Label> {
+        match s {
+            "success" => Some(Label::Success),
+            "failure" => Some(Label::Failure),
+            _ => None,
+        }
+    }
+
+    pub fn is_failure(self) -> bool {
+        self == Label::Failure
+    }
+}
+
+/// Which part of the experiment a rollout belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Split {
+    /// Source-distribution probe training.
+    SrcTrain,
+    /// Source-distribution conformal calibration.
+    SrcCal,
+    /// Contrast-set probe training.
+    CsTrain,
+    /// Contrast-set conformal calibration.
+    CsCal,
+    /// Deployment evaluation.
+    Eval,
+}
+
+impl Split {
+    pub const ALL: [Split; 5] = [
+        Split::SrcTrain,
+        Split::SrcCal,
+        Split::CsTrain,
+        Split::CsCal,
+        Split::Eval,
+    ];
+
+    /// Parses the snake_case name (`src_train`, …).
+    pub fn parse(s: &str) -> Option<Split> {
+        Split::ALL.into_iter().find(|x| x.as_str() == s)
+    }
+
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Split::SrcTrain => "src_train",
+            Split::SrcCal => "src_cal",
+            Split::CsTrain => "cs_train",
+            Split::CsCal => "cs_cal",
+            Split::Eval => "eval",
+        }
+    }
+}
+
+impl fmt::Display for Split {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Hidden states of one rollout: one row per policy inference, or several tokens per inference.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Hidden {
+    /// T×D, row-major.
+    Steps {
+        steps: usize,
+        dim: usize,
+        data: Vec<f32>,
+    },
+    /// T×K×D, row-major (K tokens per inference), pooled to T×D by [`Pooling`].
+    Tokens {
+        steps: usize,
+        tokens: usize,
+        dim: usize,
+        data: Vec<f32>,
+    },
+}
+
+impl Hidden {
+    pub fn steps(&self) -> usize {
+        match self {
+            Hidden::Steps { steps, .. } | Hidden::Tokens { steps, .. } => *steps,
+        }
+    }
+
+    pub fn dim(&self) -> usize {
+        match self {
+            Hidden::Steps { dim, .. } | Hidden::Tokens { dim, .. } => *dim,
+        }
+    }
+
+    pub fn tokens(&self) -> Option<usize> {
+        match self {
+            Hidden::Steps { .. } => None,
+            Hidden::Tokens { tokens, .. } => Some(*tokens),
+        }
+    }
+
+    pub fn data(&self) -> &[f32] {
+        match self {
+            Hidden::Steps { data, .. } | Hidden::Tokens { data, .. } => data,
+        }
+    }
+
+    /// The T×D matrix (row-major) after pooling per-token states; plain T×D states are borrowed.
+    pub fn pooled(&self, pooling: Pooling) -> std::borrow::Cow<'_, [f32]> {
+        match self {
+            Hidden::Steps { data, .. } => std::borrow::Cow::Borrowed(data),
+            Hidden::Tokens {
+                steps,
+                tokens,
+                dim,
+                data,
+            } => {
+                let (t_n, k_n, d_n) = (*steps, *tokens, *dim);
+                let mut out = vec![0.0f32; t_n * d_n];
+                for t in 0..t_n {
+                    let row = &mut out[t * d_n..(t + 1) * d_n];
+                    let block = &data[t * k_n * d_n..(t + 1) * k_n * d_n];
+                    match pooling {
+                        Pooling::First => row.copy_from_slice(&block[..d_n]),
+                        Pooling::Last => row.copy_from_slice(&block[(k_n - 1) * d_n..]),
+                        Pooling::Mean => {
+                            for k in 0..k_n {
+                                for (o, v) in row.iter_mut().zip(&block[k * d_n..(k + 1) * d_n]) {
+                                    *o += v;
+                                }
+                            }
+                            let inv = 1.0 / k_n as f32;
+                            row.iter_mut().for_each(|o| *o *= inv);
+                        }
+                    }
+                }
+                std::borrow::Cow::Owned(out)
+            }
+        }
+    }
+}
+
+/// How per-token hidden states (T×K×D) become one vector per inference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Pooling {
+    #[default]
+    Mean,
+    First,
+    Last,
+}
+
+/// One labelled rollout.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RolloutData {
+    pub id: String,
+    pub task: String,
+    pub label: Label,
+    pub split: Split,
+    /// `"source"` for source-distribution rollouts, else `family/variant`, several joined by `+`
+    /// (e.g. `"lighting/warm_dim"`, `"language/passive"`, `"lighting/warm_dim+language/passive"`).
+    pub condition: String,
+    pub hidden: Hidden,
+    /// End-effector positions, T×3 row-major, metres.
+    pub ee_pos_m: Option<Vec<f32>>,
+    /// Actions, T×7 row-major.
+    pub actions: Option<Vec<f32>>,
+}
+
+impl RolloutData {
+    pub fn steps(&self) -> usize {
+        self.hidden.steps()
+    }
+}
+
+/// Errors reading, writing or validating datasets.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: bad JSON: {source}")]
+    Json {
+        path: PathBuf,
+        #[source]
+        source: serde_json::Error,
+    },
+    #[error("{path}: line {line}: {message}")]
+    Index {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+    #[error("rollout {id}: field `{field}`: {message}")]
+    Field {
+        id: String,
+        field: &'static str,
+        message: String,
+    },
+    #[error("{file}: array `{field}`: {message}")]
+    Array {
+        file: PathBuf,
+        field: &'static str,
+        message: String,
+    },
+    #[error("{path}: {message}")]
+    Format { path: PathBuf, message: String },
+}
+
+/// A set of rollouts with a common hidden dimension D.
+#[derive(Debug, Clone, Default)]
+pub struct Dataset {
+    rollouts: Vec<RolloutData>,
+    ids: BTreeSet<String>,
+}
+
+/// Manifest entry for one rollout (on-disk metadata).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ManifestRollout {
+    id: String,
+    task: String,
+    label: Label,
+    split: Split,
+    condition: String,
+    steps: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    tokens: Option<usize>,
+    has_ee_pos: bool,
+    has_actions: bool,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Manifest {
+    format: String,
+    version: u32,
+    hidden_dim: Option<usize>,
+    rollouts: Vec<ManifestRollout>,
+}
+
+const FORMAT: &str = "safecast-dataset";
+const VERSION: u32 = 1;
+
+fn field_err(id: &str, field: &'static str, message: impl Into<String>) -> DatasetError {
+    DatasetError::Field {
+        id: id.to_string(),
+        field,
+        message: message.into(),
+    }
+}
+
+/// Checks one rollout on its own: shapes, finiteness, non-empty.
+pub fn validate_rollout(r: &RolloutData) -> Result<(), DatasetError> {
+    let id = r.id.as_str();
+    if id.is_empty() {
+        return Err(field_err(id, "id", "is empty"));
+    }
+    let (t_n, d_n) = (r.hidden.steps(), r.hidden.dim());
+    if t_n == 0 {
+        return Err(field_err(id, "hidden", "has no steps (T = 0)"));
+    }
+    if d_n == 0 {
+        return Err(field_err(id, "hidden", "has D = 0"));
+    }
+    let expect = t_n * r.hidden.tokens().unwrap_or(1) * d_n;
+    if r.hidden.data().len() != expect {
+        return Err(field_err(
+            id,
+            "hidden",
+            format!("has {} values, shape needs {expect}", r.hidden.data().len()),
+        ));
+    }
+    if r.hidden.tokens() == Some(0) {
+        return Err(field_err(id, "hidden", "has K = 0 tokens"));
+    }
+    if let Some(i) = r.hidden.data().iter().position(|v| !v.is_finite()) {
+        return Err(field_err(
+            id,
+            "hidden",
+            format!("value {i} is not finite (NaN or infinity)"),
+        ));
+    }
+    for (field, arr, width) in [
+        ("ee_pos", &r.ee_pos_m, 3usize),
+        ("actions", &r.actions, 7usize),
+    ] {
+        if let Some(a) = arr {
+            if a.len() != t_n * width {
+                return Err(field_err(
+                    id,
+                    field,
+                    format!(
+                        "has {} values, expected T×{width} = {}",
+                        a.len(),
+                        t_n * width
+                    ),
+                ));
+            }
+            if let Some(i) = a.iter().position(|v| !v.is_finite()) {
+                return Err(field_err(id, field, format!("value {i} is not finite")));
+            }
+        }
+    }
+    Ok(())
+}
+
+impl Dataset {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds a rollout after validating it (shape, NaN, unique id, same D as the others).
+    pub fn push(&mut self, r: RolloutData) -> Result<(), DatasetError> {
+        validate_rollout(&r)?;
+        if let Some(d) = self.hidden_dim()
+            && r.hidden.dim() != d
+        {
+            return Err(field_err(
+                &r.id,
+                "hidden",
+                format!("has D = {}, other rollouts have D = {d}", r.hidden.dim()),
+            ));
+        }
+        if !self.ids.insert(r.id.clone()) {
+            return Err(field_err(&r.id, "id", "is not unique"));
+        }
+        self.rollouts.push(r);
+        Ok(())
+    }
+
+    pub fn rollouts(&self) -> &[RolloutData] {
+        &self.rollouts
+    }
+
+    pub fn len(&self) -> usize {
+        self.rollouts.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.rollouts.is_empty()
+    }
+
+    /// The common hidden dimension D, if any rollout is present.
+    pub fn hidden_dim(&self) -> Option<usize> {
+        self.rollouts.first().map(|r| r.hidden.dim())
+    }
+
+    /// Indices of the rollouts in `split`.
+    pub fn indices(&self, split: Split) -> Vec<usize> {
+        (0..self.rollouts.len())
+            .filter(|&i| self.rollouts[i].split == split)
+            .collect()
+    }
+
+    /// Writes the directory layout described in the module docs (creating `dir`).
+    pub fn write(&self, dir: &Path) -> Result<(), DatasetError> {
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| DatasetError::Io { path, source }
+        };
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let manifest = Manifest {
+            format: FORMAT.to_string(),
+            version: VERSION,
+            hidden_dim: self.hidden_dim(),
+            rollouts: self
+                .rollouts
+                .iter()
+                .map(|r| ManifestRollout {
+                    id: r.id.clone(),
+                    task: r.task.clone(),
+                    label: r.label,
+                    split: r.split,
+                    condition: r.condition.clone(),
+                    steps: r.steps(),
+                    tokens: r.hidden.tokens(),
+                    has_ee_pos: r.ee_pos_m.is_some(),
+                    has_actions: r.actions.is_some(),
+                })
+                .collect(),
+        };
+        let mpath = dir.join("manifest.json");
+        let text =
+            serde_json::to_string_pretty(&manifest).map_err(|source| DatasetError::Json {
+                path: mpath.clone(),
+                source,
+            })?;
+        std::fs::write(&mpath, text).map_err(io(&mpath))?;
+        type Pick = fn(&RolloutData) -> Option<&[f32]>;
+        let arrays: [(&str, Pick); 3] = [
+            ("hidden.f32", |r| Some(r.hidden.data())),
+            ("ee_pos.f32", |r| r.ee_pos_m.as_deref()),
+            ("actions.f32", |r| r.actions.as_deref()),
+        ];
+        for (name, pick) in arrays {
+            let path = dir.join(name);
+            let file = std::fs::File::create(&path).map_err(io(&path))?;
+            let mut w = BufWriter::new(file);
+            for r in &self.rollouts {
+                if let Some(a) = pick(r) {
+                    write_f32s(&mut w, a).map_err(io(&path))?;
+                }
+            }
+            w.flush().map_err(io(&path))?;
+        }
+        Ok(())
+    }
+
+    /// Reads a dataset directory written by [`Dataset::write`].
+    pub fn read(dir: &Path) -> Result<Dataset, DatasetError> {
+        let mpath = dir.join("manifest.json");
+        let text = std::fs::read_to_string(&mpath).map_err(|source| DatasetError::Io {
+            path: mpath.clone(),
+            source,
+        })?;
+        let manifest: Manifest =
+            serde_json::from_str(&text).map_err(|source| DatasetError::Json {
+                path: mpath.clone(),
+                source,
+            })?;
+        if manifest.format != FORMAT || manifest.version != VERSION {
+            return Err(DatasetError::Format {
+                path: mpath,
+                message: format!(
+                    "format {:?} version {} is not {FORMAT:?} version {VERSION}",
+                    manifest.format, manifest.version
+                ),
+            });
+        }
+        let open = |name: &str| -> Result<(PathBuf, BufReader<std::fs::File>), DatasetError> {
+            let path = dir.join(name);
+            let f = std::fs::File::open(&path).map_err(|source| DatasetError::Io {
+                path: path.clone(),
+                source,
+            })?;
+            Ok((path, BufReader::new(f)))
+        };
+        let (hpath, mut hidden_r) = open("hidden.f32")?;
+        let (epath, mut ee_r) = open("ee_pos.f32")?;
+        let (apath, mut act_r) = open("actions.f32")?;
+        let d_n = manifest.hidden_dim.unwrap_or(0);
+        let mut ds = Dataset::new();
+        for m in manifest.rollouts {
+            let k_n = m.tokens.unwrap_or(1);
+            let data = read_f32s(&mut hidden_r, m.steps * k_n * d_n, &hpath)?;
+            let hidden = match m.tokens {
+                None => Hidden::Steps {
+                    steps: m.steps,
+                    dim: d_n,
+                    data,
+                },
+                Some(tokens) => Hidden::Tokens {
+                    steps: m.steps,
+                    tokens,
+                    dim: d_n,
+                    data,
+                },
+            };
+            let ee_pos_m = if m.has_ee_pos {
+                Some(read_f32s(&mut ee_r, m.steps * 3, &epath)?)
+            } else {
+                None
+            };
+            let actions = if m.has_actions {
+                Some(read_f32s(&mut act_r, m.steps * 7, &apath)?)
+            } else {
+                None
+            };
+            ds.push(RolloutData {
+                id: m.id,
+                task: m.task,
+                label: m.label,
+                split: m.split,
+                condition: m.condition,
+                hidden,
+                ee_pos_m,
+                actions,
+            })?;
+        }
+        Ok(ds)
+    }
+}
+
+fn write_f32s(w: &mut impl Write, a: &[f32]) -> std::io::Result<()> {
+    let mut buf = Vec::with_capacity(a.len() * 4);
+    for v in a {
+        buf.extend_from_slice(&v.to_le_bytes());
+    }
+    w.write_all(&buf)
+}
+
+fn read_f32s(r: &mut impl Read, n: usize, path: &Path) -> Result<Vec<f32>, DatasetError> {
+    let mut buf = vec![0u8; n * 4];
+    r.read_exact(&mut buf).map_err(|source| DatasetError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    Ok(buf
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rollout(id: &str, d: usize, v: f32) -> RolloutData {
+        RolloutData {
+            id: id.into(),
+            task: "t".into(),
+            label: Label::Failure,
+            split: Split::Eval,
+            condition: "source".into(),
+            hidden: Hidden::Steps {
+                steps: 2,
+                dim: d,
+                data: vec![v; 2 * d],
+            },
+            ee_pos_m: Some(vec![0.5; 6]),
+            actions: None,
+        }
+    }
+
+    #[test]
+    fn write_read_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut ds = Dataset::new();
+        ds.push(rollout("a", 3, 1.0)).unwrap();
+        let mut b = rollout("b", 3, 2.0);
+        b.hidden = Hidden::Tokens {
+            steps: 2,
+            tokens: 2,
+            dim: 3,
+            data: (0..12).map(|x| x as f32).collect(),
+        };
+        b.ee_pos_m = None;
+        b.actions = Some(vec![0.25; 14]);
+        ds.push(b).unwrap();
+        ds.write(dir.path()).unwrap();
+        let back = Dataset::read(dir.path()).unwrap();
+        assert_eq!(back.rollouts(), ds.rollouts());
+    }
+
+    #[test]
+    fn push_rejects_bad_rollouts() {
+        let mut ds = Dataset::new();
+        ds.push(rollout("a", 3, 1.0)).unwrap();
+        let e = ds.push(rollout("b", 4, 1.0)).unwrap_err().to_string();
+        assert!(e.contains("rollout b") && e.contains("D = 4"), "{e}");
+        let e = ds.push(rollout("a", 3, 1.0)).unwrap_err().to_string();
+        assert!(e.contains("not unique"), "{e}");
+        let e = ds.push(rollout("c", 3, f32::NAN)).unwrap_err().to_string();
+        assert!(e.contains("`hidden`") && e.contains("not finite"), "{e}");
+    }
+
+    #[test]
+    fn pooling_mean_first_last() {
+        let h = Hidden::Tokens {
+            steps: 1,
+            tokens: 2,
+            dim: 2,
+            data: vec![1.0, 2.0, 3.0, 6.0],
+        };
+        assert_eq!(&*h.pooled(Pooling::Mean), &[2.0, 4.0]);
+        assert_eq!(&*h.pooled(Pooling::First), &[1.0, 2.0]);
+        assert_eq!(&*h.pooled(Pooling::Last), &[3.0, 6.0]);
+    }
+}
