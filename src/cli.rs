@@ -4,7 +4,10 @@
 //! 2 an error (bad input, I/O, policy failure) or a usage error.
 
 pub mod bddl;
+pub mod bench;
 pub mod dtw;
+pub mod experiment;
+pub mod import;
 pub mod perturb;
 pub mod ping;
 pub mod render;
@@ -65,6 +68,12 @@ pub enum Command {
     Dtw(dtw::Args),
     /// Check a policy server: metadata, a few inferences, shapes and timings.
     Ping(ping::Args),
+    /// Import rollouts into a dataset directory (`npz`, `synthetic`).
+    Import(import::Args),
+    /// Train probes, calibrate functional CP and evaluate C1–C4 over seeds and the α grid.
+    Experiment(experiment::Args),
+    /// Benchmarks (`trainer`).
+    Bench(bench::Args),
 }
 
 impl Cli {
@@ -78,6 +87,9 @@ impl Cli {
             Command::Serve(args) => serve::run(args),
             Command::Dtw(args) => dtw::run(args),
             Command::Ping(args) => ping::run(args),
+            Command::Import(a) => import::run(a),
+            Command::Experiment(a) => experiment::run(a),
+            Command::Bench(a) => bench::run(a),
         }
     }
 }

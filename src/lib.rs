@@ -9,11 +9,16 @@
 
 pub mod bddl;
 pub mod cli;
+pub mod conformal;
+pub mod dataset;
 pub mod dtw;
+pub mod eval;
 pub mod perturb;
 pub mod policy;
+pub mod probe;
 pub mod record;
 pub mod render;
+pub mod report;
 pub mod rollout;
 pub mod scene;
 pub mod sim;
