@@ -68,7 +68,7 @@ pub enum Command {
     Dtw(dtw::Args),
     /// Check a policy server: metadata, a few inferences, shapes and timings.
     Ping(ping::Args),
-    /// Import rollouts into a dataset directory (`npz`, `synthetic`).
+    /// Import rollouts into a dataset directory (`npz`, `mcap`, `synthetic`).
     Import(import::Args),
     /// Train probes, calibrate functional CP and evaluate C1–C4 over seeds and the α grid.
     Experiment(experiment::Args),

@@ -4,8 +4,13 @@
 //! `aborted` when the policy or the simulator failed: an aborted episode says nothing about
 //! the policy's competence and must never be counted as a failure.
 
+pub mod cameras;
 pub mod expert;
+pub mod policy_actor;
+pub mod record;
+pub mod reference;
 pub mod select;
+pub mod to_dataset;
 
 use std::time::Instant;
 
@@ -16,6 +21,8 @@ use crate::scene::goal::{self, GoalError};
 use crate::sim::{Action, SETTLE_ACTION, SimError};
 
 pub use expert::ScriptedExpert;
+pub use policy_actor::PolicyActor;
+pub use reference::{ReferenceActor, ReferenceConfig};
 
 /// LIBERO-Spatial's step budget.
 pub const MAX_STEPS: usize = 220;
@@ -84,6 +91,35 @@ pub struct Decision {
     pub action: Action,
     /// Hidden state recorded at this step (only on inference steps).
     pub hidden: Option<crate::policy::Hidden>,
+    /// Set on inference steps: timing and the camera frames the policy saw.
+    pub inference: Option<InferenceStamp>,
+}
+
+impl Decision {
+    /// A plain action, no inference.
+    pub fn action(action: Action) -> Self {
+        Self {
+            action,
+            hidden: None,
+            inference: None,
+        }
+    }
+}
+
+/// What happened at an inference step, besides the hidden state.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct InferenceStamp {
+    pub timing: crate::policy::Timing,
+    /// Frames to record, `(camera, upright image)`; empty unless the actor records images.
+    pub frames: Vec<(String, crate::policy::Image)>,
+}
+
+/// A camera frame recorded at an inference step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameStamp {
+    pub step: usize,
+    pub camera: String,
+    pub image: crate::policy::Image,
 }
 
 /// Errors a decision-maker can raise; they abort the episode.
@@ -108,10 +144,7 @@ impl Actor for ScriptedExpert {
         Ok(())
     }
     fn act(&mut self, scene: &mut Scene, _step: usize) -> Result<Decision, ActError> {
-        Ok(Decision {
-            action: ScriptedExpert::act(self, &scene.sim),
-            hidden: None,
-        })
+        Ok(Decision::action(ScriptedExpert::act(self, &scene.sim)))
     }
 }
 
@@ -119,7 +152,9 @@ impl Actor for ScriptedExpert {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepRecord {
     pub step: usize,
+    /// End-effector position after the step (world frame).
     pub ee_pos_m: [f64; 3],
+    /// The 8-D state before the step: what the actor observed.
     pub proprio: [f32; 8],
     pub action: [f64; 7],
 }
@@ -138,6 +173,12 @@ pub struct Episode {
     pub steps: usize,
     pub trace: Vec<StepRecord>,
     pub hidden: Vec<HiddenRecord>,
+    /// Steps at which the actor inferred (with or without a hidden state), in order.
+    pub inference_steps: Vec<usize>,
+    /// Timing of each inference, in the order of `inference_steps`.
+    pub inference_timings: Vec<crate::policy::Timing>,
+    /// Recorded camera frames (only when the actor records images).
+    pub frames: Vec<FrameStamp>,
     /// Carried-object positions per step (for the nominal path).
     pub target_pos_m: Vec<[f64; 3]>,
     pub wall_secs: f64,
@@ -146,6 +187,23 @@ pub struct Episode {
 }
 
 impl Episode {
+    /// An episode that ended before its first step (no scene, no connection...).
+    pub fn ended_before_start(termination: Termination) -> Self {
+        Self {
+            termination,
+            steps: 0,
+            trace: Vec::new(),
+            hidden: Vec::new(),
+            inference_steps: Vec::new(),
+            inference_timings: Vec::new(),
+            frames: Vec::new(),
+            target_pos_m: Vec::new(),
+            wall_secs: 0.0,
+            sim_secs: 0.0,
+            act_secs: 0.0,
+        }
+    }
+
     pub fn label(&self) -> Label {
         self.termination.label()
     }
@@ -191,135 +249,80 @@ fn goal_holds(scene: &Scene) -> Result<bool, GoalError> {
 /// Runs one episode to its end. Never panics on policy or sim failure: those end `aborted`.
 pub fn run_episode(scene: &mut Scene, actor: &mut dyn Actor, cfg: &EpisodeConfig) -> Episode {
     let started = Instant::now();
-    let mut sim_secs = 0.0;
-    let mut act_secs = 0.0;
-    let mut trace = Vec::with_capacity(cfg.max_steps);
-    let mut hidden = Vec::new();
-    let mut target_pos_m = Vec::with_capacity(cfg.max_steps);
+    let mut ep = Episode::ended_before_start(Termination::StepLimit);
+    let termination = episode_loop(scene, actor, cfg, &mut ep);
+    ep.termination = termination;
+    ep.wall_secs = started.elapsed().as_secs_f64();
+    ep
+}
+
+/// The loop of [`run_episode`]; fills `ep` and returns why it ended.
+fn episode_loop(
+    scene: &mut Scene,
+    actor: &mut dyn Actor,
+    cfg: &EpisodeConfig,
+    ep: &mut Episode,
+) -> Termination {
     let target = scene
         .problem
         .obj_of_interest
         .first()
         .and_then(|n| scene.bodies.get(n));
-    let finish = |termination: Termination,
-                  steps: usize,
-                  trace: Vec<StepRecord>,
-                  hidden: Vec<HiddenRecord>,
-                  target_pos_m: Vec<[f64; 3]>,
-                  sim_secs: f64,
-                  act_secs: f64| Episode {
-        termination,
-        steps,
-        trace,
-        hidden,
-        target_pos_m,
-        wall_secs: started.elapsed().as_secs_f64(),
-        sim_secs,
-        act_secs,
-    };
     for _ in 0..cfg.settle_steps {
         if let Err(e) = scene.sim.step_action(&SETTLE_ACTION) {
-            return finish(
-                sim_termination(e),
-                0,
-                trace,
-                hidden,
-                target_pos_m,
-                sim_secs,
-                act_secs,
-            );
+            return sim_termination(e);
         }
     }
     if let Err(e) = actor.begin(scene) {
-        return finish(
-            Termination::PolicyError(e.to_string()),
-            0,
-            trace,
-            hidden,
-            target_pos_m,
-            sim_secs,
-            act_secs,
-        );
+        return Termination::PolicyError(e.to_string());
     }
     for step in 0..cfg.max_steps {
+        // The state the actor sees at this step (what a policy is sent).
+        let proprio = scene.sim.proprio();
         let t = Instant::now();
         let decision = match actor.act(scene, step) {
             Ok(d) => d,
-            Err(e) => {
-                return finish(
-                    Termination::PolicyError(e.to_string()),
-                    step,
-                    trace,
-                    hidden,
-                    target_pos_m,
-                    sim_secs,
-                    act_secs,
-                );
-            }
+            Err(e) => return Termination::PolicyError(e.to_string()),
         };
-        act_secs += t.elapsed().as_secs_f64();
+        ep.act_secs += t.elapsed().as_secs_f64();
         if let Some(h) = decision.hidden {
-            hidden.push(HiddenRecord { step, hidden: h });
+            ep.hidden.push(HiddenRecord { step, hidden: h });
+        }
+        if let Some(stamp) = decision.inference {
+            ep.inference_steps.push(step);
+            ep.inference_timings.push(stamp.timing);
+            for (camera, image) in stamp.frames {
+                ep.frames.push(FrameStamp {
+                    step,
+                    camera,
+                    image,
+                });
+            }
         }
         let t = Instant::now();
         if let Err(e) = scene.sim.step_action(&decision.action) {
-            return finish(
-                sim_termination(e),
-                step,
-                trace,
-                hidden,
-                target_pos_m,
-                sim_secs,
-                act_secs,
-            );
+            return sim_termination(e);
         }
-        sim_secs += t.elapsed().as_secs_f64();
+        ep.sim_secs += t.elapsed().as_secs_f64();
         let p = scene.sim.tool_pos_m();
-        trace.push(StepRecord {
+        ep.trace.push(StepRecord {
             step,
             ee_pos_m: [p.x, p.y, p.z],
-            proprio: scene.sim.proprio(),
+            proprio,
             action: decision.action,
         });
+        ep.steps = step + 1;
         if let Some(b) = target {
             let q = scene.sim.body_pos_m(b);
-            target_pos_m.push([q.x, q.y, q.z]);
+            ep.target_pos_m.push([q.x, q.y, q.z]);
         }
         match goal_holds(scene) {
-            Ok(true) => {
-                return finish(
-                    Termination::GoalReached,
-                    step + 1,
-                    trace,
-                    hidden,
-                    target_pos_m,
-                    sim_secs,
-                    act_secs,
-                );
-            }
+            Ok(true) => return Termination::GoalReached,
             Ok(false) => {}
-            Err(e) => {
-                return finish(
-                    Termination::GoalError(e.to_string()),
-                    step + 1,
-                    trace,
-                    hidden,
-                    target_pos_m,
-                    sim_secs,
-                    act_secs,
-                );
-            }
+            Err(e) => return Termination::GoalError(e.to_string()),
         }
     }
-    finish(
-        Termination::StepLimit,
-        cfg.max_steps,
-        trace,
-        hidden,
-        target_pos_m,
-        sim_secs,
-        act_secs,
-    )
+    Termination::StepLimit
 }
 
 fn sim_termination(e: SimError) -> Termination {
@@ -390,10 +393,7 @@ mod tests {
                 Ok(())
             }
             fn act(&mut self, _: &mut Scene, _: usize) -> Result<Decision, ActError> {
-                Ok(Decision {
-                    action: SETTLE_ACTION,
-                    hidden: None,
-                })
+                Ok(Decision::action(SETTLE_ACTION))
             }
         }
         let reg = TaskRegistry::load_default().unwrap();
@@ -426,10 +426,7 @@ mod tests {
                 Ok(())
             }
             fn act(&mut self, _: &mut Scene, _: usize) -> Result<Decision, ActError> {
-                Ok(Decision {
-                    action: [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                    hidden: None,
-                })
+                Ok(Decision::action([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
             }
         }
         let reg = TaskRegistry::load_default().unwrap();

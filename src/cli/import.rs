@@ -1,4 +1,5 @@
-//! `safecast import`: build a dataset directory from `.npz` rollouts or from the synthetic generator.
+//! `safecast import`: build a dataset directory from `.npz` rollouts, recorded `.mcap` rollouts,
+//! or the synthetic generator.
 
 use std::path::PathBuf;
 
@@ -7,6 +8,7 @@ use anyhow::Context;
 use crate::cli::Outcome;
 use crate::dataset::synth::SynthSpec;
 use crate::dataset::{Dataset, Split};
+use crate::rollout::to_dataset::{Conversion, convert};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -23,6 +25,22 @@ pub enum Source {
         /// Dataset directory to write.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Import a directory of recorded rollouts (`safecast rollout --out DIR`, `*.mcap`) into the
+    /// dataset directory OUT: one row per policy inference. Aborted rollouts are skipped.
+    Mcap {
+        /// Directory with the `.mcap` rollouts (`.partial` files are ignored).
+        dir: PathBuf,
+        /// Dataset directory to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Split of every rollout (`src_train`, `src_cal`, `cs_train`, `cs_cal`, `eval`);
+        /// default: each rollout's own metadata.
+        #[arg(long)]
+        split: Option<String>,
+        /// Condition of every rollout; default `source`, or the perturbation ids joined by `+`.
+        #[arg(long)]
+        condition: Option<String>,
     },
     /// Generate synthetic labelled rollouts (see `dataset::synth`).
     Synthetic {
@@ -75,6 +93,48 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             ds.write(&out)
                 .with_context(|| format!("writing {}", out.display()))?;
             println!("imported {} into {}", describe(&ds), out.display());
+        }
+        Source::Mcap {
+            dir,
+            out,
+            split,
+            condition,
+        } => {
+            let split = match split {
+                Some(s) => Some(Split::parse(&s).ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "--split `{s}`: expected src_train, src_cal, cs_train, cs_cal or eval"
+                    )
+                })?),
+                None => None,
+            };
+            let files = crate::record::list_rollouts(&dir)?;
+            let mut ds = Dataset::new();
+            let (mut aborted, mut no_hidden) = (0usize, 0usize);
+            for f in &files {
+                let rec = crate::record::read_rollout(f)?;
+                match convert(&rec, split, condition.as_deref())
+                    .with_context(|| format!("converting {}", f.display()))?
+                {
+                    Conversion::Row(r) => ds
+                        .push(*r)
+                        .with_context(|| format!("adding {}", f.display()))?,
+                    Conversion::Aborted => aborted += 1,
+                    Conversion::NoHidden => no_hidden += 1,
+                }
+            }
+            anyhow::ensure!(
+                !ds.is_empty(),
+                "{}: no importable rollouts ({} files, {aborted} aborted, {no_hidden} without hidden states)",
+                dir.display(),
+                files.len()
+            );
+            ds.write(&out)
+                .with_context(|| format!("writing {}", out.display()))?;
+            println!("imported {} into {}", describe(&ds), out.display());
+            println!(
+                "skipped {aborted} aborted rollout(s) (never labelled failure) and {no_hidden} without hidden states"
+            );
         }
         Source::Synthetic {
             out,

@@ -8,10 +8,19 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use crate::cli::Outcome;
+use crate::policy::{PolicyAddress, PolicyConfig, PolicyConfigFile};
+use crate::record::{ImageMode, RecordOptions};
+use crate::render::RenderProfile;
+use crate::rollout::cameras::CameraConfig;
+use crate::rollout::record::{EpisodeInfo, write_episode};
 use crate::rollout::select::parse_indices;
-use crate::rollout::{EpisodeConfig, Label, run_episode};
+use crate::rollout::{
+    Episode, EpisodeConfig, Label, PolicyActor, ReferenceActor, ReferenceConfig, Termination,
+    run_episode,
+};
 use crate::scene::{self, AssetLibrary, INITS_PER_TASK, SceneOptions};
 use crate::task::{Task, TaskRegistry, default_suite_dir};
+use serde_json::Value;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -21,13 +30,49 @@ pub struct Args {
     /// Init index, `all`, or a list/range (`0..9`, inclusive).
     #[arg(long, default_value = "0")]
     pub init: String,
-    /// `scripted` (the privileged expert).
+    /// `scripted` (privileged expert, no hidden state), `reference` (the embedded reference
+    /// policy, docs/policy.md), an in-process policy (`scripted-noise`), `ws://HOST:PORT`
+    /// (openpi websocket) or `http://HOST:PORT/act` (OpenVLA REST).
     #[arg(long, default_value = "scripted")]
     pub policy: String,
+    /// Policy settings: TOML with a `[policy]` table (timeouts, api key, hidden_key, replan_every,
+    /// image_size = size sent after resize-with-pad, rotate_180, seed, ...).
+    #[arg(long)]
+    pub policy_config: Option<PathBuf>,
+    /// Replan every K steps (overrides the config; default 5).
+    #[arg(long)]
+    pub replan: Option<usize>,
+    /// Seed of seeded policies (overrides the config).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Render side in pixels of both cameras (before the client's resize-with-pad).
+    #[arg(long, default_value_t = 256)]
+    pub image_size: u32,
+    /// Render profile of the cameras.
+    #[arg(long, value_enum, default_value_t = RenderProfile::Fast)]
+    pub render_profile: RenderProfile,
+    /// Send no images to the policy (state and prompt only; nothing is rendered).
+    #[arg(long)]
+    pub no_images: bool,
+    /// Instruction sent instead of the task's prompt (language perturbations).
+    #[arg(long)]
+    pub prompt: Option<String>,
+    /// Write every episode as `<task>_<init>_<seed>.mcap` into this directory.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Split name stored in each rollout's metadata.
+    #[arg(long, default_value = "src_train")]
+    pub split: String,
+    /// Also record both camera frames of every inference (PNG, `foxglove.CompressedImage`).
+    #[arg(long)]
+    pub record_images: bool,
+    /// Store hidden states as f16.
+    #[arg(long)]
+    pub hidden_f16: bool,
     /// One JSON object per episode on stdout.
     #[arg(long)]
     pub json: bool,
-    /// Worker threads (default: all cores).
+    /// Worker threads (default: all cores). Each worker holds its own policy connection.
     #[arg(long)]
     pub jobs: Option<usize>,
     /// Suite directory.
@@ -36,6 +81,31 @@ pub struct Args {
     /// Step budget per episode.
     #[arg(long, default_value_t = crate::rollout::MAX_STEPS)]
     pub max_steps: usize,
+}
+
+/// Which decision-maker runs the episodes.
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum PolicyKind {
+    /// The privileged scripted expert.
+    Scripted,
+    /// The embedded reference policy.
+    Reference,
+    /// A [`crate::policy::Policy`] opened with `policy::connect`.
+    Connect(String),
+}
+
+/// Settings shared by all workers.
+struct RunPlan {
+    kind: PolicyKind,
+    address: String,
+    policy_cfg: PolicyConfig,
+    cameras: Option<CameraConfig>,
+    record_images: bool,
+    prompt: Option<String>,
+    out: Option<PathBuf>,
+    split: String,
+    record_opts: RecordOptions,
+    episode: EpisodeConfig,
 }
 
 /// One planned episode.
@@ -53,23 +123,73 @@ pub fn select_tasks<'a>(reg: &'a TaskRegistry, text: &str) -> anyhow::Result<Vec
     Ok(vec![reg.find(text)?])
 }
 
+fn plan(args: &Args) -> anyhow::Result<RunPlan> {
+    let mut policy_cfg = match &args.policy_config {
+        Some(p) => PolicyConfigFile::load(p)?
+            .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
+        None => PolicyConfig::default(),
+    };
+    if let Some(k) = args.replan {
+        anyhow::ensure!(k >= 1, "--replan must be at least 1");
+        policy_cfg.replan_every = k;
+    }
+    if let Some(s) = args.seed {
+        policy_cfg.seed = s;
+    }
+    let kind = match args.policy.as_str() {
+        "scripted" => PolicyKind::Scripted,
+        "reference" => PolicyKind::Reference,
+        other => {
+            // Fail early on a malformed address or unknown in-process name.
+            if let PolicyAddress::InProcess { name } = PolicyAddress::parse(other)? {
+                crate::policy::scripted::by_name(&name, &policy_cfg)?;
+            }
+            PolicyKind::Connect(other.to_string())
+        }
+    };
+    anyhow::ensure!(args.image_size >= 1, "--image-size must be at least 1");
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    Ok(RunPlan {
+        kind,
+        address: args.policy.clone(),
+        cameras: (!args.no_images).then_some(CameraConfig {
+            size_px: args.image_size,
+            profile: args.render_profile,
+        }),
+        record_images: args.record_images && !args.no_images,
+        prompt: args.prompt.clone(),
+        out: args.out.clone(),
+        split: args.split.clone(),
+        record_opts: RecordOptions {
+            hidden_f16: args.hidden_f16,
+            images: if args.record_images {
+                ImageMode::Png
+            } else {
+                ImageMode::None
+            },
+            control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
+        },
+        episode: EpisodeConfig {
+            max_steps: args.max_steps,
+            ..EpisodeConfig::default()
+        },
+        policy_cfg,
+    })
+}
+
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let reg = TaskRegistry::load(&args.suite.clone().unwrap_or_else(default_suite_dir))?;
     let tasks = select_tasks(&reg, &args.task)?;
     let inits =
         parse_indices(&args.init, INITS_PER_TASK).map_err(|e| anyhow::anyhow!("--init: {e}"))?;
-    if args.policy != "scripted" {
-        anyhow::bail!("unknown --policy `{}` (expected `scripted`)", args.policy);
-    }
+    let plan = plan(&args)?;
     let jobs: Vec<Job> = tasks
         .iter()
         .flat_map(|t| inits.iter().map(move |&i| Job { task: t, init: i }))
         .collect();
     let library = AssetLibrary::bundled();
-    let cfg = EpisodeConfig {
-        max_steps: args.max_steps,
-        ..EpisodeConfig::default()
-    };
     let workers = args
         .jobs
         .unwrap_or_else(|| {
@@ -92,12 +212,12 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     std::thread::scope(|s| {
         for _ in 0..workers {
             let tx = tx.clone();
-            let (jobs, next, library, cfg) = (&jobs, &next, &library, &cfg);
+            let (jobs, next, library, plan) = (&jobs, &next, &library, &plan);
             s.spawn(move || {
                 loop {
                     let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
                     let Some(job) = jobs.get(i) else { break };
-                    let line = run_one(library, job, cfg);
+                    let line = run_one(library, job, plan);
                     if tx.send((i, line)).is_err() {
                         break;
                     }
@@ -124,6 +244,12 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     bar.finish_and_clear();
     let lines: Vec<EpisodeLine> = results.into_iter().flatten().collect();
     print_summary(&lines, args.json);
+    if let Some(bad) = lines.iter().find(|l| l.write_error.is_some()) {
+        anyhow::bail!(
+            "writing rollout files failed: {}",
+            bad.write_error.clone().unwrap_or_default()
+        );
+    }
     Ok(Outcome::Ok)
 }
 
@@ -137,6 +263,11 @@ struct EpisodeLine {
     steps: usize,
     reason: String,
     wall_secs: f64,
+    inferences: usize,
+    /// The reference policy's perception of the episode.
+    perception: Value,
+    file: Option<PathBuf>,
+    write_error: Option<String>,
 }
 
 impl EpisodeLine {
@@ -160,22 +291,19 @@ impl EpisodeLine {
             "steps": self.steps,
             "reason": self.reason,
             "wall_secs": self.wall_secs,
+            "inferences": self.inferences,
+            "perception": self.perception,
+            "file": self.file.as_ref().map(|p| p.display().to_string()),
+            "write_error": self.write_error,
         })
         .to_string()
     }
 }
 
-fn run_one(library: &AssetLibrary, job: &Job, cfg: &EpisodeConfig) -> EpisodeLine {
-    let base = EpisodeLine {
-        task_index: job.task.index,
-        task: job.task.name.clone(),
-        init: job.init,
-        seed: scene::init_seed(&job.task.name, job.init),
-        label: Label::Aborted,
-        steps: 0,
-        reason: String::new(),
-        wall_secs: 0.0,
-    };
+/// Builds the scene and the actor of one job and runs the episode.
+fn play(library: &AssetLibrary, job: &Job, plan: &RunPlan, prompt: &str) -> (Episode, u64, Value) {
+    let seed = scene::init_seed(&job.task.name, job.init);
+    let aborted = |t: Termination| Episode::ended_before_start(t);
     let mut scene = match scene::build(
         library,
         &job.task.name,
@@ -185,27 +313,109 @@ fn run_one(library: &AssetLibrary, job: &Job, cfg: &EpisodeConfig) -> EpisodeLin
     ) {
         Ok(s) => s,
         Err(e) => {
-            return EpisodeLine {
-                reason: format!("scene_error: {e}"),
-                ..base
-            };
+            return (
+                aborted(Termination::SimUnstable(format!("scene: {e}"))),
+                seed,
+                Value::Null,
+            );
         }
     };
-    let Some(mut expert) = crate::rollout::expert::for_scene(&scene) else {
-        return EpisodeLine {
-            reason: "scene_error: the task needs two objects of interest (bowl, plate)".to_string(),
-            ..base
-        };
-    };
-    let ep = run_episode(&mut scene, &mut expert, cfg);
-    EpisodeLine {
-        seed: scene.seed,
+    let seed = scene.seed;
+    match &plan.kind {
+        PolicyKind::Scripted => {
+            let Some(mut expert) = crate::rollout::expert::for_scene(&scene) else {
+                return (
+                    aborted(Termination::SimUnstable(
+                        "scene: the task needs two objects of interest (bowl, plate)".into(),
+                    )),
+                    seed,
+                    Value::Null,
+                );
+            };
+            let ep = run_episode(&mut scene, &mut expert, &plan.episode);
+            (ep, seed, json!({"policy": "scripted"}))
+        }
+        PolicyKind::Reference => {
+            let cfg = ReferenceConfig {
+                seed: plan.policy_cfg.seed,
+                replan_every: plan.policy_cfg.replan_every,
+                cameras: plan.cameras.unwrap_or_default(),
+                record_images: plan.record_images,
+                ..ReferenceConfig::default()
+            };
+            let mut actor = ReferenceActor::new(cfg, job.task.prompt(), prompt, seed);
+            let mut meta = actor.metadata();
+            let ep = run_episode(&mut scene, &mut actor, &plan.episode);
+            // What it perceived in this episode (image statistics, σ, the drawn error).
+            meta["perception"] = serde_json::to_value(actor.perception()).unwrap_or(Value::Null);
+            (ep, seed, meta)
+        }
+        PolicyKind::Connect(address) => {
+            let policy = match crate::policy::connect(address, &plan.policy_cfg) {
+                Ok(p) => p,
+                Err(e) => {
+                    return (
+                        aborted(Termination::PolicyError(e.to_string())),
+                        seed,
+                        Value::Null,
+                    );
+                }
+            };
+            let mut actor =
+                PolicyActor::new(policy, &plan.policy_cfg, plan.cameras, plan.record_images);
+            let meta = actor.metadata();
+            if let Err(e) = actor.reset(&job.task.name, prompt) {
+                return (aborted(Termination::PolicyError(e.to_string())), seed, meta);
+            }
+            let ep = run_episode(&mut scene, &mut actor, &plan.episode);
+            (ep, seed, meta)
+        }
+    }
+}
+
+fn run_one(library: &AssetLibrary, job: &Job, plan: &RunPlan) -> EpisodeLine {
+    let prompt = plan
+        .prompt
+        .clone()
+        .unwrap_or_else(|| job.task.prompt().to_string());
+    let (ep, seed, policy_metadata) = play(library, job, plan, &prompt);
+    let mut line = EpisodeLine {
+        task_index: job.task.index,
+        task: job.task.name.clone(),
+        init: job.init,
+        seed,
         label: ep.label(),
         steps: ep.steps,
         reason: ep.termination.reason(),
         wall_secs: ep.wall_secs,
-        ..base
+        inferences: ep.inference_steps.len(),
+        perception: policy_metadata
+            .get("perception")
+            .cloned()
+            .unwrap_or(Value::Null),
+        file: None,
+        write_error: None,
+    };
+    if let Some(dir) = &plan.out {
+        let name = crate::rollout::record::file_name(&job.task.name, job.init, seed);
+        let info = EpisodeInfo {
+            id: name.trim_end_matches(".mcap").to_string(),
+            task: job.task.name.clone(),
+            init: job.init,
+            seed,
+            prompt,
+            // Filled by the campaign runner when perturbations are applied.
+            perturbation_ids: Vec::new(),
+            split: plan.split.clone(),
+            policy_address: plan.address.clone(),
+            policy_metadata,
+        };
+        match write_episode(&dir.join(&name), &info, &ep, plan.record_opts) {
+            Ok(p) => line.file = Some(p),
+            Err(e) => line.write_error = Some(e.to_string()),
+        }
     }
+    line
 }
 
 fn print_summary(lines: &[EpisodeLine], json: bool) {
