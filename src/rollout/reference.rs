@@ -65,21 +65,22 @@ pub struct ImageStats {
     pub dark_fraction: f64,
 }
 
-/// Nominal agentview statistics (unperturbed bundled scenes, 256 px `fast`, after settling;
-/// measured with `safecast rollout --policy reference --json`, field `perception`), with the
-/// dead band of each statistic.
+/// Nominal agentview statistics (unperturbed bundled scenes, tasks 0–9, inits 0 and 5, 128 and
+/// 256 px `fast`, after settling; measured with `safecast rollout --policy reference --json
+/// --max-steps 1`, field `perception`), and the dead band of each statistic (about the spread
+/// over those scenes).
 pub const NOMINAL: (ImageStats, ImageStats) = (
     ImageStats {
-        brightness: 120.0,
-        chroma: 12.0,
-        contrast: 50.0,
-        dark_fraction: 0.02,
+        brightness: 133.5,
+        chroma: 38.8,
+        contrast: 78.1,
+        dark_fraction: 0.10,
     },
     ImageStats {
-        brightness: 15.0,
-        chroma: 8.0,
-        contrast: 10.0,
-        dark_fraction: 0.02,
+        brightness: 4.0,
+        chroma: 2.0,
+        contrast: 1.5,
+        dark_fraction: 0.015,
     },
 );
 
