@@ -406,3 +406,51 @@ fn reference_policy_is_deterministic_and_records_its_hidden_state() {
         r.steps.last().unwrap().ee_pos_m
     );
 }
+
+#[test]
+fn reference_policy_succeeds_often_and_fails_sometimes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (_, lines, summary) = rollout(
+        "reference",
+        dir.path(),
+        &["--task", "6", "--init", "0..4", "--image-size", "128"],
+    );
+    let (s, f) = (
+        summary["success"].as_u64().unwrap(),
+        summary["failure"].as_u64().unwrap(),
+    );
+    assert!(s >= 1 && f >= 1, "{lines:?}");
+    assert_eq!(summary["aborted"], 0);
+    // Nominal scenes: no visual shift, the canonical prompt, a 0.7 cm error scale.
+    for l in &lines {
+        assert_eq!(l["perception"]["visual_shift"], 0.0);
+        assert_eq!(l["perception"]["canonical_prompt"], true);
+        assert_eq!(l["perception"]["sigma_m"], 0.007);
+    }
+    // Hidden states every 5 steps to the end of each episode.
+    for r in records(dir.path()) {
+        let steps: Vec<u32> = r.hidden.iter().map(|h| h.step).collect();
+        let expect: Vec<u32> = (0..r.meta.steps).step_by(5).collect();
+        assert_eq!(steps, expect);
+    }
+    // A paraphrased prompt is not canonical: larger σ and a chance of the wrong bowl.
+    let para = dir.path().join("para");
+    let (_, lines, _) = rollout(
+        "reference",
+        &para,
+        &[
+            "--task",
+            "6",
+            "--init",
+            "0",
+            "--max-steps",
+            "1",
+            "--image-size",
+            "128",
+            "--prompt",
+            "put the black bowl beside the cookie box onto the plate",
+        ],
+    );
+    assert_eq!(lines[0]["perception"]["canonical_prompt"], false);
+    assert!(lines[0]["perception"]["sigma_m"].as_f64().unwrap() > 0.007);
+}

@@ -156,7 +156,7 @@ impl Default for ReferenceConfig {
             hidden_dim: 256,
             cameras: CameraConfig::default(),
             record_images: false,
-            base_error_m: 0.010,
+            base_error_m: 0.007,
             visual_gain: 1.0,
             language_gain: 1.5,
             wrong_object_prob: 0.35,
