@@ -432,7 +432,7 @@ impl Actor for ReferenceActor {
         let k = self.cfg.replan_every.max(1);
         let mut stamp = None;
         let mut hidden = None;
-        if step % k == 0 {
+        if step.is_multiple_of(k) {
             let t0 = std::time::Instant::now();
             let cams = self
                 .cameras
