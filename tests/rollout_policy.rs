@@ -399,12 +399,22 @@ fn reference_policy_is_deterministic_and_records_its_hidden_state() {
     // A different seed draws a different perception error, so a different path.
     let c = dir.path().join("c");
     let mut seeded = args.to_vec();
-    seeded.extend(["--seed", "7"]);
+    seeded.extend(["--seed", "7", "--record-images"]);
     rollout("reference", &c, &seeded);
+    let rc = &records(&c)[0];
     assert_ne!(
-        records(&c)[0].steps.last().unwrap().ee_pos_m,
+        rc.steps.last().unwrap().ee_pos_m,
         r.steps.last().unwrap().ee_pos_m
     );
+    // --record-images: both cameras at every inference step, as PNG.
+    assert_eq!(rc.frames.len(), 6);
+    assert!(rc.frames.iter().all(|f| &f.data[1..4] == b"PNG"));
+    let cams: Vec<(&str, u32)> = rc
+        .frames
+        .iter()
+        .map(|f| (f.camera.as_str(), f.step))
+        .collect();
+    assert!(cams.contains(&("agentview", 5)) && cams.contains(&("eye_in_hand", 10)));
 }
 
 #[test]
