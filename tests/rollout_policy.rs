@@ -36,7 +36,7 @@ fn start(mut cmd: Command) -> Server {
     BufReader::new(stdout).read_line(&mut line).unwrap();
     let url = line
         .split_whitespace()
-        .find(|w| w.starts_with("ws://"))
+        .find(|w| w.starts_with("ws://") || w.starts_with("http://"))
         .unwrap_or_else(|| panic!("no address in server banner: {line:?}"))
         .to_string();
     Server { child, url }
@@ -463,4 +463,31 @@ fn reference_policy_succeeds_often_and_fails_sometimes() {
     );
     assert_eq!(lines[0]["perception"]["canonical_prompt"], false);
     assert!(lines[0]["perception"]["sigma_m"].as_f64().unwrap() > 0.007);
+}
+
+#[test]
+fn rest_policy_replans_every_step() {
+    let Some(py) = python() else { return };
+    let server = python_server(&py, &["--rest"]);
+    let dir = tempfile::tempdir().unwrap();
+    let (_, _, summary) = rollout(
+        &server.url,
+        dir.path(),
+        &[
+            "--task",
+            "0",
+            "--init",
+            "0",
+            "--max-steps",
+            "6",
+            "--image-size",
+            "64",
+        ],
+    );
+    assert_eq!(summary["failure"], 1);
+    let r = &records(dir.path())[0];
+    // OpenVLA returns one action per call: an inference at every step.
+    let stamps: Vec<(u32, u32)> = r.hidden.iter().map(|h| (h.step, h.inference)).collect();
+    assert_eq!(stamps, (0..6).map(|i| (i, i)).collect::<Vec<_>>());
+    assert_eq!(r.meta.timings.inferences, 6);
 }
