@@ -488,3 +488,72 @@ impl Actor for ReferenceActor {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn flat(rgb: [u8; 3], dark_every: usize) -> Image {
+        let n = 64 * 64;
+        let mut data = Vec::with_capacity(n * 3);
+        for i in 0..n {
+            if dark_every > 0 && i % dark_every == 0 {
+                data.extend_from_slice(&[5, 5, 5]);
+            } else {
+                data.extend_from_slice(&rgb);
+            }
+        }
+        Image {
+            width: 64,
+            height: 64,
+            rgb: data,
+        }
+    }
+
+    #[test]
+    fn visual_shift_grows_with_lighting_colour_and_dark_blobs() {
+        let nom = NOMINAL.0;
+        let at_nominal = ImageStats {
+            brightness: nom.brightness + 1.0,
+            ..nom
+        };
+        assert_eq!(at_nominal.shift(), 0.0);
+        let dim = ImageStats {
+            brightness: nom.brightness - 44.0,
+            ..nom
+        };
+        assert!((dim.shift() - 1.0).abs() < 1e-9);
+        let cluttered = ImageStats {
+            dark_fraction: nom.dark_fraction + 0.055,
+            ..nom
+        };
+        assert!((cluttered.shift() - 2.0).abs() < 1e-9);
+        // Statistics of real pixels: a red flat image has a large chroma, dark pixels count.
+        let red = ImageStats::of(&flat([200, 40, 40], 0));
+        assert!(red.chroma > 70.0 && red.dark_fraction == 0.0);
+        let spotted = ImageStats::of(&flat([120, 120, 120], 4));
+        assert!((spotted.dark_fraction - 0.25).abs() < 1e-9);
+        assert!(spotted.contrast > 40.0);
+    }
+
+    #[test]
+    fn the_projection_is_fixed_and_the_prompt_check_ignores_case_and_spacing() {
+        assert_eq!(projection(8), projection(8));
+        assert_eq!(projection(256).len(), 256 * FEATURES);
+        let a = ReferenceActor::new(
+            ReferenceConfig::default(),
+            "Pick up  the bowl",
+            "pick up the bowl",
+            1,
+        );
+        assert!(a.canonical);
+        let b = ReferenceActor::new(
+            ReferenceConfig::default(),
+            "pick up the bowl",
+            "lift the bowl",
+            1,
+        );
+        assert!(!b.canonical);
+        assert_eq!(a.metadata()["hidden_dim"], 256);
+    }
+}
