@@ -15,7 +15,8 @@
 //! position is `truth + e` with `e ~ N(0, σ²)` per horizontal axis,
 //! `σ = base_error_m · (1 + visual_gain · v)` (× `language_gain` for a non-canonical prompt).
 //! The hand then tracks the expert's reach plan offset by `e`: the grasp misses when `|e|` is
-//! larger than the rim grasp tolerates (about 1.5 cm). During the lift the offset is ramped
+//! larger than the rim grasp tolerates (around a centimetre, less where obstacles crowd the
+//! bowl: tasks 1, 3 and 6 fail most). During the lift the offset is ramped
 //! out, so the carry is exact relative to wherever the bowl sits in the hand.
 //!
 //! **Language.** A prompt that is not the task's canonical prompt makes it pick the *other*
