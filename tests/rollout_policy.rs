@@ -423,7 +423,8 @@ fn reference_policy_succeeds_often_and_fails_sometimes() {
     let (_, lines, summary) = rollout(
         "reference",
         dir.path(),
-        &["--task", "6", "--init", "0..4", "--image-size", "128"],
+        // Task 0 tolerates the perception error well, task 1 (bowl by the ramekin) poorly.
+        &["--task", "0,1", "--init", "0..2", "--image-size", "128"],
     );
     let (s, f) = (
         summary["success"].as_u64().unwrap(),
