@@ -233,7 +233,7 @@ mod tests {
     fn shrink_keeps_spawn_squares_and_shrinks_large_regions() {
         assert_eq!(
             shrink(&[0.0, 0.0, 0.02, 0.02], 0.05),
-            [0.01, 0.01, 0.01, 0.01]
+            [0.0, 0.0, 0.02, 0.02]
         );
         let r = shrink(&[0.0, 0.0, 1.0, 0.5], 0.1);
         assert!((r[0] - 0.1).abs() < 1e-12 && (r[3] - 0.4).abs() < 1e-12);

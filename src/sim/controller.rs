@@ -73,12 +73,13 @@ pub fn dls_step(
     dq
 }
 
-/// Converts a row-major 3×3 MuJoCo matrix to a unit quaternion.
+/// Converts a row-major 3×3 MuJoCo rotation matrix to a unit quaternion (direct, not
+/// iterative: the matrix is already orthonormal).
 pub fn quat_from_mat(mat: &[f64; 9]) -> UnitQuaternion<f64> {
     let m = Matrix3::new(
         mat[0], mat[1], mat[2], mat[3], mat[4], mat[5], mat[6], mat[7], mat[8],
     );
-    UnitQuaternion::from_matrix(&m)
+    UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(m))
 }
 
 /// Quaternion to axis-angle (rotation vector), as robosuite's `quat2axisangle`.
@@ -126,6 +127,25 @@ mod tests {
         assert!((dq[0] - 0.01).abs() < 1e-6);
         assert!((dq[1] + 0.02).abs() < 1e-6);
         assert!(dq[3].abs() < 1e-12);
+    }
+
+    #[test]
+    fn quat_from_mat_matches_the_rotation() {
+        let q = UnitQuaternion::from_euler_angles(0.4, -1.1, 2.5);
+        let r = q.to_rotation_matrix();
+        let m = r.matrix();
+        let flat = [
+            m[(0, 0)],
+            m[(0, 1)],
+            m[(0, 2)],
+            m[(1, 0)],
+            m[(1, 1)],
+            m[(1, 2)],
+            m[(2, 0)],
+            m[(2, 1)],
+            m[(2, 2)],
+        ];
+        assert!(quat_from_mat(&flat).angle_to(&q) < 1e-12);
     }
 
     #[test]
