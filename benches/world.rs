@@ -34,16 +34,19 @@ fn main() {
     let raw_control_per_s = raw_steps_per_s / SUBSTEPS as f64;
 
     // Full episodes: controller, expert and goal check every step.
-    let (mut steps, mut secs) = (0usize, 0.0f64);
+    let (mut steps, mut secs, mut mj_secs) = (0usize, 0.0f64, 0.0f64);
     for init in 0..4 {
         let mut s = scene(0, init);
+        let before = s.sim.mj_step_secs();
         let mut ex = expert::for_scene(&s).expect("expert");
         let t = Instant::now();
         let ep = run_episode(&mut s, &mut ex, &EpisodeConfig::default());
         secs += t.elapsed().as_secs_f64();
+        mj_secs += s.sim.mj_step_secs() - before;
         steps += ep.steps + EpisodeConfig::default().settle_steps;
     }
     let episode_per_s = steps as f64 / secs;
+    let in_episode_raw_per_s = steps as f64 / mj_secs;
     println!(
         "sim: raw mj_step            {raw_steps_per_s:>10.0} steps/s  (= {raw_control_per_s:.0} control steps/s at 25 substeps)"
     );
@@ -51,8 +54,13 @@ fn main() {
         "sim: full episodes          {episode_per_s:>10.1} control steps/s  (controller + expert + goal check)"
     );
     println!(
-        "sim: ratio                  {:>10.3}  (target >= 0.85)",
+        "sim: ratio to the idle raw rate {:>7.3}  (target >= 0.85)",
         episode_per_s / raw_control_per_s
+    );
+    println!(
+        "sim: mj_step inside those episodes {in_episode_raw_per_s:.1} control steps/s; ratio {:.3} (harness share {:.3})",
+        mj_secs / secs,
+        1.0 - mj_secs / secs
     );
 
     // Rendering.

@@ -78,6 +78,8 @@ pub struct Sim {
     target_quat: UnitQuaternion<f64>,
     gripper_ctrl_m: f64,
     bad_qacc_count: i32,
+    /// Wall time spent inside `mj_step`, for benchmarks.
+    step_secs: f64,
 }
 
 impl std::fmt::Debug for Sim {
@@ -162,6 +164,7 @@ impl Sim {
             target_quat: UnitQuaternion::identity(),
             gripper_ctrl_m: FINGER_OPEN_M,
             bad_qacc_count: 0,
+            step_secs: 0.0,
         };
         sim.set_arm_qpos(&PANDA_INIT_QPOS);
         Ok(sim)
@@ -403,6 +406,11 @@ impl Sim {
         Ok(())
     }
 
+    /// Wall time spent inside MuJoCo's `mj_step` by [`Sim::step_action`] so far.
+    pub fn mj_step_secs(&self) -> f64 {
+        self.step_secs
+    }
+
     /// Runs `n` raw physics steps with the current controls (no controller update).
     pub fn raw_steps(&mut self, n: usize) {
         for _ in 0..n {
@@ -431,7 +439,9 @@ impl Sim {
             ctrl[arm.actuator[i]] = q[i] + dq[i];
         }
         ctrl[arm.gripper_actuator] = self.gripper_ctrl_m;
+        let t = std::time::Instant::now();
         self.data.step();
+        self.step_secs += t.elapsed().as_secs_f64();
         self.check_stable()
     }
 
