@@ -6,7 +6,15 @@ fn main() -> anyhow::Result<()> {
     let reg = TaskRegistry::load_default()?;
     let task = &reg.tasks[t];
     let lib = AssetLibrary::bundled();
-    let mut sc = scene::build(&lib, &task.name, &task.problem, 0, &SceneOptions::default())?;
+    let mut sc = scene::build(
+        &lib,
+        &task.name,
+        &task.problem,
+        std::env::var("INIT")
+            .map(|v| v.parse().unwrap())
+            .unwrap_or(0),
+        &SceneOptions::default(),
+    )?;
     for _ in 0..10 {
         sc.sim.step_action(&safecast::sim::SETTLE_ACTION)?;
     }

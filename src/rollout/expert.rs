@@ -39,8 +39,9 @@ pub struct Obstacle {
 /// Picks the finger axis whose outer finger lands farthest from every obstacle, with a
 /// mild preference for the arm's natural −y axis.
 ///
-/// `drawer_width_axis` (the drawer's width direction, for a bowl inside a drawer) overrides
-/// the search: the fingers then close across the drawer, clear of its front and back.
+/// `drawer_width_axis` (the drawer's width direction toward its roomier side, for a bowl
+/// inside a drawer) overrides the search: the fingers then close across the drawer, clear of
+/// its front, back and walls.
 pub fn choose_axis(
     bowl_xy: [f64; 2],
     obstacles: &[Obstacle],
@@ -48,8 +49,7 @@ pub fn choose_axis(
 ) -> Vector3<f64> {
     let natural = Vector3::new(0.0, -1.0, 0.0);
     if let Some(w) = drawer_width_axis {
-        let w = Vector3::new(w.x, w.y, 0.0).normalize();
-        return if w.dot(&natural) >= 0.0 { w } else { -w };
+        return Vector3::new(w.x, w.y, 0.0).normalize();
     }
     let mut best = (f64::NEG_INFINITY, natural);
     // Grasps closing along world y are the ones validated (assets/tools/expert_check.py);
@@ -327,7 +327,11 @@ pub fn for_scene(scene: &crate::scene::Scene) -> Option<ScriptedExpert> {
         Predicate::In(a, region) if a == bowl_name => {
             scene.bodies.drawer_joint(region)?;
             let site = scene.bodies.site(region)?;
-            Some(scene.sim.site_quat(site) * Vector3::y())
+            let q = scene.sim.site_quat(site);
+            // Close across the drawer, on the side with more room to the drawer's wall.
+            let local = q.inverse() * (bowl_pos - scene.sim.site_pos_m(site));
+            let w = q * Vector3::y();
+            Some(if local.y > 0.0 { -w } else { w })
         }
         _ => None,
     });

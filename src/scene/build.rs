@@ -445,9 +445,16 @@ pub fn build_with_seed(
                     let q = sim.site_quat(site);
                     let hx = (half.x - extent.radius_m).max(0.0);
                     let hy = (half.y - extent.radius_m).max(0.0);
+                    // In a drawer (which slides out along its local +x), only the front half
+                    // is clear of the cabinet above it: keep objects there.
+                    let x_lo = if bodies.drawer_joint(site_name).is_some() {
+                        0.0
+                    } else {
+                        -hx
+                    };
                     let local = Vector3::new(
                         if hx > 0.0 {
-                            rng.gen_range(-hx..=hx)
+                            rng.gen_range(x_lo..=hx)
                         } else {
                             0.0
                         },
