@@ -8,6 +8,7 @@
 //! files stay at the edges.
 
 pub mod bddl;
+pub mod campaign;
 pub mod cli;
 pub mod conformal;
 pub mod dataset;

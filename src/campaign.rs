@@ -1,0 +1,444 @@
+//! Campaigns: which rollouts to run for source, contrast and evaluation sets, how to split
+//! them, shard them over machines, resume them, and reject near-duplicates by DTW.
+//!
+//! Two stages, as everywhere: [`CampaignConfig`] only parses (`deny_unknown_fields`), and
+//! [`CampaignConfig::plan`] resolves it against the suite and the perturbation set into an
+//! ordered list of [`Job`]s. Planning and rejection are pure; running episodes is the CLI's.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::dtw::{ActiveRejection, Decision, OutcomePool, Point, RejectionParams};
+use crate::rollout::select::parse_indices;
+use crate::scene::INITS_PER_TASK;
+
+/// Errors of campaign planning.
+#[derive(Debug, thiserror::Error)]
+pub enum CampaignError {
+    #[error("campaign field `{field}`: {message}")]
+    Field {
+        field: &'static str,
+        message: String,
+    },
+    #[error("shard `{0}` is not of the form i/n with 0 <= i < n")]
+    Shard(String),
+    #[error(transparent)]
+    Perturb(#[from] crate::perturb::PerturbError),
+    #[error(transparent)]
+    Dtw(#[from] crate::dtw::DtwError),
+}
+
+/// The source (unperturbed) rollouts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceConfig {
+    /// Inits for probe training (`src_train`).
+    pub train_inits: String,
+    /// Inits for calibration (`src_cal`).
+    pub cal_inits: String,
+}
+
+/// The contrast-set rollouts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContrastConfig {
+    /// Perturbation ids or pools whose members are run.
+    pub perturbations: Vec<String>,
+    /// Inits each member is run on.
+    pub inits: String,
+    /// Accepted successes per task (K_succ).
+    pub budget_success: usize,
+    /// Accepted failures per task (K_fail).
+    pub budget_failure: usize,
+    /// DTW rejection threshold τ on the normalised distance.
+    pub tau: f64,
+    /// FastDTW radius.
+    pub radius: usize,
+    /// Every k-th accepted rollout of a pool goes to `cs_cal`, the rest to `cs_train`.
+    pub cal_every: usize,
+}
+
+/// The evaluation rollouts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalConfig {
+    /// Perturbation ids or pools (e.g. `eval_suite`); `source` runs the unperturbed scene.
+    pub perturbations: Vec<String>,
+    pub inits: String,
+}
+
+/// A whole campaign, as parsed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CampaignConfig {
+    /// Policy address (`reference`, `scripted`, `ws://…`, …).
+    pub policy: String,
+    /// Tasks: `all`, indices or ranges.
+    pub tasks: String,
+    pub source: SourceConfig,
+    pub contrast: ContrastConfig,
+    pub eval: EvalConfig,
+    /// Seeds of the trainer experiment.
+    pub seeds: usize,
+}
+
+impl Default for CampaignConfig {
+    /// A small campaign that runs end to end on a 2-core CPU machine in minutes.
+    fn default() -> Self {
+        Self {
+            policy: "reference".to_string(),
+            tasks: "all".to_string(),
+            source: SourceConfig {
+                train_inits: "0..9".to_string(),
+                cal_inits: "10..14".to_string(),
+            },
+            contrast: ContrastConfig {
+                perturbations: vec!["combined_vision_language".to_string()],
+                inits: "15..17".to_string(),
+                budget_success: 6,
+                budget_failure: 6,
+                tau: 0.02,
+                radius: 1,
+                cal_every: 3,
+            },
+            eval: EvalConfig {
+                perturbations: vec!["source".to_string(), "eval_suite".to_string()],
+                inits: "40..41".to_string(),
+            },
+            seeds: 10,
+        }
+    }
+}
+
+/// Which set a rollout belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Stage {
+    SrcTrain,
+    SrcCal,
+    /// A contrast candidate; its split (cs_train / cs_cal) is decided after rejection.
+    Contrast,
+    Eval,
+}
+
+/// One rollout to run.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct Job {
+    pub stage: Stage,
+    pub task: usize,
+    pub init: usize,
+    /// Perturbation id, `None` for the source scene.
+    pub perturbation: Option<String>,
+}
+
+impl Job {
+    /// A stable file stem for the job's record.
+    pub fn stem(&self) -> String {
+        let p = self.perturbation.as_deref().unwrap_or("source");
+        let stage = match self.stage {
+            Stage::SrcTrain => "src_train",
+            Stage::SrcCal => "src_cal",
+            Stage::Contrast => "contrast",
+            Stage::Eval => "eval",
+        };
+        format!(
+            "{stage}__t{:02}__i{:02}__{}",
+            self.task,
+            self.init,
+            p.replace('/', "-")
+        )
+    }
+
+    /// Condition label for the trainer (`source` or the perturbation id).
+    pub fn condition(&self) -> String {
+        self.perturbation
+            .clone()
+            .unwrap_or_else(|| "source".to_string())
+    }
+}
+
+/// A shard `i/n` of a job list (round robin, so shards get similar work).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Shard {
+    pub fn parse(text: &str) -> Result<Shard, CampaignError> {
+        let (i, n) = text
+            .split_once('/')
+            .ok_or_else(|| CampaignError::Shard(text.to_string()))?;
+        let index: usize = i
+            .trim()
+            .parse()
+            .map_err(|_| CampaignError::Shard(text.to_string()))?;
+        let count: usize = n
+            .trim()
+            .parse()
+            .map_err(|_| CampaignError::Shard(text.to_string()))?;
+        if count == 0 || index >= count {
+            return Err(CampaignError::Shard(text.to_string()));
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// Whether job number `k` of the plan belongs to this shard.
+    pub fn owns(&self, k: usize) -> bool {
+        k % self.count == self.index
+    }
+}
+
+fn indices(field: &'static str, text: &str, count: usize) -> Result<Vec<usize>, CampaignError> {
+    parse_indices(text, count).map_err(|message| CampaignError::Field { field, message })
+}
+
+impl CampaignConfig {
+    /// Resolves the config into jobs. `expand` maps an id or pool to perturbation ids.
+    pub fn plan(
+        &self,
+        task_count: usize,
+        expand: &dyn Fn(&str) -> Result<Vec<String>, CampaignError>,
+    ) -> Result<Vec<Job>, CampaignError> {
+        let tasks = indices("tasks", &self.tasks, task_count)?;
+        let train = indices(
+            "source.train_inits",
+            &self.source.train_inits,
+            INITS_PER_TASK,
+        )?;
+        let cal = indices("source.cal_inits", &self.source.cal_inits, INITS_PER_TASK)?;
+        if let Some(i) = train.iter().find(|i| cal.contains(i)) {
+            return Err(CampaignError::Field {
+                field: "source.cal_inits",
+                message: format!("init {i} is also a training init"),
+            });
+        }
+        let cs_inits = indices("contrast.inits", &self.contrast.inits, INITS_PER_TASK)?;
+        let eval_inits = indices("eval.inits", &self.eval.inits, INITS_PER_TASK)?;
+        if self.contrast.cal_every == 0 {
+            return Err(CampaignError::Field {
+                field: "contrast.cal_every",
+                message: "must be at least 1".to_string(),
+            });
+        }
+        if !(self.contrast.tau >= 0.0 && self.contrast.tau.is_finite()) {
+            return Err(CampaignError::Field {
+                field: "contrast.tau",
+                message: format!("{} is not a distance", self.contrast.tau),
+            });
+        }
+        let expand_all = |ids: &[String]| -> Result<Vec<Option<String>>, CampaignError> {
+            let mut out = Vec::new();
+            for id in ids {
+                if id == "source" {
+                    out.push(None);
+                } else {
+                    out.extend(expand(id)?.into_iter().map(Some));
+                }
+            }
+            Ok(out)
+        };
+        let cs = expand_all(&self.contrast.perturbations)?;
+        let ev = expand_all(&self.eval.perturbations)?;
+        let mut jobs = Vec::new();
+        for &task in &tasks {
+            for (stage, inits) in [(Stage::SrcTrain, &train), (Stage::SrcCal, &cal)] {
+                for &init in inits {
+                    jobs.push(Job {
+                        stage,
+                        task,
+                        init,
+                        perturbation: None,
+                    });
+                }
+            }
+            for p in &cs {
+                for &init in &cs_inits {
+                    jobs.push(Job {
+                        stage: Stage::Contrast,
+                        task,
+                        init,
+                        perturbation: p.clone(),
+                    });
+                }
+            }
+            for p in &ev {
+                for &init in &eval_inits {
+                    jobs.push(Job {
+                        stage: Stage::Eval,
+                        task,
+                        init,
+                        perturbation: p.clone(),
+                    });
+                }
+            }
+        }
+        Ok(jobs)
+    }
+
+    /// Rejection parameters of the contrast stage.
+    pub fn rejection(&self) -> RejectionParams {
+        RejectionParams {
+            k_success: self.contrast.budget_success,
+            k_failure: self.contrast.budget_failure,
+            tau: self.contrast.tau,
+            radius: self.contrast.radius,
+        }
+    }
+}
+
+/// A finished contrast candidate, offered to the rejection pools in plan order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    pub job: Job,
+    pub success: bool,
+    /// End-effector path minus its first point.
+    pub trajectory: Vec<Point>,
+}
+
+/// Where a contrast candidate ended up.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verdict {
+    pub job: Job,
+    pub decision: Decision,
+    /// `Some("cs_train" | "cs_cal")` when accepted.
+    pub split: Option<&'static str>,
+}
+
+/// Runs active rejection over candidates (already in plan order) and assigns splits:
+/// every `cal_every`-th accepted rollout of a (task, outcome) pool is calibration data.
+pub fn reject(
+    candidates: &[Candidate],
+    params: RejectionParams,
+    cal_every: usize,
+) -> Result<Vec<Verdict>, CampaignError> {
+    let mut rej = ActiveRejection::new(params);
+    let mut accepted: BTreeMap<(usize, OutcomePool), usize> = BTreeMap::new();
+    let mut out = Vec::with_capacity(candidates.len());
+    for c in candidates {
+        let pool = if c.success {
+            OutcomePool::Success
+        } else {
+            OutcomePool::Failure
+        };
+        let decision = rej.offer(&format!("task{}", c.job.task), pool, c.trajectory.clone())?;
+        let split = if decision.is_accepted() {
+            let n = accepted.entry((c.job.task, pool)).or_insert(0);
+            *n += 1;
+            Some(if *n % cal_every.max(1) == 0 {
+                "cs_cal"
+            } else {
+                "cs_train"
+            })
+        } else {
+            None
+        };
+        out.push(Verdict {
+            job: c.job.clone(),
+            decision,
+            split,
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn expand(id: &str) -> Result<Vec<String>, CampaignError> {
+        Ok(match id {
+            "pool" => vec!["a".to_string(), "b".to_string()],
+            other => vec![other.to_string()],
+        })
+    }
+
+    #[test]
+    fn default_plan_covers_every_stage_and_is_sorted_by_task() {
+        let mut cfg = CampaignConfig::default();
+        cfg.contrast.perturbations = vec!["pool".to_string()];
+        cfg.eval.perturbations = vec!["source".to_string(), "x".to_string()];
+        let jobs = cfg.plan(10, &expand).unwrap();
+        let count = |s: Stage| jobs.iter().filter(|j| j.stage == s).count();
+        assert_eq!(count(Stage::SrcTrain), 10 * 10);
+        assert_eq!(count(Stage::SrcCal), 10 * 5);
+        assert_eq!(count(Stage::Contrast), 10 * 2 * 3);
+        assert_eq!(count(Stage::Eval), 10 * 2 * 2);
+        assert!(jobs.windows(2).all(|w| w[0].task <= w[1].task));
+        let stems: std::collections::BTreeSet<String> = jobs.iter().map(Job::stem).collect();
+        assert_eq!(stems.len(), jobs.len(), "stems are unique");
+    }
+
+    #[test]
+    fn overlapping_source_splits_are_refused() {
+        let mut cfg = CampaignConfig::default();
+        cfg.source.cal_inits = "9..12".to_string();
+        let err = cfg.plan(10, &expand).unwrap_err();
+        assert!(err.to_string().contains("source.cal_inits"), "{err}");
+    }
+
+    #[test]
+    fn shards_partition_the_plan() {
+        assert!(Shard::parse("2/2").is_err());
+        assert!(Shard::parse("x").is_err());
+        let shards: Vec<Shard> = (0..3)
+            .map(|i| Shard::parse(&format!("{i}/3")).unwrap())
+            .collect();
+        for k in 0..30 {
+            assert_eq!(shards.iter().filter(|s| s.owns(k)).count(), 1);
+        }
+    }
+
+    #[test]
+    fn rejection_drops_near_duplicates_and_fills_budgets() {
+        let line =
+            |dx: f64| -> Vec<Point> { (0..30).map(|i| [i as f64 * 0.01 + dx, 0.0, 0.0]).collect() };
+        let job = |init| Job {
+            stage: Stage::Contrast,
+            task: 0,
+            init,
+            perturbation: Some("a".to_string()),
+        };
+        let cands = vec![
+            Candidate {
+                job: job(0),
+                success: true,
+                trajectory: line(0.0),
+            },
+            Candidate {
+                job: job(1),
+                success: true,
+                trajectory: line(0.001),
+            },
+            Candidate {
+                job: job(2),
+                success: true,
+                trajectory: line(0.5),
+            },
+            Candidate {
+                job: job(3),
+                success: true,
+                trajectory: line(1.0),
+            },
+            Candidate {
+                job: job(4),
+                success: false,
+                trajectory: line(0.0),
+            },
+        ];
+        let params = RejectionParams {
+            k_success: 2,
+            k_failure: 2,
+            tau: 0.02,
+            radius: 1,
+        };
+        let v = reject(&cands, params, 2).unwrap();
+        assert_eq!(v[0].split, Some("cs_train"));
+        assert!(matches!(v[1].decision, Decision::TooClose { .. }));
+        assert_eq!(v[2].split, Some("cs_cal"));
+        assert_eq!(v[3].decision, Decision::PoolFull);
+        // Failures have their own pool: the same path as an accepted success is fine.
+        assert_eq!(v[4].split, Some("cs_train"));
+    }
+}
