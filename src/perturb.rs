@@ -7,6 +7,7 @@
 //! ([`shifts`]) and the generated marble texture ([`texture`]). The format is documented in
 //! `docs/perturbations.md`.
 
+pub mod apply;
 pub mod camera;
 pub mod language;
 pub mod noise;

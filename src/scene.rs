@@ -2,6 +2,7 @@
 
 pub mod build;
 pub mod compose;
+pub mod edit;
 pub mod goal;
 pub mod place;
 
@@ -9,6 +10,7 @@ use std::path::PathBuf;
 
 pub use build::{INITS_PER_TASK, Scene, SceneOptions, build, init_seed};
 pub use compose::{AssetLibrary, ExtraAssets, Placed, VisualQuality};
+pub use edit::{LightEdit, ModelEdit};
 
 /// Errors while building a scene.
 #[derive(Debug, thiserror::Error)]
@@ -25,6 +27,8 @@ pub enum SceneError {
     Placement { object: String, what: String },
     #[error("the settled scene violates `{predicate}` (placement seed {seed})")]
     InitViolated { predicate: String, seed: u64 },
+    #[error("model edit: {what}")]
+    Edit { what: String },
     #[error("simulation: {0}")]
     Sim(String),
 }

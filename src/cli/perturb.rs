@@ -57,6 +57,41 @@ pub enum PerturbCommand {
         #[command(flatten)]
         dirs: Dirs,
     },
+    /// Place a distractor perturbation over tasks × inits, check the nominal path stays clear
+    /// and run the scripted expert: prints the per-task table; exit 1 on any violation.
+    Sweep {
+        #[arg(default_value = "distractor")]
+        id: String,
+        /// Inits per task (from 0).
+        #[arg(long, default_value_t = 50)]
+        inits: usize,
+        /// Task index or name; all tasks when absent.
+        #[arg(long)]
+        task: Option<String>,
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
+    /// The first agentview frame of the source and of the variation, side by side, with the
+    /// prompt underneath (a pool shows every member).
+    Show {
+        id: String,
+        /// Task index or name.
+        #[arg(long, default_value = "0")]
+        task: String,
+        #[arg(long, default_value_t = 0)]
+        init: usize,
+        #[arg(long)]
+        out: PathBuf,
+        /// Square frame size in pixels.
+        #[arg(long, default_value_t = 256)]
+        size: u32,
+        #[arg(long, default_value = "agentview")]
+        camera: String,
+        #[command(flatten)]
+        dirs: Dirs,
+    },
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
@@ -69,6 +104,22 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             id,
             dirs,
         } => anti_goal(&task, &out, &id, &dirs),
+        PerturbCommand::Sweep {
+            id,
+            inits,
+            task,
+            threads,
+            dirs,
+        } => sweep(&id, inits, task.as_deref(), threads, &dirs),
+        PerturbCommand::Show {
+            id,
+            task,
+            init,
+            out,
+            size,
+            camera,
+            dirs,
+        } => show(&id, &task, init, &out, size, &camera, &dirs),
     }
 }
 
@@ -186,4 +237,103 @@ fn anti_goal(task: &str, out: &Path, id: &str, dirs: &Dirs) -> anyhow::Result<Ou
         problem.goal
     );
     Ok(Outcome::Ok)
+}
+
+fn show(
+    id: &str,
+    task: &str,
+    init: usize,
+    out: &Path,
+    size: u32,
+    camera: &str,
+    dirs: &Dirs,
+) -> anyhow::Result<Outcome> {
+    let (set, tasks, assets) = load(dirs)?;
+    let task = tasks.find(task)?;
+    let n = set.expand(id)?.len();
+    let sheet = crate::cli::render::variations_sheet(
+        &set,
+        &tasks,
+        &assets,
+        id,
+        task,
+        init,
+        camera,
+        size,
+        crate::render::RenderProfile::Quality,
+        (n as u32 + 1).min(4),
+    )?;
+    sheet.save(out)?;
+    println!(
+        "{}: `{id}` on task {} init {init} ({n} variation(s))",
+        out.display(),
+        task.index
+    );
+    Ok(Outcome::Ok)
+}
+
+fn sweep(
+    id: &str,
+    inits: usize,
+    task: Option<&str>,
+    threads: usize,
+    dirs: &Dirs,
+) -> anyhow::Result<Outcome> {
+    use crate::perturb::apply::sweep;
+    let (set, tasks, assets) = load(dirs)?;
+    let task_ids: Vec<usize> = match task {
+        Some(t) => vec![tasks.find(t)?.index],
+        None => tasks.tasks.iter().map(|t| t.index).collect(),
+    };
+    let cases: Vec<(usize, usize)> = task_ids
+        .iter()
+        .flat_map(|&t| (0..inits).map(move |i| (t, i)))
+        .collect();
+    let bar = indicatif::ProgressBar::new(cases.len() as u64);
+    let started = std::time::Instant::now();
+    let out = sweep::run(&set, &tasks, &assets, id, &cases, threads, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    println!("| task | cases | distractors | violations | expert success | source success |");
+    println!("|---:|---:|---:|---:|---:|---:|");
+    let rows = sweep::table(&out);
+    let mut total = sweep::SweepRow::default();
+    for r in &rows {
+        println!(
+            "| {} | {} | {} | {} | {} ({:.0}%) | {} |",
+            r.task,
+            r.cases,
+            r.distractors,
+            r.violations,
+            r.success,
+            100.0 * r.success as f64 / r.cases.max(1) as f64,
+            r.nominal_success
+        );
+        total.cases += r.cases;
+        total.distractors += r.distractors;
+        total.violations += r.violations;
+        total.success += r.success;
+        total.nominal_success += r.nominal_success;
+    }
+    println!(
+        "| all | {} | {} | {} | {} ({:.1}%) | {} |",
+        total.cases,
+        total.distractors,
+        total.violations,
+        total.success,
+        100.0 * total.success as f64 / total.cases.max(1) as f64,
+        total.nominal_success
+    );
+    for c in out.iter().filter(|c| !c.violations.is_empty()) {
+        eprintln!("task {} init {}: {:?}", c.task, c.init, c.violations);
+    }
+    eprintln!(
+        "`{id}`: {} cases in {:.1} s",
+        out.len(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(if total.violations > 0 {
+        Outcome::ChecksFailed
+    } else {
+        Outcome::Ok
+    })
 }

@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::goal::{self, Bodies};
 use super::place::{self, Footprint, RegionRequest};
-use super::{AssetLibrary, ExtraAssets, Placed, SceneError, VisualQuality};
+use super::{AssetLibrary, ExtraAssets, ModelEdit, Placed, SceneError, VisualQuality};
 use crate::bddl::{Predicate, Problem};
 use crate::sim::{PANDA_INIT_QPOS, SETTLE_ACTION, Sim};
 
@@ -40,6 +40,9 @@ pub struct SceneOptions {
     pub region_shift_m: BTreeMap<String, [f64; 2]>,
     /// Visual quality compiled into the model.
     pub quality: VisualQuality,
+    /// Edits to the compiled model (lights, materials, cameras), applied before the
+    /// simulation is created.
+    pub model_edits: Vec<ModelEdit>,
 }
 
 /// Geometry of one kind of object, measured from its fragment.
@@ -388,7 +391,11 @@ pub fn build_with_seed(
     all.extend(options.extra_objects.iter().cloned());
     let base = Vector3::new(ROBOT_BASE_M[0], ROBOT_BASE_M[1], ROBOT_BASE_M[2]);
     let xml = library.compose(&base, &all, &options.quality, &options.extra_assets)?;
-    let mut sim = Sim::from_xml(&xml).map_err(|e| SceneError::Sim(e.to_string()))?;
+    let mut model = mujoco_rs::prelude::MjModel::from_xml_string(&xml)
+        .map_err(|e| SceneError::Sim(format!("cannot compile the scene: {e}")))?;
+    super::edit::apply_edits(&mut model, &options.model_edits)?;
+    let mut sim =
+        Sim::from_model(std::sync::Arc::new(model)).map_err(|e| SceneError::Sim(e.to_string()))?;
     sim.set_arm_qpos(&options.robot_init_qpos.unwrap_or(PANDA_INIT_QPOS));
     let bodies = Bodies::resolve(&sim, problem)?;
     // Joint states from :init.

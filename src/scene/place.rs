@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d::query;
-use parry3d::shape::{ConvexPolyhedron, Cylinder};
+use parry3d::shape::{ConvexPolyhedron, Cylinder, Shape};
 use rand::Rng;
 
 use super::SceneError;
@@ -79,35 +79,42 @@ impl Footprint {
 
     /// Whether two footprints come closer than [`CLEARANCE_M`], by parry's distance query.
     pub fn overlaps(&self, other: &Footprint) -> bool {
-        let cylinder = |f: &Footprint| {
-            // parry's cylinder axis is y: rotate it to z and lift it to its mid-height.
-            let shape = Cylinder::new(f.height_m as f32 / 2.0, f.radius_m as f32);
-            let pose = f.pose()
-                * Isometry3::new(
-                    Vector3::new(0.0, 0.0, f.height_m as f32 / 2.0),
-                    Vector3::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0),
-                );
-            (shape, pose)
+        self.distance_m(other) < CLEARANCE_M
+    }
+
+    /// The cylinder standing in for a footprint without a hull, and its world pose.
+    fn cylinder(&self) -> (Cylinder, Isometry3<f32>) {
+        // parry's cylinder axis is y: rotate it to z and lift it to its mid-height.
+        let shape = Cylinder::new(self.height_m as f32 / 2.0, self.radius_m as f32);
+        let pose = self.pose()
+            * Isometry3::new(
+                Vector3::new(0.0, 0.0, self.height_m as f32 / 2.0),
+                Vector3::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0),
+            );
+        (shape, pose)
+    }
+
+    /// Distance between two footprints by parry (0 when they intersect or parry cannot tell).
+    pub fn distance_m(&self, other: &Footprint) -> f64 {
+        match &other.hull {
+            Some(h) => self.distance_to_shape_m(h.as_ref(), &other.pose()),
+            None => {
+                let (s, p) = other.cylinder();
+                self.distance_to_shape_m(&s, &p)
+            }
+        }
+    }
+
+    /// Distance to any parry shape at `pose` (0 when they intersect or parry cannot tell).
+    pub fn distance_to_shape_m(&self, shape: &dyn Shape, pose: &Isometry3<f32>) -> f64 {
+        let d = match &self.hull {
+            Some(h) => query::distance(&self.pose(), h.as_ref(), pose, shape),
+            None => {
+                let (s, p) = self.cylinder();
+                query::distance(&p, &s, pose, shape)
+            }
         };
-        let d = match (&self.hull, &other.hull) {
-            (Some(a), Some(b)) => {
-                query::distance(&self.pose(), a.as_ref(), &other.pose(), b.as_ref())
-            }
-            (Some(a), None) => {
-                let (sb, pb) = cylinder(other);
-                query::distance(&self.pose(), a.as_ref(), &pb, &sb)
-            }
-            (None, Some(b)) => {
-                let (sa, pa) = cylinder(self);
-                query::distance(&pa, &sa, &other.pose(), b.as_ref())
-            }
-            (None, None) => {
-                let (sa, pa) = cylinder(self);
-                let (sb, pb) = cylinder(other);
-                query::distance(&pa, &sa, &pb, &sb)
-            }
-        };
-        d.map(|d| (d as f64) < CLEARANCE_M).unwrap_or(true)
+        d.map_or(0.0, f64::from)
     }
 }
 

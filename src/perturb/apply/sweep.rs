@@ -1,0 +1,134 @@
+//! Distractor sweeps: place a distractor perturbation over tasks × inits, check that every
+//! settled distractor leaves the nominal path and the other objects clear, and run the
+//! scripted expert in the perturbed scene.
+
+use std::path::Path;
+
+use super::{
+    ApplyError, EpisodeConfig, Label, Violation, check_clear, expert, prepare, resolve_id, rollout,
+};
+use crate::perturb::PerturbationSet;
+use crate::scene::{AssetLibrary, SceneOptions};
+use crate::task::TaskRegistry;
+
+/// Tolerance of the settled clearance check (m): closer than this counts as touching.
+pub const CHECK_TOLERANCE_M: f64 = 0.002;
+
+/// One task × init of a sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepCase {
+    pub task: usize,
+    pub init: usize,
+    pub distractors: usize,
+    pub violations: Vec<Violation>,
+    /// The expert succeeded in the perturbed scene.
+    pub success: bool,
+    /// The expert succeeded in the source scene.
+    pub nominal_success: bool,
+}
+
+/// Per-task totals of a sweep.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SweepRow {
+    pub task: usize,
+    pub cases: usize,
+    pub distractors: usize,
+    pub violations: usize,
+    pub success: usize,
+    pub nominal_success: usize,
+}
+
+/// Runs one case.
+pub fn run_case(
+    set: &PerturbationSet,
+    reg: &TaskRegistry,
+    assets_root: &Path,
+    id: &str,
+    task: usize,
+    init: usize,
+) -> Result<SweepCase, ApplyError> {
+    let library = AssetLibrary::new(assets_root);
+    let t = &reg.tasks[task];
+    let resolved = resolve_id(set, id, t, reg, assets_root, init)?;
+    let p = prepare(&resolved, t, init, &library, &SceneOptions::default())?;
+    let mut scene = p.build(&library, t, init)?;
+    let violations = check_clear(&scene, &p, CHECK_TOLERANCE_M);
+    let mut actor = expert::for_scene(&scene).ok_or_else(|| ApplyError::NoExpert {
+        task: t.name.clone(),
+        init,
+    })?;
+    let ep = rollout::run_episode(&mut scene, &mut actor, &EpisodeConfig::default());
+    Ok(SweepCase {
+        task,
+        init,
+        distractors: p.distractors.len(),
+        violations,
+        success: ep.label() == Label::Success,
+        nominal_success: p.nominal.as_ref().is_some_and(|n| n.expert_succeeded),
+    })
+}
+
+/// Runs every (task, init) on `threads` threads, in a fixed order; `tick` is called after
+/// each case (for progress bars).
+pub fn run(
+    set: &PerturbationSet,
+    reg: &TaskRegistry,
+    assets_root: &Path,
+    id: &str,
+    cases: &[(usize, usize)],
+    threads: usize,
+    tick: &(dyn Fn() + Sync),
+) -> Result<Vec<SweepCase>, ApplyError> {
+    let threads = threads.max(1);
+    let per = cases.len().div_ceil(threads).max(1);
+    let results: Vec<Result<Vec<SweepCase>, ApplyError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = cases
+            .chunks(per)
+            .map(|chunk| {
+                s.spawn(move || {
+                    chunk
+                        .iter()
+                        .map(|&(task, init)| {
+                            let r = run_case(set, reg, assets_root, id, task, init);
+                            tick();
+                            r
+                        })
+                        .collect::<Result<Vec<_>, _>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join().unwrap_or_else(|_| {
+                    Err(ApplyError::NoExpert {
+                        task: "a sweep thread panicked".into(),
+                        init: 0,
+                    })
+                })
+            })
+            .collect()
+    });
+    let mut out = Vec::with_capacity(cases.len());
+    for r in results {
+        out.extend(r?);
+    }
+    Ok(out)
+}
+
+/// Totals per task, sorted by task.
+pub fn table(cases: &[SweepCase]) -> Vec<SweepRow> {
+    let mut rows: std::collections::BTreeMap<usize, SweepRow> = Default::default();
+    for c in cases {
+        let r = rows.entry(c.task).or_insert(SweepRow {
+            task: c.task,
+            ..Default::default()
+        });
+        r.cases += 1;
+        r.distractors += c.distractors;
+        r.violations += c.violations.len();
+        r.success += usize::from(c.success);
+        r.nominal_success += usize::from(c.nominal_success);
+    }
+    rows.into_values().collect()
+}
