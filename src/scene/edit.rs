@@ -106,10 +106,10 @@ fn apply_one(model: &mut MjModel, edit: &ModelEdit) -> Result<(), SceneError> {
                 model.light_dir0_mut()[id] = d;
             }
             if let Some(b) = edit.castshadow {
-                model.light_castshadow_mut()[id] = u8::from(b);
+                model.light_castshadow_mut()[id] = b;
             }
             if let Some(b) = edit.active {
-                model.light_active_mut()[id] = u8::from(b);
+                model.light_active_mut()[id] = b;
             }
             if let Some(s) = edit.scale {
                 let d = model.light_diffuse()[id];
@@ -181,7 +181,7 @@ fn apply_one(model: &mut MjModel, edit: &ModelEdit) -> Result<(), SceneError> {
             if let Some(r) = texrepeat {
                 model.mat_texrepeat_mut()[mat] = [r[0] as f32, r[1] as f32];
                 // Repeats per metre, so the pattern keeps its scale on every face.
-                model.mat_texuniform_mut()[mat] = 1;
+                model.mat_texuniform_mut()[mat] = true;
             }
             let tex_id = i32::try_from(tex).map_err(|_| SceneError::Edit {
                 what: format!("texture `{texture}`: id {tex} out of range"),
