@@ -326,7 +326,7 @@ pub fn reject(
         let split = if decision.is_accepted() {
             let n = accepted.entry((c.job.task, pool)).or_insert(0);
             *n += 1;
-            Some(if *n % cal_every.max(1) == 0 {
+            Some(if n.is_multiple_of(cal_every.max(1)) {
                 "cs_cal"
             } else {
                 "cs_train"

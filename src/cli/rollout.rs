@@ -57,6 +57,12 @@ pub struct Args {
     /// Instruction sent instead of the task's prompt (language perturbations).
     #[arg(long)]
     pub prompt: Option<String>,
+    /// Run under a perturbation id or pool (each pool member is its own episode).
+    #[arg(long)]
+    pub perturb: Option<String>,
+    /// Perturbation directory.
+    #[arg(long)]
+    pub perturbations: Option<PathBuf>,
     /// Write every episode as `<task>_<init>_<seed>.mcap` into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -95,7 +101,15 @@ enum PolicyKind {
 }
 
 /// Settings shared by all workers.
+/// What resolving a perturbation per job needs.
+struct PerturbContext {
+    set: crate::perturb::PerturbationSet,
+    tasks: TaskRegistry,
+}
+
 struct RunPlan {
+    /// Perturbations to resolve per job, when `--perturb` is given.
+    perturb: Option<PerturbContext>,
     kind: PolicyKind,
     address: String,
     policy_cfg: PolicyConfig,
@@ -113,6 +127,8 @@ struct RunPlan {
 struct Job<'a> {
     task: &'a Task,
     init: usize,
+    /// Perturbation id applied to this episode.
+    perturbation: Option<String>,
 }
 
 /// Selects tasks by index list, name or `all`.
@@ -152,6 +168,7 @@ fn plan(args: &Args) -> anyhow::Result<RunPlan> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     Ok(RunPlan {
+        perturb: None,
         kind,
         address: args.policy.clone(),
         cameras: (!args.no_images).then_some(CameraConfig {
@@ -184,10 +201,40 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let tasks = select_tasks(&reg, &args.task)?;
     let inits =
         parse_indices(&args.init, INITS_PER_TASK).map_err(|e| anyhow::anyhow!("--init: {e}"))?;
-    let plan = plan(&args)?;
+    let mut plan = plan(&args)?;
+    // Perturbation members: a pool expands to one episode per member.
+    let members: Vec<Option<String>> = match &args.perturb {
+        None => vec![None],
+        Some(id) => {
+            let dir = args
+                .perturbations
+                .clone()
+                .unwrap_or_else(crate::perturb::default_dir);
+            let set = crate::perturb::PerturbationSet::load_dir(&dir)?;
+            let ids: Vec<Option<String>> = set
+                .expand(id)
+                .with_context(|| format!("--perturb {id}"))?
+                .into_iter()
+                .map(|p| Some(p.id().to_string()))
+                .collect();
+            plan.perturb = Some(PerturbContext {
+                set,
+                tasks: reg.clone(),
+            });
+            ids
+        }
+    };
+    let plan = plan;
     let jobs: Vec<Job> = tasks
         .iter()
-        .flat_map(|t| inits.iter().map(move |&i| Job { task: t, init: i }))
+        .flat_map(|t| inits.iter().map(move |&i| (t, i)))
+        .flat_map(|(task, init)| {
+            members.iter().map(move |p| Job {
+                task,
+                init,
+                perturbation: p.clone(),
+            })
+        })
         .collect();
     let library = AssetLibrary::bundled();
     let workers = args
@@ -255,6 +302,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
 
 #[derive(Debug, Clone)]
 struct EpisodeLine {
+    perturbation: Option<String>,
     task_index: usize,
     task: String,
     init: usize,
@@ -285,6 +333,7 @@ impl EpisodeLine {
         json!({
             "task": self.task,
             "task_index": self.task_index,
+            "perturbation": self.perturbation,
             "init": self.init,
             "seed": self.seed,
             "label": self.label.as_str(),
@@ -304,13 +353,20 @@ impl EpisodeLine {
 fn play(library: &AssetLibrary, job: &Job, plan: &RunPlan, prompt: &str) -> (Episode, u64, Value) {
     let seed = scene::init_seed(&job.task.name, job.init);
     let aborted = |t: Termination| Episode::ended_before_start(t);
-    let mut scene = match scene::build(
-        library,
-        &job.task.name,
-        &job.task.problem,
-        job.init,
-        &SceneOptions::default(),
-    ) {
+    let built = match (&job.perturbation, &plan.perturb) {
+        (Some(id), Some(ctx)) => prepare_perturbed(library, job, id, ctx)
+            .map(|(scene, _)| scene)
+            .map_err(|e| e.to_string()),
+        _ => scene::build(
+            library,
+            &job.task.name,
+            &job.task.problem,
+            job.init,
+            &SceneOptions::default(),
+        )
+        .map_err(|e| e.to_string()),
+    };
+    let mut scene = match built {
         Ok(s) => s,
         Err(e) => {
             return (
@@ -373,11 +429,63 @@ fn play(library: &AssetLibrary, job: &Job, plan: &RunPlan, prompt: &str) -> (Epi
     }
 }
 
+/// Resolves and applies one perturbation to a job's task and init.
+fn prepare_perturbed(
+    library: &AssetLibrary,
+    job: &Job,
+    id: &str,
+    ctx: &PerturbContext,
+) -> anyhow::Result<(crate::scene::Scene, crate::perturb::apply::Prepared)> {
+    let resolved = crate::perturb::apply::resolve_id(
+        &ctx.set,
+        id,
+        job.task,
+        &ctx.tasks,
+        library.root(),
+        job.init,
+    )?;
+    let prepared = crate::perturb::apply::prepare(
+        &resolved,
+        job.task,
+        job.init,
+        library,
+        &SceneOptions::default(),
+    )?;
+    let scene = prepared.build(library, job.task, job.init)?;
+    Ok((scene, prepared))
+}
+
+/// The prompt and perturbation ids of a job (the prompt of a language perturbation).
+fn job_prompt(library: &AssetLibrary, job: &Job, plan: &RunPlan) -> (String, Vec<String>) {
+    if let (Some(id), Some(ctx)) = (&job.perturbation, &plan.perturb) {
+        if let Ok(resolved) = crate::perturb::apply::resolve_id(
+            &ctx.set,
+            id,
+            job.task,
+            &ctx.tasks,
+            library.root(),
+            job.init,
+        ) {
+            let leaves: Vec<String> = resolved.iter().map(|r| r.id.clone()).collect();
+            if let Ok(prepared) = crate::perturb::apply::prepare(
+                &resolved,
+                job.task,
+                job.init,
+                library,
+                &SceneOptions::default(),
+            ) {
+                return (prepared.prompt, prepared.ids);
+            }
+            return (job.task.prompt().to_string(), leaves);
+        }
+        return (job.task.prompt().to_string(), vec![id.clone()]);
+    }
+    (job.task.prompt().to_string(), Vec::new())
+}
+
 fn run_one(library: &AssetLibrary, job: &Job, plan: &RunPlan) -> EpisodeLine {
-    let prompt = plan
-        .prompt
-        .clone()
-        .unwrap_or_else(|| job.task.prompt().to_string());
+    let (job_prompt, perturbation_ids) = job_prompt(library, job, plan);
+    let prompt = plan.prompt.clone().unwrap_or(job_prompt);
     let (ep, seed, policy_metadata) = play(library, job, plan, &prompt);
     let mut line = EpisodeLine {
         task_index: job.task.index,
@@ -395,17 +503,20 @@ fn run_one(library: &AssetLibrary, job: &Job, plan: &RunPlan) -> EpisodeLine {
             .unwrap_or(Value::Null),
         file: None,
         write_error: None,
+        perturbation: job.perturbation.clone(),
     };
     if let Some(dir) = &plan.out {
-        let name = crate::rollout::record::file_name(&job.task.name, job.init, seed);
+        let mut name = crate::rollout::record::file_name(&job.task.name, job.init, seed);
+        if let Some(p) = &job.perturbation {
+            name = format!("{}__{p}.mcap", name.trim_end_matches(".mcap"));
+        }
         let info = EpisodeInfo {
             id: name.trim_end_matches(".mcap").to_string(),
             task: job.task.name.clone(),
             init: job.init,
             seed,
             prompt,
-            // Filled by the campaign runner when perturbations are applied.
-            perturbation_ids: Vec::new(),
+            perturbation_ids: perturbation_ids.clone(),
             split: plan.split.clone(),
             policy_address: plan.address.clone(),
             policy_metadata,
