@@ -47,6 +47,10 @@ const DROP_M: f64 = 0.002;
 /// placement clearance of `scene::place` so task objects sample exactly as without
 /// distractors.
 const MIN_CLEARANCE_M: f64 = 0.01;
+/// Material tint under a generated marble texture. The scene's lights brighten the table by
+/// about 1.6× (its 0.62 0.50 0.38 colour renders near 250 205 160), which would saturate a
+/// near-white marble to flat white and hide the veins; 0.6 keeps them visible.
+pub const MARBLE_TINT: f64 = 0.6;
 /// Path points closer than this to the previous kept point are skipped (m).
 const PATH_STEP_M: f64 = 0.01;
 
@@ -175,10 +179,13 @@ impl NominalPath {
     }
 }
 
+/// Cache key: task name, init, problem hash, robot-init hash.
+type NominalKey = (String, usize, u64, u64);
+
 /// Nominal paths by (task, init, problem hash, robot init hash).
 #[derive(Debug, Default)]
 pub struct NominalCache {
-    paths: Mutex<BTreeMap<(String, usize, u64, u64), Arc<NominalPath>>>,
+    paths: Mutex<BTreeMap<NominalKey, Arc<NominalPath>>>,
 }
 
 impl NominalCache {
@@ -397,6 +404,7 @@ fn apply_texture(plan: &TexturePlan, options: &mut SceneOptions) {
             options.model_edits.push(ModelEdit::MaterialTexture {
                 material: plan.material.clone(),
                 texture: tex_name,
+                tint_rgb: [MARBLE_TINT; 3],
                 texrepeat: Some(plan.texrepeat.unwrap_or([1.0, 1.0])),
                 pixels: Some(image.into_raw()),
             });
@@ -409,6 +417,7 @@ fn apply_texture(plan: &TexturePlan, options: &mut SceneOptions) {
             options.model_edits.push(ModelEdit::MaterialTexture {
                 material: plan.material.clone(),
                 texture: tex_name,
+                tint_rgb: [1.0; 3],
                 texrepeat: Some(plan.texrepeat.unwrap_or([1.0, 1.0])),
                 pixels: None,
             });

@@ -37,11 +37,12 @@ pub enum ModelEdit {
         texrepeat: Option<[f64; 2]>,
     },
     /// Binds a texture (declared through `SceneOptions::extra_assets`) to a material as its
-    /// RGB map; the material colour becomes white so the texture shows unmodulated. With
+    /// RGB map; the material colour becomes `tint_rgb`, which multiplies the texture. With
     /// `pixels`, the texture's RGB bytes are replaced (a generated image).
     MaterialTexture {
         material: String,
         texture: String,
+        tint_rgb: [f64; 3],
         texrepeat: Option<[f64; 2]>,
         pixels: Option<Vec<u8>>,
     },
@@ -154,6 +155,7 @@ fn apply_one(model: &mut MjModel, edit: &ModelEdit) -> Result<(), SceneError> {
         ModelEdit::MaterialTexture {
             material,
             texture,
+            tint_rgb,
             texrepeat,
             pixels,
         } => {
@@ -177,7 +179,8 @@ fn apply_one(model: &mut MjModel, edit: &ModelEdit) -> Result<(), SceneError> {
                 model.tex_data_mut()[adr..adr + len].copy_from_slice(px);
             }
             let alpha = model.mat_rgba()[mat][3];
-            model.mat_rgba_mut()[mat] = [1.0, 1.0, 1.0, alpha];
+            let t = f32x3(*tint_rgb);
+            model.mat_rgba_mut()[mat] = [t[0], t[1], t[2], alpha];
             if let Some(r) = texrepeat {
                 model.mat_texrepeat_mut()[mat] = [r[0] as f32, r[1] as f32];
                 // Repeats per metre, so the pattern keeps its scale on every face.

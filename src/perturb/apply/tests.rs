@@ -206,7 +206,7 @@ fn sensor_noise_changes_agentview_frames() {
 #[test]
 fn anti_goal_scene_starts_with_the_bowl_on_the_plate() {
     let (set, reg) = (shipped(), tasks());
-    for task in [0, 4] {
+    for task in 0..reg.len() {
         let p = prepared(&set, &reg, "anti_goal_except_plate", task, 0);
         assert_ne!(p.prompt, reg.tasks[task].prompt());
         let scene = p
