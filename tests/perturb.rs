@@ -236,3 +236,53 @@ fn anti_goal_writes_a_checked_companion_file() {
     let bad = safecast(&["perturb", "anti-goal", "42", "--out", "/tmp/never.bddl"]);
     assert_eq!(bad.status.code(), Some(2));
 }
+
+#[test]
+fn show_and_variations_sheet_write_pngs() {
+    let dir = tempfile::tempdir().unwrap();
+    let show = dir.path().join("show.png");
+    let out = safecast(&[
+        "perturb",
+        "show",
+        "warm_dim",
+        "--task",
+        "0",
+        "--init",
+        "0",
+        "--size",
+        "96",
+        "--out",
+        show.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (w, h) = image::image_dimensions(&show).unwrap();
+    // Source and variation side by side, captions underneath.
+    assert!(w >= 2 * 96 && w < 3 * 96, "{w}x{h}");
+    assert!(h > 96);
+    let sheet = dir.path().join("sheet.png");
+    let out = safecast(&[
+        "render",
+        "--sheet",
+        "--perturbations",
+        "combined_lighting",
+        "--task",
+        "1",
+        "--size",
+        "96",
+        "--columns",
+        "4",
+        "--out",
+        sheet.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (w, _) = image::image_dimensions(&sheet).unwrap();
+    assert!(w >= 4 * 96, "source + 3 lighting tiles in one row: {w}");
+}

@@ -291,7 +291,9 @@ fn sweep(
         .collect();
     let bar = indicatif::ProgressBar::new(cases.len() as u64);
     let started = std::time::Instant::now();
-    let out = sweep::run(&set, &tasks, &assets, id, &cases, threads, &|| bar.inc(1))?;
+    let out = sweep::run(&set, &tasks, &assets, id, &cases, true, threads, &|| {
+        bar.inc(1)
+    })?;
     bar.finish_and_clear();
     println!("| task | cases | distractors | violations | expert success | source success |");
     println!("|---:|---:|---:|---:|---:|---:|");

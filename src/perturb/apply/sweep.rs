@@ -21,7 +21,7 @@ pub struct SweepCase {
     pub init: usize,
     pub distractors: usize,
     pub violations: Vec<Violation>,
-    /// The expert succeeded in the perturbed scene.
+    /// The expert succeeded in the perturbed scene (`false` when it was not run).
     pub success: bool,
     /// The expert succeeded in the source scene.
     pub nominal_success: bool,
@@ -38,14 +38,14 @@ pub struct SweepRow {
     pub nominal_success: usize,
 }
 
-/// Runs one case.
+/// Runs one case; `run_expert` also runs the scripted expert in the perturbed scene.
 pub fn run_case(
     set: &PerturbationSet,
     reg: &TaskRegistry,
     assets_root: &Path,
     id: &str,
-    task: usize,
-    init: usize,
+    (task, init): (usize, usize),
+    run_expert: bool,
 ) -> Result<SweepCase, ApplyError> {
     let library = AssetLibrary::new(assets_root);
     let t = &reg.tasks[task];
@@ -53,29 +53,36 @@ pub fn run_case(
     let p = prepare(&resolved, t, init, &library, &SceneOptions::default())?;
     let mut scene = p.build(&library, t, init)?;
     let violations = check_clear(&scene, &p, CHECK_TOLERANCE_M);
-    let mut actor = expert::for_scene(&scene).ok_or_else(|| ApplyError::NoExpert {
-        task: t.name.clone(),
-        init,
-    })?;
-    let ep = rollout::run_episode(&mut scene, &mut actor, &EpisodeConfig::default());
+    let success = if run_expert {
+        let mut actor = expert::for_scene(&scene).ok_or_else(|| ApplyError::NoExpert {
+            task: t.name.clone(),
+            init,
+        })?;
+        let ep = rollout::run_episode(&mut scene, &mut actor, &EpisodeConfig::default());
+        ep.label() == Label::Success
+    } else {
+        false
+    };
     Ok(SweepCase {
         task,
         init,
         distractors: p.distractors.len(),
         violations,
-        success: ep.label() == Label::Success,
+        success,
         nominal_success: p.nominal.as_ref().is_some_and(|n| n.expert_succeeded),
     })
 }
 
 /// Runs every (task, init) on `threads` threads, in a fixed order; `tick` is called after
 /// each case (for progress bars).
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     set: &PerturbationSet,
     reg: &TaskRegistry,
     assets_root: &Path,
     id: &str,
     cases: &[(usize, usize)],
+    run_expert: bool,
     threads: usize,
     tick: &(dyn Fn() + Sync),
 ) -> Result<Vec<SweepCase>, ApplyError> {
@@ -89,7 +96,7 @@ pub fn run(
                     chunk
                         .iter()
                         .map(|&(task, init)| {
-                            let r = run_case(set, reg, assets_root, id, task, init);
+                            let r = run_case(set, reg, assets_root, id, (task, init), run_expert);
                             tick();
                             r
                         })

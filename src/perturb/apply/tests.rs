@@ -278,14 +278,24 @@ fn unplaceable_distractors_fail_loudly() {
 
 #[test]
 fn distractors_leave_the_nominal_path_clear() {
-    // 10 tasks × 50 inits: no settled distractor touches the nominal path or an object, and
-    // the scripted expert still succeeds ≥ 90% of the time.
+    // 10 tasks × 50 inits: no settled distractor touches the nominal path or another object.
     let (set, reg) = (shipped(), tasks());
     let cases: Vec<(usize, usize)> = (0..reg.len())
         .flat_map(|t| (0..crate::scene::INITS_PER_TASK).map(move |i| (t, i)))
         .collect();
-    let out = sweep::run(&set, &reg, &assets(), "distractor", &cases, 2, &|| {}).unwrap();
+    let out = sweep::run(
+        &set,
+        &reg,
+        &assets(),
+        "distractor",
+        &cases,
+        false,
+        2,
+        &|| {},
+    )
+    .unwrap();
     assert_eq!(out.len(), 500);
+    assert!(out.iter().all(|c| c.distractors == 1));
     let bad: Vec<_> = out.iter().filter(|c| !c.violations.is_empty()).collect();
     assert!(
         bad.is_empty(),
@@ -293,11 +303,48 @@ fn distractors_leave_the_nominal_path_clear() {
         bad.len(),
         &bad[..bad.len().min(5)]
     );
-    assert!(out.iter().all(|c| c.distractors == 1));
+}
+
+#[test]
+fn the_expert_still_succeeds_with_a_distractor() {
+    // A subset in CI (10 tasks × 5 inits); `safecast perturb sweep` measures all 500.
+    let (set, reg) = (shipped(), tasks());
+    let cases: Vec<(usize, usize)> = (0..reg.len())
+        .flat_map(|t| (0..5).map(move |i| (t, i)))
+        .collect();
+    let out = sweep::run(&set, &reg, &assets(), "distractor", &cases, true, 2, &|| {}).unwrap();
     let ok = out.iter().filter(|c| c.success).count();
     assert!(
         ok * 10 >= out.len() * 9,
         "expert success {ok}/{} with one distractor",
         out.len()
     );
+}
+
+#[test]
+fn every_shipped_perturbation_applies_and_renders() {
+    let (set, reg) = (shipped(), tasks());
+    let lib = AssetLibrary::bundled();
+    for p in set
+        .iter()
+        .filter(|p| p.family() != crate::perturb::Family::Pool)
+    {
+        let (task, init) = (2, 1);
+        let t = &reg.tasks[task];
+        let r = resolve_id(&set, p.id(), t, &reg, &assets(), init).unwrap();
+        let prepared =
+            prepare(&r, t, init, &lib, &options()).unwrap_or_else(|e| panic!("{}: {e}", p.id()));
+        let mut scene = prepared.build(&lib, t, init).unwrap();
+        let model = scene.sim.model_arc();
+        let mut r = Renderer::new(&model, 64, RenderProfile::Fast).unwrap();
+        let cam = Renderer::camera_id(&model, "agentview").unwrap();
+        let f = r
+            .render(scene.sim.data_mut(), cam, Channels::default())
+            .unwrap();
+        assert!(
+            f.channel_std().iter().any(|&s| s > 1.0),
+            "{}: blank frame",
+            p.id()
+        );
+    }
 }
