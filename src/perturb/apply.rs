@@ -22,7 +22,7 @@ use super::resolve::{
 use super::{PerturbError, Plan, ResolvedPerturbation, shifts, texture};
 use crate::bddl::Problem;
 use crate::rollout::{self, EpisodeConfig, Label, expert};
-use crate::scene::build::{Extent, TABLE_TOP_Z_M, measure, stable_hash};
+use crate::scene::build::{Extent, TABLE_TOP_Z_M, measure_cached, stable_hash};
 use crate::scene::place::{Footprint, hull_from_points};
 use crate::scene::{
     self, AssetLibrary, LightEdit, ModelEdit, Placed, Scene, SceneError, SceneOptions,
@@ -503,21 +503,6 @@ pub fn prepare_with(
     })
 }
 
-/// Measured extents of distractor fragments, per process.
-fn measured(library: &AssetLibrary, fragment: &str) -> Result<Extent, SceneError> {
-    static EXTENTS: OnceLock<Mutex<BTreeMap<(PathBuf, String), Extent>>> = OnceLock::new();
-    let cache = EXTENTS.get_or_init(Default::default);
-    let key = (library.root().to_path_buf(), fragment.to_string());
-    if let Some(e) = cache.lock().ok().and_then(|m| m.get(&key).cloned()) {
-        return Ok(e);
-    }
-    let e = measure(library, fragment)?;
-    if let Ok(mut m) = cache.lock() {
-        m.insert(key, e.clone());
-    }
-    Ok(e)
-}
-
 #[allow(clippy::too_many_arguments)]
 fn place_distractor(
     library: &AssetLibrary,
@@ -538,7 +523,7 @@ fn place_distractor(
         })?
         .to_string_lossy()
         .replace('\\', "/");
-    let extent = measured(library, &fragment).map_err(|source| ApplyError::Scene {
+    let extent = measure_cached(library, &fragment).map_err(|source| ApplyError::Scene {
         task: task.name.clone(),
         init,
         source,

@@ -137,6 +137,23 @@ fn supports(problem: &Problem) -> Result<BTreeMap<String, Support>, SceneError> 
     Ok(out)
 }
 
+/// [`measure`], cached per process by (library root, fragment): fragments are measured once.
+pub fn measure_cached(library: &AssetLibrary, fragment: &str) -> Result<Extent, SceneError> {
+    use std::sync::{Mutex, OnceLock};
+    type Cache = Mutex<BTreeMap<(std::path::PathBuf, String), Extent>>;
+    static CACHE: OnceLock<Cache> = OnceLock::new();
+    let cache = CACHE.get_or_init(Default::default);
+    let key = (library.root().to_path_buf(), fragment.to_string());
+    if let Some(e) = cache.lock().ok().and_then(|m| m.get(&key).cloned()) {
+        return Ok(e);
+    }
+    let e = measure(library, fragment)?;
+    if let Ok(mut m) = cache.lock() {
+        m.insert(key, e.clone());
+    }
+    Ok(e)
+}
+
 /// Measures the footprint of a fragment by compiling it alone.
 pub fn measure(library: &AssetLibrary, fragment: &str) -> Result<Extent, SceneError> {
     let xml = library.compose_single(fragment)?;
@@ -297,13 +314,13 @@ pub fn build_with_seed(
             ),
         })?;
         if !extents.contains_key(&fragment) {
-            extents.insert(fragment.clone(), measure(library, &fragment)?);
+            extents.insert(fragment.clone(), measure_cached(library, &fragment)?);
         }
         fragments.insert(name.to_string(), fragment);
     }
     let mut footprints: Vec<Footprint> = Vec::new();
     for p in &options.extra_objects {
-        let e = measure(library, &p.fragment)?;
+        let e = measure_cached(library, &p.fragment)?;
         footprints.push(Footprint {
             x_m: p.pos_m.x,
             y_m: p.pos_m.y,
@@ -504,7 +521,7 @@ pub fn build_with_seed(
     for p in &all {
         let e = match extents.get(&p.fragment) {
             Some(e) => e.clone(),
-            None => measure(library, &p.fragment)?,
+            None => measure_cached(library, &p.fragment)?,
         };
         by_name.insert(p.name.clone(), e);
     }
