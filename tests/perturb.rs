@@ -261,7 +261,7 @@ fn show_and_variations_sheet_write_pngs() {
     );
     let (w, h) = image::image_dimensions(&show).unwrap();
     // Source and variation side by side, captions underneath.
-    assert!(w >= 2 * 96 && w < 3 * 96, "{w}x{h}");
+    assert!((2 * 96..3 * 96).contains(&w), "{w}x{h}");
     assert!(h > 96);
     let sheet = dir.path().join("sheet.png");
     let out = safecast(&[
