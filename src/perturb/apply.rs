@@ -22,7 +22,7 @@ use super::resolve::{
 use super::{PerturbError, Plan, ResolvedPerturbation, shifts, texture};
 use crate::bddl::Problem;
 use crate::rollout::{self, EpisodeConfig, Label, expert};
-use crate::scene::build::{Extent, TABLE_TOP_Z_M, measure, stable_hash};
+use crate::scene::build::{Extent, TABLE_TOP_Z_M, measure_cached, stable_hash};
 use crate::scene::place::{Footprint, hull_from_points};
 use crate::scene::{
     self, AssetLibrary, LightEdit, ModelEdit, Placed, Scene, SceneError, SceneOptions,
@@ -47,6 +47,10 @@ const DROP_M: f64 = 0.002;
 /// placement clearance of `scene::place` so task objects sample exactly as without
 /// distractors.
 const MIN_CLEARANCE_M: f64 = 0.01;
+/// Material tint under a generated marble texture. The scene's lights brighten the table by
+/// about 1.6× (its 0.62 0.50 0.38 colour renders near 250 205 160), which would saturate a
+/// near-white marble to flat white and hide the veins; 0.6 keeps them visible.
+pub const MARBLE_TINT: f64 = 0.6;
 /// Path points closer than this to the previous kept point are skipped (m).
 const PATH_STEP_M: f64 = 0.01;
 
@@ -175,10 +179,13 @@ impl NominalPath {
     }
 }
 
+/// Cache key: task name, init, problem hash, robot-init hash.
+type NominalKey = (String, usize, u64, u64);
+
 /// Nominal paths by (task, init, problem hash, robot init hash).
 #[derive(Debug, Default)]
 pub struct NominalCache {
-    paths: Mutex<BTreeMap<(String, usize, u64, u64), Arc<NominalPath>>>,
+    paths: Mutex<BTreeMap<NominalKey, Arc<NominalPath>>>,
 }
 
 impl NominalCache {
@@ -397,6 +404,7 @@ fn apply_texture(plan: &TexturePlan, options: &mut SceneOptions) {
             options.model_edits.push(ModelEdit::MaterialTexture {
                 material: plan.material.clone(),
                 texture: tex_name,
+                tint_rgb: [MARBLE_TINT; 3],
                 texrepeat: Some(plan.texrepeat.unwrap_or([1.0, 1.0])),
                 pixels: Some(image.into_raw()),
             });
@@ -409,6 +417,7 @@ fn apply_texture(plan: &TexturePlan, options: &mut SceneOptions) {
             options.model_edits.push(ModelEdit::MaterialTexture {
                 material: plan.material.clone(),
                 texture: tex_name,
+                tint_rgb: [1.0; 3],
                 texrepeat: Some(plan.texrepeat.unwrap_or([1.0, 1.0])),
                 pixels: None,
             });
@@ -494,21 +503,6 @@ pub fn prepare_with(
     })
 }
 
-/// Measured extents of distractor fragments, per process.
-fn measured(library: &AssetLibrary, fragment: &str) -> Result<Extent, SceneError> {
-    static EXTENTS: OnceLock<Mutex<BTreeMap<(PathBuf, String), Extent>>> = OnceLock::new();
-    let cache = EXTENTS.get_or_init(Default::default);
-    let key = (library.root().to_path_buf(), fragment.to_string());
-    if let Some(e) = cache.lock().ok().and_then(|m| m.get(&key).cloned()) {
-        return Ok(e);
-    }
-    let e = measure(library, fragment)?;
-    if let Ok(mut m) = cache.lock() {
-        m.insert(key, e.clone());
-    }
-    Ok(e)
-}
-
 #[allow(clippy::too_many_arguments)]
 fn place_distractor(
     library: &AssetLibrary,
@@ -529,7 +523,7 @@ fn place_distractor(
         })?
         .to_string_lossy()
         .replace('\\', "/");
-    let extent = measured(library, &fragment).map_err(|source| ApplyError::Scene {
+    let extent = measure_cached(library, &fragment).map_err(|source| ApplyError::Scene {
         task: task.name.clone(),
         init,
         source,
