@@ -101,9 +101,11 @@ pub fn alpha_metrics(
 pub fn alpha_sweep_auc(points: &[(f64, f64)]) -> f64 {
     let mut p = points.to_vec();
     p.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    // `+ 0.0` turns the empty sum's −0 into +0.
     p.windows(2)
         .map(|w| (w[1].0 - w[0].0) * (w[0].1 + w[1].1) * 0.5)
-        .sum()
+        .sum::<f64>()
+        + 0.0
 }
 
 /// Cumulative α-sweep ROC-AUC: entry k uses the rows up to and including k (rows in α order).

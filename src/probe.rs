@@ -50,7 +50,7 @@ pub struct ProbeConfig {
     pub max_epochs: usize,
     /// No early stop before this many epochs (10).
     pub min_epochs: usize,
-    /// Epochs without validation improvement before stopping (20).
+    /// Epochs without validation improvement before stopping (10).
     pub patience: usize,
     /// Relative improvement that counts (1e-3).
     pub min_delta: f64,
@@ -73,7 +73,7 @@ impl Default for ProbeConfig {
             l2_lambda: 1e-2,
             max_epochs: 1000,
             min_epochs: 10,
-            patience: 20,
+            patience: 10,
             min_delta: 1e-3,
             batch_rollouts: 64,
             val_fraction: 0.2,
@@ -188,6 +188,13 @@ impl PaddedSet {
     }
 
     fn select(&self, rows: &[usize]) -> Result<Tensor, ProbeError> {
+        // Consecutive rows are a zero-copy view.
+        if let (Some(&first), Some(&last)) = (rows.first(), rows.last())
+            && last + 1 == first + rows.len()
+            && rows.windows(2).all(|w| w[1] == w[0] + 1)
+        {
+            return self.x.narrow(0, first, rows.len()).ctx("batch view");
+        }
         let idx: Vec<u32> = rows.iter().map(|&i| i as u32).collect();
         let idx = Tensor::from_vec(idx, rows.len(), &Device::Cpu).ctx("batch index")?;
         self.x.index_select(&idx, 0).ctx("batch select")
@@ -374,6 +381,18 @@ pub fn train(
     } else {
         None
     };
+    // Normalise the whole set once; batches are then plain row selections.
+    let normed;
+    let set = match &norm {
+        Some(n) => {
+            normed = PaddedSet {
+                x: n.apply(&set.x)?,
+                ..set.clone()
+            };
+            &normed
+        }
+        None => set,
+    };
     let train_failure: Vec<bool> = train_rows.iter().map(|&i| set.failure[i]).collect();
     let weights = class_weights(&train_failure);
     let mut model = match cfg.kind {
@@ -388,7 +407,7 @@ pub fn train(
         Some(make_batch(
             set,
             &val_rows,
-            norm.as_ref(),
+            None,
             class_weights(&val_failure),
         )?)
     };
@@ -407,7 +426,7 @@ pub fn train(
         order.shuffle(&mut rng);
         let mut train_loss = 0.0;
         for chunk in order.chunks(batch) {
-            let b = make_batch(set, chunk, norm.as_ref(), weights)?;
+            let b = make_batch(set, chunk, None, weights)?;
             let ts = std::time::Instant::now();
             let (loss, grads) = model.loss_and_grads(&b, cfg.l2_lambda)?;
             adam.step(model.params_mut(), &grads)?;
@@ -453,12 +472,18 @@ pub fn train(
 impl Probe {
     /// Score curves s_t for `rows` of `set` (each of its rollout's length).
     pub fn score(&self, set: &PaddedSet, rows: &[usize]) -> Result<Vec<Vec<f32>>, ProbeError> {
+        // Fold the normalisation into the first layer instead of normalising every input.
+        let model = match &self.norm {
+            Some(n) => self.model.fold_input(n)?,
+            None => self.model.clone(),
+        };
         let mut out = Vec::with_capacity(rows.len());
         for chunk in rows.chunks(256) {
-            let b = make_batch(set, chunk, self.norm.as_ref(), (1.0, 1.0))?;
-            let p = self.model.probs(&b)?;
+            let x = set.select(chunk)?;
+            let p = model.probs_x(&x)?;
             let p: Vec<f32> = p.flatten_all().ctx("score")?.to_vec1().ctx("score")?;
-            for (k, &t_n) in b.steps.iter().enumerate() {
+            for (k, &i) in chunk.iter().enumerate() {
+                let t_n = set.steps[i];
                 let row = &p[k * set.t_max..k * set.t_max + t_n];
                 out.push(match self.model {
                     Model::Mlp(_) => row
@@ -506,12 +531,27 @@ impl Model {
         }
     }
 
-    /// Per-step sigmoid outputs [B, T].
-    fn probs(&self, b: &Batch) -> Result<Tensor, ProbeError> {
+    /// Per-step sigmoid outputs [B, T] of a [B, T, D] input.
+    fn probs_x(&self, x: &Tensor) -> Result<Tensor, ProbeError> {
         match self {
-            Model::Mlp(m) => m.probs(&b.x),
-            Model::Lstm(m) => m.probs(&b.x),
+            Model::Mlp(m) => m.probs(x),
+            Model::Lstm(m) => m.probs(x),
         }
+    }
+
+    /// The same model on raw inputs: (x − mean)·inv_sd folded into the first layer's weights and bias.
+    fn fold_input(&self, n: &Normalizer) -> Result<Model, ProbeError> {
+        let fold = |w: &Tensor, b: &Tensor| -> candle_core::Result<(Tensor, Tensor)> {
+            let d = n.inv_sd.dim(0)?;
+            let w2 = w.broadcast_mul(&n.inv_sd.reshape((d, 1))?)?;
+            let shift = (n.mean.neg()? * &n.inv_sd)?.reshape((1, d))?;
+            let b2 = (b + shift.matmul(w)?.flatten_all()?)?;
+            Ok((w2, b2))
+        };
+        Ok(match self {
+            Model::Mlp(m) => Model::Mlp(m.with_first_layer(fold).ctx("fold normalisation")?),
+            Model::Lstm(m) => Model::Lstm(m.with_first_layer(fold).ctx("fold normalisation")?),
+        })
     }
 
     fn step_flops(&self, rows: usize) -> f64 {

@@ -83,6 +83,17 @@ impl SynthSpec {
         }
     }
 
+    /// Multiplies the training and calibration counts by `factor` (evaluation unchanged).
+    pub fn scale_train_cal(mut self, factor: f64) -> SynthSpec {
+        for g in &mut self.groups {
+            if g.split != Split::Eval {
+                g.successes = (g.successes as f64 * factor).round() as usize;
+                g.failures = (g.failures as f64 * factor).round() as usize;
+            }
+        }
+        self
+    }
+
     /// Small data for tests and the example report: 32-d, up to 30 steps.
     pub fn demo(seed: u64) -> SynthSpec {
         let mut groups = vec![
@@ -99,8 +110,8 @@ impl SynthSpec {
             dim: 32,
             steps: 30,
             min_steps: 24,
-            signal: 1.5,
-            shift: 2.5,
+            signal: 3.0,
+            shift: 2.0,
             rollout_sd: 0.5,
             seed,
             groups,

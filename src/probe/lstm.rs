@@ -40,6 +40,19 @@ impl Lstm {
         })
     }
 
+    /// A copy with (W_ih, b) replaced by `f(W_ih, b)`.
+    pub(crate) fn with_first_layer(
+        &self,
+        f: impl Fn(&Tensor, &Tensor) -> candle_core::Result<(Tensor, Tensor)>,
+    ) -> candle_core::Result<Self> {
+        let (w_ih, b) = f(&self.w_ih, &self.b)?;
+        Ok(Lstm {
+            w_ih,
+            b,
+            ..self.clone()
+        })
+    }
+
     pub(crate) fn params(&self) -> Vec<&Tensor> {
         vec![&self.w_ih, &self.b, &self.w_hh, &self.w_o, &self.b_o]
     }

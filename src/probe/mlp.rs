@@ -48,6 +48,19 @@ impl Mlp {
         })
     }
 
+    /// A copy with (W1, b1) replaced by `f(W1, b1)`.
+    pub(crate) fn with_first_layer(
+        &self,
+        f: impl Fn(&Tensor, &Tensor) -> candle_core::Result<(Tensor, Tensor)>,
+    ) -> candle_core::Result<Self> {
+        let (w1, b1) = f(&self.w1, &self.b1)?;
+        Ok(Mlp {
+            w1,
+            b1,
+            ..self.clone()
+        })
+    }
+
     pub(crate) fn params(&self) -> Vec<&Tensor> {
         vec![&self.w1, &self.b1, &self.w2, &self.b2]
     }

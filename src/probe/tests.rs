@@ -125,3 +125,44 @@ fn train_probe(
 ) -> (Probe, TrainReport) {
     train(set, rows, cfg, seed, |_| {}).unwrap()
 }
+
+#[test]
+fn folded_normalisation_scores_like_normalised_inputs() {
+    let ds = visible(15);
+    let (train, rows, eval) = sets(&ds);
+    // Shift and scale the features so that normalisation matters.
+    let shifted = |s: &PaddedSet| PaddedSet {
+        x: ((&s.x * 3.0).unwrap() + 5.0).unwrap(),
+        ..s.clone()
+    };
+    let (train, eval) = (shifted(&train), shifted(&eval));
+    for kind in [ProbeKind::Mlp, ProbeKind::Lstm] {
+        let cfg = ProbeConfig {
+            max_epochs: 2,
+            ..small_cfg(kind)
+        };
+        let (probe, _) = train_probe(&train, &rows, &cfg, 3);
+        let n = probe.norm.clone().unwrap();
+        let normed = PaddedSet {
+            x: n.apply(&eval.x).unwrap(),
+            ..eval.clone()
+        };
+        let raw = Probe {
+            model: probe.model.clone(),
+            norm: None,
+        };
+        let r: Vec<usize> = (0..eval.n).collect();
+        let (a, b) = (
+            probe.score(&eval, &r).unwrap(),
+            raw.score(&normed, &r).unwrap(),
+        );
+        for (ca, cb) in a.iter().zip(&b) {
+            for (x, y) in ca.iter().zip(cb) {
+                assert!(
+                    (x - y).abs() <= 1e-3 * (1.0 + y.abs()),
+                    "{kind:?}: {x} vs {y}"
+                );
+            }
+        }
+    }
+}

@@ -24,6 +24,9 @@ pub struct Args {
     /// Report directory (default: a fresh directory under the system temp dir).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Factor on the SPEC §5 training and calibration counts (679 rollouts); 1.5 gives about 1,000.
+    #[arg(long, default_value_t = 1.5)]
+    pub train_scale: f64,
     /// Data seed.
     #[arg(long, default_value_t = 0)]
     pub data_seed: u64,
@@ -87,7 +90,9 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let peak = peaks.iter().map(|p| p.1).fold(0.0, f64::max);
 
     let t_gen = Instant::now();
-    let ds = SynthSpec::paper(args.data_seed).generate()?;
+    let ds = SynthSpec::paper(args.data_seed)
+        .scale_train_cal(args.train_scale)
+        .generate()?;
     let gen_secs = t_gen.elapsed().as_secs_f64();
 
     let t_run = Instant::now();
@@ -128,7 +133,11 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         res.configs.len(),
         res.alphas.len()
     );
-    println!("data: {} rollouts, generated in {gen_secs:.1} s", ds.len());
+    println!(
+        "data: {} rollouts ({} eval), generated in {gen_secs:.1} s",
+        ds.len(),
+        res.eval_rollouts
+    );
     for (name, g) in peaks {
         println!("matmul peak {name:<14} {g:8.1} GFLOP/s");
     }
