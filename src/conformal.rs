@@ -23,6 +23,12 @@ pub enum FcpError {
     TooFewCurves { got: usize },
     #[error("alpha {alpha} is outside (0, 1)")]
     BadAlpha { alpha: f64 },
+    #[error("curve {index} has length {len}, the others {expected}")]
+    Ragged {
+        index: usize,
+        len: usize,
+        expected: usize,
+    },
     #[error("calibration curve {index} is empty")]
     EmptyCurve { index: usize },
 }
@@ -120,6 +126,16 @@ pub fn calibrate(
         });
     }
     let len = a[0].len();
+    if len == 0 {
+        return Err(FcpError::EmptyCurve { index: 0 });
+    }
+    if let Some((index, c)) = a.iter().enumerate().find(|(_, c)| c.len() != len) {
+        return Err(FcpError::Ragged {
+            index,
+            len: c.len(),
+            expected: len,
+        });
+    }
     let m = a.len();
     let mu: Vec<f64> = (0..len)
         .map(|t| a.iter().map(|c| c[t]).sum::<f64>() / m as f64)

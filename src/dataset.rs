@@ -149,6 +149,9 @@ impl Hidden {
             } => {
                 let (t_n, k_n, d_n) = (*steps, *tokens, *dim);
                 let mut out = vec![0.0f32; t_n * d_n];
+                if k_n == 0 || data.len() < t_n * k_n * d_n {
+                    return std::borrow::Cow::Owned(out);
+                }
                 for t in 0..t_n {
                     let row = &mut out[t * d_n..(t + 1) * d_n];
                     let block = &data[t * k_n * d_n..(t + 1) * k_n * d_n];

@@ -122,6 +122,8 @@ pub enum ProbeError {
         field: &'static str,
         message: String,
     },
+    #[error("rollout {index}: {message}")]
+    Shape { index: usize, message: String },
     #[error("{what}: no rollouts")]
     Empty { what: &'static str },
     #[error("tensor operation failed in {context}: {source}")]
@@ -164,6 +166,16 @@ impl PaddedSet {
         let mut data = vec![0.0f32; n * t_max * dim];
         for (i, r) in rollouts.iter().enumerate() {
             let pooled = r.hidden.pooled(pooling);
+            if r.hidden.dim() != dim || pooled.len() != r.steps() * dim {
+                return Err(ProbeError::Shape {
+                    index: i,
+                    message: format!(
+                        "hidden is {}×{} after pooling, expected D = {dim}",
+                        r.steps(),
+                        r.hidden.dim()
+                    ),
+                });
+            }
             let len = (r.steps() * dim).min(t_max * dim);
             data[i * t_max * dim..i * t_max * dim + len].copy_from_slice(&pooled[..len]);
         }

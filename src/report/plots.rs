@@ -198,13 +198,21 @@ pub fn write_plots(res: &ExperimentResult, dir: &Path) -> Result<Vec<PathBuf>, R
     let recall: Vec<f64> = (0..=RECALL_GRID_STEPS)
         .map(|k| k as f64 / RECALL_GRID_STEPS as f64)
         .collect();
+    // Configurations sharing a probe have the same PR curve: draw it once, named "C1 = C3".
+    let mut pr_series: Vec<Series> = Vec::new();
+    for s in mk(&|c| pr_bands(res, c), &recall) {
+        match pr_series.iter_mut().find(|o| o.band == s.band) {
+            Some(o) => o.name = format!("{} = {}", o.name, s.name),
+            None => pr_series.push(s),
+        }
+    }
     let pr = LinePlot {
         title: format!("Precision–recall, threshold sweep of max score ({seeds} seeds)"),
         x_label: "recall".into(),
         y_label: "precision".into(),
         x_range: (0.0, 1.0),
         y_range: (0.0, 1.0),
-        series: mk(&|c| pr_bands(res, c), &recall),
+        series: pr_series,
     };
     out.extend(write_line_plot(&pr, &dir.join("pr"))?);
     Ok(out)
