@@ -252,6 +252,34 @@ mod tests {
         assert!((rows[0].det_time - 0.2).abs() < 1e-12);
     }
 
+    /// The paper's Sim-π0 C1 F1 column over the α grid: α-marginal F1 over the nine α ∈ {0.1, …, 0.9}
+    /// is Table 1's 0.7132.
+    #[test]
+    fn marginal_f1_reproduces_table_1() {
+        let f1 = [
+            0.880, 0.845, 0.807, 0.786, 0.769, 0.755, 0.736, 0.729, 0.724, 0.715, 0.704, 0.689,
+            0.676, 0.662, 0.652,
+        ];
+        let rows: Vec<AlphaMetrics> = ALPHA_GRID
+            .iter()
+            .zip(f1)
+            .map(|(&alpha, f1)| AlphaMetrics {
+                alpha,
+                tp: 0,
+                fp: 0,
+                tn: 0,
+                fn_: 0,
+                tpr: 0.0,
+                fpr: 0.0,
+                precision: 0.0,
+                f1,
+                bal_acc: 0.0,
+                det_time: 0.0,
+            })
+            .collect();
+        assert!((alpha_marginal_f1(&rows) - 0.7132).abs() < 5e-5);
+    }
+
     #[test]
     fn never_flag() {
         let failure = [true, false, false];
