@@ -603,6 +603,12 @@ mod tests {
         assert_eq!(plan.configs[0].train, Some(ContrastFilter::Vision));
         assert_eq!(plan.alphas.len(), ALPHA_GRID.len());
         assert!(toml::from_str::<ExperimentConfig>("seed = 3\n").is_err());
+        // The config a run writes back parses to the same value.
+        let written = toml::to_string(&ExperimentConfig::default()).unwrap();
+        assert_eq!(
+            toml::from_str::<ExperimentConfig>(&written).unwrap(),
+            ExperimentConfig::default()
+        );
         let bad: ExperimentConfig =
             toml::from_str("[[configs]]\nname = \"x\"\ntrain_contrast = \"visual\"\n").unwrap();
         let e = bad.plan(None).unwrap_err().to_string();
