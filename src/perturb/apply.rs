@@ -111,13 +111,14 @@ impl Prepared {
         task: &Task,
         init: usize,
     ) -> Result<Scene, ApplyError> {
-        scene::build(library, &task.name, &self.problem, init, &self.options).map_err(|source| {
-            ApplyError::Scene {
+        let mut scene = scene::build(library, &task.name, &self.problem, init, &self.options)
+            .map_err(|source| ApplyError::Scene {
                 task: task.name.clone(),
                 init,
                 source,
-            }
-        })
+            })?;
+        scene.sensor_noise = self.noise.clone();
+        Ok(scene)
     }
 
     /// Corrupts frame number `frame` of `camera` in place when a noise plan targets it.

@@ -50,6 +50,8 @@ pub struct Cameras {
     renderer: Renderer,
     agentview: usize,
     eye_in_hand: usize,
+    /// Frames rendered so far (seeds per-frame sensor noise).
+    frame: u64,
 }
 
 impl std::fmt::Debug for Cameras {
@@ -75,24 +77,31 @@ impl Cameras {
             renderer,
             agentview,
             eye_in_hand,
+            frame: 0,
         })
     }
 
-    /// Renders both cameras, upright.
+    /// Renders both cameras, upright, with the scene's sensor noise (if any) applied.
     pub fn render(&mut self, scene: &mut Scene) -> Result<CameraFrames, ActError> {
-        let mut one = |id: usize| -> Result<Image, ActError> {
-            let f = self
+        let frame = self.frame;
+        self.frame += 1;
+        let noise = scene.sensor_noise.clone();
+        let mut one = |id: usize, name: &str| -> Result<Image, ActError> {
+            let mut f = self
                 .renderer
                 .render(scene.sim.data_mut(), id, Channels::default())
                 .map_err(render_err)?;
+            if let Some(n) = noise.as_ref().filter(|n| n.camera == name) {
+                n.apply_frame(&mut f.rgb, f.width as usize, f.height as usize, frame);
+            }
             Ok(Image {
                 width: f.width,
                 height: f.height,
                 rgb: f.rgb,
             })
         };
-        let agentview = one(self.agentview)?;
-        let eye_in_hand = one(self.eye_in_hand)?;
+        let agentview = one(self.agentview, AGENTVIEW)?;
+        let eye_in_hand = one(self.eye_in_hand, EYE_IN_HAND)?;
         Ok(CameraFrames {
             agentview,
             eye_in_hand,
@@ -124,6 +133,45 @@ pub fn client_image(upright: &Image, cfg: &PreprocessConfig) -> Image {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn sensor_noise_corrupts_only_its_camera() {
+        use crate::perturb::resolve::SensorNoisePlan;
+        use crate::perturb::spec::NoiseKind;
+        use crate::scene::{AssetLibrary, SceneOptions, build};
+        use crate::task::TaskRegistry;
+        let reg = TaskRegistry::load_default().unwrap();
+        let t = &reg.tasks[0];
+        let mut scene = build(
+            &AssetLibrary::bundled(),
+            &t.name,
+            &t.problem,
+            0,
+            &SceneOptions::default(),
+        )
+        .unwrap();
+        let cfg = CameraConfig {
+            size_px: 128,
+            ..CameraConfig::default()
+        };
+        let clean = Cameras::new(&scene, &cfg)
+            .unwrap()
+            .render(&mut scene)
+            .unwrap();
+        scene.sensor_noise = Some(SensorNoisePlan {
+            camera: AGENTVIEW.to_string(),
+            kind: NoiseKind::Gaussian,
+            level: 5,
+            seed: 3,
+        });
+        let noisy = Cameras::new(&scene, &cfg)
+            .unwrap()
+            .render(&mut scene)
+            .unwrap();
+        assert_ne!(clean.agentview.rgb, noisy.agentview.rgb);
+        assert_eq!(clean.eye_in_hand.rgb, noisy.eye_in_hand.rgb);
+    }
+
     use super::*;
 
     #[test]

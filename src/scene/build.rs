@@ -70,6 +70,8 @@ pub struct Scene {
     pub placed: Vec<Placed>,
     /// Measured extent of each placed instance, by name.
     pub extents: BTreeMap<String, Extent>,
+    /// Image corruption the cameras apply (a sensor-noise evaluation shift).
+    pub sensor_noise: Option<crate::perturb::resolve::SensorNoisePlan>,
 }
 
 /// Stable 64-bit FNV-1a hash, for seeds derived from names.
@@ -540,5 +542,6 @@ pub fn build_with_seed(
         seed,
         placed: all,
         extents: by_name,
+        sensor_noise: None,
     })
 }
