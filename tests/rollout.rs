@@ -90,3 +90,47 @@ fn bad_selections_fail_with_exit_code_2() {
         assert!(String::from_utf8_lossy(&out.stderr).contains("error:"));
     }
 }
+
+#[test]
+fn perturbed_rollouts_record_their_ids_and_prompts() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = safecast()
+        .args([
+            "rollout",
+            "--task",
+            "0",
+            "--init",
+            "0",
+            "--perturb",
+            "combined_language",
+            "--json",
+        ])
+        .args(["--max-steps", "3", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // One episode per pool member, then the summary.
+    assert_eq!(lines.len(), 3);
+    let mut seen = Vec::new();
+    for ep in &lines[..2] {
+        let file = ep["file"].as_str().unwrap();
+        let rec = safecast::record::read_rollout(std::path::Path::new(file)).unwrap();
+        assert_eq!(rec.meta.perturbation_ids.len(), 1);
+        assert_ne!(
+            rec.meta.prompt,
+            "pick up the black bowl between the plate and the ramekin and place it on the plate"
+        );
+        seen.push(rec.meta.perturbation_ids[0].clone());
+    }
+    seen.sort();
+    assert_eq!(seen, vec!["neg_except".to_string(), "passive".to_string()]);
+}

@@ -8,6 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use crate::cli::Outcome;
+use crate::perturb::apply::Prepared;
 use crate::policy::{PolicyAddress, PolicyConfig, PolicyConfigFile};
 use crate::record::{ImageMode, RecordOptions};
 use crate::render::RenderProfile;
@@ -350,14 +351,21 @@ impl EpisodeLine {
 }
 
 /// Builds the scene and the actor of one job and runs the episode.
-fn play(library: &AssetLibrary, job: &Job, plan: &RunPlan, prompt: &str) -> (Episode, u64, Value) {
+fn play(
+    library: &AssetLibrary,
+    job: &Job,
+    plan: &RunPlan,
+    prompt: &str,
+    prepared: Option<&Result<Prepared, String>>,
+) -> (Episode, u64, Value) {
     let seed = scene::init_seed(&job.task.name, job.init);
     let aborted = |t: Termination| Episode::ended_before_start(t);
-    let built = match (&job.perturbation, &plan.perturb) {
-        (Some(id), Some(ctx)) => prepare_perturbed(library, job, id, ctx)
-            .map(|(scene, _)| scene)
+    let built = match prepared {
+        Some(Ok(p)) => p
+            .build(library, job.task, job.init)
             .map_err(|e| e.to_string()),
-        _ => scene::build(
+        Some(Err(e)) => Err(e.clone()),
+        None => scene::build(
             library,
             &job.task.name,
             &job.task.problem,
@@ -429,64 +437,47 @@ fn play(library: &AssetLibrary, job: &Job, plan: &RunPlan, prompt: &str) -> (Epi
     }
 }
 
-/// Resolves and applies one perturbation to a job's task and init.
-fn prepare_perturbed(
+/// Resolves and applies a job's perturbation once (`None` for a source job).
+fn prepare_job(
     library: &AssetLibrary,
     job: &Job,
-    id: &str,
-    ctx: &PerturbContext,
-) -> anyhow::Result<(crate::scene::Scene, crate::perturb::apply::Prepared)> {
-    let resolved = crate::perturb::apply::resolve_id(
-        &ctx.set,
-        id,
-        job.task,
-        &ctx.tasks,
-        library.root(),
-        job.init,
-    )?;
-    let prepared = crate::perturb::apply::prepare(
-        &resolved,
-        job.task,
-        job.init,
-        library,
-        &SceneOptions::default(),
-    )?;
-    let scene = prepared.build(library, job.task, job.init)?;
-    Ok((scene, prepared))
-}
-
-/// The prompt and perturbation ids of a job (the prompt of a language perturbation).
-fn job_prompt(library: &AssetLibrary, job: &Job, plan: &RunPlan) -> (String, Vec<String>) {
-    if let (Some(id), Some(ctx)) = (&job.perturbation, &plan.perturb) {
-        if let Ok(resolved) = crate::perturb::apply::resolve_id(
+    plan: &RunPlan,
+) -> Option<Result<Prepared, String>> {
+    let (Some(id), Some(ctx)) = (&job.perturbation, &plan.perturb) else {
+        return None;
+    };
+    let prepared = || -> anyhow::Result<Prepared> {
+        let resolved = crate::perturb::apply::resolve_id(
             &ctx.set,
             id,
             job.task,
             &ctx.tasks,
             library.root(),
             job.init,
-        ) {
-            let leaves: Vec<String> = resolved.iter().map(|r| r.id.clone()).collect();
-            if let Ok(prepared) = crate::perturb::apply::prepare(
-                &resolved,
-                job.task,
-                job.init,
-                library,
-                &SceneOptions::default(),
-            ) {
-                return (prepared.prompt, prepared.ids);
-            }
-            return (job.task.prompt().to_string(), leaves);
-        }
-        return (job.task.prompt().to_string(), vec![id.clone()]);
-    }
-    (job.task.prompt().to_string(), Vec::new())
+        )?;
+        Ok(crate::perturb::apply::prepare(
+            &resolved,
+            job.task,
+            job.init,
+            library,
+            &SceneOptions::default(),
+        )?)
+    };
+    Some(prepared().map_err(|e| format!("perturbation {id}: {e:#}")))
 }
 
 fn run_one(library: &AssetLibrary, job: &Job, plan: &RunPlan) -> EpisodeLine {
-    let (job_prompt, perturbation_ids) = job_prompt(library, job, plan);
+    let prepared = prepare_job(library, job, plan);
+    let (job_prompt, perturbation_ids) = match &prepared {
+        Some(Ok(p)) => (p.prompt.clone(), p.ids.clone()),
+        Some(Err(_)) => (
+            job.task.prompt().to_string(),
+            job.perturbation.iter().cloned().collect(),
+        ),
+        None => (job.task.prompt().to_string(), Vec::new()),
+    };
     let prompt = plan.prompt.clone().unwrap_or(job_prompt);
-    let (ep, seed, policy_metadata) = play(library, job, plan, &prompt);
+    let (ep, seed, policy_metadata) = play(library, job, plan, &prompt, prepared.as_ref());
     let mut line = EpisodeLine {
         task_index: job.task.index,
         task: job.task.name.clone(),
