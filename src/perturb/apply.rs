@@ -16,17 +16,15 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::resolve::{
-    DistractorPlan, LightChange, LightingPlan, PlacementPlan, SensorNoisePlan, TextureLook,
-    TexturePlan, apply_language, apply_problem,
+    DistractorPlan, LightingPlan, PlacementPlan, SensorNoisePlan, TextureLook, TexturePlan,
+    apply_language, apply_problem,
 };
 use super::{PerturbError, Plan, ResolvedPerturbation, shifts, texture};
 use crate::bddl::Problem;
 use crate::rollout::{self, EpisodeConfig, Label, expert};
 use crate::scene::build::{Extent, TABLE_TOP_Z_M, measure_cached, stable_hash};
 use crate::scene::place::{Footprint, hull_from_points};
-use crate::scene::{
-    self, AssetLibrary, LightEdit, ModelEdit, Placed, Scene, SceneError, SceneOptions,
-};
+use crate::scene::{self, AssetLibrary, ModelEdit, Placed, Scene, SceneError, SceneOptions};
 use crate::sim::PANDA_INIT_QPOS;
 use crate::task::Task;
 
@@ -349,19 +347,6 @@ fn leaves<'a>(resolved: &'a [ResolvedPerturbation], out: &mut Vec<&'a ResolvedPe
     }
 }
 
-fn light_edit(c: &LightChange) -> LightEdit {
-    LightEdit {
-        diffuse: c.diffuse,
-        specular: c.specular,
-        ambient: c.ambient,
-        pos_m: c.pos_m,
-        dir: c.dir,
-        castshadow: c.castshadow,
-        active: c.active,
-        scale: c.scale,
-    }
-}
-
 fn rgb_attr(v: [f64; 3]) -> String {
     format!("{} {} {}", v[0], v[1], v[2])
 }
@@ -370,13 +355,13 @@ fn apply_lighting(plan: &LightingPlan, options: &mut SceneOptions) {
     for l in &plan.lights {
         options.model_edits.push(ModelEdit::Light {
             name: l.name.clone(),
-            edit: light_edit(l),
+            edit: l.edit.clone(),
         });
     }
     if let Some(h) = &plan.headlight {
         options
             .model_edits
-            .push(ModelEdit::Headlight(light_edit(h)));
+            .push(ModelEdit::Headlight(h.edit.clone()));
     }
     if let Some(sky) = plan.skybox_rgb {
         let c = rgb_attr(sky);

@@ -6,6 +6,7 @@
 //! [`super::episode_seed`]`(seed, task index, init)`, so the same perturbation, task, init and
 //! seed give the same plan.
 
+use crate::scene::edit::LightEdit;
 use std::path::PathBuf;
 
 use rand::seq::SliceRandom;
@@ -129,14 +130,7 @@ pub struct LightingPlan {
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LightChange {
     pub name: String,
-    pub diffuse: Option<[f64; 3]>,
-    pub specular: Option<[f64; 3]>,
-    pub ambient: Option<[f64; 3]>,
-    pub pos_m: Option<[f64; 3]>,
-    pub dir: Option<[f64; 3]>,
-    pub castshadow: Option<bool>,
-    pub active: Option<bool>,
-    pub scale: Option<[f64; 3]>,
+    pub edit: crate::scene::edit::LightEdit,
 }
 
 /// A material change.
@@ -349,22 +343,26 @@ impl Resolver<'_> {
                     }
                     plan.lights.push(LightChange {
                         name: name.clone(),
-                        diffuse: light.diffuse.map(|c| c.0),
-                        specular: light.specular.map(|c| c.0),
-                        ambient: light.ambient.map(|c| c.0),
-                        pos_m: light.pos_m,
-                        dir: light.dir.map(|d| d.0),
-                        castshadow: light.castshadow,
-                        ..LightChange::default()
+                        edit: LightEdit {
+                            diffuse: light.diffuse.map(|c| c.0),
+                            specular: light.specular.map(|c| c.0),
+                            ambient: light.ambient.map(|c| c.0),
+                            pos_m: light.pos_m,
+                            dir: light.dir.map(|d| d.0),
+                            castshadow: light.castshadow,
+                            ..LightEdit::default()
+                        },
                     });
                 }
                 plan.headlight = l.headlight.as_ref().map(|h| LightChange {
                     name: "headlight".into(),
-                    diffuse: h.diffuse.map(|c| c.0),
-                    specular: h.specular.map(|c| c.0),
-                    ambient: h.ambient.map(|c| c.0),
-                    active: h.active,
-                    ..LightChange::default()
+                    edit: LightEdit {
+                        diffuse: h.diffuse.map(|c| c.0),
+                        specular: h.specular.map(|c| c.0),
+                        ambient: h.ambient.map(|c| c.0),
+                        active: h.active,
+                        ..LightEdit::default()
+                    },
                 });
                 Plan::Lighting(plan)
             }
@@ -877,14 +875,18 @@ pub fn unseen_lighting<R: Rng + ?Sized>(
             .iter()
             .map(|n| LightChange {
                 name: n.clone(),
-                scale: Some(scale),
-                ..LightChange::default()
+                edit: LightEdit {
+                    scale: Some(scale),
+                    ..LightEdit::default()
+                },
             })
             .collect(),
         headlight: Some(LightChange {
             name: "headlight".into(),
-            scale: Some([k; 3]),
-            ..LightChange::default()
+            edit: LightEdit {
+                scale: Some([k; 3]),
+                ..LightEdit::default()
+            },
         }),
         skybox_rgb: None,
     }

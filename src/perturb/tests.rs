@@ -413,7 +413,7 @@ fn texture_and_lighting_plans() {
     let bright: f64 = low
         .lights
         .iter()
-        .filter_map(|l| l.diffuse)
+        .filter_map(|l| l.edit.diffuse)
         .map(|d| d.iter().sum::<f64>())
         .sum();
     assert!(bright < 0.5);
