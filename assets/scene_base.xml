@@ -52,7 +52,9 @@
     <light name="light_top" pos="0 0 3.5" dir="0 0 -1" directional="true" castshadow="false"
            diffuse="0.2 0.2 0.2" specular="0 0 0"/>
 
-    <geom name="floor" type="plane" size="4 4 0.05" material="floor_mat"/>
+    <!-- The third size is the render grid spacing: 0.5 m keeps the floor to 16x16 quads (0.05 made
+         it 160x160, the largest single cost of a CPU frame) with the same look. -->
+    <geom name="floor" type="plane" size="4 4 0.5" material="floor_mat"/>
 
     <body name="table" pos="0 0 0">
       <geom name="table_top" type="box" size="0.5 0.6 0.025" pos="0 0 0.875" material="table_mat"/>

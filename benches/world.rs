@@ -70,39 +70,87 @@ fn main() {
         Renderer::camera_id(&model, "agentview").expect("agentview"),
         Renderer::camera_id(&model, "eye_in_hand").expect("eye_in_hand"),
     ];
-    for size in [128u32, 256] {
-        let mut r = Renderer::new(&model, size, RenderProfile::Fast).expect("renderer");
-        let frames = 100;
-        let t = Instant::now();
-        for i in 0..frames {
+    for profile in [RenderProfile::Fast, RenderProfile::Quality] {
+        for size in [128u32, 256] {
+            bench_cameras(&mut s, &cams, profile, size);
+        }
+    }
+}
+
+/// Median of `rounds` timings of `work`, in runs per second.
+fn rate(rounds: usize, runs: usize, mut work: impl FnMut()) -> f64 {
+    let mut rates: Vec<f64> = (0..rounds)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..runs {
+                work();
+            }
+            runs as f64 / t.elapsed().as_secs_f64()
+        })
+        .collect();
+    rates.sort_by(f64::total_cmp);
+    rates[rates.len() / 2]
+}
+
+/// Both cameras at one size and profile: the harness against the raw MuJoCo cost, each the
+/// median of interleaved rounds so that a noisy neighbour hits both alike.
+fn bench_cameras(s: &mut Scene, cams: &[usize; 2], profile: RenderProfile, size: u32) {
+    let model = s.sim.model_arc();
+    let mut r = Renderer::new(&model, size, profile).expect("renderer");
+    let name = format!("{size:>3}px {profile:?}").to_lowercase();
+    let (rounds, frames, steps) = match profile {
+        RenderProfile::Fast => (7, 40, 20),
+        RenderProfile::Quality => (3, 10, 5),
+    };
+    for i in 0..10 {
+        r.render_raw(s.sim.data_mut(), cams[i % 2], false)
+            .expect("warm-up");
+    }
+    let (mut raw_fps, mut fps, mut raw_sps, mut sps) = (vec![], vec![], vec![], vec![]);
+    for _ in 0..rounds {
+        let mut i = 0;
+        raw_fps.push(rate(1, frames, || {
+            i += 1;
             r.render_raw(s.sim.data_mut(), cams[i % 2], false)
                 .expect("raw");
-        }
-        let raw_fps = frames as f64 / t.elapsed().as_secs_f64();
-        let t = Instant::now();
-        for i in 0..frames {
+        }));
+        fps.push(rate(1, frames, || {
+            i += 1;
             r.render(s.sim.data_mut(), cams[i % 2], Channels::default())
                 .expect("render");
-        }
-        let fps = frames as f64 / t.elapsed().as_secs_f64();
-        println!(
-            "render {size:>3}px fast: {fps:>7.1} frames/s, raw mjr_render+readPixels {raw_fps:>7.1} frames/s, ratio {:.3} (target >= 0.85)",
-            fps / raw_fps
-        );
-        // Control steps with both cameras rendered every step.
-        let steps = 60;
-        let t = Instant::now();
-        for _ in 0..steps {
+        }));
+        // Raw cost of a control step with both cameras: SUBSTEPS mj_steps + two raw renders.
+        raw_sps.push(rate(1, steps, || {
+            s.sim.raw_steps(SUBSTEPS);
+            for &c in cams {
+                r.render_raw(s.sim.data_mut(), c, false).expect("raw");
+            }
+        }));
+        sps.push(rate(1, steps, || {
             s.sim.step_action(&SETTLE_ACTION).expect("step");
-            for &c in &cams {
+            for &c in cams {
                 r.render(s.sim.data_mut(), c, Channels::default())
                     .expect("render");
             }
-        }
-        let sps = steps as f64 / t.elapsed().as_secs_f64();
-        println!(
-            "render {size:>3}px fast: {sps:>7.1} control steps/s with both cameras every step ({:.1}x robosuite's 6 steps/s)",
-            sps / 6.0
-        );
+        }));
     }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (raw_fps, fps, raw_sps, sps) = (median(raw_fps), median(fps), median(raw_sps), median(sps));
+    println!(
+        "render {name}: {fps:>7.1} frames/s, raw mjr_render+readPixels {raw_fps:>7.1} frames/s, ratio {:.3} (target >= 0.85)",
+        fps / raw_fps
+    );
+    let target = if profile == RenderProfile::Fast && size == 128 {
+        ", target >= 15x"
+    } else {
+        ""
+    };
+    println!(
+        "render {name}: {sps:>7.1} control steps/s with both cameras every step ({:.1}x robosuite's 6 steps/s{target}); raw mj_step+render {raw_sps:.1}/s, ratio {:.3}",
+        sps / 6.0,
+        sps / raw_sps
+    );
 }

@@ -69,6 +69,16 @@ impl RenderProfile {
     fn shadows(self) -> bool {
         matches!(self, RenderProfile::Quality)
     }
+    /// Tessellation of MuJoCo's built-in shapes: `(numslices, numstacks, numquads)`.
+    ///
+    /// llvmpipe is vertex-bound at rollout sizes, so `fast` halves MuJoCo's defaults
+    /// (28, 16, 4). On the task-0 scene at 256 px that moves the mean pixel by 1.6/255.
+    fn tessellation(self) -> (i32, i32, i32) {
+        match self {
+            RenderProfile::Fast => (16, 8, 2),
+            RenderProfile::Quality => (28, 16, 4),
+        }
+    }
 }
 
 /// What to read back besides RGB.
@@ -188,9 +198,15 @@ impl Renderer {
             });
         }
         let gl = GlContext::new(size_px, size_px)?;
-        // The context reads multisampling and shadow settings from the model when created.
+        // The context reads multisampling, shadow and tessellation settings from the model
+        // when it is created.
         let mut tuned = model.clone();
-        tuned.vis_mut().quality.offsamples = profile.offsamples();
+        let (numslices, numstacks, numquads) = profile.tessellation();
+        let quality = &mut tuned.vis_mut().quality;
+        quality.offsamples = profile.offsamples();
+        quality.numslices = numslices;
+        quality.numstacks = numstacks;
+        quality.numquads = numquads;
         // SAFETY: `GlContext::new` just made an EGL context current on this thread.
         let mut mjr = unsafe { MjrContext::new(&tuned) };
         mjr.offscreen();

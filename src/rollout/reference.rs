@@ -72,9 +72,9 @@ pub struct ImageStats {
 /// over those scenes).
 pub const NOMINAL: (ImageStats, ImageStats) = (
     ImageStats {
-        brightness: 133.5,
-        chroma: 38.8,
-        contrast: 78.1,
+        brightness: 132.3,
+        chroma: 38.5,
+        contrast: 77.4,
         dark_fraction: 0.10,
     },
     ImageStats {
