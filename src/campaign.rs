@@ -81,6 +81,13 @@ pub struct CampaignConfig {
     pub eval: EvalConfig,
     /// Seeds of the trainer experiment.
     pub seeds: usize,
+    /// Side in pixels of both camera frames.
+    #[serde(default = "default_image_size")]
+    pub image_size: u32,
+}
+
+fn default_image_size() -> u32 {
+    128
 }
 
 impl Default for CampaignConfig {
@@ -104,9 +111,10 @@ impl Default for CampaignConfig {
             },
             eval: EvalConfig {
                 perturbations: vec!["source".to_string(), "eval_suite".to_string()],
-                inits: "40..41".to_string(),
+                inits: "40".to_string(),
             },
             seeds: 10,
+            image_size: default_image_size(),
         }
     }
 }
@@ -120,6 +128,18 @@ pub enum Stage {
     /// A contrast candidate; its split (cs_train / cs_cal) is decided after rejection.
     Contrast,
     Eval,
+}
+
+impl Stage {
+    /// The name written into each record's `split` (`contrast` until rejection decides).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Stage::SrcTrain => "src_train",
+            Stage::SrcCal => "src_cal",
+            Stage::Contrast => "contrast",
+            Stage::Eval => "eval",
+        }
+    }
 }
 
 /// One rollout to run.
@@ -136,12 +156,7 @@ impl Job {
     /// A stable file stem for the job's record.
     pub fn stem(&self) -> String {
         let p = self.perturbation.as_deref().unwrap_or("source");
-        let stage = match self.stage {
-            Stage::SrcTrain => "src_train",
-            Stage::SrcCal => "src_cal",
-            Stage::Contrast => "contrast",
-            Stage::Eval => "eval",
-        };
+        let stage = self.stage.as_str();
         format!(
             "{stage}__t{:02}__i{:02}__{}",
             self.task,
@@ -220,6 +235,15 @@ impl CampaignConfig {
             return Err(CampaignError::Field {
                 field: "contrast.cal_every",
                 message: "must be at least 1".to_string(),
+            });
+        }
+        if !(16..=512).contains(&self.image_size) {
+            return Err(CampaignError::Field {
+                field: "image_size",
+                message: format!(
+                    "{} px is outside 16..=512 (the scenes' offscreen buffer)",
+                    self.image_size
+                ),
             });
         }
         if !(self.contrast.tau >= 0.0 && self.contrast.tau.is_finite()) {
@@ -364,7 +388,7 @@ mod tests {
         assert_eq!(count(Stage::SrcTrain), 10 * 10);
         assert_eq!(count(Stage::SrcCal), 10 * 5);
         assert_eq!(count(Stage::Contrast), 10 * 2 * 3);
-        assert_eq!(count(Stage::Eval), 10 * 2 * 2);
+        assert_eq!(count(Stage::Eval), 10 * 2);
         assert!(jobs.windows(2).all(|w| w[0].task <= w[1].task));
         let stems: std::collections::BTreeSet<String> = jobs.iter().map(Job::stem).collect();
         assert_eq!(stems.len(), jobs.len(), "stems are unique");

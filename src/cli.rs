@@ -5,6 +5,7 @@
 
 pub mod bddl;
 pub mod bench;
+pub mod campaign;
 pub mod dtw;
 pub mod experiment;
 pub mod import;
@@ -39,6 +40,18 @@ impl Outcome {
 /// Exit code for an error.
 pub const EXIT_ERROR: u8 = 2;
 
+/// Reads and parses a TOML config file, or gives the defaults when there is none.
+pub fn load_toml<T: serde::de::DeserializeOwned + Default>(
+    path: Option<&std::path::PathBuf>,
+) -> anyhow::Result<T> {
+    use anyhow::Context;
+    let Some(p) = path else {
+        return Ok(T::default());
+    };
+    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+}
+
 #[derive(Debug, Parser)]
 #[command(
     name = "safecast",
@@ -70,6 +83,9 @@ pub enum Command {
     Ping(ping::Args),
     /// Import rollouts into a dataset directory (`npz`, `mcap`, `synthetic`).
     Import(import::Args),
+    /// Run a whole campaign: source, contrast and evaluation rollouts, DTW rejection, the
+    /// dataset and the C1–C4 experiment (resumable, shardable).
+    Campaign(campaign::Args),
     /// Train probes, calibrate functional CP and evaluate C1–C4 over seeds and the α grid.
     Experiment(experiment::Args),
     /// Benchmarks (`trainer`).
@@ -88,6 +104,7 @@ impl Cli {
             Command::Dtw(args) => dtw::run(args),
             Command::Ping(args) => ping::run(args),
             Command::Import(a) => import::run(a),
+            Command::Campaign(a) => campaign::run(a),
             Command::Experiment(a) => experiment::run(a),
             Command::Bench(a) => bench::run(a),
         }

@@ -109,6 +109,10 @@ pub struct RolloutMeta {
     pub prompt: String,
     #[serde(default)]
     pub perturbation_ids: Vec<String>,
+    /// The trainer's condition label (`source`, `lighting/warm_dim`, `language/passive`, …);
+    /// empty in records that predate it.
+    #[serde(default)]
+    pub condition: String,
     pub split: String,
     pub policy_address: String,
     #[serde(default)]
@@ -643,6 +647,7 @@ mod tests {
             seed: 7,
             prompt: "pick up the black bowl".into(),
             perturbation_ids: vec![],
+            condition: String::new(),
             split: "train".into(),
             policy_address: "scripted-noise".into(),
             policy_metadata: serde_json::json!({"policy": "scripted-noise"}),

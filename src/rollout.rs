@@ -4,6 +4,7 @@
 //! `aborted` when the policy or the simulator failed: an aborted episode says nothing about
 //! the policy's competence and must never be counted as a failure.
 
+pub mod batch;
 pub mod cameras;
 pub mod expert;
 pub mod policy_actor;
@@ -210,19 +211,8 @@ impl Episode {
 
     /// The end-effector trajectory minus its first point (SPEC §4).
     pub fn relative_ee_path(&self) -> Vec<[f64; 3]> {
-        let Some(first) = self.trace.first().map(|s| s.ee_pos_m) else {
-            return Vec::new();
-        };
-        self.trace
-            .iter()
-            .map(|s| {
-                [
-                    s.ee_pos_m[0] - first[0],
-                    s.ee_pos_m[1] - first[1],
-                    s.ee_pos_m[2] - first[2],
-                ]
-            })
-            .collect()
+        let path: Vec<[f64; 3]> = self.trace.iter().map(|s| s.ee_pos_m).collect();
+        crate::dtw::relative_trajectory(&path)
     }
 }
 

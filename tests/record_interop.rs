@@ -32,6 +32,7 @@ fn meta(label: Label, steps: u32) -> RolloutMeta {
         seed: 2,
         prompt: "pick up the black bowl".into(),
         perturbation_ids: vec![],
+        condition: String::new(),
         split: "train".into(),
         policy_address: "ws://127.0.0.1:8000".into(),
         policy_metadata: serde_json::json!({"policy": "scripted-noise"}),

@@ -129,7 +129,9 @@ fn perturbed_rollouts_record_their_ids_and_prompts() {
             rec.meta.prompt,
             "pick up the black bowl between the plate and the ramekin and place it on the plate"
         );
-        seen.push(rec.meta.perturbation_ids[0].clone());
+        let id = rec.meta.perturbation_ids[0].clone();
+        assert_eq!(rec.meta.condition, format!("language/{id}"));
+        seen.push(id);
     }
     seen.sort();
     assert_eq!(seen, vec!["neg_except".to_string(), "passive".to_string()]);

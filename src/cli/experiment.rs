@@ -31,18 +31,6 @@ pub struct Args {
     pub quiet: bool,
 }
 
-/// Reads and parses an experiment file (or the defaults).
-pub fn load_config(path: Option<&PathBuf>) -> anyhow::Result<ExperimentConfig> {
-    Ok(match path {
-        None => ExperimentConfig::default(),
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
-        }
-    })
-}
-
 /// A progress bar over probes, showing the current epoch.
 pub fn progress_bar(quiet: bool) -> impl FnMut(Progress) {
     let bar = if quiet {
@@ -67,7 +55,7 @@ pub fn progress_bar(quiet: bool) -> impl FnMut(Progress) {
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let cfg = load_config(args.config.as_ref())?;
+    let cfg: ExperimentConfig = super::load_toml(args.config.as_ref())?;
     let plan = cfg.plan(args.seeds)?;
     let ds = Dataset::read(&args.data)
         .with_context(|| format!("reading dataset {}", args.data.display()))?;

@@ -8,20 +8,17 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use crate::cli::Outcome;
-use crate::perturb::apply::Prepared;
-use crate::policy::{PolicyAddress, PolicyConfig, PolicyConfigFile};
+use crate::policy::{PolicyConfig, PolicyConfigFile};
 use crate::record::{ImageMode, RecordOptions};
 use crate::render::RenderProfile;
-use crate::rollout::cameras::CameraConfig;
-use crate::rollout::record::{EpisodeInfo, write_episode};
-use crate::rollout::select::parse_indices;
-use crate::rollout::{
-    Episode, EpisodeConfig, Label, PolicyActor, ReferenceActor, ReferenceConfig, Termination,
-    run_episode,
+use crate::rollout::batch::{
+    BatchJob, BatchPlan, Driver, EpisodeResult, PerturbContext, run_batch,
 };
-use crate::scene::{self, AssetLibrary, INITS_PER_TASK, SceneOptions};
+use crate::rollout::cameras::CameraConfig;
+use crate::rollout::select::parse_indices;
+use crate::rollout::{EpisodeConfig, Label};
+use crate::scene::{AssetLibrary, INITS_PER_TASK};
 use crate::task::{Task, TaskRegistry, default_suite_dir};
-use serde_json::Value;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -90,48 +87,6 @@ pub struct Args {
     pub max_steps: usize,
 }
 
-/// Which decision-maker runs the episodes.
-#[derive(Debug, Clone, PartialEq, Eq)]
-enum PolicyKind {
-    /// The privileged scripted expert.
-    Scripted,
-    /// The embedded reference policy.
-    Reference,
-    /// A [`crate::policy::Policy`] opened with `policy::connect`.
-    Connect(String),
-}
-
-/// Settings shared by all workers.
-/// What resolving a perturbation per job needs.
-struct PerturbContext {
-    set: crate::perturb::PerturbationSet,
-    tasks: TaskRegistry,
-}
-
-struct RunPlan {
-    /// Perturbations to resolve per job, when `--perturb` is given.
-    perturb: Option<PerturbContext>,
-    kind: PolicyKind,
-    address: String,
-    policy_cfg: PolicyConfig,
-    cameras: Option<CameraConfig>,
-    record_images: bool,
-    prompt: Option<String>,
-    out: Option<PathBuf>,
-    split: String,
-    record_opts: RecordOptions,
-    episode: EpisodeConfig,
-}
-
-/// One planned episode.
-#[derive(Debug, Clone)]
-struct Job<'a> {
-    task: &'a Task,
-    init: usize,
-    /// Perturbation id applied to this episode.
-    perturbation: Option<String>,
-}
-
 /// Selects tasks by index list, name or `all`.
 pub fn select_tasks<'a>(reg: &'a TaskRegistry, text: &str) -> anyhow::Result<Vec<&'a Task>> {
     if let Ok(idx) = parse_indices(text, reg.len()) {
@@ -140,7 +95,7 @@ pub fn select_tasks<'a>(reg: &'a TaskRegistry, text: &str) -> anyhow::Result<Vec
     Ok(vec![reg.find(text)?])
 }
 
-fn plan(args: &Args) -> anyhow::Result<RunPlan> {
+fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
     let mut policy_cfg = match &args.policy_config {
         Some(p) => PolicyConfigFile::load(p)?
             .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
@@ -153,24 +108,14 @@ fn plan(args: &Args) -> anyhow::Result<RunPlan> {
     if let Some(s) = args.seed {
         policy_cfg.seed = s;
     }
-    let kind = match args.policy.as_str() {
-        "scripted" => PolicyKind::Scripted,
-        "reference" => PolicyKind::Reference,
-        other => {
-            // Fail early on a malformed address or unknown in-process name.
-            if let PolicyAddress::InProcess { name } = PolicyAddress::parse(other)? {
-                crate::policy::scripted::by_name(&name, &policy_cfg)?;
-            }
-            PolicyKind::Connect(other.to_string())
-        }
-    };
+    let driver = Driver::parse(&args.policy, &policy_cfg)?;
     anyhow::ensure!(args.image_size >= 1, "--image-size must be at least 1");
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    Ok(RunPlan {
+    Ok(BatchPlan {
         perturb: None,
-        kind,
+        driver,
         address: args.policy.clone(),
         cameras: (!args.no_images).then_some(CameraConfig {
             size_px: args.image_size,
@@ -179,7 +124,6 @@ fn plan(args: &Args) -> anyhow::Result<RunPlan> {
         record_images: args.record_images && !args.no_images,
         prompt: args.prompt.clone(),
         out: args.out.clone(),
-        split: args.split.clone(),
         record_opts: RecordOptions {
             hidden_f16: args.hidden_f16,
             images: if args.record_images {
@@ -195,6 +139,16 @@ fn plan(args: &Args) -> anyhow::Result<RunPlan> {
         },
         policy_cfg,
     })
+}
+
+/// Worker threads: `--jobs`, else all cores.
+pub fn worker_count(jobs: Option<usize>) -> usize {
+    jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    })
+    .max(1)
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
@@ -226,27 +180,21 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         }
     };
     let plan = plan;
-    let jobs: Vec<Job> = tasks
+    let split = &args.split;
+    let jobs: Vec<BatchJob> = tasks
         .iter()
         .flat_map(|t| inits.iter().map(move |&i| (t, i)))
         .flat_map(|(task, init)| {
-            members.iter().map(move |p| Job {
+            members.iter().map(move |p| BatchJob {
                 task,
                 init,
                 perturbation: p.clone(),
+                split: split.clone(),
+                file_stem: None,
             })
         })
         .collect();
     let library = AssetLibrary::bundled();
-    let workers = args
-        .jobs
-        .unwrap_or_else(|| {
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
-        })
-        .max(1)
-        .min(jobs.len().max(1));
     let bar = ProgressBar::new(jobs.len() as u64);
     bar.set_style(
         ProgressStyle::with_template(
@@ -254,43 +202,24 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         )
         .context("progress template")?,
     );
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let (tx, rx) = std::sync::mpsc::channel();
-    let mut results: Vec<Option<EpisodeLine>> = vec![None; jobs.len()];
-    std::thread::scope(|s| {
-        for _ in 0..workers {
-            let tx = tx.clone();
-            let (jobs, next, library, plan) = (&jobs, &next, &library, &plan);
-            s.spawn(move || {
-                loop {
-                    let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                    let Some(job) = jobs.get(i) else { break };
-                    let line = run_one(library, job, plan);
-                    if tx.send((i, line)).is_err() {
-                        break;
-                    }
-                }
+    // Lines are printed in job order as soon as every earlier job is done.
+    let mut done: Vec<Option<String>> = vec![None; jobs.len()];
+    let mut printed = 0;
+    let lines = run_batch(&library, &jobs, &plan, worker_count(args.jobs), |i, r| {
+        bar.inc(1);
+        done[i] = Some(if args.json {
+            r.json().to_string()
+        } else {
+            r.text()
+        });
+        while let Some(Some(text)) = done.get(printed) {
+            bar.suspend(|| {
+                let _ = writeln!(std::io::stdout().lock(), "{text}");
             });
-        }
-        drop(tx);
-        let mut printed = 0;
-        let stdout = std::io::stdout();
-        for (i, line) in rx {
-            results[i] = Some(line);
-            bar.inc(1);
-            while printed < results.len() {
-                let Some(line) = &results[printed] else { break };
-                let mut out = stdout.lock();
-                let text = if args.json { line.json() } else { line.text() };
-                bar.suspend(|| {
-                    let _ = writeln!(out, "{text}");
-                });
-                printed += 1;
-            }
+            printed += 1;
         }
     });
     bar.finish_and_clear();
-    let lines: Vec<EpisodeLine> = results.into_iter().flatten().collect();
     print_summary(&lines, args.json);
     if let Some(bad) = lines.iter().find(|l| l.write_error.is_some()) {
         anyhow::bail!(
@@ -301,226 +230,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     Ok(Outcome::Ok)
 }
 
-#[derive(Debug, Clone)]
-struct EpisodeLine {
-    perturbation: Option<String>,
-    task_index: usize,
-    task: String,
-    init: usize,
-    seed: u64,
-    label: Label,
-    steps: usize,
-    reason: String,
-    wall_secs: f64,
-    inferences: usize,
-    /// The reference policy's perception of the episode.
-    perception: Value,
-    file: Option<PathBuf>,
-    write_error: Option<String>,
-}
-
-impl EpisodeLine {
-    fn text(&self) -> String {
-        format!(
-            "task {:>2} init {:>2} steps {:>3} {:<8} {}",
-            self.task_index,
-            self.init,
-            self.steps,
-            self.label.as_str(),
-            self.reason
-        )
-    }
-    fn json(&self) -> String {
-        json!({
-            "task": self.task,
-            "task_index": self.task_index,
-            "perturbation": self.perturbation,
-            "init": self.init,
-            "seed": self.seed,
-            "label": self.label.as_str(),
-            "steps": self.steps,
-            "reason": self.reason,
-            "wall_secs": self.wall_secs,
-            "inferences": self.inferences,
-            "perception": self.perception,
-            "file": self.file.as_ref().map(|p| p.display().to_string()),
-            "write_error": self.write_error,
-        })
-        .to_string()
-    }
-}
-
-/// Builds the scene and the actor of one job and runs the episode.
-fn play(
-    library: &AssetLibrary,
-    job: &Job,
-    plan: &RunPlan,
-    prompt: &str,
-    prepared: Option<&Result<Prepared, String>>,
-) -> (Episode, u64, Value) {
-    let seed = scene::init_seed(&job.task.name, job.init);
-    let aborted = |t: Termination| Episode::ended_before_start(t);
-    let built = match prepared {
-        Some(Ok(p)) => p
-            .build(library, job.task, job.init)
-            .map_err(|e| e.to_string()),
-        Some(Err(e)) => Err(e.clone()),
-        None => scene::build(
-            library,
-            &job.task.name,
-            &job.task.problem,
-            job.init,
-            &SceneOptions::default(),
-        )
-        .map_err(|e| e.to_string()),
-    };
-    let mut scene = match built {
-        Ok(s) => s,
-        Err(e) => {
-            return (
-                aborted(Termination::SimUnstable(format!("scene: {e}"))),
-                seed,
-                Value::Null,
-            );
-        }
-    };
-    let seed = scene.seed;
-    match &plan.kind {
-        PolicyKind::Scripted => {
-            let Some(mut expert) = crate::rollout::expert::for_scene(&scene) else {
-                return (
-                    aborted(Termination::SimUnstable(
-                        "scene: the task needs two objects of interest (bowl, plate)".into(),
-                    )),
-                    seed,
-                    Value::Null,
-                );
-            };
-            let ep = run_episode(&mut scene, &mut expert, &plan.episode);
-            (ep, seed, json!({"policy": "scripted"}))
-        }
-        PolicyKind::Reference => {
-            let cfg = ReferenceConfig {
-                seed: plan.policy_cfg.seed,
-                replan_every: plan.policy_cfg.replan_every,
-                cameras: plan.cameras.unwrap_or_default(),
-                record_images: plan.record_images,
-                ..ReferenceConfig::default()
-            };
-            let mut actor = ReferenceActor::new(cfg, job.task.prompt(), prompt, seed);
-            let mut meta = actor.metadata();
-            let ep = run_episode(&mut scene, &mut actor, &plan.episode);
-            // What it perceived in this episode (image statistics, σ, the drawn error).
-            meta["perception"] = serde_json::to_value(actor.perception()).unwrap_or(Value::Null);
-            (ep, seed, meta)
-        }
-        PolicyKind::Connect(address) => {
-            let policy = match crate::policy::connect(address, &plan.policy_cfg) {
-                Ok(p) => p,
-                Err(e) => {
-                    return (
-                        aborted(Termination::PolicyError(e.to_string())),
-                        seed,
-                        Value::Null,
-                    );
-                }
-            };
-            let mut actor =
-                PolicyActor::new(policy, &plan.policy_cfg, plan.cameras, plan.record_images);
-            let meta = actor.metadata();
-            if let Err(e) = actor.reset(&job.task.name, prompt) {
-                return (aborted(Termination::PolicyError(e.to_string())), seed, meta);
-            }
-            let ep = run_episode(&mut scene, &mut actor, &plan.episode);
-            (ep, seed, meta)
-        }
-    }
-}
-
-/// Resolves and applies a job's perturbation once (`None` for a source job).
-fn prepare_job(
-    library: &AssetLibrary,
-    job: &Job,
-    plan: &RunPlan,
-) -> Option<Result<Prepared, String>> {
-    let (Some(id), Some(ctx)) = (&job.perturbation, &plan.perturb) else {
-        return None;
-    };
-    let prepared = || -> anyhow::Result<Prepared> {
-        let resolved = crate::perturb::apply::resolve_id(
-            &ctx.set,
-            id,
-            job.task,
-            &ctx.tasks,
-            library.root(),
-            job.init,
-        )?;
-        Ok(crate::perturb::apply::prepare(
-            &resolved,
-            job.task,
-            job.init,
-            library,
-            &SceneOptions::default(),
-        )?)
-    };
-    Some(prepared().map_err(|e| format!("perturbation {id}: {e:#}")))
-}
-
-fn run_one(library: &AssetLibrary, job: &Job, plan: &RunPlan) -> EpisodeLine {
-    let prepared = prepare_job(library, job, plan);
-    let (job_prompt, perturbation_ids) = match &prepared {
-        Some(Ok(p)) => (p.prompt.clone(), p.ids.clone()),
-        Some(Err(_)) => (
-            job.task.prompt().to_string(),
-            job.perturbation.iter().cloned().collect(),
-        ),
-        None => (job.task.prompt().to_string(), Vec::new()),
-    };
-    let prompt = plan.prompt.clone().unwrap_or(job_prompt);
-    let (ep, seed, policy_metadata) = play(library, job, plan, &prompt, prepared.as_ref());
-    let mut line = EpisodeLine {
-        task_index: job.task.index,
-        task: job.task.name.clone(),
-        init: job.init,
-        seed,
-        label: ep.label(),
-        steps: ep.steps,
-        reason: ep.termination.reason(),
-        wall_secs: ep.wall_secs,
-        inferences: ep.inference_steps.len(),
-        perception: policy_metadata
-            .get("perception")
-            .cloned()
-            .unwrap_or(Value::Null),
-        file: None,
-        write_error: None,
-        perturbation: job.perturbation.clone(),
-    };
-    if let Some(dir) = &plan.out {
-        let mut name = crate::rollout::record::file_name(&job.task.name, job.init, seed);
-        if let Some(p) = &job.perturbation {
-            name = format!("{}__{p}.mcap", name.trim_end_matches(".mcap"));
-        }
-        let info = EpisodeInfo {
-            id: name.trim_end_matches(".mcap").to_string(),
-            task: job.task.name.clone(),
-            init: job.init,
-            seed,
-            prompt,
-            perturbation_ids: perturbation_ids.clone(),
-            split: plan.split.clone(),
-            policy_address: plan.address.clone(),
-            policy_metadata,
-        };
-        match write_episode(&dir.join(&name), &info, &ep, plan.record_opts) {
-            Ok(p) => line.file = Some(p),
-            Err(e) => line.write_error = Some(e.to_string()),
-        }
-    }
-    line
-}
-
-fn print_summary(lines: &[EpisodeLine], json: bool) {
+fn print_summary(lines: &[EpisodeResult], json: bool) {
     let n = lines.len();
     let count = |l: Label| lines.iter().filter(|x| x.label == l).count();
     let (s, f, a) = (

@@ -93,6 +93,8 @@ pub struct Prepared {
     pub prompt: String,
     /// Ids of every applied perturbation (joints flattened), in order.
     pub ids: Vec<String>,
+    /// The trainer's condition label of the whole ([`ResolvedPerturbation::condition`]).
+    pub condition: String,
     /// Image corruption of one camera's frames.
     pub noise: Option<SensorNoisePlan>,
     /// Instance names of the added distractors.
@@ -483,6 +485,11 @@ pub fn prepare_with(
         problem,
         prompt,
         ids: flat.iter().map(|r| r.id.clone()).collect(),
+        condition: flat
+            .iter()
+            .map(|r| r.condition())
+            .collect::<Vec<_>>()
+            .join("+"),
         noise,
         distractors,
         nominal,

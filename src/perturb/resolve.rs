@@ -65,6 +65,30 @@ pub struct ResolvedPerturbation {
     pub plan: Plan,
 }
 
+impl ResolvedPerturbation {
+    /// The trainer's condition label (`docs/trainer.md`): `<family>/<id>` per applied part,
+    /// joined by `+` for joint perturbations. Families that rewrite the instruction
+    /// (paraphrase, passive, neg_except, anti-goal) are `language`, so the trainer's
+    /// `vision` / `language` / `joint` filters see them as such.
+    pub fn condition(&self) -> String {
+        match &self.plan {
+            Plan::Joint(members) => members
+                .iter()
+                .map(ResolvedPerturbation::condition)
+                .collect::<Vec<_>>()
+                .join("+"),
+            _ => {
+                let family = if self.family.is_language() || self.family == Family::AntiGoal {
+                    "language"
+                } else {
+                    self.family.name()
+                };
+                format!("{family}/{}", self.id)
+            }
+        }
+    }
+}
+
 /// What to do to a scene, prompt or goal. The lead's scene code applies the visual parts.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Plan {

@@ -645,3 +645,35 @@ fn unseen_kinds_are_kept_out_of_the_contrast_sets() {
         }
     }
 }
+
+/// Condition labels put language rewrites under `language`, so the trainer's filters work.
+#[test]
+fn conditions_name_the_family_of_every_part() {
+    let plans = all_plans();
+    let condition = |id: &str| {
+        plans
+            .iter()
+            .find(|(pid, ..)| pid == id)
+            .map(|(.., r)| r.condition())
+            .unwrap()
+    };
+    assert_eq!(condition("warm_dim"), "lighting/warm_dim");
+    assert_eq!(condition("marble"), "texture/marble");
+    assert_eq!(condition("passive"), "language/passive");
+    assert_eq!(condition("neg_except"), "language/neg_except");
+    assert_eq!(
+        condition("warm_dim_passive"),
+        "lighting/warm_dim+language/passive"
+    );
+    let vision = crate::eval::experiment::ContrastFilter::Vision;
+    let language = crate::eval::experiment::ContrastFilter::Language;
+    let joint = crate::eval::experiment::ContrastFilter::Joint;
+    assert!(vision.matches(&condition("red")) && !language.matches(&condition("red")));
+    assert!(language.matches(&condition("paraphrase")));
+    assert!(joint.matches(&condition("distractor_paraphrase")));
+    for (id, family, _, r) in &plans {
+        if family.is_language() || *family == Family::AntiGoal {
+            assert!(language.matches(&r.condition()), "{id}");
+        }
+    }
+}

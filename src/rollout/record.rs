@@ -17,6 +17,8 @@ pub struct EpisodeInfo {
     pub prompt: String,
     /// Perturbations applied to the scene, language or goal (empty for source rollouts).
     pub perturbation_ids: Vec<String>,
+    /// The trainer's condition label (`source` for source rollouts).
+    pub condition: String,
     pub split: String,
     pub policy_address: String,
     pub policy_metadata: serde_json::Value,
@@ -52,6 +54,7 @@ pub fn rollout_meta(info: &EpisodeInfo, ep: &Episode) -> RolloutMeta {
         seed: info.seed,
         prompt: info.prompt.clone(),
         perturbation_ids: info.perturbation_ids.clone(),
+        condition: info.condition.clone(),
         split: info.split.clone(),
         policy_address: info.policy_address.clone(),
         policy_metadata: info.policy_metadata.clone(),
@@ -121,6 +124,7 @@ mod tests {
             seed: 9,
             prompt: "p".into(),
             perturbation_ids: vec![],
+            condition: "source".into(),
             split: "src_train".into(),
             policy_address: "ws://x".into(),
             policy_metadata: serde_json::json!({"policy": "x"}),

@@ -13,7 +13,9 @@
 //! `v = |Δbrightness|/40 + |Δchroma|/25 + |Δcontrast|/20 + max(0, Δdark)/0.02`
 //! (each term after subtracting a dead band of one nominal spread). The estimated target-bowl
 //! position is `truth + e` with `e ~ N(0, σ²)` per horizontal axis,
-//! `σ = base_error_m · (1 + visual_gain · v)` (× `language_gain` for a non-canonical prompt).
+//! `σ = base_error_m · (1 + c · tanh(visual_gain · v / c))` with `c = visual_cap` (× `language_gain`
+//! for a non-canonical prompt): σ grows linearly for small shifts and at most `1 + c` fold, so a
+//! dark or garish scene makes it fail often but not always.
 //! The hand then tracks the expert's reach plan offset by `e`: the grasp misses when `|e|` is
 //! larger than the rim grasp tolerates (around a centimetre, less where obstacles crowd the
 //! bowl: tasks 1, 3 and 6 fail most). During the lift the offset is ramped
@@ -141,8 +143,10 @@ pub struct ReferenceConfig {
     pub record_images: bool,
     /// σ of the bowl estimate in a nominal scene (m, per horizontal axis).
     pub base_error_m: f64,
-    /// Growth of σ per unit of visual shift.
+    /// Growth of σ per unit of visual shift (for small shifts).
     pub visual_gain: f64,
+    /// Largest growth of σ from visual shift: σ ≤ `base_error_m · (1 + visual_cap)`.
+    pub visual_cap: f64,
     /// σ factor for a non-canonical prompt.
     pub language_gain: f64,
     /// Chance of targeting the other bowl for a non-canonical prompt.
@@ -159,6 +163,7 @@ impl Default for ReferenceConfig {
             record_images: false,
             base_error_m: 0.007,
             visual_gain: 1.0,
+            visual_cap: 1.5,
             language_gain: 1.5,
             wrong_object_prob: 0.35,
         }
@@ -284,6 +289,7 @@ impl ReferenceActor {
             "replan_every": self.cfg.replan_every,
             "base_error_m": self.cfg.base_error_m,
             "visual_gain": self.cfg.visual_gain,
+            "visual_cap": self.cfg.visual_cap,
             "language_gain": self.cfg.language_gain,
             "wrong_object_prob": self.cfg.wrong_object_prob,
             "image_size_px": self.cfg.cameras.size_px,
@@ -369,7 +375,9 @@ impl ReferenceActor {
         let stats = ImageStats::of(agentview);
         let v = stats.shift();
         let mut rng = ChaCha8Rng::seed_from_u64(self.episode_seed);
-        let mut sigma = self.cfg.base_error_m * (1.0 + self.cfg.visual_gain * v);
+        let cap = self.cfg.visual_cap.max(f64::MIN_POSITIVE);
+        let mut sigma =
+            self.cfg.base_error_m * (1.0 + cap * (self.cfg.visual_gain * v / cap).tanh());
         let mut wrong = false;
         if !self.canonical {
             sigma *= self.cfg.language_gain;

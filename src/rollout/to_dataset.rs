@@ -97,6 +97,7 @@ pub fn convert(
     };
     let condition = match condition {
         Some(c) => c.to_string(),
+        None if !m.condition.is_empty() => m.condition.clone(),
         None if m.perturbation_ids.is_empty() => "source".to_string(),
         None => m.perturbation_ids.join("+"),
     };
@@ -127,6 +128,7 @@ mod tests {
                 seed: 1,
                 prompt: "p".into(),
                 perturbation_ids: vec!["lighting/warm_dim".into()],
+                condition: String::new(),
                 split: "src_cal".into(),
                 policy_address: "reference".into(),
                 policy_metadata: serde_json::Value::Null,

@@ -1,0 +1,451 @@
+//! `safecast campaign [CONFIG.toml] --out DIR`: source, contrast and evaluation rollouts, DTW
+//! active rejection, the dataset and the C1–C4 experiment, in one resumable run.
+//!
+//! `DIR` holds `campaign.toml` (the config used), `rollouts/<stem>.mcap` (one per planned job),
+//! `rejection.jsonl`, `dataset/`, `report/` and `summary.json`. A rerun skips every job whose
+//! finished record is already there and reruns aborted ones; `--shard i/n` runs one share of
+//! the rollouts on one machine, and a final run without `--shard` finishes the rest.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+
+use crate::campaign::{CampaignConfig, Candidate, Job, Shard, Stage, Verdict, reject};
+use crate::cli::Outcome;
+use crate::dataset::{Dataset, Split};
+use crate::dtw::Decision;
+use crate::policy::{PolicyConfig, PolicyConfigFile};
+use crate::record::{ImageMode, Label, RecordOptions, RolloutRecord};
+use crate::render::RenderProfile;
+use crate::rollout::batch::{BatchJob, BatchPlan, Driver, PerturbContext, run_batch};
+use crate::rollout::cameras::CameraConfig;
+use crate::rollout::to_dataset::{Conversion, convert};
+use crate::rollout::{EpisodeConfig, MAX_STEPS};
+use crate::scene::AssetLibrary;
+use crate::task::{TaskRegistry, default_suite_dir};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Campaign TOML (`docs/campaign.md`); default: the small built-in campaign.
+    pub config: Option<PathBuf>,
+    /// Campaign directory (created; reused to resume).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Policy address, overriding the config's (`reference`, `ws://HOST:PORT`, …).
+    #[arg(long)]
+    pub policy: Option<String>,
+    /// Policy settings (TOML with a `[policy]` table, as for `rollout`).
+    #[arg(long)]
+    pub policy_config: Option<PathBuf>,
+    /// Run only rollout shard `i/n` (round robin over the plan), then stop.
+    #[arg(long)]
+    pub shard: Option<String>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Experiment TOML for the trainer (default: SAFE-MLP, C1–C4).
+    #[arg(long)]
+    pub experiment: Option<PathBuf>,
+    /// Seeds of the experiment (overrides the campaign's `seeds`).
+    #[arg(long)]
+    pub seeds: Option<usize>,
+    /// Stop after rejection and the dataset; train nothing.
+    #[arg(long)]
+    pub no_experiment: bool,
+    /// Perturbation directory.
+    #[arg(long)]
+    pub perturbations: Option<PathBuf>,
+    /// Suite directory.
+    #[arg(long)]
+    pub suite: Option<PathBuf>,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Writes `campaign.toml`, or checks that the directory was made by this same campaign.
+fn pin_config(dir: &Path, cfg: &CampaignConfig) -> anyhow::Result<()> {
+    let path = dir.join("campaign.toml");
+    let text = toml::to_string(cfg).context("serialising the campaign")?;
+    if path.exists() {
+        let old = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let old: CampaignConfig =
+            toml::from_str(&old).with_context(|| format!("parsing {}", path.display()))?;
+        anyhow::ensure!(
+            &old == cfg,
+            "{} was written by a different campaign; resume with the same config or use a new --out",
+            path.display()
+        );
+        return Ok(());
+    }
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+fn progress(len: usize, quiet: bool, what: &str) -> anyhow::Result<ProgressBar> {
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(len as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(&format!(
+            "{{spinner}} [{{elapsed_precise}}] {{bar:40}} {{pos}}/{{len}} {what} ({{eta}} left) {{msg}}"
+        ))
+        .context("progress template")?,
+    );
+    Ok(bar)
+}
+
+/// Success / failure / aborted counts.
+#[derive(Debug, Default, Clone, Copy, serde::Serialize)]
+struct Counts {
+    success: usize,
+    failure: usize,
+    aborted: usize,
+}
+
+impl Counts {
+    fn add(&mut self, label: Label) {
+        match label {
+            Label::Success => self.success += 1,
+            Label::Failure => self.failure += 1,
+            Label::Aborted => self.aborted += 1,
+        }
+    }
+    fn success_rate(&self) -> Option<f64> {
+        let n = self.success + self.failure;
+        (n > 0).then(|| self.success as f64 / n as f64)
+    }
+}
+
+/// The end-effector path of a record, minus its first point (DTW compares shapes).
+fn relative_path(rec: &RolloutRecord) -> Vec<[f64; 3]> {
+    let path: Vec<[f64; 3]> = rec.steps.iter().map(|s| s.ee_pos_m).collect();
+    crate::dtw::relative_trajectory(&path)
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    let mut cfg: CampaignConfig = super::load_toml(args.config.as_ref())?;
+    if let Some(p) = &args.policy {
+        cfg.policy = p.clone();
+    }
+    let reg = TaskRegistry::load(&args.suite.clone().unwrap_or_else(default_suite_dir))?;
+    let dir = args
+        .perturbations
+        .clone()
+        .unwrap_or_else(crate::perturb::default_dir);
+    let set = crate::perturb::PerturbationSet::load_dir(&dir)?;
+    let expand = |id: &str| {
+        Ok(set
+            .expand(id)?
+            .into_iter()
+            .map(|p| p.id().to_string())
+            .collect())
+    };
+    let jobs = cfg.plan(reg.len(), &expand)?;
+    let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
+
+    let out = &args.out;
+    let rollouts_dir = out.join("rollouts");
+    std::fs::create_dir_all(&rollouts_dir)
+        .with_context(|| format!("creating {}", rollouts_dir.display()))?;
+    pin_config(out, &cfg)?;
+
+    let policy_cfg = match &args.policy_config {
+        Some(p) => PolicyConfigFile::load(p)?
+            .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
+        None => PolicyConfig::default(),
+    };
+    let plan = BatchPlan {
+        driver: Driver::parse(&cfg.policy, &policy_cfg)?,
+        address: cfg.policy.clone(),
+        policy_cfg,
+        cameras: Some(CameraConfig {
+            size_px: cfg.image_size,
+            profile: RenderProfile::Fast,
+        }),
+        record_images: false,
+        prompt: None,
+        out: Some(rollouts_dir.clone()),
+        record_opts: RecordOptions {
+            hidden_f16: false,
+            images: ImageMode::None,
+            control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
+        },
+        episode: EpisodeConfig {
+            max_steps: MAX_STEPS,
+            ..EpisodeConfig::default()
+        },
+        perturb: Some(PerturbContext {
+            set: set.clone(),
+            tasks: reg.clone(),
+        }),
+    };
+    let path_of = |job: &Job| rollouts_dir.join(format!("{}.mcap", job.stem()));
+
+    // 1. Rollouts: every owned job without a finished, non-aborted record.
+    let todo: Vec<&Job> = jobs
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| shard.is_none_or(|s| s.owns(*k)))
+        .map(|(_, j)| j)
+        .filter(|j| match crate::record::read_rollout(&path_of(j)) {
+            Ok(rec) => rec.meta.label == Label::Aborted,
+            Err(_) => true,
+        })
+        .collect();
+    let batch: Vec<BatchJob> = todo
+        .iter()
+        .map(|j| BatchJob {
+            task: &reg.tasks[j.task],
+            init: j.init,
+            perturbation: j.perturbation.clone(),
+            split: j.stage.as_str().to_string(),
+            file_stem: Some(j.stem()),
+        })
+        .collect();
+    println!(
+        "campaign: {} jobs planned ({} to run now{}), policy {}",
+        jobs.len(),
+        batch.len(),
+        shard.map_or(String::new(), |s| format!(
+            ", shard {}/{}",
+            s.index, s.count
+        )),
+        cfg.policy
+    );
+    let bar = progress(batch.len(), args.quiet, "rollouts")?;
+    let mut ran = BTreeMap::<Stage, Counts>::new();
+    let library = AssetLibrary::bundled();
+    let results = run_batch(
+        &library,
+        &batch,
+        &plan,
+        super::rollout::worker_count(args.jobs),
+        |i, r| {
+            ran.entry(todo[i].stage).or_default().add(match r.label {
+                crate::rollout::Label::Success => Label::Success,
+                crate::rollout::Label::Failure => Label::Failure,
+                crate::rollout::Label::Aborted => Label::Aborted,
+            });
+            bar.inc(1);
+            bar.set_message(format!("{} {}", todo[i].stem(), r.label.as_str()));
+        },
+    );
+    bar.finish_and_clear();
+    if let Some(bad) = results.iter().find(|r| r.write_error.is_some()) {
+        anyhow::bail!(
+            "writing rollout files failed: {}",
+            bad.write_error.clone().unwrap_or_default()
+        );
+    }
+    for (stage, c) in &ran {
+        println!(
+            "ran {:<9} {} success, {} failure, {} aborted",
+            stage.as_str(),
+            c.success,
+            c.failure,
+            c.aborted
+        );
+    }
+    if let Some(s) = shard {
+        println!(
+            "shard {}/{} done; run again without --shard once every shard is in",
+            s.index, s.count
+        );
+        return Ok(Outcome::Ok);
+    }
+
+    // 2. Read every record back; the plan must be complete.
+    let mut records = Vec::with_capacity(jobs.len());
+    for job in &jobs {
+        let path = path_of(job);
+        let rec = crate::record::read_rollout(&path)
+            .with_context(|| format!("reading {} (job {})", path.display(), job.stem()))?;
+        records.push(rec);
+    }
+    let mut by_stage = BTreeMap::<Stage, Counts>::new();
+    let mut by_condition = BTreeMap::<(Stage, String), Counts>::new();
+    for (job, rec) in jobs.iter().zip(&records) {
+        by_stage.entry(job.stage).or_default().add(rec.meta.label);
+        let condition = if rec.meta.condition.is_empty() {
+            job.condition()
+        } else {
+            rec.meta.condition.clone()
+        };
+        by_condition
+            .entry((job.stage, condition))
+            .or_default()
+            .add(rec.meta.label);
+    }
+
+    // 3. Active rejection over the contrast candidates, in plan order; aborted ones are out.
+    let candidates: Vec<Candidate> = jobs
+        .iter()
+        .zip(&records)
+        .filter(|(j, r)| j.stage == Stage::Contrast && r.meta.label != Label::Aborted)
+        .map(|(j, r)| Candidate {
+            job: j.clone(),
+            success: r.meta.label == Label::Success,
+            trajectory: relative_path(r),
+        })
+        .collect();
+    let verdicts = reject(&candidates, cfg.rejection(), cfg.contrast.cal_every)?;
+    write_rejection(&out.join("rejection.jsonl"), &verdicts)?;
+    let split_of: BTreeMap<&Job, &'static str> = verdicts
+        .iter()
+        .filter_map(|v| v.split.map(|s| (&v.job, s)))
+        .collect();
+
+    // 4. The dataset: one row per labelled rollout with hidden states.
+    let mut ds = Dataset::new();
+    let mut no_hidden = 0usize;
+    for (job, rec) in jobs.iter().zip(&records) {
+        let split = match job.stage {
+            Stage::SrcTrain => Split::SrcTrain,
+            Stage::SrcCal => Split::SrcCal,
+            Stage::Eval => Split::Eval,
+            Stage::Contrast => match split_of.get(job) {
+                Some(&"cs_cal") => Split::CsCal,
+                Some(_) => Split::CsTrain,
+                None => continue,
+            },
+        };
+        match convert(rec, Some(split), None)
+            .with_context(|| format!("converting {}", job.stem()))?
+        {
+            Conversion::Row(row) => ds
+                .push(*row)
+                .with_context(|| format!("adding {}", job.stem()))?,
+            Conversion::Aborted => {}
+            Conversion::NoHidden => no_hidden += 1,
+        }
+    }
+    let accepted = verdicts.iter().filter(|v| v.split.is_some()).count();
+    println!(
+        "contrast: {} candidates, {accepted} accepted ({} too close, {} over budget)",
+        verdicts.len(),
+        verdicts
+            .iter()
+            .filter(|v| matches!(v.decision, Decision::TooClose { .. }))
+            .count(),
+        verdicts
+            .iter()
+            .filter(|v| v.decision == Decision::PoolFull)
+            .count()
+    );
+    anyhow::ensure!(
+        !ds.is_empty(),
+        "no rollout has hidden states ({no_hidden} labelled rollouts without them): policy `{}` \
+         records none; use `reference` or a server that sends them",
+        cfg.policy
+    );
+    let ds_dir = out.join("dataset");
+    ds.write(&ds_dir)
+        .with_context(|| format!("writing {}", ds_dir.display()))?;
+    println!("dataset: {} rollouts in {}", ds.len(), ds_dir.display());
+
+    let mut summary = json!({
+        "jobs": jobs.len(),
+        "policy": cfg.policy,
+        "stages": by_stage.iter().map(|(s, c)| (s.as_str().to_string(), json!({
+            "success": c.success, "failure": c.failure, "aborted": c.aborted,
+            "success_rate": c.success_rate(),
+        }))).collect::<serde_json::Map<_, _>>(),
+        "conditions": by_condition.iter().map(|((s, cond), c)| json!({
+            "stage": s.as_str(), "condition": cond, "success": c.success,
+            "failure": c.failure, "aborted": c.aborted, "success_rate": c.success_rate(),
+        })).collect::<Vec<_>>(),
+        "contrast_candidates": verdicts.len(),
+        "contrast_accepted": accepted,
+        "dataset_rollouts": ds.len(),
+    });
+    print_stages(&by_stage);
+    let path = out.join("conditions.md");
+    std::fs::write(&path, conditions_table(&by_condition))
+        .with_context(|| format!("writing {}", path.display()))?;
+
+    // 5. Train, calibrate and evaluate C1–C4.
+    if !args.no_experiment {
+        let exp: crate::eval::experiment::ExperimentConfig =
+            super::load_toml(args.experiment.as_ref())?;
+        let exp_plan = exp.plan(Some(args.seeds.unwrap_or(cfg.seeds)))?;
+        let res = crate::eval::experiment::run(
+            &ds,
+            &exp_plan,
+            super::experiment::progress_bar(args.quiet),
+        )?;
+        let report_dir = out.join("report");
+        crate::report::write_report(&res, &report_dir, false)
+            .with_context(|| format!("writing report to {}", report_dir.display()))?;
+        let md = std::fs::read_to_string(report_dir.join("summary.md"))
+            .with_context(|| format!("reading {}", report_dir.join("summary.md").display()))?;
+        println!("{md}");
+        summary["report"] = json!(report_dir.display().to_string());
+        summary["train_secs"] = json!(res.timings.train_secs);
+    }
+    let path = out.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    println!("campaign done: {}", out.display());
+    Ok(Outcome::Ok)
+}
+
+/// Success rate per stage and condition, as a Markdown table.
+fn conditions_table(by_condition: &BTreeMap<(Stage, String), Counts>) -> String {
+    let mut md = String::from(
+        "| stage | condition | success | failure | aborted | success rate |\n|---|---|---|---|---|---|\n",
+    );
+    for ((stage, condition), c) in by_condition {
+        md.push_str(&format!(
+            "| {} | {condition} | {} | {} | {} | {} |\n",
+            stage.as_str(),
+            c.success,
+            c.failure,
+            c.aborted,
+            c.success_rate()
+                .map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
+        ));
+    }
+    md
+}
+
+fn print_stages(by_stage: &BTreeMap<Stage, Counts>) {
+    for (stage, c) in by_stage {
+        println!(
+            "{:<9} {:>4} success {:>4} failure {:>3} aborted  success rate {}",
+            stage.as_str(),
+            c.success,
+            c.failure,
+            c.aborted,
+            c.success_rate()
+                .map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
+        );
+    }
+}
+
+fn write_rejection(path: &Path, verdicts: &[Verdict]) -> anyhow::Result<()> {
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+    );
+    for v in verdicts {
+        let (decision, distance) = match v.decision {
+            Decision::Accepted { min_distance } => ("accepted", min_distance),
+            Decision::TooClose { distance, .. } => ("too_close", Some(distance)),
+            Decision::PoolFull => ("pool_full", None),
+        };
+        let line = json!({
+            "stem": v.job.stem(), "task": v.job.task, "init": v.job.init,
+            "perturbation": v.job.perturbation, "decision": decision,
+            "distance": distance, "split": v.split,
+        });
+        writeln!(f, "{line}").with_context(|| format!("writing {}", path.display()))?;
+    }
+    f.flush()
+        .with_context(|| format!("writing {}", path.display()))
+}

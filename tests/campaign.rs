@@ -1,0 +1,206 @@
+//! End-to-end: `safecast campaign` through the real binary, on the embedded reference policy.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::{Command, Output};
+
+use safecast::dataset::{Dataset, Split};
+
+const CONFIG: &str = r#"
+policy = "reference"
+tasks = "0"
+seeds = 1
+image_size = 128
+
+[source]
+train_inits = "0..3"
+cal_inits = "4..5"
+
+[contrast]
+perturbations = ["combined_lighting", "passive"]
+inits = "6..7"
+budget_success = 2
+budget_failure = 2
+tau = 0.02
+radius = 1
+cal_every = 2
+
+[eval]
+perturbations = ["source", "camera_l2"]
+inits = "40..41"
+"#;
+
+/// Jobs in [`CONFIG`]: 4 + 2 source, 4 × 2 contrast, 2 × 2 eval.
+const JOBS: usize = 18;
+
+fn safecast(args: &[&str], dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_safecast"))
+        .args(args)
+        .arg("--out")
+        .arg(dir)
+        .args(["--quiet", "--jobs", "2"])
+        .output()
+        .unwrap()
+}
+
+fn ok(out: &Output) -> String {
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Label of every record, by file name.
+fn labels(dir: &Path) -> BTreeMap<String, String> {
+    safecast::record::list_rollouts(&dir.join("rollouts"))
+        .unwrap()
+        .iter()
+        .map(|p| {
+            let rec = safecast::record::read_rollout(p).unwrap();
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                format!("{:?} {}", rec.meta.label, rec.meta.steps),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn campaign_runs_end_to_end_resumes_and_shards_alike() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("c.toml");
+    std::fs::write(&cfg, CONFIG).unwrap();
+    let cfg = cfg.to_str().unwrap();
+    let dir = tmp.path().join("run");
+
+    let text = ok(&safecast(&["campaign", cfg], &dir));
+    assert!(text.contains(&format!("{JOBS} jobs planned ({JOBS} to run now")));
+    let rollouts = labels(&dir);
+    assert_eq!(rollouts.len(), JOBS, "one record per job");
+    assert!(
+        std::fs::read_dir(dir.join("rollouts")).unwrap().all(|e| !e
+            .unwrap()
+            .path()
+            .to_string_lossy()
+            .ends_with(".partial"))
+    );
+
+    // Rejection saw every labelled contrast candidate, in plan order.
+    let rejection = std::fs::read_to_string(dir.join("rejection.jsonl")).unwrap();
+    let verdicts: Vec<serde_json::Value> = rejection
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let contrast = &summary["stages"]["contrast"];
+    let labelled = contrast["success"].as_u64().unwrap() + contrast["failure"].as_u64().unwrap();
+    assert_eq!(verdicts.len() as u64, labelled);
+    let accepted = verdicts.iter().filter(|v| v["split"].is_string()).count();
+    assert!((1..=4).contains(&accepted), "{accepted} accepted");
+    assert_eq!(summary["contrast_accepted"], accepted);
+
+    // The dataset holds each split with the trainer's condition labels.
+    let ds = Dataset::read(&dir.join("dataset")).unwrap();
+    let n = |s: Split| ds.indices(s).len();
+    assert_eq!(n(Split::SrcTrain), 4);
+    assert_eq!(n(Split::SrcCal), 2);
+    assert_eq!(n(Split::CsTrain) + n(Split::CsCal), accepted);
+    assert_eq!(n(Split::Eval), 4);
+    for r in ds.rollouts() {
+        match r.split {
+            Split::CsTrain | Split::CsCal => assert!(
+                r.condition.starts_with("lighting/") || r.condition == "language/passive",
+                "{}",
+                r.condition
+            ),
+            Split::Eval => assert!(
+                r.condition == "source" || r.condition == "camera/camera_l2",
+                "{}",
+                r.condition
+            ),
+            _ => assert_eq!(r.condition, "source"),
+        }
+    }
+    let report = std::fs::read_to_string(dir.join("report/summary.md")).unwrap();
+    assert!(report.contains("| C4 |"), "{report}");
+
+    // A rerun finds every record and runs nothing.
+    let text = ok(&safecast(&["campaign", cfg, "--no-experiment"], &dir));
+    assert!(text.contains("(0 to run now"), "{text}");
+    assert_eq!(labels(&dir), rollouts);
+
+    // Two shards and a merge give the same episodes as one run.
+    let sharded = tmp.path().join("sharded");
+    for shard in ["0/2", "1/2"] {
+        let text = ok(&safecast(
+            &["campaign", cfg, "--shard", shard, "--no-experiment"],
+            &sharded,
+        ));
+        assert!(text.contains(&format!("shard {shard} done")), "{text}");
+    }
+    let text = ok(&safecast(&["campaign", cfg, "--no-experiment"], &sharded));
+    assert!(text.contains("(0 to run now"), "{text}");
+    assert_eq!(labels(&sharded), rollouts);
+    assert_eq!(
+        std::fs::read_to_string(sharded.join("rejection.jsonl")).unwrap(),
+        rejection,
+        "rejection is a function of the records"
+    );
+}
+
+#[test]
+fn bad_campaigns_are_refused_with_the_file_and_field() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bad = tmp.path().join("bad.toml");
+    std::fs::write(&bad, CONFIG.replace("seeds = 1", "seeds = 1\nsedes = 2")).unwrap();
+    let out = safecast(&["campaign", bad.to_str().unwrap()], &tmp.path().join("a"));
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.toml") && err.contains("sedes"), "{err}");
+
+    std::fs::write(
+        &bad,
+        CONFIG.replace("cal_inits = \"4..5\"", "cal_inits = \"3..5\""),
+    )
+    .unwrap();
+    let out = safecast(&["campaign", bad.to_str().unwrap()], &tmp.path().join("b"));
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("source.cal_inits"), "{err}");
+
+    std::fs::write(
+        &bad,
+        CONFIG.replace("\"passive\"", "\"no_such_perturbation\""),
+    )
+    .unwrap();
+    let out = safecast(&["campaign", bad.to_str().unwrap()], &tmp.path().join("c"));
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no_such_perturbation"), "{err}");
+
+    // A directory made by one campaign is not resumed by another.
+    let dir = tmp.path().join("d");
+    let good = tmp.path().join("good.toml");
+    std::fs::write(
+        &good,
+        CONFIG.replace("inits = \"40..41\"", "inits = \"40\""),
+    )
+    .unwrap();
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("campaign.toml"),
+        CONFIG.replace("tasks = \"0\"", "tasks = \"1\""),
+    )
+    .unwrap();
+    let out = safecast(&["campaign", good.to_str().unwrap()], &dir);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("campaign.toml") && err.contains("different campaign"),
+        "{err}"
+    );
+}
