@@ -1,10 +1,12 @@
 //! End-to-end: `safecast bddl check` and `safecast tasks list` through the real binary.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
+
+mod common;
 
 fn safecast(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_safecast"))
+    common::safecast()
         .args(args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
@@ -183,19 +185,7 @@ fn libero_files_when_available() {
         eprintln!("SAFECAST_LIBERO_BDDL not set; skipping");
         return;
     };
-    let mut files = Vec::new();
-    let mut stack = vec![PathBuf::from(root)];
-    while let Some(dir) = stack.pop() {
-        for entry in std::fs::read_dir(dir).unwrap() {
-            let path = entry.unwrap().path();
-            if path.is_dir() {
-                stack.push(path);
-            } else if path.extension().is_some_and(|e| e == "bddl") {
-                files.push(path);
-            }
-        }
-    }
-    files.sort();
+    let files = common::files_with_ext(Path::new(&root), "bddl");
     assert!(!files.is_empty());
     let mut args: Vec<String> = vec!["bddl".into(), "check".into()];
     args.extend(files.iter().map(|p| p.display().to_string()));

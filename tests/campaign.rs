@@ -2,9 +2,13 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 use safecast::dataset::{Dataset, Split};
+
+mod common;
+
+use common::assert_ok;
 
 const CONFIG: &str = r#"
 policy = "reference"
@@ -34,23 +38,13 @@ inits = "40..41"
 const JOBS: usize = 18;
 
 fn safecast(args: &[&str], dir: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_safecast"))
+    common::safecast()
         .args(args)
         .arg("--out")
         .arg(dir)
         .args(["--quiet", "--jobs", "2"])
         .output()
         .unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    assert!(
-        out.status.success(),
-        "{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
 /// Label of every record, by file name.
@@ -76,7 +70,7 @@ fn campaign_runs_end_to_end_resumes_and_shards_alike() {
     let cfg = cfg.to_str().unwrap();
     let dir = tmp.path().join("run");
 
-    let text = ok(&safecast(&["campaign", cfg], &dir));
+    let text = assert_ok(&safecast(&["campaign", cfg], &dir));
     assert!(text.contains(&format!("{JOBS} jobs planned ({JOBS} to run now")));
     let rollouts = labels(&dir);
     assert_eq!(rollouts.len(), JOBS, "one record per job");
@@ -129,20 +123,20 @@ fn campaign_runs_end_to_end_resumes_and_shards_alike() {
     assert!(report.contains("| C4 |"), "{report}");
 
     // A rerun finds every record and runs nothing.
-    let text = ok(&safecast(&["campaign", cfg, "--no-experiment"], &dir));
+    let text = assert_ok(&safecast(&["campaign", cfg, "--no-experiment"], &dir));
     assert!(text.contains("(0 to run now"), "{text}");
     assert_eq!(labels(&dir), rollouts);
 
     // Two shards and a merge give the same episodes as one run.
     let sharded = tmp.path().join("sharded");
     for shard in ["0/2", "1/2"] {
-        let text = ok(&safecast(
+        let text = assert_ok(&safecast(
             &["campaign", cfg, "--shard", shard, "--no-experiment"],
             &sharded,
         ));
         assert!(text.contains(&format!("shard {shard} done")), "{text}");
     }
-    let text = ok(&safecast(&["campaign", cfg, "--no-experiment"], &sharded));
+    let text = assert_ok(&safecast(&["campaign", cfg, "--no-experiment"], &sharded));
     assert!(text.contains("(0 to run now"), "{text}");
     assert_eq!(labels(&sharded), rollouts);
     assert_eq!(

@@ -1,10 +1,12 @@
 //! End-to-end: `safecast perturb list | check | anti-goal` through the real binary.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
+
+mod common;
 
 fn safecast(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_safecast"))
+    common::safecast()
         .args(args)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
@@ -12,20 +14,10 @@ fn safecast(args: &[&str]) -> Output {
 }
 
 fn shipped_files() -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![Path::new(env!("CARGO_MANIFEST_DIR")).join("perturbations")];
-    while let Some(dir) = stack.pop() {
-        for e in std::fs::read_dir(dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else if p.extension().is_some_and(|e| e == "toml") {
-                out.push(p);
-            }
-        }
-    }
-    out.sort();
-    out
+    common::files_with_ext(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("perturbations"),
+        "toml",
+    )
 }
 
 /// Writes `body` as `<id>.toml` and runs `perturb check` on it.

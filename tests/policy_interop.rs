@@ -5,69 +5,15 @@
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::TcpStream;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 
 use safecast::policy::{
     ChunkedPolicy, Hidden, Image, Observation, Policy, PolicyConfig, PolicyError, connect,
 };
 
-/// A server process that is killed when dropped.
-struct Server {
-    child: Child,
-    url: String,
-}
+mod common;
 
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// Starts `cmd`, which prints `... on ws://HOST:PORT ...` on its first stdout line.
-fn start(mut cmd: Command) -> Server {
-    let mut child = cmd
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn server");
-    let stdout = child.stdout.take().unwrap();
-    let mut line = String::new();
-    BufReader::new(stdout).read_line(&mut line).unwrap();
-    let url = line
-        .split_whitespace()
-        .find(|w| w.starts_with("ws://"))
-        .unwrap_or_else(|| panic!("no address in server banner: {line:?}"))
-        .to_string();
-    Server { child, url }
-}
-
-fn rust_server(extra: &[&str]) -> Server {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_safecast"));
-    cmd.args(["serve", "--policy", "scripted-noise", "--port", "0"])
-        .args(extra);
-    start(cmd)
-}
-
-fn python() -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python");
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!(
-            "\n\n!!!!! SKIPPED: {} is missing; run .ci/setup to create the venv (CI does) !!!!!\n\n",
-            p.display()
-        );
-        None
-    }
-}
-
-fn python_server(py: &PathBuf, extra: &[&str]) -> Server {
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/policy_server.py");
-    let mut cmd = Command::new(py);
-    cmd.arg(script).args(["--port", "0"]).args(extra);
-    start(cmd)
-}
+use common::{Server, python, python_server, rust_server};
 
 fn image(step: usize, seed: u8) -> Image {
     let (w, h) = (32u32, 24u32);

@@ -1,8 +1,9 @@
 //! `policy::preprocess` against openpi-client's own LIBERO transform
 //! (`img[::-1, ::-1]`, then `image_tools.resize_with_pad(…, 224, 224)`, PIL bilinear).
 
-use std::path::PathBuf;
 use std::process::Command;
+
+mod common;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -20,14 +21,7 @@ sys.stdout.buffer.write(np.ascontiguousarray(out, dtype=np.uint8).tobytes())
 
 #[test]
 fn matches_openpi_client_resize_with_pad() {
-    let py = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python");
-    if !py.exists() {
-        eprintln!(
-            "\n\n!!!!! SKIPPED: {} is missing; run .ci/setup (CI does) !!!!!\n\n",
-            py.display()
-        );
-        return;
-    }
+    let Some(py) = common::python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     for (w, h) in [

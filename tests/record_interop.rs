@@ -11,18 +11,9 @@ use safecast::record::{
     partial_path, read_rollout,
 };
 
-fn python() -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python");
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!(
-            "\n\n!!!!! SKIPPED: {} is missing; run .ci/setup to create the venv (CI does) !!!!!\n\n",
-            p.display()
-        );
-        None
-    }
-}
+mod common;
+
+use common::python;
 
 fn meta(label: Label, steps: u32) -> RolloutMeta {
     RolloutMeta {

@@ -1,10 +1,8 @@
 //! End-to-end: `safecast rollout` through the real binary.
 
-use std::process::Command;
+mod common;
 
-fn safecast() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_safecast"))
-}
+use common::safecast;
 
 #[test]
 fn rollout_json_reports_each_episode_and_a_summary() {

@@ -2,70 +2,17 @@
 //! `safecast serve` and by `examples/policy_server.py`, the fault cases, the embedded reference
 //! policy, and `safecast import mcap`.
 
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::path::Path;
+use std::process::Output;
 
 use safecast::record::{Label, RolloutRecord, list_rollouts, read_rollout};
 
-fn safecast() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_safecast"))
-}
+mod common;
 
-/// A server process that is killed when dropped.
-struct Server {
-    child: Child,
-    url: String,
-}
+use common::{python, python_server, safecast};
 
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn start(mut cmd: Command) -> Server {
-    let mut child = cmd
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("spawn server");
-    let stdout = child.stdout.take().unwrap();
-    let mut line = String::new();
-    BufReader::new(stdout).read_line(&mut line).unwrap();
-    let url = line
-        .split_whitespace()
-        .find(|w| w.starts_with("ws://") || w.starts_with("http://"))
-        .unwrap_or_else(|| panic!("no address in server banner: {line:?}"))
-        .to_string();
-    Server { child, url }
-}
-
-fn rust_server() -> Server {
-    let mut cmd = safecast();
-    cmd.args(["serve", "--policy", "scripted-noise", "--port", "0"]);
-    start(cmd)
-}
-
-fn python() -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python");
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!(
-            "\n\n!!!!! SKIPPED: {} is missing; run .ci/setup to create the venv (CI does) !!!!!\n\n",
-            p.display()
-        );
-        None
-    }
-}
-
-fn python_server(py: &Path, extra: &[&str]) -> Server {
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/policy_server.py");
-    let mut cmd = Command::new(py);
-    cmd.arg(script).args(["--port", "0"]).args(extra);
-    start(cmd)
+fn rust_server() -> common::Server {
+    common::rust_server(&[])
 }
 
 /// Runs `safecast rollout ... --json --out DIR` and returns the per-episode JSON lines and the

@@ -1,0 +1,104 @@
+//! Scaffolding shared by the end-to-end tests: the binary, policy servers, the Python venv.
+//!
+//! (`tests/common/mod.rs` rather than `tests/common.rs`, so that cargo does not build it as a
+//! test crate of its own.) Each test crate uses only some of it.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+
+/// The `safecast` binary under test.
+pub fn safecast() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_safecast"))
+}
+
+/// Asserts that a command succeeded and returns its stdout (stdout and stderr on failure).
+pub fn assert_ok(out: &Output) -> String {
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Every file below `dir` whose extension is `ext`, sorted.
+pub fn files_with_ext(dir: &Path, ext: &str) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|e| e == ext) {
+                out.push(p);
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// A server process that is killed when dropped.
+pub struct Server {
+    pub child: Child,
+    pub url: String,
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `cmd`, which prints `... on ws://HOST:PORT ...` (or `http://…`) on its first stdout line.
+pub fn start(mut cmd: Command) -> Server {
+    let mut child = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn server");
+    let stdout = child.stdout.take().unwrap();
+    let mut line = String::new();
+    BufReader::new(stdout).read_line(&mut line).unwrap();
+    let url = line
+        .split_whitespace()
+        .find(|w| w.starts_with("ws://") || w.starts_with("http://"))
+        .unwrap_or_else(|| panic!("no address in server banner: {line:?}"))
+        .to_string();
+    Server { child, url }
+}
+
+/// `safecast serve --policy scripted-noise` on a free port.
+pub fn rust_server(extra: &[&str]) -> Server {
+    let mut cmd = safecast();
+    cmd.args(["serve", "--policy", "scripted-noise", "--port", "0"])
+        .args(extra);
+    start(cmd)
+}
+
+/// The venv `.ci/setup` makes, or `None` (loudly) when it is missing.
+pub fn python() -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python");
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!(
+            "\n\n!!!!! SKIPPED: {} is missing; run .ci/setup to create the venv (CI does) !!!!!\n\n",
+            p.display()
+        );
+        None
+    }
+}
+
+/// `examples/policy_server.py` on a free port.
+pub fn python_server(py: &Path, extra: &[&str]) -> Server {
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/policy_server.py");
+    let mut cmd = Command::new(py);
+    cmd.arg(script).args(["--port", "0"]).args(extra);
+    start(cmd)
+}
