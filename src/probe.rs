@@ -126,6 +126,8 @@ pub enum ProbeError {
     Shape { index: usize, message: String },
     #[error("{what}: no rollouts")]
     Empty { what: &'static str },
+    #[error("saved probe: tensor `{name}` is missing")]
+    MissingTensor { name: String },
     #[error("tensor operation failed in {context}: {source}")]
     Candle {
         context: &'static str,
@@ -482,6 +484,71 @@ pub fn train(
 }
 
 impl Probe {
+    /// The architecture.
+    pub fn kind(&self) -> ProbeKind {
+        match self.model {
+            Model::Mlp(_) => ProbeKind::Mlp,
+            Model::Lstm(_) => ProbeKind::Lstm,
+        }
+    }
+
+    /// The probe as named tensors, the input normalisation folded into the first layer, so
+    /// that [`Probe::from_tensors`] scores raw hidden states exactly as this probe does.
+    pub fn to_tensors(&self) -> Result<Vec<(String, Tensor)>, ProbeError> {
+        let model = match &self.norm {
+            Some(n) => self.model.fold_input(n)?,
+            None => self.model.clone(),
+        };
+        let names: &[&str] = match &model {
+            Model::Mlp(_) => &mlp::Mlp::NAMES,
+            Model::Lstm(_) => &lstm::Lstm::NAMES,
+        };
+        Ok(names
+            .iter()
+            .zip(model.params())
+            .map(|(n, t)| (n.to_string(), t.clone()))
+            .collect())
+    }
+
+    /// Rebuilds a probe saved with [`Probe::to_tensors`].
+    pub fn from_tensors(
+        kind: ProbeKind,
+        tensors: &std::collections::HashMap<String, Tensor>,
+    ) -> Result<Probe, ProbeError> {
+        fn take<const N: usize>(
+            names: [&str; N],
+            tensors: &std::collections::HashMap<String, Tensor>,
+        ) -> Result<[Tensor; N], ProbeError> {
+            let mut out = Vec::with_capacity(N);
+            for name in names {
+                let t = tensors.get(name).ok_or_else(|| ProbeError::MissingTensor {
+                    name: name.to_string(),
+                })?;
+                out.push(t.to_dtype(candle_core::DType::F32).ctx("saved probe")?);
+            }
+            out.try_into().map_err(|_| ProbeError::MissingTensor {
+                name: names.join(", "),
+            })
+        }
+        let model = match kind {
+            ProbeKind::Mlp => Model::Mlp(
+                mlp::Mlp::from_params(take(mlp::Mlp::NAMES, tensors)?).ctx("saved probe")?,
+            ),
+            ProbeKind::Lstm => Model::Lstm(
+                lstm::Lstm::from_params(take(lstm::Lstm::NAMES, tensors)?).ctx("saved probe")?,
+            ),
+        };
+        Ok(Probe { model, norm: None })
+    }
+
+    /// Input width D.
+    pub fn input_dim(&self) -> usize {
+        match &self.model {
+            Model::Mlp(m) => m.dim(),
+            Model::Lstm(m) => m.dim(),
+        }
+    }
+
     /// Score curves s_t for `rows` of `set` (each of its rollout's length).
     pub fn score(&self, set: &PaddedSet, rows: &[usize]) -> Result<Vec<Vec<f32>>, ProbeError> {
         // Fold the normalisation into the first layer instead of normalising every input.

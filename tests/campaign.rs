@@ -122,6 +122,44 @@ fn campaign_runs_end_to_end_resumes_and_shards_alike() {
     let report = std::fs::read_to_string(dir.join("report/summary.md")).unwrap();
     assert!(report.contains("| C4 |"), "{report}");
 
+    // The saved detector scores every labelled record; a refit from the dataset is identical.
+    let det = dir.join("detector");
+    let scored = assert_ok(
+        &common::safecast()
+            .args(["detector", "score", "--json", "--detector"])
+            .arg(&det)
+            .arg(dir.join("rollouts"))
+            .arg("--plot")
+            .arg(tmp.path().join("curves"))
+            .output()
+            .unwrap(),
+    );
+    let last: serde_json::Value = serde_json::from_str(scored.lines().last().unwrap()).unwrap();
+    let labelled_all: u64 = ["src_train", "src_cal", "contrast", "eval"]
+        .iter()
+        .map(|s| {
+            let c = &summary["stages"][s];
+            c["success"].as_u64().unwrap() + c["failure"].as_u64().unwrap()
+        })
+        .sum();
+    assert_eq!(last["rollouts"].as_u64().unwrap(), labelled_all, "{last}");
+    assert!(tmp.path().join("curves.png").exists() && tmp.path().join("curves.svg").exists());
+    let refit = tmp.path().join("refit");
+    assert_ok(
+        &common::safecast()
+            .args(["detector", "fit", "--config", "C4", "--data"])
+            .arg(dir.join("dataset"))
+            .arg("--out")
+            .arg(&refit)
+            .output()
+            .unwrap(),
+    );
+    assert_eq!(
+        std::fs::read_to_string(refit.join("detector.json")).unwrap(),
+        std::fs::read_to_string(det.join("detector.json")).unwrap(),
+        "fitting is deterministic"
+    );
+
     // A rerun finds every record and runs nothing.
     let text = assert_ok(&safecast(&["campaign", cfg, "--no-experiment"], &dir));
     assert!(text.contains("(0 to run now"), "{text}");

@@ -388,6 +388,24 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         println!("{md}");
         summary["report"] = json!(report_dir.display().to_string());
         summary["train_secs"] = json!(res.timings.train_secs);
+        // The deployable detector: C4 (or the last configuration) at α = 0.2, seed 0.
+        let config = exp_plan
+            .configs
+            .iter()
+            .map(|c| c.name.as_str())
+            .find(|&n| n == "C4")
+            .or(exp_plan.configs.last().map(|c| c.name.as_str()))
+            .unwrap_or("C1")
+            .to_string();
+        let det = crate::detector::fit(&ds, &exp_plan, &config, 0, 0.2, |_| {})?;
+        let det_dir = out.join("detector");
+        det.save(&det_dir)?;
+        println!(
+            "detector: {config} at α = 0.2 saved to {} (`safecast detector score --detector {} ROLLOUTS`)",
+            det_dir.display(),
+            det_dir.display()
+        );
+        summary["detector"] = json!(det_dir.display().to_string());
     }
     let path = out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)?)

@@ -339,7 +339,7 @@ pub enum Progress {
     },
 }
 
-fn contrast_ok(r: &RolloutData, split: Split, f: &Option<ContrastFilter>) -> bool {
+pub(crate) fn contrast_ok(r: &RolloutData, split: Split, f: &Option<ContrastFilter>) -> bool {
     match f {
         None => false,
         Some(f) => r.split == split && f.matches(&r.condition),
@@ -347,7 +347,7 @@ fn contrast_ok(r: &RolloutData, split: Split, f: &Option<ContrastFilter>) -> boo
 }
 
 /// Mixes a seed with a small tag into an RNG seed.
-fn mix(seed: u64, tag: u64) -> u64 {
+pub(crate) fn mix(seed: u64, tag: u64) -> u64 {
     seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ tag.wrapping_mul(0xD1B5_4A32_D192_ED69)
 }
 

@@ -57,6 +57,44 @@ impl Lstm {
         vec![&self.w_ih, &self.b, &self.w_hh, &self.w_o, &self.b_o]
     }
 
+    pub(crate) fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Parameter names, in [`Lstm::params`] order.
+    pub(crate) const NAMES: [&'static str; 5] = ["w_ih", "b", "w_hh", "w_o", "b_o"];
+
+    /// Rebuilds from parameters in [`Lstm::NAMES`] order (shapes checked).
+    pub(crate) fn from_params(p: [Tensor; 5]) -> candle_core::Result<Self> {
+        let [w_ih, b, w_hh, w_o, b_o] = p;
+        let (dim, four_h) = w_ih.dims2()?;
+        let hidden = four_h / 4;
+        let ok = four_h % 4 == 0
+            && b.dims() == [four_h]
+            && w_hh.dims() == [hidden, four_h]
+            && w_o.dims() == [hidden, 1]
+            && b_o.dims() == [1];
+        if !ok {
+            return Err(candle_core::Error::Msg(format!(
+                "LSTM parameter shapes {:?} {:?} {:?} {:?} {:?} do not fit together",
+                w_ih.dims(),
+                b.dims(),
+                w_hh.dims(),
+                w_o.dims(),
+                b_o.dims()
+            )));
+        }
+        Ok(Lstm {
+            w_ih,
+            b,
+            w_hh,
+            w_o,
+            b_o,
+            dim,
+            hidden,
+        })
+    }
+
     pub(crate) fn params_mut(&mut self) -> Vec<&mut Tensor> {
         vec![
             &mut self.w_ih,

@@ -65,6 +65,37 @@ impl Mlp {
         vec![&self.w1, &self.b1, &self.w2, &self.b2]
     }
 
+    pub(crate) fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Parameter names, in [`Mlp::params`] order.
+    pub(crate) const NAMES: [&'static str; 4] = ["w1", "b1", "w2", "b2"];
+
+    /// Rebuilds from parameters in [`Mlp::NAMES`] order (shapes checked).
+    pub(crate) fn from_params(p: [Tensor; 4]) -> candle_core::Result<Self> {
+        let [w1, b1, w2, b2] = p;
+        let (dim, hidden) = w1.dims2()?;
+        let ok = b1.dims() == [hidden] && w2.dims() == [hidden, 1] && b2.dims() == [1];
+        if !ok {
+            return Err(candle_core::Error::Msg(format!(
+                "MLP parameter shapes {:?} {:?} {:?} {:?} do not fit together",
+                w1.dims(),
+                b1.dims(),
+                w2.dims(),
+                b2.dims()
+            )));
+        }
+        Ok(Mlp {
+            w1,
+            b1,
+            w2,
+            b2,
+            dim,
+            hidden,
+        })
+    }
+
     pub(crate) fn params_mut(&mut self) -> Vec<&mut Tensor> {
         vec![&mut self.w1, &mut self.b1, &mut self.w2, &mut self.b2]
     }

@@ -1,0 +1,283 @@
+//! `safecast detector fit | score`: save one trained, calibrated failure detector and run it on
+//! recorded rollouts.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde_json::json;
+
+use crate::cli::Outcome;
+use crate::dataset::{Dataset, RolloutData, Split};
+use crate::detector::{Detector, fit};
+use crate::eval::experiment::ExperimentConfig;
+use crate::report::Band;
+use crate::report::plots::{LinePlot, Series, write_line_plot};
+use crate::rollout::to_dataset::{Conversion, convert};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    pub action: Action,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Action {
+    /// Train and calibrate the detector of one configuration and seed on a dataset, and save it.
+    Fit {
+        /// Dataset directory (`safecast import`, or a campaign's `dataset/`).
+        #[arg(long)]
+        data: PathBuf,
+        /// Experiment TOML whose `[probe]`, `[calibration]` and `[[configs]]` apply.
+        #[arg(long)]
+        experiment: Option<PathBuf>,
+        /// Configuration (`C1`…`C4`, or an ablation of the experiment file).
+        #[arg(long, default_value = "C4")]
+        config: String,
+        /// Miscoverage α of the band (a successful rollout alarms with probability ≤ α).
+        #[arg(long, default_value_t = 0.2)]
+        alpha: f64,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Directory to write (`probe.safetensors`, `detector.json`).
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Score rollouts: a directory of `.mcap` records or a dataset directory.
+    Score {
+        /// Saved detector.
+        #[arg(long)]
+        detector: PathBuf,
+        /// `.mcap` directory, or a dataset directory (has `manifest.json`).
+        input: PathBuf,
+        /// Only this split of a dataset (e.g. `eval`).
+        #[arg(long)]
+        split: Option<String>,
+        /// One JSON object per rollout, then a summary.
+        #[arg(long)]
+        json: bool,
+        /// Also write score curves with the band as `<BASE>.png` and `<BASE>.svg`.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    match args.action {
+        Action::Fit {
+            data,
+            experiment,
+            config,
+            alpha,
+            seed,
+            out,
+        } => {
+            let exp: ExperimentConfig = super::load_toml(experiment.as_ref())?;
+            let plan = exp.plan(Some(1))?;
+            let ds = Dataset::read(&data)
+                .with_context(|| format!("reading dataset {}", data.display()))?;
+            let det = fit(&ds, &plan, &config, seed, alpha, |_| {})?;
+            det.save(&out)?;
+            let i = det.info();
+            println!(
+                "detector {} (seed {}, α = {}) trained on {} rollouts, calibrated on {} successes; saved to {}",
+                i.config,
+                i.seed,
+                i.alpha,
+                i.train_rollouts,
+                i.calibration_successes,
+                out.display()
+            );
+        }
+        Action::Score {
+            detector,
+            input,
+            split,
+            json,
+            plot,
+        } => {
+            let det = Detector::load(&detector)?;
+            let split = split
+                .map(|s| {
+                    Split::parse(&s).ok_or_else(|| anyhow::anyhow!("--split `{s}`: unknown split"))
+                })
+                .transpose()?;
+            let (rollouts, aborted) = read_input(&input, split)?;
+            score(&det, &rollouts, aborted, json, plot.as_deref())?;
+        }
+    }
+    Ok(Outcome::Ok)
+}
+
+/// Labelled rollouts of a dataset or an `.mcap` directory, and how many aborted ones were skipped.
+fn read_input(input: &Path, split: Option<Split>) -> anyhow::Result<(Vec<RolloutData>, usize)> {
+    if input.join("manifest.json").exists() {
+        let ds =
+            Dataset::read(input).with_context(|| format!("reading dataset {}", input.display()))?;
+        let rows = ds
+            .rollouts()
+            .iter()
+            .filter(|r| split.is_none_or(|s| r.split == s))
+            .cloned()
+            .collect();
+        return Ok((rows, 0));
+    }
+    let mut rows = Vec::new();
+    let mut aborted = 0;
+    for f in crate::record::list_rollouts(input)? {
+        let rec = crate::record::read_rollout(&f)?;
+        // The split is irrelevant here; a placeholder keeps campaign candidates readable.
+        match convert(&rec, Some(Split::Eval), None)
+            .with_context(|| format!("converting {}", f.display()))?
+        {
+            Conversion::Row(r) => rows.push(*r),
+            Conversion::Aborted => aborted += 1,
+            Conversion::NoHidden => {
+                anyhow::bail!("{}: the rollout has no hidden states", f.display())
+            }
+        }
+    }
+    Ok((rows, aborted))
+}
+
+fn score(
+    det: &Detector,
+    rollouts: &[RolloutData],
+    aborted: usize,
+    json: bool,
+    plot: Option<&Path>,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(!rollouts.is_empty(), "no labelled rollouts to score");
+    let mut out = std::io::stdout().lock();
+    let (mut tp, mut fp, mut n_fail, mut n_succ) = (0usize, 0usize, 0usize, 0usize);
+    let mut det_fraction = Vec::new();
+    let mut curves = Vec::with_capacity(rollouts.len());
+    for r in rollouts {
+        let s = det.scores(r)?;
+        let alarm = det.alarm(&s);
+        let failure = r.label.is_failure();
+        if failure {
+            n_fail += 1;
+            if let Some(t) = alarm {
+                tp += 1;
+                det_fraction.push(t as f64 / s.len().max(1) as f64);
+            }
+        } else {
+            n_succ += 1;
+            fp += alarm.is_some() as usize;
+        }
+        let line = if json {
+            json!({"id": r.id, "task": r.task, "condition": r.condition,
+                   "label": if failure { "failure" } else { "success" },
+                   "alarm_step": alarm, "inferences": s.len(),
+                   "max_score": s.iter().copied().fold(f32::NEG_INFINITY, f32::max)})
+            .to_string()
+        } else {
+            format!(
+                "{:<60} {:<8} {}",
+                r.id,
+                if failure { "failure" } else { "success" },
+                alarm.map_or("no alarm".to_string(), |t| format!(
+                    "alarm at inference {t} of {}",
+                    s.len()
+                ))
+            )
+        };
+        writeln!(out, "{line}")?;
+        curves.push((failure, s));
+    }
+    let rate = |k: usize, n: usize| (n > 0).then(|| k as f64 / n as f64);
+    let mean_det = (!det_fraction.is_empty())
+        .then(|| det_fraction.iter().sum::<f64>() / det_fraction.len() as f64);
+    let i = det.info();
+    if json {
+        writeln!(
+            out,
+            "{}",
+            json!({"summary": true, "config": i.config, "alpha": i.alpha, "rollouts": rollouts.len(),
+                   "failures": n_fail, "successes": n_succ, "aborted_skipped": aborted,
+                   "true_positive_rate": rate(tp, n_fail), "false_positive_rate": rate(fp, n_succ),
+                   "mean_detection_fraction": mean_det})
+        )?;
+    } else {
+        let pct = |r: Option<f64>| r.map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r));
+        writeln!(
+            out,
+            "{} at α = {}: {tp}/{n_fail} failures alarmed ({}), {fp}/{n_succ} successes alarmed ({}); \
+             mean detection at {} of the episode; {aborted} aborted rollouts skipped",
+            i.config,
+            i.alpha,
+            pct(rate(tp, n_fail)),
+            pct(rate(fp, n_succ)),
+            pct(mean_det)
+        )?;
+    }
+    if let Some(base) = plot {
+        write_curves(det, &curves, base)?;
+    }
+    Ok(())
+}
+
+/// Mean and p10–p90 of the success and failure curves per inference, and the band.
+fn write_curves(det: &Detector, curves: &[(bool, Vec<f32>)], base: &Path) -> anyhow::Result<()> {
+    let len = curves.iter().map(|(_, c)| c.len()).max().unwrap_or(0);
+    let x: Vec<f64> = (0..len).map(|t| t as f64).collect();
+    let band_of = |failure: bool| -> Vec<Band> {
+        (0..len)
+            .map(|t| {
+                // Curves that ended are held at their last value, as FCP pads them.
+                let v: Vec<f64> = curves
+                    .iter()
+                    .filter(|(f, c)| *f == failure && !c.is_empty())
+                    .map(|(_, c)| c[t.min(c.len() - 1)] as f64)
+                    .collect();
+                Band::of(&v)
+            })
+            .collect()
+    };
+    let threshold: Vec<Band> = (0..len)
+        .map(|t| {
+            let d = det.threshold_at(t);
+            Band {
+                mean: d,
+                p10: d,
+                p90: d,
+            }
+        })
+        .collect();
+    let mut series = Vec::new();
+    for (failure, name) in [(false, "successes"), (true, "failures")] {
+        if curves.iter().any(|(f, _)| *f == failure) {
+            series.push(Series {
+                name: name.to_string(),
+                x: x.clone(),
+                band: band_of(failure),
+            });
+        }
+    }
+    if threshold.iter().all(|b| b.mean.is_finite()) {
+        series.push(Series {
+            name: format!("threshold δ_t (α = {})", det.info().alpha),
+            x: x.clone(),
+            band: threshold,
+        });
+    }
+    let y_max = series
+        .iter()
+        .flat_map(|s| s.band.iter().map(|b| b.p90.max(b.mean)))
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    let plot = LinePlot {
+        title: format!("{} scores: mean and p10–p90", det.info().config),
+        x_label: "inference step".to_string(),
+        y_label: "failure score s_t".to_string(),
+        x_range: (0.0, (len.max(2) - 1) as f64),
+        y_range: (0.0, (y_max * 1.05).max(1e-3)),
+        series,
+    };
+    let files = write_line_plot(&plot, base)?;
+    for f in files {
+        eprintln!("wrote {}", f.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,336 @@
+//! A deployable failure detector: one trained probe and its functional-CP band at one α.
+//!
+//! [`fit`] trains and calibrates it the way the experiment does for one configuration and
+//! seed; [`Detector::scores`] and [`Detector::alarm`] run it on a rollout. [`Detector::save`]
+//! writes `probe.safetensors` (the probe with its normalisation folded in) and
+//! `detector.json` (everything else); [`Detector::load`] reads them back.
+//!
+//! A score at inference t depends only on the hidden states up to t, so scoring a finished
+//! rollout gives the alarm an online monitor would have raised, at the same step.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, Tensor};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::conformal::{FcpError, Threshold, calibrate_grid};
+use crate::dataset::{Dataset, Pooling, RolloutData, Split};
+use crate::eval::experiment::{ExperimentPlan, contrast_ok, mix};
+use crate::probe::{PaddedSet, ProbeError, ProbeKind};
+
+/// Version of the saved layout.
+pub const FORMAT: u32 = 1;
+const PROBE_FILE: &str = "probe.safetensors";
+const INFO_FILE: &str = "detector.json";
+
+/// Detector errors.
+#[derive(Debug, thiserror::Error)]
+pub enum DetectorError {
+    #[error("no configuration `{name}` (have: {have})")]
+    NoConfig { name: String, have: String },
+    #[error("α = {alpha} is not in (0, 1)")]
+    BadAlpha { alpha: f64 },
+    #[error("{what}: the dataset has none")]
+    NoData { what: &'static str },
+    #[error("rollout {id}: hidden states are {got}-d, the detector takes {want}-d")]
+    Dim { id: String, got: usize, want: usize },
+    #[error("{path}: {detail}")]
+    Io { path: PathBuf, detail: String },
+    #[error("{path}: format {got}, this build reads format {FORMAT}")]
+    Format { path: PathBuf, got: u32 },
+    #[error(transparent)]
+    Probe(#[from] ProbeError),
+    #[error(transparent)]
+    Fcp(#[from] FcpError),
+}
+
+/// What `detector.json` holds besides the probe.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DetectorInfo {
+    pub format: u32,
+    /// Configuration it was fitted as (`C1`…`C4` or an ablation).
+    pub config: String,
+    pub seed: u64,
+    pub alpha: f64,
+    pub kind: ProbeKind,
+    pub pooling: Pooling,
+    pub hidden_dim: usize,
+    /// Band δ_t = μ_t + q·σ_t per inference step; `q = null` never alarms.
+    pub band_mu: Vec<f64>,
+    pub band_sigma: Vec<f64>,
+    pub band_q: Option<f64>,
+    pub train_rollouts: usize,
+    pub calibration_successes: usize,
+}
+
+/// A probe and its band.
+#[derive(Debug, Clone)]
+pub struct Detector {
+    probe: crate::probe::Probe,
+    threshold: Threshold,
+    info: DetectorInfo,
+}
+
+/// Trains the probe of configuration `config` with `seed` on its training split (source plus
+/// the configuration's contrast rollouts) and calibrates the band at `alpha` on its
+/// calibration successes, as [`crate::eval::experiment::run`] does.
+pub fn fit(
+    ds: &Dataset,
+    plan: &ExperimentPlan,
+    config: &str,
+    seed: u64,
+    alpha: f64,
+    on_epoch: impl FnMut(usize),
+) -> Result<Detector, DetectorError> {
+    if !(alpha > 0.0 && alpha < 1.0) {
+        return Err(DetectorError::BadAlpha { alpha });
+    }
+    let c = plan
+        .configs
+        .iter()
+        .find(|c| c.name == config)
+        .ok_or_else(|| DetectorError::NoConfig {
+            name: config.to_string(),
+            have: plan
+                .configs
+                .iter()
+                .map(|c| c.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        })?;
+    let rollouts = ds.rollouts();
+    let train: Vec<&RolloutData> = rollouts
+        .iter()
+        .filter(|r| r.split == Split::SrcTrain || contrast_ok(r, Split::CsTrain, &c.train))
+        .collect();
+    if train.is_empty() {
+        return Err(DetectorError::NoData {
+            what: "training rollouts",
+        });
+    }
+    let cal: Vec<&RolloutData> = rollouts
+        .iter()
+        .filter(|r| {
+            !r.label.is_failure()
+                && (r.split == Split::SrcCal || contrast_ok(r, Split::CsCal, &c.cal))
+        })
+        .collect();
+    if cal.len() < 2 {
+        return Err(DetectorError::NoData {
+            what: "successful calibration rollouts (at least 2)",
+        });
+    }
+    let pooling = plan.probe.pooling;
+    let train_set = PaddedSet::from_rollouts(&train, pooling)?;
+    let rows: Vec<usize> = (0..train_set.n).collect();
+    let (probe, _) = crate::probe::train(&train_set, &rows, &plan.probe, mix(seed, 1), on_epoch)?;
+    let cal_set = PaddedSet::from_rollouts(&cal, pooling)?;
+    let cal_rows: Vec<usize> = (0..cal_set.n).collect();
+    let curves = probe.score(&cal_set, &cal_rows)?;
+    let refs: Vec<&[f32]> = curves.iter().map(Vec::as_slice).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(mix(seed, 1000));
+    let threshold = calibrate_grid(
+        &refs,
+        &[alpha],
+        plan.calibration.a_fraction,
+        plan.calibration.rule,
+        &mut rng,
+    )?
+    .remove(0);
+    let info = DetectorInfo {
+        format: FORMAT,
+        config: config.to_string(),
+        seed,
+        alpha,
+        kind: probe.kind(),
+        pooling,
+        hidden_dim: train_set.dim,
+        band_mu: threshold.mu.clone(),
+        band_sigma: threshold.sigma.clone(),
+        band_q: threshold.q.is_finite().then_some(threshold.q),
+        train_rollouts: train.len(),
+        calibration_successes: cal.len(),
+    };
+    Ok(Detector {
+        probe,
+        threshold,
+        info,
+    })
+}
+
+impl Detector {
+    pub fn info(&self) -> &DetectorInfo {
+        &self.info
+    }
+
+    /// The band δ_t at inference step `t`.
+    pub fn threshold_at(&self, t: usize) -> f64 {
+        self.threshold.at(t)
+    }
+
+    /// The score curve s_t of one rollout (one value per inference).
+    pub fn scores(&self, r: &RolloutData) -> Result<Vec<f32>, DetectorError> {
+        if r.hidden.dim() != self.info.hidden_dim {
+            return Err(DetectorError::Dim {
+                id: r.id.clone(),
+                got: r.hidden.dim(),
+                want: self.info.hidden_dim,
+            });
+        }
+        let set = PaddedSet::from_rollouts(&[r], self.info.pooling)?;
+        Ok(self.probe.score(&set, &[0])?.remove(0))
+    }
+
+    /// The first inference step whose score reaches the band, if any.
+    pub fn alarm(&self, scores: &[f32]) -> Option<usize> {
+        self.threshold.first_flag(scores)
+    }
+
+    /// Writes `dir/probe.safetensors` and `dir/detector.json`.
+    pub fn save(&self, dir: &Path) -> Result<(), DetectorError> {
+        let io = |path: &Path, e: &dyn std::fmt::Display| DetectorError::Io {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        };
+        std::fs::create_dir_all(dir).map_err(|e| io(dir, &e))?;
+        let tensors: HashMap<String, Tensor> = self.probe.to_tensors()?.into_iter().collect();
+        let probe_path = dir.join(PROBE_FILE);
+        candle_core::safetensors::save(&tensors, &probe_path).map_err(|e| io(&probe_path, &e))?;
+        let info_path = dir.join(INFO_FILE);
+        let json = serde_json::to_string_pretty(&self.info).map_err(|e| io(&info_path, &e))?;
+        std::fs::write(&info_path, json).map_err(|e| io(&info_path, &e))
+    }
+
+    /// Reads a detector written by [`Detector::save`].
+    pub fn load(dir: &Path) -> Result<Detector, DetectorError> {
+        let io = |path: &Path, e: &dyn std::fmt::Display| DetectorError::Io {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        };
+        let info_path = dir.join(INFO_FILE);
+        let text = std::fs::read_to_string(&info_path).map_err(|e| io(&info_path, &e))?;
+        let info: DetectorInfo = serde_json::from_str(&text).map_err(|e| io(&info_path, &e))?;
+        if info.format != FORMAT {
+            return Err(DetectorError::Format {
+                path: info_path,
+                got: info.format,
+            });
+        }
+        if info.band_mu.len() != info.band_sigma.len() {
+            return Err(io(&info_path, &"band_mu and band_sigma differ in length"));
+        }
+        let probe_path = dir.join(PROBE_FILE);
+        let tensors = candle_core::safetensors::load(&probe_path, &Device::Cpu)
+            .map_err(|e| io(&probe_path, &e))?;
+        let probe = crate::probe::Probe::from_tensors(info.kind, &tensors)?;
+        if probe.input_dim() != info.hidden_dim {
+            return Err(io(
+                &probe_path,
+                &format!(
+                    "probe takes {}-d input, detector.json says {}",
+                    probe.input_dim(),
+                    info.hidden_dim
+                ),
+            ));
+        }
+        let threshold = Threshold {
+            alpha: info.alpha,
+            mu: info.band_mu.clone(),
+            sigma: info.band_sigma.clone(),
+            q: info.band_q.unwrap_or(f64::INFINITY),
+        };
+        Ok(Detector {
+            probe,
+            threshold,
+            info,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::synth::SynthSpec;
+    use crate::eval::experiment::ExperimentConfig;
+
+    fn plan() -> ExperimentPlan {
+        let mut cfg = ExperimentConfig {
+            seeds: 1,
+            ..ExperimentConfig::default()
+        };
+        cfg.probe.hidden_units = 16;
+        cfg.probe.max_epochs = 30;
+        cfg.plan(None).unwrap()
+    }
+
+    /// A saved and loaded detector scores exactly like the fitted one, and it separates the
+    /// synthetic failures from the successes better than chance.
+    #[test]
+    fn fit_save_load_scores_alike_and_detects() {
+        let ds = SynthSpec::demo(5).generate().unwrap();
+        let det = fit(&ds, &plan(), "C4", 0, 0.2, |_| {}).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        det.save(dir.path()).unwrap();
+        let back = Detector::load(dir.path()).unwrap();
+        assert_eq!(back.info(), det.info());
+        let eval: Vec<&RolloutData> = ds
+            .rollouts()
+            .iter()
+            .filter(|r| r.split == Split::Eval)
+            .collect();
+        let (mut tp, mut fp, mut n_fail, mut n_succ) = (0, 0, 0, 0);
+        for r in &eval {
+            let a = det.scores(r).unwrap();
+            let b = back.scores(r).unwrap();
+            assert_eq!(a.len(), r.steps());
+            for (x, y) in a.iter().zip(&b) {
+                assert!((x - y).abs() <= 1e-4 * x.abs().max(1.0), "{x} vs {y}");
+            }
+            let alarmed = det.alarm(&a).is_some();
+            assert_eq!(alarmed, back.alarm(&b).is_some());
+            if r.label.is_failure() {
+                n_fail += 1;
+                tp += alarmed as usize;
+            } else {
+                n_succ += 1;
+                fp += alarmed as usize;
+            }
+        }
+        let tpr = tp as f64 / n_fail as f64;
+        let fpr = fp as f64 / n_succ as f64;
+        assert!(tpr > fpr + 0.2, "TPR {tpr:.2} vs FPR {fpr:.2}");
+    }
+
+    #[test]
+    fn bad_requests_and_files_are_errors() {
+        let ds = SynthSpec::demo(5).generate().unwrap();
+        let e = fit(&ds, &plan(), "C9", 0, 0.2, |_| {}).unwrap_err();
+        assert!(
+            e.to_string().contains("C9") && e.to_string().contains("C4"),
+            "{e}"
+        );
+        assert!(matches!(
+            fit(&ds, &plan(), "C1", 0, 1.5, |_| {}),
+            Err(DetectorError::BadAlpha { .. })
+        ));
+        let dir = tempfile::tempdir().unwrap();
+        let e = Detector::load(dir.path()).unwrap_err();
+        assert!(e.to_string().contains("detector.json"), "{e}");
+        let det = fit(&ds, &plan(), "C1", 0, 0.2, |_| {}).unwrap();
+        det.save(dir.path()).unwrap();
+        let info = std::fs::read_to_string(dir.path().join(INFO_FILE)).unwrap();
+        std::fs::write(
+            dir.path().join(INFO_FILE),
+            info.replace("\"format\": 1", "\"format\": 7"),
+        )
+        .unwrap();
+        assert!(matches!(
+            Detector::load(dir.path()),
+            Err(DetectorError::Format { got: 7, .. })
+        ));
+    }
+}
