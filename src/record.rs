@@ -166,8 +166,34 @@ pub enum ImageMode {
     None,
     /// `foxglove.CompressedImage` with PNG data.
     Png,
+    /// `foxglove.CompressedImage` with JPEG data (quality [`JPEG_QUALITY`]): smaller than PNG,
+    /// lossy.
+    Jpeg,
     /// `foxglove.RawImage`, `rgb8`.
     Raw,
+}
+
+/// JPEG quality of [`ImageMode::Jpeg`].
+pub const JPEG_QUALITY: u8 = 90;
+
+/// Chunk compression of the written file. Readers (ours, Python's `mcap`, Foxglove) read all three.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Compression {
+    /// zstd, MCAP's usual choice.
+    #[default]
+    Zstd,
+    Lz4,
+    None,
+}
+
+impl Compression {
+    fn mcap(self) -> Option<mcap::Compression> {
+        match self {
+            Compression::Zstd => Some(mcap::Compression::Zstd),
+            Compression::Lz4 => Some(mcap::Compression::Lz4),
+            Compression::None => None,
+        }
+    }
 }
 
 /// Recorder options.
@@ -178,6 +204,7 @@ pub struct RecordOptions {
     pub images: ImageMode,
     /// Control period, used for log times (step × dt).
     pub control_dt_secs: f64,
+    pub compression: Compression,
 }
 
 impl Default for RecordOptions {
@@ -186,6 +213,7 @@ impl Default for RecordOptions {
             hidden_f16: false,
             images: ImageMode::None,
             control_dt_secs: 0.05,
+            compression: Compression::default(),
         }
     }
 }
@@ -242,7 +270,7 @@ impl RolloutWriter {
             detail: e.to_string(),
         };
         let mut w = mcap::WriteOptions::new()
-            .compression(None)
+            .compression(opts.compression.mcap())
             .profile("")
             .library(concat!("safecast ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::new(file))
@@ -283,7 +311,7 @@ impl RolloutWriter {
             .map_err(mcap_err)?;
         let image_schema = match opts.images {
             ImageMode::None => 0,
-            ImageMode::Png => w
+            ImageMode::Png | ImageMode::Jpeg => w
                 .add_schema(
                     "foxglove.CompressedImage",
                     "jsonschema",
@@ -412,13 +440,18 @@ impl RolloutWriter {
         let ts = serde_json::json!({"sec": t / 1_000_000_000, "nsec": t % 1_000_000_000});
         let b64 = base64::engine::general_purpose::STANDARD;
         let msg = match self.opts.images {
-            ImageMode::Png => {
-                let png = encode_png(img).map_err(|detail| RecordError::Image {
+            ImageMode::Png | ImageMode::Jpeg => {
+                let (format, bytes) = if self.opts.images == ImageMode::Png {
+                    ("png", encode_png(img))
+                } else {
+                    ("jpeg", encode_jpeg(img))
+                };
+                let bytes = bytes.map_err(|detail| RecordError::Image {
                     path: self.partial.clone(),
                     camera: camera.to_string(),
                     detail,
                 })?;
-                serde_json::json!({"timestamp": ts, "frame_id": camera, "format": "png", "data": b64.encode(png)})
+                serde_json::json!({"timestamp": ts, "frame_id": camera, "format": format, "data": b64.encode(bytes)})
             }
             _ => serde_json::json!({
                 "timestamp": ts, "frame_id": camera, "width": img.width, "height": img.height,
@@ -490,16 +523,35 @@ fn serde_plain_label(l: Label) -> &'static str {
     }
 }
 
+fn check_rgb(img: &Image) -> Result<(), String> {
+    if img.is_consistent() {
+        return Ok(());
+    }
+    Err(format!(
+        "{} bytes for {}x{} RGB",
+        img.rgb.len(),
+        img.width,
+        img.height
+    ))
+}
+
+fn encode_jpeg(img: &Image) -> Result<Vec<u8>, String> {
+    check_rgb(img)?;
+    let mut out = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, JPEG_QUALITY)
+        .encode(
+            &img.rgb,
+            img.width,
+            img.height,
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
 fn encode_png(img: &Image) -> Result<Vec<u8>, String> {
     use image::ImageEncoder as _;
-    if !img.is_consistent() {
-        return Err(format!(
-            "{} bytes for {}x{} RGB",
-            img.rgb.len(),
-            img.width,
-            img.height
-        ));
-    }
+    check_rgb(img)?;
     let mut out = Vec::new();
     image::codecs::png::PngEncoder::new(&mut out)
         .write_image(

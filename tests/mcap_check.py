@@ -49,8 +49,14 @@ def main(path: str) -> None:
                 msg = json.loads(message.data)
                 raw = base64.b64decode(msg["data"])
                 out["images"].setdefault(channel.topic, []).append(
-                    {"format": msg.get("format", msg.get("encoding")), "bytes": len(raw), "png": raw[1:4] == b"PNG"}
+                    {
+                        "format": msg.get("format", msg.get("encoding")),
+                        "bytes": len(raw),
+                        "png": raw[1:4] == b"PNG",
+                        "jpeg": raw[:2] == b"\xff\xd8",
+                    }
                 )
+        out["compression"] = sorted({ci.compression for ci in (summary.chunk_indexes if summary else [])})
         for m in reader.iter_metadata():
             out["metadata"][m.name] = dict(m.metadata)
     print(json.dumps(out))

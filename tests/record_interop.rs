@@ -7,8 +7,8 @@ use std::process::Command;
 use safecast::dtw::{fastdtw, relative_trajectory};
 use safecast::policy::{Hidden, Image};
 use safecast::record::{
-    ImageMode, Label, RecordOptions, RolloutMeta, RolloutTimings, RolloutWriter, StepRecord,
-    partial_path, read_rollout,
+    Compression, ImageMode, Label, RecordOptions, RolloutMeta, RolloutTimings, RolloutWriter,
+    StepRecord, partial_path, read_rollout,
 };
 
 mod common;
@@ -108,8 +108,22 @@ fn check_with_python(path: &Path, opts: RecordOptions) {
     assert_eq!(m["steps"], "22");
     let j: RolloutMeta = serde_json::from_str(m["json"].as_str().unwrap()).unwrap();
     assert_eq!(j, ours.meta);
+    // Chunk compression as written.
+    let want = match opts.compression {
+        Compression::Zstd => "zstd",
+        Compression::Lz4 => "lz4",
+        Compression::None => "",
+    };
+    assert_eq!(seen["compression"], serde_json::json!([want]));
     // Images.
     match opts.images {
+        ImageMode::Jpeg => {
+            let imgs = &seen["images"]["/camera/agentview"];
+            assert_eq!(imgs.as_array().unwrap().len(), 5);
+            assert_eq!(imgs[0]["format"], "jpeg");
+            assert_eq!(imgs[0]["jpeg"], true);
+            assert_eq!(&ours.frames[0].data[..2], b"\xff\xd8");
+        }
         ImageMode::Png => {
             let imgs = &seen["images"]["/camera/agentview"];
             assert_eq!(imgs.as_array().unwrap().len(), 5);
@@ -147,10 +161,74 @@ fn python_mcap_reader_sees_our_channels_raw_f16() {
     let opts = RecordOptions {
         images: ImageMode::Raw,
         hidden_f16: true,
+        compression: Compression::None,
         ..Default::default()
     };
     let p = write(&dir.path().join("a.mcap"), 22, [1.0, 0.0, 0.0], opts);
     check_with_python(&p, opts);
+}
+
+#[test]
+fn python_mcap_reader_sees_our_channels_jpeg_lz4() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = RecordOptions {
+        images: ImageMode::Jpeg,
+        compression: Compression::Lz4,
+        ..Default::default()
+    };
+    let p = write(&dir.path().join("a.mcap"), 22, [1.0, 0.0, 0.0], opts);
+    check_with_python(&p, opts);
+}
+
+/// A file Python's `mcap` writer made with its defaults (zstd chunks) is read by ours.
+#[test]
+fn python_written_zstd_file_is_readable() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let ours = write(
+        &dir.path().join("a.mcap"),
+        12,
+        [1.0, 0.0, 0.0],
+        RecordOptions::default(),
+    );
+    let copy = dir.path().join("b.mcap");
+    let script = r#"
+import sys
+from mcap.reader import make_reader
+from mcap.writer import Writer
+src, dst = sys.argv[1], sys.argv[2]
+with open(src, "rb") as f, open(dst, "wb") as g:
+    r = make_reader(f)
+    s = r.get_summary()
+    w = Writer(g)
+    w.start(profile="", library="python-copy")
+    sid = {k: w.register_schema(v.name, v.encoding, v.data) for k, v in s.schemas.items()}
+    cid = {k: w.register_channel(c.topic, c.message_encoding, sid.get(c.schema_id, 0), c.metadata) for k, c in s.channels.items()}
+    for schema, channel, m in r.iter_messages():
+        w.add_message(cid[channel.id], m.log_time, m.data, m.publish_time, m.sequence)
+    for md in r.iter_metadata():
+        w.add_metadata(md.name, md.metadata)
+    w.finish()
+with open(dst, "rb") as g:
+    print(sorted({c.compression for c in make_reader(g).get_summary().chunk_indexes}))
+"#;
+    let out = Command::new(py)
+        .args(["-c", script])
+        .arg(&ours)
+        .arg(&copy)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("zstd"));
+    let a = read_rollout(&ours).unwrap();
+    let b = read_rollout(&copy).unwrap();
+    assert_eq!(a.meta, b.meta);
+    assert_eq!(a.steps, b.steps);
+    assert_eq!(a.hidden, b.hidden);
 }
 
 #[test]

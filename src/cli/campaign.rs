@@ -176,6 +176,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             hidden_f16: false,
             images: ImageMode::None,
             control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
+            compression: crate::record::Compression::Zstd,
         },
         episode: EpisodeConfig {
             max_steps: MAX_STEPS,

@@ -9,7 +9,7 @@ use serde_json::json;
 
 use crate::cli::Outcome;
 use crate::policy::{PolicyConfig, PolicyConfigFile};
-use crate::record::{ImageMode, RecordOptions};
+use crate::record::{Compression, ImageMode, RecordOptions};
 use crate::render::RenderProfile;
 use crate::rollout::batch::{
     BatchJob, BatchPlan, Driver, EpisodeResult, PerturbContext, run_batch,
@@ -67,9 +67,16 @@ pub struct Args {
     /// Split name stored in each rollout's metadata.
     #[arg(long, default_value = "src_train")]
     pub split: String,
-    /// Also record both camera frames of every inference (PNG, `foxglove.CompressedImage`).
+    /// Also record both camera frames of every inference.
     #[arg(long)]
     pub record_images: bool,
+    /// Encoding of recorded frames: `png`, `jpeg` (`foxglove.CompressedImage`) or `raw`
+    /// (`foxglove.RawImage`).
+    #[arg(long, value_enum, default_value_t = FrameFormat::Png)]
+    pub image_format: FrameFormat,
+    /// Chunk compression of the `.mcap` files.
+    #[arg(long, value_enum, default_value_t = Compression::Zstd)]
+    pub compression: Compression,
     /// Store hidden states as f16.
     #[arg(long)]
     pub hidden_f16: bool,
@@ -85,6 +92,24 @@ pub struct Args {
     /// Step budget per episode.
     #[arg(long, default_value_t = crate::rollout::MAX_STEPS)]
     pub max_steps: usize,
+}
+
+/// How recorded frames are encoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FrameFormat {
+    Png,
+    Jpeg,
+    Raw,
+}
+
+impl FrameFormat {
+    fn mode(self) -> ImageMode {
+        match self {
+            FrameFormat::Png => ImageMode::Png,
+            FrameFormat::Jpeg => ImageMode::Jpeg,
+            FrameFormat::Raw => ImageMode::Raw,
+        }
+    }
 }
 
 /// Selects tasks by index list, name or `all`.
@@ -127,11 +152,12 @@ fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
         record_opts: RecordOptions {
             hidden_f16: args.hidden_f16,
             images: if args.record_images {
-                ImageMode::Png
+                args.image_format.mode()
             } else {
                 ImageMode::None
             },
             control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
+            compression: args.compression,
         },
         episode: EpisodeConfig {
             max_steps: args.max_steps,
