@@ -119,6 +119,10 @@ fn campaign_runs_end_to_end_resumes_and_shards_alike() {
             _ => assert_eq!(r.condition, "source"),
         }
     }
+    for id in ["combined_lighting", "passive"] {
+        let sheet = image::open(dir.join(format!("contrast_{id}.png"))).unwrap();
+        assert!(sheet.width() >= 160 && sheet.height() >= 160);
+    }
     let report = std::fs::read_to_string(dir.join("report/summary.md")).unwrap();
     assert!(report.contains("| C4 |"), "{report}");
 

@@ -188,6 +188,10 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         }),
     };
     let path_of = |job: &Job| rollouts_dir.join(format!("{}.mcap", job.stem()));
+    let library = AssetLibrary::bundled();
+    if shard.is_none_or(|s| s.index == 0) {
+        write_sheets(&cfg, &set, &reg, &library, out, &jobs)?;
+    }
 
     // 1. Rollouts: every owned job without a finished, non-aborted record.
     let todo: Vec<&Job> = jobs
@@ -222,7 +226,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     );
     let bar = progress(batch.len(), args.quiet, "rollouts")?;
     let mut ran = BTreeMap::<Stage, Counts>::new();
-    let library = AssetLibrary::bundled();
     let results = run_batch(
         &library,
         &batch,
@@ -413,6 +416,45 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         .with_context(|| format!("writing {}", path.display()))?;
     println!("campaign done: {}", out.display());
     Ok(Outcome::Ok)
+}
+
+/// `contrast_<id>.png` per contrast entry: the first agentview frame of the first contrast job's
+/// task and init under every member, so one sees what the contrast set shows the policy.
+fn write_sheets(
+    cfg: &CampaignConfig,
+    set: &crate::perturb::PerturbationSet,
+    reg: &TaskRegistry,
+    library: &AssetLibrary,
+    out: &Path,
+    jobs: &[Job],
+) -> anyhow::Result<()> {
+    let Some(first) = jobs.iter().find(|j| j.stage == Stage::Contrast) else {
+        return Ok(());
+    };
+    for id in &cfg.contrast.perturbations {
+        let path = out.join(format!("contrast_{id}.png"));
+        if path.exists() {
+            continue;
+        }
+        let sheet = super::render::variations_sheet(
+            set,
+            reg,
+            library.root(),
+            id,
+            &reg.tasks[first.task],
+            first.init,
+            "agentview",
+            160,
+            RenderProfile::Quality,
+            5,
+        )
+        .with_context(|| format!("contact sheet of contrast `{id}`"))?;
+        sheet
+            .save(&path)
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!("contrast variations: {}", path.display());
+    }
+    Ok(())
 }
 
 /// Success rate per stage and condition, as a Markdown table.
