@@ -67,6 +67,49 @@ pub struct DetectorInfo {
     pub calibration_successes: usize,
 }
 
+/// How a detector did on a set of labelled rollouts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct AlarmCounts {
+    pub failures: usize,
+    pub failures_alarmed: usize,
+    pub successes: usize,
+    pub successes_alarmed: usize,
+    /// Σ alarm step / inferences over the alarmed failures.
+    pub detection_fraction_sum: f64,
+}
+
+impl AlarmCounts {
+    /// Counts one rollout of `inferences` steps with its first alarm.
+    pub fn add(&mut self, failure: bool, alarm: Option<usize>, inferences: usize) {
+        if failure {
+            self.failures += 1;
+            if let Some(t) = alarm {
+                self.failures_alarmed += 1;
+                self.detection_fraction_sum += t as f64 / inferences.max(1) as f64;
+            }
+        } else {
+            self.successes += 1;
+            self.successes_alarmed += alarm.is_some() as usize;
+        }
+    }
+
+    /// Fraction of failures alarmed.
+    pub fn true_positive_rate(&self) -> Option<f64> {
+        (self.failures > 0).then(|| self.failures_alarmed as f64 / self.failures as f64)
+    }
+
+    /// Fraction of successes alarmed (FCP bounds it by α when the shift is covered).
+    pub fn false_positive_rate(&self) -> Option<f64> {
+        (self.successes > 0).then(|| self.successes_alarmed as f64 / self.successes as f64)
+    }
+
+    /// Mean alarm time of the alarmed failures, as a fraction of their length.
+    pub fn mean_detection_fraction(&self) -> Option<f64> {
+        (self.failures_alarmed > 0)
+            .then(|| self.detection_fraction_sum / self.failures_alarmed as f64)
+    }
+}
+
 /// A probe and its band.
 #[derive(Debug, Clone)]
 pub struct Detector {
@@ -188,6 +231,22 @@ impl Detector {
     /// The first inference step whose score reaches the band, if any.
     pub fn alarm(&self, scores: &[f32]) -> Option<usize> {
         self.threshold.first_flag(scores)
+    }
+
+    /// Alarm counts per group of `rollouts` (`group` names each rollout's group), sorted by group.
+    pub fn evaluate<'a>(
+        &self,
+        rollouts: impl IntoIterator<Item = &'a RolloutData>,
+        group: impl Fn(&RolloutData) -> String,
+    ) -> Result<std::collections::BTreeMap<String, AlarmCounts>, DetectorError> {
+        let mut out = std::collections::BTreeMap::<String, AlarmCounts>::new();
+        for r in rollouts {
+            let s = self.scores(r)?;
+            out.entry(group(r))
+                .or_default()
+                .add(r.label.is_failure(), self.alarm(&s), s.len());
+        }
+        Ok(out)
     }
 
     /// Writes `dir/probe.safetensors` and `dir/detector.json`.

@@ -123,6 +123,15 @@ fn campaign_runs_end_to_end_resumes_and_shards_alike() {
         let sheet = image::open(dir.join(format!("contrast_{id}.png"))).unwrap();
         assert!(sheet.width() >= 160 && sheet.height() >= 160);
     }
+    let table = std::fs::read_to_string(dir.join("detector_eval.md")).unwrap();
+    assert!(
+        table.contains("C1 false alarms") && table.contains("C4 false alarms"),
+        "{table}"
+    );
+    assert!(
+        table.contains("| camera |") && table.contains("| **all** | "),
+        "{table}"
+    );
     let report = std::fs::read_to_string(dir.join("report/summary.md")).unwrap();
     assert!(report.contains("| C4 |"), "{report}");
 

@@ -392,24 +392,50 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         println!("{md}");
         summary["report"] = json!(report_dir.display().to_string());
         summary["train_secs"] = json!(res.timings.train_secs);
-        // The deployable detector: C4 (or the last configuration) at α = 0.2, seed 0.
-        let config = exp_plan
-            .configs
+        // The deployable detector: C4 (or the last configuration) at α = 0.2, seed 0, and
+        // how it and the first configuration (C1, SAFE) alarm under each evaluation shift.
+        let names: Vec<&str> = exp_plan.configs.iter().map(|c| c.name.as_str()).collect();
+        let deploy = names
             .iter()
-            .map(|c| c.name.as_str())
-            .find(|&n| n == "C4")
-            .or(exp_plan.configs.last().map(|c| c.name.as_str()))
-            .unwrap_or("C1")
-            .to_string();
-        let det = crate::detector::fit(&ds, &exp_plan, &config, 0, 0.2, |_| {})?;
-        let det_dir = out.join("detector");
-        det.save(&det_dir)?;
-        println!(
-            "detector: {config} at α = 0.2 saved to {} (`safecast detector score --detector {} ROLLOUTS`)",
-            det_dir.display(),
-            det_dir.display()
-        );
-        summary["detector"] = json!(det_dir.display().to_string());
+            .find(|&&n| n == "C4")
+            .or(names.last())
+            .copied()
+            .unwrap_or("C1");
+        let mut compared = vec![names.first().copied().unwrap_or("C1")];
+        if deploy != compared[0] {
+            compared.push(deploy);
+        }
+        let eval_rows: Vec<&crate::dataset::RolloutData> = ds
+            .rollouts()
+            .iter()
+            .filter(|r| r.split == Split::Eval)
+            .collect();
+        let mut by_config = Vec::new();
+        for name in &compared {
+            let det = crate::detector::fit(&ds, &exp_plan, name, 0, DETECTOR_ALPHA, |_| {})?;
+            let counts = det.evaluate(eval_rows.iter().copied(), |r| {
+                r.condition
+                    .split('/')
+                    .next()
+                    .unwrap_or("source")
+                    .to_string()
+            })?;
+            if *name == deploy {
+                let det_dir = out.join("detector");
+                det.save(&det_dir)?;
+                println!(
+                    "detector: {deploy} at α = {DETECTOR_ALPHA} saved to {} (`safecast detector score --detector {} ROLLOUTS`)",
+                    det_dir.display(),
+                    det_dir.display()
+                );
+                summary["detector"] = json!(det_dir.display().to_string());
+            }
+            by_config.push((name.to_string(), counts));
+        }
+        let table = detector_table(&by_config);
+        let path = out.join("detector_eval.md");
+        std::fs::write(&path, &table).with_context(|| format!("writing {}", path.display()))?;
+        println!("{table}");
     }
     let path = out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
@@ -455,6 +481,63 @@ fn write_sheets(
         println!("contrast variations: {}", path.display());
     }
     Ok(())
+}
+
+/// α of the campaign's saved detector.
+const DETECTOR_ALPHA: f64 = 0.2;
+
+/// Alarm rates per evaluation shift family for each fitted detector.
+fn detector_table(
+    by_config: &[(String, BTreeMap<String, crate::detector::AlarmCounts>)],
+) -> String {
+    use super::detector::pct;
+    let mut md = format!(
+        "Detectors at α = {DETECTOR_ALPHA} (seed 0) on the evaluation rollouts, per shift family: \
+         failures alarmed (true positives) / successes alarmed (false alarms).\n\n| shift | failures | successes |"
+    );
+    for (name, _) in by_config {
+        md.push_str(&format!(" {name} failures alarmed | {name} false alarms |"));
+    }
+    md.push_str("\n|---|---|---|");
+    md.push_str(&"---|---|".repeat(by_config.len()));
+    md.push('\n');
+    let Some((_, first)) = by_config.first() else {
+        return md;
+    };
+    let mut total = vec![crate::detector::AlarmCounts::default(); by_config.len()];
+    for (family, c0) in first {
+        md.push_str(&format!(
+            "| {family} | {} | {} |",
+            c0.failures, c0.successes
+        ));
+        for (k, (_, counts)) in by_config.iter().enumerate() {
+            let c = counts.get(family).copied().unwrap_or_default();
+            md.push_str(&format!(
+                " {} | {} |",
+                pct(c.true_positive_rate()),
+                pct(c.false_positive_rate())
+            ));
+            let t = &mut total[k];
+            t.failures += c.failures;
+            t.failures_alarmed += c.failures_alarmed;
+            t.successes += c.successes;
+            t.successes_alarmed += c.successes_alarmed;
+        }
+        md.push('\n');
+    }
+    md.push_str(&format!(
+        "| **all** | {} | {} |",
+        total[0].failures, total[0].successes
+    ));
+    for t in &total {
+        md.push_str(&format!(
+            " {} | {} |",
+            pct(t.true_positive_rate()),
+            pct(t.false_positive_rate())
+        ));
+    }
+    md.push('\n');
+    md
 }
 
 /// Success rate per stage and condition, as a Markdown table.

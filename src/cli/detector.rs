@@ -9,7 +9,7 @@ use serde_json::json;
 
 use crate::cli::Outcome;
 use crate::dataset::{Dataset, RolloutData, Split};
-use crate::detector::{Detector, fit};
+use crate::detector::{AlarmCounts, Detector, fit};
 use crate::eval::experiment::ExperimentConfig;
 use crate::report::Band;
 use crate::report::plots::{LinePlot, Series, write_line_plot};
@@ -109,6 +109,11 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     Ok(Outcome::Ok)
 }
 
+/// A rate as a percentage, `-` when undefined.
+pub fn pct(r: Option<f64>) -> String {
+    r.map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
+}
+
 /// Labelled rollouts of a dataset or an `.mcap` directory, and how many aborted ones were skipped.
 fn read_input(input: &Path, split: Option<Split>) -> anyhow::Result<(Vec<RolloutData>, usize)> {
     if input.join("manifest.json").exists() {
@@ -149,23 +154,13 @@ fn score(
 ) -> anyhow::Result<()> {
     anyhow::ensure!(!rollouts.is_empty(), "no labelled rollouts to score");
     let mut out = std::io::stdout().lock();
-    let (mut tp, mut fp, mut n_fail, mut n_succ) = (0usize, 0usize, 0usize, 0usize);
-    let mut det_fraction = Vec::new();
+    let mut counts = AlarmCounts::default();
     let mut curves = Vec::with_capacity(rollouts.len());
     for r in rollouts {
         let s = det.scores(r)?;
         let alarm = det.alarm(&s);
         let failure = r.label.is_failure();
-        if failure {
-            n_fail += 1;
-            if let Some(t) = alarm {
-                tp += 1;
-                det_fraction.push(t as f64 / s.len().max(1) as f64);
-            }
-        } else {
-            n_succ += 1;
-            fp += alarm.is_some() as usize;
-        }
+        counts.add(failure, alarm, s.len());
         let line = if json {
             json!({"id": r.id, "task": r.task, "condition": r.condition,
                    "label": if failure { "failure" } else { "success" },
@@ -186,30 +181,32 @@ fn score(
         writeln!(out, "{line}")?;
         curves.push((failure, s));
     }
-    let rate = |k: usize, n: usize| (n > 0).then(|| k as f64 / n as f64);
-    let mean_det = (!det_fraction.is_empty())
-        .then(|| det_fraction.iter().sum::<f64>() / det_fraction.len() as f64);
     let i = det.info();
+    let c = &counts;
     if json {
         writeln!(
             out,
             "{}",
             json!({"summary": true, "config": i.config, "alpha": i.alpha, "rollouts": rollouts.len(),
-                   "failures": n_fail, "successes": n_succ, "aborted_skipped": aborted,
-                   "true_positive_rate": rate(tp, n_fail), "false_positive_rate": rate(fp, n_succ),
-                   "mean_detection_fraction": mean_det})
+                   "failures": c.failures, "successes": c.successes, "aborted_skipped": aborted,
+                   "true_positive_rate": c.true_positive_rate(),
+                   "false_positive_rate": c.false_positive_rate(),
+                   "mean_detection_fraction": c.mean_detection_fraction()})
         )?;
     } else {
-        let pct = |r: Option<f64>| r.map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r));
         writeln!(
             out,
-            "{} at α = {}: {tp}/{n_fail} failures alarmed ({}), {fp}/{n_succ} successes alarmed ({}); \
+            "{} at α = {}: {}/{} failures alarmed ({}), {}/{} successes alarmed ({}); \
              mean detection at {} of the episode; {aborted} aborted rollouts skipped",
             i.config,
             i.alpha,
-            pct(rate(tp, n_fail)),
-            pct(rate(fp, n_succ)),
-            pct(mean_det)
+            c.failures_alarmed,
+            c.failures,
+            pct(c.true_positive_rate()),
+            c.successes_alarmed,
+            c.successes,
+            pct(c.false_positive_rate()),
+            pct(c.mean_detection_fraction())
         )?;
     }
     if let Some(base) = plot {
