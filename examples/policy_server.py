@@ -240,7 +240,18 @@ def make_handler(policy, hidden_key: str, fault: Fault):
     return handler
 
 
-def serve_rest(policy, host: str, port: int, hidden_key: str) -> None:
+def tls_context(cert: str | None, key: str | None):
+    """A server TLS context for --tls-cert/--tls-key (PEM), or None for plain ws:// and http://."""
+    if not cert:
+        return None
+    import ssl
+
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    ctx.load_cert_chain(cert, key)
+    return ctx
+
+
+def serve_rest(policy, host: str, port: int, hidden_key: str, tls=None) -> None:
     """OpenVLA-style REST: POST /act with {"image": json_numpy, "instruction", "unnorm_key"};
     replies {"action": json_numpy float32 [7], <hidden key>: [D]}. OpenVLA sends no robot state,
     so the stand-in sees a zero state."""
@@ -293,7 +304,11 @@ def serve_rest(policy, host: str, port: int, hidden_key: str) -> None:
                 self._reply(500, traceback.format_exc().encode(), "text/plain")
 
     server = ThreadingHTTPServer((host, port), Handler)
-    print(f"serving scripted-noise on http://{host}:{server.server_address[1]}/act (REST)", flush=True)
+    scheme = "http"
+    if tls is not None:
+        server.socket = tls.wrap_socket(server.socket, server_side=True)
+        scheme = "https"
+    print(f"serving scripted-noise on {scheme}://{host}:{server.server_address[1]}/act (REST)", flush=True)
     server.serve_forever()
 
 
@@ -317,11 +332,14 @@ async def main() -> None:
     )
     ap.add_argument("--after", type=int, default=0, help="requests answered normally before the fault")
     ap.add_argument("--rest", action="store_true", help="serve OpenVLA-style POST /act instead of websockets")
+    ap.add_argument("--tls-cert", help="PEM certificate: serve wss:// (or https:// with --rest)")
+    ap.add_argument("--tls-key", help="PEM private key of --tls-cert")
     args = ap.parse_args()
+    tls = tls_context(args.tls_cert, args.tls_key)
 
     policy = StandInPolicy(args.seed, args.hidden_dim, args.horizon)
     if args.rest:
-        await asyncio.to_thread(serve_rest, policy, args.host, args.port, args.hidden_key)
+        await asyncio.to_thread(serve_rest, policy, args.host, args.port, args.hidden_key, tls)
         return
     handler = make_handler(policy, args.hidden_key, Fault(args.fault, args.after))
     async with websockets.asyncio.server.serve(
@@ -331,9 +349,11 @@ async def main() -> None:
         compression=None,
         max_size=None,
         process_request=health_check,
+        ssl=tls,
     ) as server:
         port = server.sockets[0].getsockname()[1]
-        print(f"serving scripted-noise on ws://{args.host}:{port} (GET /healthz for liveness)", flush=True)
+        scheme = "wss" if tls else "ws"
+        print(f"serving scripted-noise on {scheme}://{args.host}:{port} (GET /healthz for liveness)", flush=True)
         await server.serve_forever()
 
 

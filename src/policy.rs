@@ -11,6 +11,7 @@ pub mod openpi;
 pub mod rest;
 pub mod scripted;
 pub mod server;
+pub mod tls;
 pub mod websocket;
 
 pub use config::{PolicyAddress, PolicyConfig, PolicyConfigFile};
@@ -443,14 +444,15 @@ impl ChunkedPolicy {
     }
 }
 
-/// Opens a policy from an address: `ws://HOST:PORT[/path]` (openpi websocket),
-/// `http://HOST:PORT/act` (OpenVLA REST) or an in-process name (`scripted-noise`).
+/// Opens a policy from an address: `ws://HOST:PORT[/path]` or `wss://…` (openpi websocket),
+/// `http://HOST:PORT/act` or `https://…` (OpenVLA REST), or an in-process name
+/// (`scripted-noise`).
 pub fn connect(address: &str, cfg: &PolicyConfig) -> Result<Box<dyn Policy>, PolicyError> {
     match PolicyAddress::parse(address)? {
         PolicyAddress::WebSocket { .. } => {
             Ok(Box::new(websocket::WebSocketPolicy::connect(address, cfg)?))
         }
-        PolicyAddress::Rest { url } => Ok(Box::new(rest::RestPolicy::new(&url, cfg))),
+        PolicyAddress::Rest { url } => Ok(Box::new(rest::RestPolicy::new(&url, cfg)?)),
         PolicyAddress::InProcess { name } => scripted::by_name(&name, cfg),
     }
 }

@@ -31,6 +31,8 @@ pub struct PolicyConfigFile {
     pub address: Option<String>,
     pub api_key: Option<String>,
     pub api_key_env: Option<String>,
+    /// PEM file of extra trusted certificates, relative to the config file.
+    pub tls_ca_file: Option<String>,
     pub connect_timeout_secs: Option<f64>,
     pub read_timeout_secs: Option<f64>,
     pub connect_attempts: Option<u32>,
@@ -118,9 +120,19 @@ impl PolicyConfigFile {
         if hidden_key.is_empty() {
             return Err(err("hidden_key must not be empty".into()));
         }
+        // Relative to the config file, checked now so a typo fails before any episode.
+        let tls_ca_file = match &self.tls_ca_file {
+            None => None,
+            Some(f) => {
+                let p = Path::new(path).parent().unwrap_or(Path::new(".")).join(f);
+                super::tls::load_ca_file(&p)?;
+                Some(p)
+            }
+        };
         Ok(PolicyConfig {
             address: self.address.clone(),
             api_key,
+            tls_ca_file,
             connect_timeout_secs: positive(
                 "connect_timeout_secs",
                 self.connect_timeout_secs,
@@ -163,6 +175,8 @@ pub struct PolicyConfig {
     pub address: Option<String>,
     /// Sent as `Authorization: Api-Key <key>`.
     pub api_key: Option<String>,
+    /// PEM certificates trusted for `wss://` / `https://` besides Mozilla's roots.
+    pub tls_ca_file: Option<std::path::PathBuf>,
     pub connect_timeout_secs: f64,
     pub read_timeout_secs: f64,
     /// Connection attempts (≥ 1); waits `retry_backoff_secs × 2^k` between them.
@@ -189,6 +203,7 @@ impl Default for PolicyConfig {
         Self {
             address: None,
             api_key: None,
+            tls_ca_file: None,
             connect_timeout_secs: 10.0,
             read_timeout_secs: 60.0,
             connect_attempts: 5,
@@ -213,6 +228,8 @@ pub enum PolicyAddress {
         host: String,
         port: u16,
         path: String,
+        /// `wss://`.
+        tls: bool,
     },
     /// OpenVLA-style REST endpoint (full URL, e.g. `http://host:8000/act`).
     Rest { url: String },
@@ -275,15 +292,21 @@ impl PolicyAddress {
             address: address.to_string(),
             reason: reason.to_string(),
         };
-        if let Some(rest) = address.strip_prefix("ws://") {
-            let (host, port, path) = split_host_port(address, rest, 8000)?;
-            return Ok(PolicyAddress::WebSocket {
-                host,
-                port,
-                path: if path.is_empty() { "/".into() } else { path },
-            });
+        for (scheme, tls, default_port) in [("ws://", false, 8000), ("wss://", true, 443)] {
+            if let Some(rest) = address.strip_prefix(scheme) {
+                let (host, port, path) = split_host_port(address, rest, default_port)?;
+                return Ok(PolicyAddress::WebSocket {
+                    host,
+                    port,
+                    path: if path.is_empty() { "/".into() } else { path },
+                    tls,
+                });
+            }
         }
-        if let Some(rest) = address.strip_prefix("http://") {
+        if let Some(rest) = address
+            .strip_prefix("http://")
+            .or_else(|| address.strip_prefix("https://"))
+        {
             let (_, _, path) = split_host_port(address, rest, 80)?;
             if path.is_empty() || path == "/" {
                 return Err(bad(
@@ -294,14 +317,9 @@ impl PolicyAddress {
                 url: address.to_string(),
             });
         }
-        if address.starts_with("wss://") || address.starts_with("https://") {
-            return Err(bad(
-                "TLS is not supported; use ws:// or http:// (e.g. through an SSH tunnel)",
-            ));
-        }
         if address.contains("://") {
             return Err(bad(
-                "unknown scheme; use ws://, http:// or an in-process name",
+                "unknown scheme; use ws://, wss://, http://, https:// or an in-process name",
             ));
         }
         if address.is_empty()
@@ -330,7 +348,23 @@ mod tests {
             PolicyAddress::WebSocket {
                 host: "127.0.0.1".into(),
                 port: 8765,
-                path: "/".into()
+                path: "/".into(),
+                tls: false,
+            }
+        );
+        assert_eq!(
+            PolicyAddress::parse("wss://gpu.example.org/ws").unwrap(),
+            PolicyAddress::WebSocket {
+                host: "gpu.example.org".into(),
+                port: 443,
+                path: "/ws".into(),
+                tls: true,
+            }
+        );
+        assert_eq!(
+            PolicyAddress::parse("https://gpu.example.org/act").unwrap(),
+            PolicyAddress::Rest {
+                url: "https://gpu.example.org/act".into()
             }
         );
         assert_eq!(
@@ -338,7 +372,8 @@ mod tests {
             PolicyAddress::WebSocket {
                 host: "gpu".into(),
                 port: 8000,
-                path: "/".into()
+                path: "/".into(),
+                tls: false,
             }
         );
         assert_eq!(
@@ -346,7 +381,8 @@ mod tests {
             PolicyAddress::WebSocket {
                 host: "::1".into(),
                 port: 9,
-                path: "/x".into()
+                path: "/x".into(),
+                tls: false,
             }
         );
         assert_eq!(
@@ -365,7 +401,7 @@ mod tests {
             "ws://",
             "ws://h:99999",
             "http://h:8000",
-            "wss://h",
+            "wss://",
             "ftp://x",
             "Bad Name",
             "",

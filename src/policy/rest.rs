@@ -140,20 +140,38 @@ pub fn parse_reply(body: &str, hidden_key: &str) -> Result<ParsedReply, ReplyErr
 }
 
 impl RestPolicy {
-    /// A client for `url` (no request is made until `infer`).
-    pub fn new(url: &str, cfg: &PolicyConfig) -> Self {
+    /// A client for `url` (no request is made until `infer`). `https://` trusts Mozilla's roots,
+    /// or only the certificates of `tls_ca_file` when it is set.
+    pub fn new(url: &str, cfg: &PolicyConfig) -> Result<Self, PolicyError> {
+        super::tls::install_provider();
+        let roots = match &cfg.tls_ca_file {
+            None => ureq::tls::RootCerts::WebPki,
+            Some(path) => {
+                let certs: Vec<ureq::tls::Certificate<'static>> = super::tls::load_ca_file(path)?
+                    .iter()
+                    .map(|c| ureq::tls::Certificate::from_der(c.as_ref()).to_owned())
+                    .collect();
+                ureq::tls::RootCerts::new_with_certs(&certs)
+            }
+        };
         let agent: ureq::Agent = ureq::Agent::config_builder()
+            .tls_config(
+                ureq::tls::TlsConfig::builder()
+                    .provider(ureq::tls::TlsProvider::Rustls)
+                    .root_certs(roots)
+                    .build(),
+            )
             .http_status_as_error(false)
             .timeout_connect(Some(Duration::from_secs_f64(cfg.connect_timeout_secs)))
             .timeout_recv_response(Some(Duration::from_secs_f64(cfg.read_timeout_secs)))
             .timeout_recv_body(Some(Duration::from_secs_f64(cfg.read_timeout_secs)))
             .build()
             .into();
-        Self {
+        Ok(Self {
             url: url.to_string(),
             cfg: cfg.clone(),
             agent,
-        }
+        })
     }
 
     fn map_err(&self, e: ureq::Error) -> PolicyError {
@@ -347,7 +365,7 @@ mod tests {
             api_key: Some("k1".into()),
             ..PolicyConfig::default()
         };
-        let mut p = RestPolicy::new(&url, &cfg);
+        let mut p = RestPolicy::new(&url, &cfg).unwrap();
         let obs = Observation {
             agentview: Some(crate::policy::Image::black(4, 4)),
             wrist: None,

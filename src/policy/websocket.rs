@@ -8,6 +8,8 @@ use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
 use std::time::{Duration, Instant};
 
 use tungstenite::client::IntoClientRequest;
+
+use super::tls::Stream;
 use tungstenite::error::{CapacityError, ProtocolError};
 use tungstenite::protocol::WebSocketConfig;
 use tungstenite::{HandshakeError, Message, WebSocket};
@@ -20,7 +22,7 @@ use super::{Inference, Observation, Policy, PolicyAddress, PolicyConfig, PolicyE
 pub struct WebSocketPolicy {
     address: String,
     cfg: PolicyConfig,
-    ws: Option<WebSocket<TcpStream>>,
+    ws: Option<WebSocket<Stream>>,
     metadata: serde_json::Value,
 }
 
@@ -114,8 +116,13 @@ impl WebSocketPolicy {
 
     fn open(&mut self) -> Result<(), PolicyError> {
         let address = self.address.clone();
-        let (host, port, path) = match PolicyAddress::parse(&address)? {
-            PolicyAddress::WebSocket { host, port, path } => (host, port, path),
+        let (host, port, path, tls) = match PolicyAddress::parse(&address)? {
+            PolicyAddress::WebSocket {
+                host,
+                port,
+                path,
+                tls,
+            } => (host, port, path, tls),
             _ => {
                 return Err(PolicyError::BadAddress {
                     address,
@@ -173,8 +180,15 @@ impl WebSocketPolicy {
             .set_write_timeout(Some(connect_timeout))
             .map_err(io_err)?;
 
+        let stream = if tls {
+            let config = super::tls::client_config(cfg.tls_ca_file.as_deref())?;
+            Stream::tls(stream, &host, config, &address)?
+        } else {
+            Stream::Plain(stream)
+        };
         let url = format!(
-            "ws://{}:{port}{path}",
+            "{}://{}:{port}{path}",
+            if tls { "wss" } else { "ws" },
             if host.contains(':') {
                 format!("[{host}]")
             } else {
@@ -266,10 +280,12 @@ impl WebSocketPolicy {
             }
         };
         let read_timeout = secs(cfg.read_timeout_secs);
-        ws.get_mut()
+        ws.get_ref()
+            .tcp()
             .set_read_timeout(Some(read_timeout))
             .map_err(io_err)?;
-        ws.get_mut()
+        ws.get_ref()
+            .tcp()
             .set_write_timeout(Some(read_timeout))
             .map_err(io_err)?;
         self.metadata = metadata;
@@ -278,8 +294,11 @@ impl WebSocketPolicy {
     }
 
     /// After a text frame, waits briefly for the close frame to learn its code.
-    fn read_close_code(ws: &mut WebSocket<TcpStream>) -> Option<u16> {
-        let _ = ws.get_mut().set_read_timeout(Some(Duration::from_secs(1)));
+    fn read_close_code(ws: &mut WebSocket<Stream>) -> Option<u16> {
+        let _ = ws
+            .get_ref()
+            .tcp()
+            .set_read_timeout(Some(Duration::from_secs(1)));
         for _ in 0..4 {
             match ws.read() {
                 Ok(Message::Close(frame)) => return frame.map(|f| u16::from(f.code)),
@@ -380,7 +399,8 @@ impl Drop for WebSocketPolicy {
     fn drop(&mut self) {
         if let Some(ws) = self.ws.as_mut() {
             let _ = ws
-                .get_mut()
+                .get_ref()
+                .tcp()
                 .set_read_timeout(Some(Duration::from_millis(200)));
             let _ = ws.close(None);
             let _ = ws.flush();

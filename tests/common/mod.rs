@@ -67,7 +67,11 @@ pub fn start(mut cmd: Command) -> Server {
     BufReader::new(stdout).read_line(&mut line).unwrap();
     let url = line
         .split_whitespace()
-        .find(|w| w.starts_with("ws://") || w.starts_with("http://"))
+        .find(|w| {
+            ["ws://", "wss://", "http://", "https://"]
+                .iter()
+                .any(|s| w.starts_with(s))
+        })
         .unwrap_or_else(|| panic!("no address in server banner: {line:?}"))
         .to_string();
     Server { child, url }
