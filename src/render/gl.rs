@@ -109,3 +109,11 @@ impl GlContext {
             .map_err(|e| RenderError::Gl(e.to_string()))
     }
 }
+
+impl Drop for GlContext {
+    fn drop(&mut self) {
+        // Release the context first, so that destroying it and its surface frees them now
+        // instead of leaving them to Mesa's thread-exit clean-up.
+        let _ = self.context.make_not_current_in_place();
+    }
+}
