@@ -441,11 +441,9 @@ impl RolloutWriter {
         let b64 = base64::engine::general_purpose::STANDARD;
         let msg = match self.opts.images {
             ImageMode::Png | ImageMode::Jpeg => {
-                let (format, bytes) = if self.opts.images == ImageMode::Png {
-                    ("png", encode_png(img))
-                } else {
-                    ("jpeg", encode_jpeg(img))
-                };
+                let jpeg = self.opts.images == ImageMode::Jpeg;
+                let format = if jpeg { "jpeg" } else { "png" };
+                let bytes = encode_image(img, jpeg);
                 let bytes = bytes.map_err(|detail| RecordError::Image {
                     path: self.partial.clone(),
                     camera: camera.to_string(),
@@ -535,32 +533,19 @@ fn check_rgb(img: &Image) -> Result<(), String> {
     ))
 }
 
-fn encode_jpeg(img: &Image) -> Result<Vec<u8>, String> {
-    check_rgb(img)?;
-    let mut out = Vec::new();
-    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, JPEG_QUALITY)
-        .encode(
-            &img.rgb,
-            img.width,
-            img.height,
-            image::ExtendedColorType::Rgb8,
-        )
-        .map_err(|e| e.to_string())?;
-    Ok(out)
-}
-
-fn encode_png(img: &Image) -> Result<Vec<u8>, String> {
+/// PNG or JPEG ([`JPEG_QUALITY`]) bytes of an RGB image.
+fn encode_image(img: &Image, jpeg: bool) -> Result<Vec<u8>, String> {
     use image::ImageEncoder as _;
     check_rgb(img)?;
     let mut out = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut out)
-        .write_image(
-            &img.rgb,
-            img.width,
-            img.height,
-            image::ExtendedColorType::Rgb8,
-        )
-        .map_err(|e| e.to_string())?;
+    let (w, h, rgb) = (img.width, img.height, image::ExtendedColorType::Rgb8);
+    let done = if jpeg {
+        image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, JPEG_QUALITY)
+            .encode(&img.rgb, w, h, rgb)
+    } else {
+        image::codecs::png::PngEncoder::new(&mut out).write_image(&img.rgb, w, h, rgb)
+    };
+    done.map_err(|e| e.to_string())?;
     Ok(out)
 }
 

@@ -386,16 +386,7 @@ mod tests {
                 Ok(Decision::action(SETTLE_ACTION))
             }
         }
-        let reg = TaskRegistry::load_default().unwrap();
-        let t = &reg.tasks[0];
-        let mut s = build(
-            &AssetLibrary::bundled(),
-            &t.name,
-            &t.problem,
-            0,
-            &SceneOptions::default(),
-        )
-        .unwrap();
+        let mut s = task0_scene();
         let ep = run_episode(
             &mut s,
             &mut Idle,
@@ -406,6 +397,20 @@ mod tests {
         );
         assert_eq!(ep.label(), Label::Failure);
         assert_eq!(ep.termination, Termination::StepLimit);
+    }
+
+    /// Task 0, init 0.
+    fn task0_scene() -> Scene {
+        let reg = TaskRegistry::load_default().unwrap();
+        let t = &reg.tasks[0];
+        build(
+            &AssetLibrary::bundled(),
+            &t.name,
+            &t.problem,
+            0,
+            &SceneOptions::default(),
+        )
+        .unwrap()
     }
 
     #[test]
@@ -419,16 +424,7 @@ mod tests {
                 Ok(Decision::action([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
             }
         }
-        let reg = TaskRegistry::load_default().unwrap();
-        let t = &reg.tasks[0];
-        let mut s = build(
-            &AssetLibrary::bundled(),
-            &t.name,
-            &t.problem,
-            0,
-            &SceneOptions::default(),
-        )
-        .unwrap();
+        let mut s = task0_scene();
         let ep = run_episode(&mut s, &mut Nan, &EpisodeConfig::default());
         assert_eq!(ep.label(), Label::Aborted);
     }

@@ -232,11 +232,9 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         &plan,
         super::rollout::worker_count(args.jobs),
         |i, r| {
-            ran.entry(todo[i].stage).or_default().add(match r.label {
-                crate::rollout::Label::Success => Label::Success,
-                crate::rollout::Label::Failure => Label::Failure,
-                crate::rollout::Label::Aborted => Label::Aborted,
-            });
+            ran.entry(todo[i].stage)
+                .or_default()
+                .add(crate::rollout::record::record_label(r.label));
             bar.inc(1);
             bar.set_message(format!("{} {}", todo[i].stem(), r.label.as_str()));
         },
