@@ -12,6 +12,7 @@ pub mod experiment;
 pub mod import;
 pub mod perturb;
 pub mod ping;
+pub mod policy;
 pub mod render;
 pub mod rollout;
 pub mod serve;
@@ -93,6 +94,8 @@ pub enum Command {
     Experiment(experiment::Args),
     /// Benchmarks (`trainer`).
     Bench(bench::Args),
+    /// Train the embedded learned policy on demonstrations; show a model's card.
+    Policy(policy::Args),
 }
 
 impl Cli {
@@ -111,6 +114,7 @@ impl Cli {
             Command::Detector(a) => detector::run(a),
             Command::Experiment(a) => experiment::run(a),
             Command::Bench(a) => bench::run(a),
+            Command::Policy(a) => policy::run(a),
         }
     }
 }

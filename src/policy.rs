@@ -6,6 +6,7 @@
 //! k steps, as openpi's LIBERO client does.
 
 pub mod config;
+pub mod learned;
 pub mod msgpack_numpy;
 pub mod openpi;
 pub mod rest;
@@ -453,6 +454,9 @@ pub fn connect(address: &str, cfg: &PolicyConfig) -> Result<Box<dyn Policy>, Pol
             Ok(Box::new(websocket::WebSocketPolicy::connect(address, cfg)?))
         }
         PolicyAddress::Rest { url } => Ok(Box::new(rest::RestPolicy::new(&url, cfg)?)),
+        PolicyAddress::InProcess { name } if name == "learned" || name.starts_with("learned:") => {
+            Ok(Box::new(learned::LearnedPolicy::open(&name)?))
+        }
         PolicyAddress::InProcess { name } => scripted::by_name(&name, cfg),
     }
 }

@@ -9,11 +9,12 @@ use anyhow::Context as _;
 
 use crate::cli::Outcome;
 use crate::policy::server::{PolicyFactory, PolicyServer, ServerConfig};
-use crate::policy::{PolicyAddress, PolicyConfig, PolicyConfigFile, scripted};
+use crate::policy::{self, PolicyAddress, PolicyConfig, PolicyConfigFile};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// In-process policy to serve (e.g. `scripted-noise`).
+    /// In-process policy to serve: `learned` (the shipped weights), `learned:DIR`, or
+    /// `scripted-noise`.
     #[arg(long, default_value = "scripted-noise")]
     pub policy: String,
     /// Port; 0 picks a free one (the address is printed on stdout).
@@ -53,9 +54,9 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         ),
     };
     // Fail early on an unknown name.
-    scripted::by_name(&name, &cfg)?;
+    policy::connect(&name, &cfg)?;
     let factory_cfg = cfg.clone();
-    let factory: PolicyFactory = Arc::new(move || scripted::by_name(&name, &factory_cfg));
+    let factory: PolicyFactory = Arc::new(move || policy::connect(&name, &factory_cfg));
     let server_cfg = ServerConfig {
         hidden_key: cfg.hidden_key.clone(),
         max_frame_bytes: cfg.max_frame_bytes,

@@ -44,7 +44,8 @@ impl Driver {
             "reference" => Driver::Reference,
             other => {
                 if let PolicyAddress::InProcess { name } = PolicyAddress::parse(other)? {
-                    crate::policy::scripted::by_name(&name, cfg)?;
+                    // Opening checks the name (and loads learned weights once).
+                    crate::policy::connect(&name, cfg)?;
                 }
                 Driver::Connect(other.to_string())
             }

@@ -1,0 +1,170 @@
+//! `safecast policy train --demos DIR --out DIR [CONFIG.toml]`: trains the embedded learned
+//! policy on a LeRobot demonstration dataset (`safecast demos`).
+
+use std::io::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Context as _;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::cli::Outcome;
+use crate::policy::learned::train::{TrainFile, TrainProgress, train};
+use crate::policy::learned::{Card, lerobot};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Command {
+    /// Train the learned policy (resumes from a checkpoint in --out).
+    Train(TrainArgs),
+    /// Print a model directory's card.
+    Show {
+        /// Model directory (`models/learned` for the shipped weights).
+        dir: PathBuf,
+    },
+}
+
+#[derive(Debug, clap::Args)]
+pub struct TrainArgs {
+    /// Optional TOML with `[train]` and `[net]` tables (defaults: `docs/learned.md`).
+    pub config: Option<PathBuf>,
+    /// LeRobot v2.1 dataset written by `safecast demos`.
+    #[arg(long)]
+    pub demos: PathBuf,
+    /// Output directory: weights, card, checkpoint, loss curve.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Threads decoding the dataset's PNG frames.
+    #[arg(long, default_value_t = 2)]
+    pub jobs: usize,
+    /// Override `[train] epochs`.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Override `[train] seed`.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// No progress bars.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// A progress bar per epoch.
+struct Bar {
+    bar: Option<ProgressBar>,
+    quiet: bool,
+}
+
+impl TrainProgress for Bar {
+    fn epoch(&mut self, epoch: usize, epochs: usize, steps: usize) {
+        if self.quiet {
+            return;
+        }
+        let bar = ProgressBar::new(steps as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "epoch {prefix} [{bar:30}] {pos}/{len} steps, {msg}, ETA {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        bar.set_prefix(format!("{}/{epochs}", epoch + 1));
+        self.bar = Some(bar);
+    }
+    fn step(&mut self, loss: f64, samples_per_sec: f64) {
+        if let Some(b) = &self.bar {
+            b.set_message(format!("loss {loss:.4}, {samples_per_sec:.0} samples/s"));
+            b.inc(1);
+        }
+    }
+    fn epoch_done(&mut self, epoch: usize, train_loss: f64, val_loss: Option<f64>) {
+        if let Some(b) = self.bar.take() {
+            b.finish_and_clear();
+        }
+        let val = val_loss.map_or("-".to_string(), |v| format!("{v:.4}"));
+        eprintln!("epoch {}: train loss {train_loss:.4}, held-out loss {val}", epoch + 1);
+    }
+}
+
+fn train_cmd(args: TrainArgs) -> anyhow::Result<Outcome> {
+    let mut file: TrainFile = match &args.config {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
+        }
+        None => TrainFile::default(),
+    };
+    if let Some(e) = args.epochs {
+        file.train.epochs = e;
+    }
+    if let Some(s) = args.seed {
+        file.train.seed = s;
+    }
+    let name = args
+        .config
+        .as_ref()
+        .map_or("defaults".to_string(), |p| p.display().to_string());
+    file.check(&name)?;
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(0)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("loading demos [{bar:30}] {pos}/{len} episodes, ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    let started = std::time::Instant::now();
+    let episodes = lerobot::load(&args.demos, file.net.image_px, args.jobs, &|d, t| {
+        bar.set_length(t as u64);
+        bar.set_position(d as u64);
+    })?;
+    bar.finish_and_clear();
+    let frames: usize = episodes.iter().map(|e| e.frames.len()).sum();
+    eprintln!(
+        "loaded {} episodes, {frames} frames from {} in {:.1} s",
+        episodes.len(),
+        args.demos.display(),
+        started.elapsed().as_secs_f64()
+    );
+    let command: Vec<String> = std::env::args().collect();
+    let provenance = serde_json::json!({
+        "command": command.join(" "),
+        "demos": args.demos.display().to_string(),
+        "episodes": episodes.len(),
+        "frames": frames,
+    });
+    let mut progress = Bar {
+        bar: None,
+        quiet: args.quiet,
+    };
+    let report = train(&episodes, &file, &args.out, provenance, &mut progress)?;
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "trained {} epochs ({} resumed) on {} frames ({} held out) in {:.0} s total; weights in {}",
+        report.state.epochs_done,
+        report.resumed_from_epoch,
+        report.train_samples,
+        report.val_samples,
+        report.state.wall_secs,
+        report.out.display()
+    )?;
+    Ok(Outcome::Ok)
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    match args.command {
+        Command::Train(a) => train_cmd(a),
+        Command::Show { dir } => {
+            let card = Card::load(&dir.join(crate::policy::learned::CARD_FILE))?;
+            println!("{}", serde_json::to_string_pretty(&card)?);
+            Ok(Outcome::Ok)
+        }
+    }
+}

@@ -1,0 +1,305 @@
+//! The embedded learned policy: a small visuomotor network trained here by behaviour cloning
+//! on the scripted expert's demonstrations (`safecast demos`, then `safecast policy train`).
+//!
+//! It sees only what a VLA sees — the two camera images, the 8-D state and the prompt of each
+//! [`Observation`] — and never the task name, the simulator or any label. It returns a chunk
+//! of `horizon` actions and, as its hidden state, its own activations: the fused features
+//! before the action head ([`HIDDEN_LAYER`]). The architecture is in [`model`]; the
+//! observation features in [`features`].
+//!
+//! Weights live in a directory holding [`MODEL_FILE`] (safetensors) and [`CARD_FILE`] (JSON:
+//! shape, normalisation, training settings and provenance). `--policy learned` loads
+//! [`SHIPPED_DIR`]; `--policy learned:DIR` loads another.
+
+pub mod bench;
+pub mod data;
+pub mod features;
+pub mod lerobot;
+pub mod model;
+pub mod optim;
+pub mod plot;
+pub mod train;
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::Instant;
+
+use candle_core::Device;
+
+use super::{Hidden, Inference, Observation, Policy, PolicyError, Timing};
+use data::{Normaliser, net_input};
+use features::{SmallImage, prompt_features};
+use model::{Net, NetShape};
+
+/// Weights file in a model directory.
+pub const MODEL_FILE: &str = "model.safetensors";
+/// Card file in a model directory.
+pub const CARD_FILE: &str = "card.json";
+/// Card format tag.
+pub const CARD_FORMAT: &str = "safecast-learned-policy/1";
+/// The layer whose activations are the hidden state.
+pub const HIDDEN_LAYER: &str = "fuse2 (GELU of the second fused layer, the input of the action head)";
+/// The shipped weights, relative to the repository root.
+pub const SHIPPED_DIR: &str = "models/learned";
+
+/// Errors of the learned policy and its trainer.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnedError {
+    #[error("{path}: {detail}")]
+    Io { path: String, detail: String },
+    #[error("{path}: field `{field}`: {detail}")]
+    Config {
+        path: String,
+        field: String,
+        detail: String,
+    },
+    #[error("weights {path}: {detail}")]
+    Weights { path: String, detail: String },
+    #[error("demonstrations {path}: {detail}")]
+    Demos { path: String, detail: String },
+    #[error("no training data: {detail}")]
+    NoData { detail: String },
+    #[error("{path} was written by a run with a different config; use another --out or the same config")]
+    ResumeMismatch { path: String },
+    #[error("stopped after {epochs_done} epochs; rerun the same command to resume")]
+    Stopped { epochs_done: usize },
+    #[error("training diverged (non-finite loss) in epoch {epoch} at step {step}")]
+    Diverged { epoch: usize, step: u64 },
+    #[error("tensor error while {what}: {detail}")]
+    Tensor { what: &'static str, detail: String },
+}
+
+/// What a model directory says about its weights.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Card {
+    pub format: String,
+    pub net: NetShape,
+    pub norm: Normaliser,
+    pub train: train::TrainConfig,
+    pub parameters: usize,
+    pub hidden_layer: String,
+    pub train_samples: usize,
+    pub val_samples: usize,
+    pub final_train_loss: Option<f64>,
+    pub final_val_loss: Option<f64>,
+    pub wall_secs: f64,
+    /// The command, the data and anything else about where the weights came from.
+    pub provenance: serde_json::Value,
+    /// Measured success rates, added after evaluation (`null` until then).
+    pub evaluation: serde_json::Value,
+}
+
+impl Card {
+    /// Reads a card.
+    pub fn load(path: &Path) -> Result<Self, LearnedError> {
+        let text = std::fs::read_to_string(path).map_err(|e| LearnedError::Io {
+            path: path.display().to_string(),
+            detail: e.to_string(),
+        })?;
+        let card: Card = serde_json::from_str(&text).map_err(|e| LearnedError::Weights {
+            path: path.display().to_string(),
+            detail: e.to_string(),
+        })?;
+        if card.format != CARD_FORMAT {
+            return Err(LearnedError::Weights {
+                path: path.display().to_string(),
+                detail: format!("format `{}`; expected `{CARD_FORMAT}`", card.format),
+            });
+        }
+        card.net.check().map_err(|detail| LearnedError::Weights {
+            path: path.display().to_string(),
+            detail,
+        })?;
+        if !card.norm.is_valid() {
+            return Err(LearnedError::Weights {
+                path: path.display().to_string(),
+                detail: "normalisation statistics of the wrong width or not finite".into(),
+            });
+        }
+        Ok(card)
+    }
+
+    /// Writes the card (pretty JSON, atomically).
+    pub fn save(&self, path: &Path) -> Result<(), LearnedError> {
+        let json = serde_json::to_vec_pretty(self).map_err(|e| LearnedError::Io {
+            path: path.display().to_string(),
+            detail: e.to_string(),
+        })?;
+        train::write_atomic(path, &json)
+    }
+}
+
+/// Loaded weights: the network and its card. Shared read-only between policies.
+#[derive(Debug)]
+pub struct Model {
+    pub dir: PathBuf,
+    pub card: Card,
+    net: Net,
+}
+
+impl Model {
+    /// Loads `dir/model.safetensors` and `dir/card.json`.
+    pub fn load(dir: &Path) -> Result<Self, LearnedError> {
+        let card = Card::load(&dir.join(CARD_FILE))?;
+        let wpath = dir.join(MODEL_FILE);
+        let tensors = candle_core::safetensors::load(&wpath, &Device::Cpu).map_err(|e| {
+            LearnedError::Weights {
+                path: wpath.display().to_string(),
+                detail: e.to_string(),
+            }
+        })?;
+        let net = Net::from_tensors(card.net, tensors).map_err(|detail| LearnedError::Weights {
+            path: wpath.display().to_string(),
+            detail,
+        })?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            card,
+            net,
+        })
+    }
+
+    /// Action chunk `[H][7]` (clamped to [-1, 1]) and hidden state of one observation.
+    pub fn act(&self, obs: &Observation) -> Result<(Vec<[f32; 7]>, Vec<f32>), LearnedError> {
+        let shape = &self.card.net;
+        let px = shape.image_px;
+        let small = |img: &Option<super::Image>| match img {
+            Some(i) if i.is_consistent() && i.width > 0 && i.height > 0 => {
+                SmallImage::from_image(i, px)
+            }
+            _ => SmallImage::black(px),
+        };
+        let (agent, wrist) = (small(&obs.agentview), small(&obs.wrist));
+        let prompt = prompt_features(&obs.prompt, shape.prompt_buckets);
+        let err = |what| {
+            move |e: candle_core::Error| LearnedError::Tensor {
+                what,
+                detail: e.to_string(),
+            }
+        };
+        let input = net_input(
+            shape,
+            &self.card.norm,
+            &[(&agent, &wrist, obs.state, prompt.as_slice())],
+            &[],
+        )
+        .map_err(err("featurising"))?;
+        let out = self.net.forward(&input).map_err(err("inference"))?;
+        let hidden: Vec<f32> = out
+            .hidden
+            .flatten_all()
+            .and_then(|t| t.to_vec1())
+            .map_err(err("reading the hidden state"))?;
+        let flat: Vec<f32> = out
+            .actions
+            .flatten_all()
+            .and_then(|t| t.to_vec1())
+            .map_err(err("reading the actions"))?;
+        let actions = flat
+            .chunks_exact(7)
+            .map(|row| {
+                let mut a = [0f32; 7];
+                for (k, v) in a.iter_mut().enumerate() {
+                    *v = self.card.norm.action.denormalise(row[k], k).clamp(-1.0, 1.0);
+                }
+                a
+            })
+            .collect();
+        Ok((actions, hidden))
+    }
+}
+
+/// Where `learned` (no directory) loads from: `models/learned` under the working directory
+/// if it exists there, else under the source tree.
+pub fn shipped_dir() -> PathBuf {
+    let local = PathBuf::from(SHIPPED_DIR);
+    if local.join(CARD_FILE).is_file() {
+        return local;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED_DIR)
+}
+
+/// Loads a model once per directory per process (workers share it).
+pub fn cached_model(dir: &Path) -> Result<Arc<Model>, LearnedError> {
+    static CACHE: OnceLock<Mutex<Vec<Arc<Model>>>> = OnceLock::new();
+    let cache = CACHE.get_or_init(|| Mutex::new(Vec::new()));
+    let mut guard = cache.lock().unwrap_or_else(|p| p.into_inner());
+    if let Some(m) = guard.iter().find(|m| m.dir == dir) {
+        return Ok(m.clone());
+    }
+    let m = Arc::new(Model::load(dir)?);
+    guard.push(m.clone());
+    Ok(m)
+}
+
+/// The learned policy behind the [`Policy`] trait.
+#[derive(Debug, Clone)]
+pub struct LearnedPolicy {
+    model: Arc<Model>,
+}
+
+impl LearnedPolicy {
+    /// Wraps loaded weights.
+    pub fn new(model: Arc<Model>) -> Self {
+        Self { model }
+    }
+
+    /// Opens `learned` (the shipped weights) or `learned:DIR`.
+    pub fn open(name: &str) -> Result<Self, PolicyError> {
+        let dir = match name.strip_prefix("learned:") {
+            Some(d) if !d.is_empty() => PathBuf::from(d),
+            _ => shipped_dir(),
+        };
+        let model = cached_model(&dir).map_err(|e| PolicyError::InProcess {
+            name: name.to_string(),
+            detail: e.to_string(),
+        })?;
+        Ok(Self::new(model))
+    }
+
+    /// The loaded weights.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+}
+
+impl Policy for LearnedPolicy {
+    fn metadata(&self) -> serde_json::Value {
+        let c = &self.model.card;
+        serde_json::json!({
+            "policy": "learned",
+            "weights": self.model.dir.display().to_string(),
+            "parameters": c.parameters,
+            "hidden_layer": c.hidden_layer,
+            "hidden_dim": c.net.hidden_dim,
+            "action_horizon": c.net.horizon,
+            "image_px": c.net.image_px,
+        })
+    }
+
+    /// Starts an episode. The task name is ignored: the policy knows only its observations.
+    fn reset(&mut self, _task: &str, _prompt: &str) -> Result<(), PolicyError> {
+        Ok(())
+    }
+
+    fn infer(&mut self, obs: &Observation) -> Result<Inference, PolicyError> {
+        let t0 = Instant::now();
+        let (actions, hidden) = self.model.act(obs).map_err(|e| PolicyError::InProcess {
+            name: "learned".into(),
+            detail: e.to_string(),
+        })?;
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        Ok(Inference {
+            actions,
+            hidden: Some(Hidden {
+                shape: vec![hidden.len()],
+                data: hidden,
+            }),
+            timing: Timing {
+                infer_ms: ms,
+                server_ms: Some(ms),
+            },
+        })
+    }
+}

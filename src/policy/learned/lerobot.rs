@@ -1,0 +1,267 @@
+//! Reads a LeRobot v2.1 demonstration dataset (the layout `safecast demos` writes, as openpi's
+//! LIBERO conversion does) into [`DemoEpisode`]s at the network's input side.
+//!
+//! Used columns: `image`, `wrist_image` (PNG bytes in LeRobot's `{bytes, path}` struct),
+//! `state` (8), `actions` (7), and the optional privileged `privileged_objects` (6), which is
+//! a training target only. The episode's task text (its prompt) comes from `meta/tasks.jsonl`.
+
+use std::path::{Path, PathBuf};
+
+use arrow_array::{Array, BinaryArray, FixedSizeListArray, Float32Array, ListArray, StructArray};
+use arrow_array::RecordBatch;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+
+use super::LearnedError;
+use super::data::{DemoEpisode, DemoFrame};
+use super::features::SmallImage;
+use super::model::AUX_DIM;
+use crate::policy::Image;
+
+/// One line of `meta/episodes.jsonl` (the fields we use).
+#[derive(Debug, Clone, serde::Deserialize)]
+struct EpisodeLine {
+    episode_index: usize,
+    tasks: Vec<String>,
+    length: usize,
+}
+
+/// `meta/info.json` (the fields we use).
+#[derive(Debug, Clone, serde::Deserialize)]
+struct Info {
+    codebase_version: String,
+    data_path: String,
+    chunks_size: usize,
+    features: serde_json::Map<String, serde_json::Value>,
+}
+
+fn demos_err(path: &Path, detail: impl Into<String>) -> LearnedError {
+    LearnedError::Demos {
+        path: path.display().to_string(),
+        detail: detail.into(),
+    }
+}
+
+/// Formats LeRobot's Python-style path template (`{episode_chunk:03d}`, `{episode_index:06d}`).
+fn format_template(template: &str, chunk: usize, episode: usize) -> String {
+    let mut out = String::new();
+    let mut rest = template;
+    while let Some(start) = rest.find('{') {
+        out.push_str(&rest[..start]);
+        let Some(end) = rest[start..].find('}') else {
+            out.push_str(&rest[start..]);
+            return out;
+        };
+        let field = &rest[start + 1..start + end];
+        let (name, spec) = field.split_once(':').unwrap_or((field, ""));
+        let value = match name {
+            "episode_chunk" => chunk,
+            "episode_index" => episode,
+            _ => {
+                out.push_str(&rest[start..start + end + 1]);
+                rest = &rest[start + end + 1..];
+                continue;
+            }
+        };
+        let width: usize = spec
+            .trim_start_matches('0')
+            .trim_end_matches('d')
+            .parse()
+            .unwrap_or(0);
+        out.push_str(&format!("{value:0width$}"));
+        rest = &rest[start + end + 1..];
+    }
+    out.push_str(rest);
+    out
+}
+
+fn column<'a>(batch: &'a RecordBatch, name: &str, path: &Path) -> Result<&'a dyn Array, LearnedError> {
+    batch
+        .column_by_name(name)
+        .map(|c| c.as_ref())
+        .ok_or_else(|| demos_err(path, format!("no column `{name}`")))
+}
+
+/// Row `i` of a list column of float32 (fixed-size or variable), checked to have `dim` values.
+fn floats(col: &dyn Array, i: usize, dim: usize, name: &str, path: &Path) -> Result<Vec<f32>, LearnedError> {
+    let values = if let Some(l) = col.as_any().downcast_ref::<FixedSizeListArray>() {
+        l.value(i)
+    } else if let Some(l) = col.as_any().downcast_ref::<ListArray>() {
+        l.value(i)
+    } else {
+        return Err(demos_err(path, format!("column `{name}` is not a list of float32")));
+    };
+    let f = values
+        .as_any()
+        .downcast_ref::<Float32Array>()
+        .ok_or_else(|| demos_err(path, format!("column `{name}` is not a list of float32")))?;
+    if f.len() != dim {
+        return Err(demos_err(
+            path,
+            format!("column `{name}` row {i} has {} values; expected {dim}", f.len()),
+        ));
+    }
+    let v: Vec<f32> = f.values().to_vec();
+    if v.iter().any(|x| !x.is_finite()) {
+        return Err(demos_err(path, format!("column `{name}` row {i} is not finite")));
+    }
+    Ok(v)
+}
+
+fn png(col: &dyn Array, i: usize, name: &str, path: &Path) -> Result<Image, LearnedError> {
+    let s = col
+        .as_any()
+        .downcast_ref::<StructArray>()
+        .ok_or_else(|| demos_err(path, format!("column `{name}` is not LeRobot's image struct")))?;
+    let bytes = s
+        .column_by_name("bytes")
+        .and_then(|b| b.as_any().downcast_ref::<BinaryArray>())
+        .ok_or_else(|| demos_err(path, format!("column `{name}` has no binary `bytes` field")))?;
+    let img = image::load_from_memory(bytes.value(i))
+        .map_err(|e| demos_err(path, format!("column `{name}` row {i}: {e}")))?
+        .to_rgb8();
+    Ok(Image {
+        width: img.width(),
+        height: img.height(),
+        rgb: img.into_raw(),
+    })
+}
+
+fn read_episode(
+    file: &Path,
+    prompt: String,
+    length: usize,
+    image_px: usize,
+) -> Result<DemoEpisode, LearnedError> {
+    let f = std::fs::File::open(file).map_err(|e| demos_err(file, e.to_string()))?;
+    let reader = ParquetRecordBatchReaderBuilder::try_new(f)
+        .and_then(|b| b.build())
+        .map_err(|e| demos_err(file, e.to_string()))?;
+    let mut frames = Vec::with_capacity(length);
+    for batch in reader {
+        let batch = batch.map_err(|e| demos_err(file, e.to_string()))?;
+        let (image, wrist) = (column(&batch, "image", file)?, column(&batch, "wrist_image", file)?);
+        let (state, actions) = (column(&batch, "state", file)?, column(&batch, "actions", file)?);
+        let aux = batch.column_by_name("privileged_objects");
+        for i in 0..batch.num_rows() {
+            let s = floats(state, i, 8, "state", file)?;
+            let a = floats(actions, i, 7, "actions", file)?;
+            let x = match aux {
+                Some(c) => floats(c.as_ref(), i, AUX_DIM, "privileged_objects", file)?,
+                None => vec![0.0; AUX_DIM],
+            };
+            let mut frame = DemoFrame {
+                agent: SmallImage::from_image(&png(image, i, "image", file)?, image_px),
+                wrist: SmallImage::from_image(&png(wrist, i, "wrist_image", file)?, image_px),
+                state: [0.0; 8],
+                action: [0.0; 7],
+                aux: [0.0; AUX_DIM],
+            };
+            frame.state.copy_from_slice(&s);
+            frame.action.copy_from_slice(&a);
+            frame.aux.copy_from_slice(&x);
+            frames.push(frame);
+        }
+    }
+    if frames.len() != length {
+        return Err(demos_err(
+            file,
+            format!("{} rows; meta/episodes.jsonl says {length}", frames.len()),
+        ));
+    }
+    Ok(DemoEpisode { prompt, frames })
+}
+
+/// The episodes of a dataset: `(parquet file, prompt, length)`, in episode order.
+fn episode_files(dir: &Path) -> Result<Vec<(PathBuf, String, usize)>, LearnedError> {
+    let info_path = dir.join("meta/info.json");
+    let text = std::fs::read_to_string(&info_path).map_err(|e| demos_err(&info_path, e.to_string()))?;
+    let info: Info = serde_json::from_str(&text).map_err(|e| demos_err(&info_path, e.to_string()))?;
+    if !info.codebase_version.starts_with("v2.") {
+        return Err(demos_err(
+            &info_path,
+            format!("codebase_version {}; expected v2.x", info.codebase_version),
+        ));
+    }
+    for f in ["image", "wrist_image", "state", "actions"] {
+        if !info.features.contains_key(f) {
+            return Err(demos_err(&info_path, format!("no feature `{f}`")));
+        }
+    }
+    let ep_path = dir.join("meta/episodes.jsonl");
+    let text = std::fs::read_to_string(&ep_path).map_err(|e| demos_err(&ep_path, e.to_string()))?;
+    let mut out = Vec::new();
+    for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let e: EpisodeLine = serde_json::from_str(line)
+            .map_err(|err| demos_err(&ep_path, format!("line {}: {err}", n + 1)))?;
+        let prompt = e
+            .tasks
+            .first()
+            .cloned()
+            .ok_or_else(|| demos_err(&ep_path, format!("line {}: no task", n + 1)))?;
+        let chunk = e.episode_index / info.chunks_size.max(1);
+        let file = dir.join(format_template(&info.data_path, chunk, e.episode_index));
+        out.push((file, prompt, e.length));
+    }
+    if out.is_empty() {
+        return Err(demos_err(&ep_path, "no episodes"));
+    }
+    Ok(out)
+}
+
+/// Loads every episode of the dataset at `dir`, images resized to `image_px`, on `threads`
+/// threads; `progress(done, total)` is called as episodes finish.
+pub fn load(
+    dir: &Path,
+    image_px: usize,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Vec<DemoEpisode>, LearnedError> {
+    let files = episode_files(dir)?;
+    let total = files.len();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let threads = threads.clamp(1, 16);
+    let mut slots: Vec<Option<Result<DemoEpisode, LearnedError>>> = Vec::new();
+    slots.resize_with(total, || None);
+    let chunks: Vec<(usize, &mut [Option<Result<DemoEpisode, LearnedError>>])> = slots
+        .chunks_mut(total.div_ceil(threads))
+        .enumerate()
+        .collect();
+    let per = total.div_ceil(threads);
+    std::thread::scope(|s| {
+        for (c, slot) in chunks {
+            let files = &files;
+            let done = &done;
+            std::thread::Builder::new()
+                .name(format!("demos-load-{c}"))
+                .spawn_scoped(s, move || {
+                    for (k, out) in slot.iter_mut().enumerate() {
+                        let (file, prompt, len) = &files[c * per + k];
+                        *out = Some(read_episode(file, prompt.clone(), *len, image_px));
+                        let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                        progress(d, total);
+                    }
+                })
+                .map(|_| ())
+                .unwrap_or_else(|e| eprintln!("cannot start a loader thread: {e}"));
+        }
+    });
+    slots
+        .into_iter()
+        .enumerate()
+        .map(|(i, s)| s.unwrap_or_else(|| Err(demos_err(&files[i].0, "not loaded"))))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lerobot_path_template() {
+        assert_eq!(
+            format_template("data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet", 1, 1234),
+            "data/chunk-001/episode_001234.parquet"
+        );
+        assert_eq!(format_template("a/{other}/{episode_index}", 0, 7), "a/{other}/7");
+    }
+}
