@@ -6,6 +6,7 @@
 pub mod bddl;
 pub mod bench;
 pub mod campaign;
+pub mod demos;
 pub mod detector;
 pub mod dtw;
 pub mod experiment;
@@ -87,6 +88,8 @@ pub enum Command {
     /// Run a whole campaign: source, contrast and evaluation rollouts, DTW rejection, the
     /// dataset and the C1–C4 experiment (resumable, shardable).
     Campaign(campaign::Args),
+    /// The scripted expert's demonstrations as a LeRobot v2.1 dataset (openpi's LIBERO schema).
+    Demos(demos::Args),
     /// Fit and save one failure detector (probe + FCP band); score recorded rollouts with it.
     Detector(detector::Args),
     /// Train probes, calibrate functional CP and evaluate C1–C4 over seeds and the α grid.
@@ -108,6 +111,7 @@ impl Cli {
             Command::Ping(args) => ping::run(args),
             Command::Import(a) => import::run(a),
             Command::Campaign(a) => campaign::run(a),
+            Command::Demos(a) => demos::run(a),
             Command::Detector(a) => detector::run(a),
             Command::Experiment(a) => experiment::run(a),
             Command::Bench(a) => bench::run(a),

@@ -12,6 +12,7 @@ pub mod campaign;
 pub mod cli;
 pub mod conformal;
 pub mod dataset;
+pub mod demos;
 pub mod detector;
 pub mod dtw;
 pub mod eval;

@@ -8,7 +8,7 @@ pub mod place;
 
 use std::path::PathBuf;
 
-pub use build::{INITS_PER_TASK, Scene, SceneOptions, build, init_seed};
+pub use build::{INITS_PER_TASK, Scene, SceneOptions, SeedSpace, build, demo_seed, init_seed};
 pub use compose::{AssetLibrary, ExtraAssets, Placed, VisualQuality};
 pub use edit::{LightEdit, ModelEdit};
 

@@ -183,7 +183,7 @@ impl NominalPath {
 /// Cache key: task name, init, problem hash, robot-init hash.
 type NominalKey = (String, usize, u64, u64);
 
-/// Nominal paths by (task, init, problem hash, robot init hash).
+/// Nominal paths by (task, init, problem hash, robot init and seed space hash).
 #[derive(Debug, Default)]
 pub struct NominalCache {
     paths: Mutex<BTreeMap<NominalKey, Arc<NominalPath>>>,
@@ -205,7 +205,11 @@ impl NominalCache {
         problem: &Problem,
         options: &SceneOptions,
     ) -> Result<Arc<NominalPath>, ApplyError> {
-        let robot_hash = stable_hash(&format!("{:?}", options.robot_init_qpos));
+        let robot_hash = stable_hash(&format!(
+            "{:?}{}",
+            options.robot_init_qpos,
+            options.seed_space.as_str()
+        ));
         let key = (
             task.name.clone(),
             init,

@@ -43,6 +43,39 @@ pub struct SceneOptions {
     /// Edits to the compiled model (lights, materials, cameras), applied before the
     /// simulation is created.
     pub model_edits: Vec<ModelEdit>,
+    /// Which seeds the init index draws from: the evaluation inits or the demonstrations'.
+    pub seed_space: SeedSpace,
+}
+
+/// Where placement seeds come from. The 50 inits of each task are its evaluation states (as in
+/// LIBERO); demonstrations draw their scenes from a separate space so that a policy fine-tuned
+/// on them is never evaluated on a scene it was trained on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SeedSpace {
+    /// [`init_seed`]: the evaluation inits.
+    #[default]
+    Eval,
+    /// [`demo_seed`]: demonstration scenes, disjoint from the evaluation inits.
+    Demo,
+}
+
+impl SeedSpace {
+    /// The base placement seed of init `index` of `task_name` in this space.
+    pub fn seed(self, task_name: &str, index: usize) -> u64 {
+        match self {
+            SeedSpace::Eval => init_seed(task_name, index),
+            SeedSpace::Demo => demo_seed(task_name, index),
+        }
+    }
+
+    /// `eval` or `demo`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SeedSpace::Eval => "eval",
+            SeedSpace::Demo => "demo",
+        }
+    }
 }
 
 /// Geometry of one kind of object, measured from its fragment.
@@ -87,6 +120,18 @@ pub fn stable_hash(text: &str) -> u64 {
 /// The seed of init `index` of task `task_name`.
 pub fn init_seed(task_name: &str, index: usize) -> u64 {
     stable_hash(task_name) ^ (index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+}
+
+/// The seed of demonstration scene `index` of task `task_name` ([`SeedSpace::Demo`]): hashed
+/// from `demo/<task>` so that it shares no seed with the evaluation inits (checked by a test
+/// over every resample of both spaces).
+pub fn demo_seed(task_name: &str, index: usize) -> u64 {
+    stable_hash(&format!("demo/{task_name}")) ^ (index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+}
+
+/// Placement seeds [`build`] may try for one init, in order (the base seed, then resamples).
+pub fn candidate_seeds(base_seed: u64) -> impl Iterator<Item = u64> {
+    (0..MAX_RESAMPLES).map(move |a| base_seed.wrapping_add(a as u64))
 }
 
 /// The fragment of a declared type, if the library has one.
@@ -264,7 +309,7 @@ fn geom_points(
     out
 }
 
-/// Builds init `init_index` of a task.
+/// Builds init `init_index` of a task (in `options.seed_space`).
 pub fn build(
     library: &AssetLibrary,
     task_name: &str,
@@ -272,10 +317,9 @@ pub fn build(
     init_index: usize,
     options: &SceneOptions,
 ) -> Result<Scene, SceneError> {
-    let base_seed = init_seed(task_name, init_index);
+    let base_seed = options.seed_space.seed(task_name, init_index);
     let mut last_err = None;
-    for attempt in 0..MAX_RESAMPLES {
-        let seed = base_seed.wrapping_add(attempt as u64);
+    for seed in candidate_seeds(base_seed) {
         match build_with_seed(library, problem, seed, options) {
             Ok(scene) => return Ok(scene),
             Err(e @ SceneError::InitViolated { .. }) => last_err = Some(e),

@@ -1,0 +1,181 @@
+//! `safecast demos`: the scripted expert's demonstrations as a LeRobot v2.1 dataset.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::cli::Outcome;
+use crate::cli::rollout::{select_tasks, worker_count};
+use crate::demos::{DemoPlan, DemoRequest, DemoSummary};
+use crate::policy::PolicyConfigFile;
+use crate::render::RenderProfile;
+use crate::rollout::cameras::CameraConfig;
+use crate::rollout::select::parse_indices;
+use crate::scene::{AssetLibrary, INITS_PER_TASK, SeedSpace};
+use crate::task::{TaskRegistry, default_suite_dir};
+
+/// Largest demo init index accepted (the demo seed space is not limited to 50).
+const MAX_DEMO_INITS: usize = 100_000;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Task index, name, `all`, or a list/range of indices (`0..4`, inclusive).
+    #[arg(long, default_value = "all")]
+    pub task: String,
+    /// Scene indices in the seed space: `all` (= 0..49), `0..49` (inclusive), `1,4,7`.
+    #[arg(long, default_value = "0..49")]
+    pub inits: String,
+    /// Output dataset directory (created; a rerun resumes, a different dataset is refused).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Render side of both cameras in pixels (stored as rendered, before openpi's resize).
+    #[arg(long, default_value_t = 256)]
+    pub image_size: u32,
+    /// Render profile of the cameras.
+    #[arg(long, value_enum, default_value_t = RenderProfile::Fast)]
+    pub render_profile: RenderProfile,
+    /// Where scenes come from: `demo` (disjoint from the evaluation inits) or `eval`.
+    #[arg(long, value_enum, default_value_t = SeedSpaceArg::Demo)]
+    pub seed_space: SeedSpaceArg,
+    /// Drop zero-motion steps (OpenVLA's no-op filter).
+    #[arg(long)]
+    pub skip_noops: bool,
+    /// Run under a perturbation id or pool (each member is its own episode; its prompt is the
+    /// task text).
+    #[arg(long)]
+    pub perturb: Option<String>,
+    /// Perturbation directory.
+    #[arg(long)]
+    pub perturbations: Option<PathBuf>,
+    /// Policy settings TOML (`[policy]` table); only `rotate_180` is used: the frames are
+    /// oriented as the websocket client with that config sends them.
+    #[arg(long)]
+    pub policy_config: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Suite directory.
+    #[arg(long)]
+    pub suite: Option<PathBuf>,
+    /// Step budget per episode.
+    #[arg(long, default_value_t = crate::rollout::MAX_STEPS)]
+    pub max_steps: usize,
+}
+
+/// `--seed-space`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SeedSpaceArg {
+    Demo,
+    Eval,
+}
+
+fn request(args: &Args) -> anyhow::Result<DemoRequest> {
+    let reg = TaskRegistry::load(&args.suite.clone().unwrap_or_else(default_suite_dir))?;
+    let tasks = select_tasks(&reg, &args.task)?
+        .into_iter()
+        .cloned()
+        .collect();
+    let seed_space = match args.seed_space {
+        SeedSpaceArg::Demo => SeedSpace::Demo,
+        SeedSpaceArg::Eval => SeedSpace::Eval,
+    };
+    let bound = match seed_space {
+        SeedSpace::Demo if !args.inits.trim().eq_ignore_ascii_case("all") => MAX_DEMO_INITS,
+        _ => INITS_PER_TASK,
+    };
+    let inits = parse_indices(&args.inits, bound).map_err(|e| anyhow::anyhow!("--inits: {e}"))?;
+    let rotate_180 = match &args.policy_config {
+        Some(p) => {
+            PolicyConfigFile::load(p)?
+                .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?
+                .preprocess
+                .rotate_180
+        }
+        None => crate::policy::PreprocessConfig::default().rotate_180,
+    };
+    let perturb = match &args.perturb {
+        None => None,
+        Some(id) => {
+            let dir = args
+                .perturbations
+                .clone()
+                .unwrap_or_else(crate::perturb::default_dir);
+            let set = crate::perturb::PerturbationSet::load_dir(&dir)?;
+            Some((id.clone(), set, reg.clone()))
+        }
+    };
+    anyhow::ensure!(args.image_size >= 1, "--image-size must be at least 1");
+    Ok(DemoRequest {
+        tasks,
+        inits,
+        perturb,
+        cameras: CameraConfig {
+            size_px: args.image_size,
+            profile: args.render_profile,
+        },
+        rotate_180,
+        seed_space,
+        skip_noops: args.skip_noops,
+        max_steps: args.max_steps,
+        out: args.out.clone(),
+    })
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    let plan = DemoPlan::new(request(&args)?)?;
+    let started = Instant::now();
+    let bar = ProgressBar::new(plan.jobs.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} episodes, {per_sec}, {eta} left, {msg}",
+        )
+        .context("progress template")?,
+    );
+    let mut first = true;
+    let summary = crate::demos::run(
+        &AssetLibrary::bundled(),
+        &plan,
+        worker_count(args.jobs),
+        |p| {
+            bar.set_position(p.done as u64);
+            bar.set_message(format!("{} kept", p.kept));
+            if first {
+                // Resumed jobs do not count toward the rate.
+                bar.reset_eta();
+                first = false;
+            }
+        },
+    );
+    bar.finish_and_clear();
+    let summary = summary?;
+    print_summary(&summary, started.elapsed().as_secs_f64());
+    Ok(Outcome::Ok)
+}
+
+fn print_summary(s: &DemoSummary, wall_secs: f64) {
+    for (task, k) in &s.per_task {
+        println!(
+            "{:>3}/{:<3} kept ({:5.1}%)  {task}",
+            k.kept,
+            k.jobs,
+            100.0 * k.kept as f64 / k.jobs.max(1) as f64
+        );
+    }
+    for (job, label, reason) in &s.dropped {
+        println!("not kept: {job} {label} {reason}");
+    }
+    println!(
+        "dataset {}: {} episodes, {} frames, {} tasks, {:.1} MiB of parquet, {} no-ops dropped, \
+         {} jobs resumed, {:.1} s",
+        s.out.display(),
+        s.totals.episodes,
+        s.totals.frames,
+        s.totals.tasks,
+        s.bytes as f64 / (1024.0 * 1024.0),
+        s.noops_dropped,
+        s.resumed,
+        wall_secs
+    );
+}

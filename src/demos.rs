@@ -1,0 +1,480 @@
+//! Demonstrations: the scripted expert's successful episodes as a LeRobot v2.1 dataset in
+//! openpi's LIBERO schema (`docs/demos.md`).
+//!
+//! Each job (task, demo init, perturbation) builds its scene in [`SeedSpace::Demo`] (never an
+//! evaluation init), runs the expert with both cameras rendered and converted as the websocket
+//! client sends them at every control step, and, when the goal is reached, encodes the frames
+//! as PNG on its worker. The calling thread commits finished jobs in job order: it numbers the
+//! kept episodes, writes their parquet files (temporary file, then rename) and appends a line
+//! to the job ledger, so a rerun resumes after the last committed job. The LeRobot meta files
+//! are rewritten from the ledger at the end.
+
+pub mod capture;
+pub mod lerobot;
+pub mod parquet;
+pub mod store;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use crate::perturb::PerturbationSet;
+use crate::policy::PreprocessConfig;
+use crate::rollout::EpisodeConfig;
+use crate::rollout::cameras::CameraConfig;
+use crate::scene::{AssetLibrary, SceneOptions, SeedSpace};
+use crate::task::{Task, TaskRegistry};
+
+use capture::{RecordingExpert, Row};
+use parquet::{EncodedRow, EpisodePlace};
+use store::{DatasetSpec, JobRecord, KeptEpisode};
+
+/// Errors of a demonstrations run (a failed episode is not an error: it is counted).
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{}: writing parquet: {detail}", path.display())]
+    Parquet { path: PathBuf, detail: String },
+    #[error("refusing --out {}: {detail}", out.display())]
+    Different { out: PathBuf, detail: String },
+    #[error("--perturb {id}: {detail}")]
+    Perturb { id: String, detail: String },
+    #[error("{what}: {detail}")]
+    Encode { what: String, detail: String },
+    #[error("nothing to do: {0}")]
+    Empty(String),
+}
+
+impl DemoError {
+    /// An I/O error on `path`.
+    pub fn io(path: &Path, source: std::io::Error) -> Self {
+        DemoError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}
+
+/// What to generate, as asked on the command line (checked by [`DemoPlan::new`]).
+#[derive(Debug, Clone)]
+pub struct DemoRequest {
+    pub tasks: Vec<Task>,
+    pub inits: Vec<usize>,
+    /// A perturbation id or pool, with the set it names and the suite it resolves against.
+    pub perturb: Option<(String, PerturbationSet, TaskRegistry)>,
+    pub cameras: CameraConfig,
+    pub rotate_180: bool,
+    pub seed_space: SeedSpace,
+    pub skip_noops: bool,
+    pub max_steps: usize,
+    pub out: PathBuf,
+}
+
+/// One episode to generate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemoJob {
+    pub task: Task,
+    pub init: usize,
+    pub perturbation: Option<String>,
+}
+
+impl DemoJob {
+    /// The ledger key `<task>/<init>[/<perturbation>]`.
+    pub fn key(&self) -> String {
+        match &self.perturbation {
+            Some(p) => format!("{}/{}/{p}", self.task.name, self.init),
+            None => format!("{}/{}", self.task.name, self.init),
+        }
+    }
+}
+
+/// A checked request: the dataset spec and the job list.
+#[derive(Debug, Clone)]
+pub struct DemoPlan {
+    pub spec: DatasetSpec,
+    pub jobs: Vec<DemoJob>,
+    pub out: PathBuf,
+    pub cameras: CameraConfig,
+    pub preprocess: PreprocessConfig,
+    pub seed_space: SeedSpace,
+    pub episode: EpisodeConfig,
+    pub skip_noops: bool,
+    pub perturb: Option<(PerturbationSet, TaskRegistry)>,
+}
+
+impl DemoPlan {
+    /// Expands the request (a pool runs each member on each init) and checks it.
+    pub fn new(req: DemoRequest) -> Result<Self, DemoError> {
+        if req.tasks.is_empty() || req.inits.is_empty() {
+            return Err(DemoError::Empty("no task or no init selected".into()));
+        }
+        if req.cameras.size_px == 0 {
+            return Err(DemoError::Empty("--image-size must be at least 1".into()));
+        }
+        let (perturb_id, members, perturb) = match req.perturb {
+            None => (None, vec![None], None),
+            Some((id, set, reg)) => {
+                let members: Vec<Option<String>> = set
+                    .expand(&id)
+                    .map_err(|e| DemoError::Perturb {
+                        id: id.clone(),
+                        detail: e.to_string(),
+                    })?
+                    .into_iter()
+                    .map(|p| Some(p.id().to_string()))
+                    .collect();
+                (Some(id), members, Some((set, reg)))
+            }
+        };
+        let mut jobs = Vec::new();
+        for task in &req.tasks {
+            for &init in &req.inits {
+                for m in &members {
+                    jobs.push(DemoJob {
+                        task: task.clone(),
+                        init,
+                        perturbation: m.clone(),
+                    });
+                }
+            }
+        }
+        let spec = DatasetSpec {
+            format: store::FORMAT.to_string(),
+            source: "expert".to_string(),
+            tasks: req.tasks.iter().map(|t| t.name.clone()).collect(),
+            inits: req.inits.clone(),
+            perturb: perturb_id,
+            members: members.iter().flatten().cloned().collect(),
+            image_size_px: req.cameras.size_px,
+            render_profile: format!("{:?}", req.cameras.profile).to_lowercase(),
+            rotate_180: req.rotate_180,
+            seed_space: req.seed_space.as_str().to_string(),
+            skip_noops: req.skip_noops,
+            max_steps: req.max_steps,
+            rollouts: Vec::new(),
+        };
+        Ok(Self {
+            spec,
+            jobs,
+            out: req.out,
+            cameras: req.cameras,
+            preprocess: PreprocessConfig {
+                rotate_180: req.rotate_180,
+                size: None,
+            },
+            seed_space: req.seed_space,
+            episode: EpisodeConfig {
+                max_steps: req.max_steps,
+                ..EpisodeConfig::default()
+            },
+            skip_noops: req.skip_noops,
+            perturb,
+        })
+    }
+}
+
+/// Progress after each committed job.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Progress {
+    /// Jobs finished (resumed ones included) and in total.
+    pub done: usize,
+    pub total: usize,
+    /// Jobs finished by an earlier run.
+    pub resumed: usize,
+    pub kept: usize,
+}
+
+/// Keep counts of one task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct TaskKeep {
+    pub kept: usize,
+    pub jobs: usize,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemoSummary {
+    pub out: PathBuf,
+    pub totals: lerobot::Totals,
+    /// Per task name, in suite order of first appearance.
+    pub per_task: Vec<(String, TaskKeep)>,
+    /// Jobs not kept: (job key, label, reason).
+    pub dropped: Vec<(String, String, String)>,
+    pub resumed: usize,
+    pub bytes: u64,
+    pub noops_dropped: usize,
+}
+
+/// What a worker hands back for one job.
+struct Finished {
+    record: JobRecord,
+    /// For a kept episode: its task text, encoded rows and statistics.
+    kept: Option<(String, Vec<EncodedRow>, lerobot::EpisodeStats, usize)>,
+}
+
+/// Runs the plan on `workers` threads; `on_progress` is called on the calling thread after each
+/// committed job.
+pub fn run(
+    library: &AssetLibrary,
+    plan: &DemoPlan,
+    workers: usize,
+    mut on_progress: impl FnMut(Progress),
+) -> Result<DemoSummary, DemoError> {
+    let keys: Vec<String> = plan.jobs.iter().map(DemoJob::key).collect();
+    let mut ledger = store::open(&plan.out, &plan.spec, &keys)?;
+    let resumed = ledger.len();
+    let todo: Vec<usize> = (resumed..plan.jobs.len()).collect();
+    let mut committer = Committer::new(&plan.out, &ledger);
+    on_progress(committer.progress(ledger.len(), plan.jobs.len(), resumed));
+    let workers = workers.max(1).min(todo.len().max(1));
+    let next = AtomicUsize::new(0);
+    let (tx, rx) = std::sync::mpsc::channel::<(usize, Finished)>();
+    let mut failure: Option<DemoError> = None;
+    std::thread::scope(|s| {
+        for _ in 0..workers {
+            let tx = tx.clone();
+            let (next, todo) = (&next, &todo);
+            s.spawn(move || {
+                while let Some(&j) = todo.get(next.fetch_add(1, Ordering::SeqCst)) {
+                    let done = run_job(library, plan, &plan.jobs[j]);
+                    if tx.send((j, done)).is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        // Commit in job order; later jobs wait in `pending` for the earlier ones.
+        let mut pending: BTreeMap<usize, Finished> = BTreeMap::new();
+        for (j, f) in rx {
+            if failure.is_some() {
+                // Stop handing out work; let the running episodes end.
+                next.store(usize::MAX / 2, Ordering::SeqCst);
+                continue;
+            }
+            pending.insert(j, f);
+            while let Some(f) = pending.remove(&ledger.len()) {
+                match committer.commit(f) {
+                    Ok(rec) => ledger.push(rec),
+                    Err(e) => {
+                        failure = Some(e);
+                        next.store(usize::MAX / 2, Ordering::SeqCst);
+                        break;
+                    }
+                }
+                on_progress(committer.progress(ledger.len(), plan.jobs.len(), resumed));
+            }
+        }
+    });
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let totals = store::write_meta(&plan.out, &plan.spec, &ledger)?;
+    Ok(summarize(&plan.out, &ledger, totals, resumed))
+}
+
+fn summarize(out: &Path, ledger: &[JobRecord], totals: lerobot::Totals, resumed: usize) -> DemoSummary {
+    let mut per_task: Vec<(String, TaskKeep)> = Vec::new();
+    let mut dropped = Vec::new();
+    let (mut bytes, mut noops) = (0, 0);
+    for r in ledger {
+        let i = match per_task.iter().position(|(n, _)| n == &r.task_name) {
+            Some(i) => i,
+            None => {
+                per_task.push((r.task_name.clone(), TaskKeep::default()));
+                per_task.len() - 1
+            }
+        };
+        per_task[i].1.jobs += 1;
+        match &r.kept {
+            Some(k) => {
+                per_task[i].1.kept += 1;
+                bytes += k.bytes;
+                noops += k.noops_dropped;
+            }
+            None => dropped.push((r.job.clone(), r.label.clone(), r.reason.clone())),
+        }
+    }
+    DemoSummary {
+        out: out.to_path_buf(),
+        totals,
+        per_task,
+        dropped,
+        resumed,
+        bytes,
+        noops_dropped: noops,
+    }
+}
+
+/// Numbers kept episodes and writes them, in job order.
+struct Committer<'a> {
+    out: &'a Path,
+    episodes: usize,
+    frames: usize,
+    /// Task text → task index, in order of first appearance.
+    tasks: Vec<String>,
+}
+
+impl<'a> Committer<'a> {
+    fn new(out: &'a Path, ledger: &[JobRecord]) -> Self {
+        let mut c = Self {
+            out,
+            episodes: 0,
+            frames: 0,
+            tasks: Vec::new(),
+        };
+        for k in ledger.iter().filter_map(|r| r.kept.as_ref()) {
+            c.episodes += 1;
+            c.frames += k.length;
+            if !c.tasks.contains(&k.task) {
+                c.tasks.push(k.task.clone());
+            }
+        }
+        c
+    }
+
+    fn progress(&self, done: usize, total: usize, resumed: usize) -> Progress {
+        Progress {
+            done,
+            total,
+            resumed,
+            kept: self.episodes,
+        }
+    }
+
+    fn commit(&mut self, f: Finished) -> Result<JobRecord, DemoError> {
+        let mut rec = f.record;
+        if let Some((task, rows, stats, noops_dropped)) = f.kept {
+            let task_index = match self.tasks.iter().position(|t| t == &task) {
+                Some(i) => i,
+                None => {
+                    self.tasks.push(task.clone());
+                    self.tasks.len() - 1
+                }
+            };
+            let place = EpisodePlace {
+                episode_index: self.episodes,
+                first_index: self.frames,
+                task_index,
+            };
+            let path = store::episode_file(self.out, place.episode_index);
+            let bytes = parquet::write_episode(&path, &rows, place)?;
+            rec.kept = Some(KeptEpisode {
+                episode_index: place.episode_index,
+                first_index: place.first_index,
+                length: rows.len(),
+                task,
+                task_index,
+                noops_dropped,
+                bytes,
+                stats: stats.to_json(rows.len(), place.episode_index, place.first_index, task_index),
+            });
+            self.episodes += 1;
+            self.frames += rows.len();
+        }
+        store::append(self.out, &rec)?;
+        Ok(rec)
+    }
+}
+
+/// Builds the job's scene (perturbed if asked) in the plan's seed space; returns the scene and
+/// the task text (the perturbed prompt under a language perturbation).
+fn build_scene(
+    library: &AssetLibrary,
+    plan: &DemoPlan,
+    job: &DemoJob,
+) -> Result<(crate::scene::Scene, String), String> {
+    let base = SceneOptions {
+        seed_space: plan.seed_space,
+        ..SceneOptions::default()
+    };
+    match (&job.perturbation, &plan.perturb) {
+        (None, _) => crate::scene::build(library, &job.task.name, &job.task.problem, job.init, &base)
+            .map(|s| (s, job.task.prompt().to_string()))
+            .map_err(|e| format!("scene: {e}")),
+        (Some(id), None) => Err(format!("perturbation {id}: no perturbation set was loaded")),
+        (Some(id), Some((set, reg))) => {
+            let resolved =
+                crate::perturb::apply::resolve_id(set, id, &job.task, reg, library.root(), job.init)
+                    .map_err(|e| format!("perturbation {id}: {e}"))?;
+            let prepared = crate::perturb::apply::prepare(&resolved, &job.task, job.init, library, &base)
+                .map_err(|e| format!("perturbation {id}: {e}"))?;
+            let scene = prepared
+                .build(library, &job.task, job.init)
+                .map_err(|e| format!("perturbation {id}: {e}"))?;
+            Ok((scene, prepared.prompt.clone()))
+        }
+    }
+}
+
+/// Runs one job on a worker thread.
+fn run_job(library: &AssetLibrary, plan: &DemoPlan, job: &DemoJob) -> Finished {
+    let mut record = JobRecord {
+        job: job.key(),
+        task_name: job.task.name.clone(),
+        init: job.init,
+        seed: plan.seed_space.seed(&job.task.name, job.init),
+        perturbation: job.perturbation.clone(),
+        label: "aborted".to_string(),
+        reason: String::new(),
+        steps: 0,
+        wall_secs: 0.0,
+        kept: None,
+    };
+    let aborted = |mut record: JobRecord, reason: String| {
+        record.reason = reason;
+        Finished { record, kept: None }
+    };
+    let (mut scene, task_text) = match build_scene(library, plan, job) {
+        Ok(s) => s,
+        Err(e) => return aborted(record, e),
+    };
+    record.seed = scene.seed;
+    let Some(actor) = RecordingExpert::for_scene(&scene, plan.cameras, plan.preprocess) else {
+        return aborted(record, "the task has no object to move and receptacle".into());
+    };
+    let demo = capture::record(&mut scene, actor, &plan.episode, plan.skip_noops);
+    record.label = demo.termination.label().as_str().to_string();
+    record.reason = demo.termination.reason();
+    record.steps = demo.steps;
+    record.wall_secs = demo.wall_secs;
+    if demo.termination.label() != crate::rollout::Label::Success {
+        return Finished { record, kept: None };
+    }
+    let stats = capture::stats(&demo.rows);
+    match encode_rows(&demo.rows) {
+        Ok(rows) => Finished {
+            record,
+            kept: Some((task_text, rows, stats, demo.noops_dropped)),
+        },
+        Err(e) => {
+            let mut f = aborted(record, format!("encoding: {e}"));
+            f.record.label = "aborted".into();
+            f
+        }
+    }
+}
+
+/// PNG-encodes the frames of each row.
+pub fn encode_rows(rows: &[Row]) -> Result<Vec<EncodedRow>, String> {
+    rows.iter()
+        .map(|r| {
+            Ok(EncodedRow {
+                png: [
+                    parquet::encode_png(&r.frame.image)?,
+                    parquet::encode_png(&r.frame.wrist_image)?,
+                ],
+                vectors: [
+                    r.state.to_vec(),
+                    r.actions.to_vec(),
+                    r.frame.privileged_objects.to_vec(),
+                ],
+            })
+        })
+        .collect()
+}
