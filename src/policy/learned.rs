@@ -303,3 +303,121 @@ impl Policy for LearnedPolicy {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::Image;
+
+    /// A model directory with fresh (untrained) weights of a small shape.
+    fn fresh_model() -> (tempfile::TempDir, Arc<Model>) {
+        let dir = tempfile::tempdir().unwrap();
+        let eps = train::training_tests::synthetic(2, 8, 32);
+        let file = train::TrainFile {
+            train: train::TrainConfig {
+                epochs: 1,
+                batch_size: 8,
+                val_every: 0,
+                ..train::TrainConfig::default()
+            },
+            net: NetShape {
+                image_px: 32,
+                hidden_dim: 64,
+                prompt_buckets: 64,
+                ..NetShape::default()
+            },
+        };
+        train::train(&eps, &file, dir.path(), serde_json::json!({}), &mut train::Quiet).unwrap();
+        let m = Arc::new(Model::load(dir.path()).unwrap());
+        (dir, m)
+    }
+
+    fn obs(prompt: &str) -> Observation {
+        let img = |v: u8| Image {
+            width: 128,
+            height: 128,
+            rgb: (0..128 * 128 * 3).map(|i| (i % 7) as u8 * v).collect(),
+        };
+        Observation {
+            agentview: Some(img(20)),
+            wrist: Some(img(30)),
+            state: [-0.2, 0.0, 1.1, 3.1, 0.0, 0.0, 0.04, -0.04],
+            prompt: prompt.into(),
+        }
+    }
+
+    #[test]
+    fn the_task_name_does_not_change_the_actions() {
+        let (_d, m) = fresh_model();
+        let mut a = LearnedPolicy::new(m.clone());
+        let mut b = LearnedPolicy::new(m);
+        a.reset("pick_up_the_black_bowl_on_the_stove", "pick up the bowl")
+            .unwrap();
+        b.reset("some_other_task_entirely", "pick up the bowl").unwrap();
+        let o = obs("pick up the bowl");
+        let (ia, ib) = (a.infer(&o).unwrap(), b.infer(&o).unwrap());
+        assert_eq!(ia.actions, ib.actions);
+        assert_eq!(ia.hidden, ib.hidden);
+        // It does look at the observation: another prompt or another image moves the output.
+        let other = a.infer(&obs("put the zorblax in the drawer")).unwrap();
+        assert_ne!(other.hidden, ia.hidden);
+        let mut dark = obs("pick up the bowl");
+        dark.agentview = Some(Image::black(128, 128));
+        assert_ne!(a.infer(&dark).unwrap().hidden, ia.hidden);
+    }
+
+    #[test]
+    fn outputs_are_chunks_with_a_hidden_state_and_missing_cameras_do_not_fail() {
+        let (_d, m) = fresh_model();
+        let mut p = LearnedPolicy::new(m.clone());
+        let mut o = obs("");
+        o.wrist = None;
+        o.agentview = Some(Image {
+            width: 3,
+            height: 5,
+            rgb: vec![1; 7],
+        });
+        let inf = p.infer(&o).unwrap();
+        assert_eq!(inf.actions.len(), m.card.net.horizon);
+        assert!(inf.actions.iter().flatten().all(|v| (-1.0..=1.0).contains(v)));
+        let h = inf.hidden.unwrap();
+        assert_eq!(h.shape, vec![m.card.net.hidden_dim]);
+        assert!(h.data.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn a_damaged_model_directory_is_a_clear_error() {
+        let (d, _) = fresh_model();
+        std::fs::write(d.path().join(MODEL_FILE), b"not safetensors").unwrap();
+        let e = Model::load(d.path()).unwrap_err().to_string();
+        assert!(e.contains("model.safetensors"), "{e}");
+        std::fs::write(d.path().join(CARD_FILE), b"{}").unwrap();
+        let e = Model::load(d.path()).unwrap_err().to_string();
+        assert!(e.contains("card.json"), "{e}");
+        let e = LearnedPolicy::open("learned:/nonexistent/dir").unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/dir"), "{e}");
+    }
+
+    /// The learned policy sees observations only: no path of this module reaches the
+    /// simulator, the scene or the episode loop.
+    #[test]
+    fn the_module_does_not_depend_on_scene_sim_or_rollout() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/policy");
+        let mut files = vec![root.join("learned.rs")];
+        for e in std::fs::read_dir(root.join("learned")).unwrap() {
+            files.push(e.unwrap().path());
+        }
+        files.sort();
+        assert!(files.len() >= 5);
+        for f in files {
+            let text = std::fs::read_to_string(&f).unwrap();
+            // Spelled at run time, so this test's own text does not match.
+            for module in ["scene", "sim", "rollout", "render"] {
+                for banned in [format!("crate::{module}"), format!("super::super::{module}")] {
+                    assert!(!text.contains(&banned), "{} uses {banned}", f.display());
+                }
+            }
+            assert!(!text.contains(&["mujoco", "_rs"].concat()), "{}", f.display());
+        }
+    }
+}

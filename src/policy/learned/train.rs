@@ -455,7 +455,7 @@ mod tests {
 }
 
 #[cfg(test)]
-mod training_tests {
+pub(crate) mod training_tests {
     use super::*;
     use crate::policy::learned::data::DemoFrame;
     use crate::policy::learned::features::SmallImage;
