@@ -72,7 +72,7 @@ pub struct EvalConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CampaignConfig {
-    /// Policy address (`reference`, `scripted`, `ws://…`, …).
+    /// Policy address (`learned`, `learned:DIR`, `reference`, `ws://…`, …).
     pub policy: String,
     /// Tasks: `all`, indices or ranges.
     pub tasks: String,
@@ -94,7 +94,7 @@ impl Default for CampaignConfig {
     /// A small campaign that runs end to end on a 2-core CPU machine in minutes.
     fn default() -> Self {
         Self {
-            policy: "reference".to_string(),
+            policy: "learned".to_string(),
             tasks: "all".to_string(),
             source: SourceConfig {
                 train_inits: "0..9".to_string(),

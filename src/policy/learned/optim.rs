@@ -78,8 +78,10 @@ impl AdamW {
             };
             let theta = (var.as_tensor() * (1.0 - lr * decay))?;
             var.set(&(theta - (update * lr)?)?)?;
-            *m = next_m;
-            *v = next_v;
+            // Detached: a gradient carries the step's graph, which would otherwise be kept
+            // alive by the moments from one step to the next.
+            *m = next_m.detach();
+            *v = next_v.detach();
         }
         Ok(())
     }
