@@ -11,6 +11,7 @@ pub mod policy_actor;
 pub mod record;
 pub mod reference;
 pub mod select;
+pub mod tally;
 pub mod to_dataset;
 
 use std::time::Instant;

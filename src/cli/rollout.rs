@@ -92,6 +92,9 @@ pub struct Args {
     /// Step budget per episode.
     #[arg(long, default_value_t = crate::rollout::MAX_STEPS)]
     pub max_steps: usize,
+    /// Also write the success table (by perturbation and by task, Markdown) to this file.
+    #[arg(long)]
+    pub table: Option<PathBuf>,
 }
 
 /// How recorded frames are encoded.
@@ -247,6 +250,10 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     });
     bar.finish_and_clear();
     print_summary(&lines, args.json);
+    if let Some(path) = &args.table {
+        let md = crate::rollout::tally::Tally::of(&lines).markdown();
+        std::fs::write(path, md).with_context(|| format!("writing {}", path.display()))?;
+    }
     if let Some(bad) = lines.iter().find(|l| l.write_error.is_some()) {
         anyhow::bail!(
             "writing rollout files failed: {}",
