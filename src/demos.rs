@@ -10,6 +10,7 @@
 //! are rewritten from the ledger at the end.
 
 pub mod capture;
+pub mod from_rollouts;
 pub mod lerobot;
 pub mod parquet;
 pub mod store;
@@ -44,8 +45,8 @@ pub enum DemoError {
     Different { out: PathBuf, detail: String },
     #[error("--perturb {id}: {detail}")]
     Perturb { id: String, detail: String },
-    #[error("{what}: {detail}")]
-    Encode { what: String, detail: String },
+    #[error("{}: {detail}", path.display())]
+    Rollouts { path: PathBuf, detail: String },
     #[error("nothing to do: {0}")]
     Empty(String),
 }
@@ -145,7 +146,7 @@ impl DemoPlan {
         }
         let spec = DatasetSpec {
             format: store::FORMAT.to_string(),
-            source: "expert".to_string(),
+            source: store::SOURCE_EXPERT.to_string(),
             tasks: req.tasks.iter().map(|t| t.name.clone()).collect(),
             inits: req.inits.clone(),
             perturb: perturb_id,
@@ -213,8 +214,15 @@ pub struct DemoSummary {
 /// What a worker hands back for one job.
 struct Finished {
     record: JobRecord,
-    /// For a kept episode: its task text, encoded rows and statistics.
-    kept: Option<(String, Vec<EncodedRow>, lerobot::EpisodeStats, usize)>,
+    kept: Option<KeptRows>,
+}
+
+/// A kept episode before it is numbered: its task text, encoded rows and statistics.
+struct KeptRows {
+    task: String,
+    rows: Vec<EncodedRow>,
+    stats: lerobot::EpisodeStats,
+    noops_dropped: usize,
 }
 
 /// Runs the plan on `workers` threads; `on_progress` is called on the calling thread after each
@@ -223,14 +231,34 @@ pub fn run(
     library: &AssetLibrary,
     plan: &DemoPlan,
     workers: usize,
-    mut on_progress: impl FnMut(Progress),
+    on_progress: impl FnMut(Progress),
 ) -> Result<DemoSummary, DemoError> {
     let keys: Vec<String> = plan.jobs.iter().map(DemoJob::key).collect();
-    let mut ledger = store::open(&plan.out, &plan.spec, &keys)?;
+    run_jobs(
+        &plan.out,
+        &plan.spec,
+        &keys,
+        workers,
+        |j| run_job(library, plan, &plan.jobs[j]),
+        on_progress,
+    )
+}
+
+/// Runs jobs `keys[k]` (those not in the ledger yet) with `work(k)` on `workers` threads and
+/// commits them in job order; then writes the meta files.
+fn run_jobs(
+    out: &Path,
+    spec: &DatasetSpec,
+    keys: &[String],
+    workers: usize,
+    work: impl Fn(usize) -> Finished + Sync,
+    mut on_progress: impl FnMut(Progress),
+) -> Result<DemoSummary, DemoError> {
+    let mut ledger = store::open(out, spec, keys)?;
     let resumed = ledger.len();
-    let todo: Vec<usize> = (resumed..plan.jobs.len()).collect();
-    let mut committer = Committer::new(&plan.out, &ledger);
-    on_progress(committer.progress(ledger.len(), plan.jobs.len(), resumed));
+    let todo: Vec<usize> = (resumed..keys.len()).collect();
+    let mut committer = Committer::new(out, &ledger);
+    on_progress(committer.progress(ledger.len(), keys.len(), resumed));
     let workers = workers.max(1).min(todo.len().max(1));
     let next = AtomicUsize::new(0);
     let (tx, rx) = std::sync::mpsc::channel::<(usize, Finished)>();
@@ -238,11 +266,10 @@ pub fn run(
     std::thread::scope(|s| {
         for _ in 0..workers {
             let tx = tx.clone();
-            let (next, todo) = (&next, &todo);
+            let (next, todo, work) = (&next, &todo, &work);
             s.spawn(move || {
                 while let Some(&j) = todo.get(next.fetch_add(1, Ordering::SeqCst)) {
-                    let done = run_job(library, plan, &plan.jobs[j]);
-                    if tx.send((j, done)).is_err() {
+                    if tx.send((j, work(j))).is_err() {
                         break;
                     }
                 }
@@ -253,8 +280,6 @@ pub fn run(
         let mut pending: BTreeMap<usize, Finished> = BTreeMap::new();
         for (j, f) in rx {
             if failure.is_some() {
-                // Stop handing out work; let the running episodes end.
-                next.store(usize::MAX / 2, Ordering::SeqCst);
                 continue;
             }
             pending.insert(j, f);
@@ -263,19 +288,20 @@ pub fn run(
                     Ok(rec) => ledger.push(rec),
                     Err(e) => {
                         failure = Some(e);
+                        // Hand out no more work; the running episodes end on their own.
                         next.store(usize::MAX / 2, Ordering::SeqCst);
                         break;
                     }
                 }
-                on_progress(committer.progress(ledger.len(), plan.jobs.len(), resumed));
+                on_progress(committer.progress(ledger.len(), keys.len(), resumed));
             }
         }
     });
     if let Some(e) = failure {
         return Err(e);
     }
-    let totals = store::write_meta(&plan.out, &plan.spec, &ledger)?;
-    Ok(summarize(&plan.out, &ledger, totals, resumed))
+    let totals = store::write_meta(out, spec, &ledger)?;
+    Ok(summarize(out, &ledger, totals, resumed))
 }
 
 fn summarize(out: &Path, ledger: &[JobRecord], totals: lerobot::Totals, resumed: usize) -> DemoSummary {
@@ -349,7 +375,13 @@ impl<'a> Committer<'a> {
 
     fn commit(&mut self, f: Finished) -> Result<JobRecord, DemoError> {
         let mut rec = f.record;
-        if let Some((task, rows, stats, noops_dropped)) = f.kept {
+        if let Some(KeptRows {
+            task,
+            rows,
+            stats,
+            noops_dropped,
+        }) = f.kept
+        {
             let task_index = match self.tasks.iter().position(|t| t == &task) {
                 Some(i) => i,
                 None => {
@@ -450,7 +482,12 @@ fn run_job(library: &AssetLibrary, plan: &DemoPlan, job: &DemoJob) -> Finished {
     match encode_rows(&demo.rows) {
         Ok(rows) => Finished {
             record,
-            kept: Some((task_text, rows, stats, demo.noops_dropped)),
+            kept: Some(KeptRows {
+                task: task_text,
+                rows,
+                stats,
+                noops_dropped: demo.noops_dropped,
+            }),
         },
         Err(e) => {
             let mut f = aborted(record, format!("encoding: {e}"));
@@ -469,7 +506,7 @@ pub fn encode_rows(rows: &[Row]) -> Result<Vec<EncodedRow>, String> {
                     parquet::encode_png(&r.frame.image)?,
                     parquet::encode_png(&r.frame.wrist_image)?,
                 ],
-                vectors: [
+                vectors: vec![
                     r.state.to_vec(),
                     r.actions.to_vec(),
                     r.frame.privileged_objects.to_vec(),
@@ -477,4 +514,109 @@ pub fn encode_rows(rows: &[Row]) -> Result<Vec<EncodedRow>, String> {
             })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use super::*;
+    use crate::scene::{INITS_PER_TASK, build::candidate_seeds, demo_seed, init_seed};
+
+    /// Every placement seed an evaluation init of `task` may use (its base and resamples).
+    fn eval_seeds(task: &str) -> BTreeSet<u64> {
+        (0..INITS_PER_TASK)
+            .flat_map(|i| candidate_seeds(init_seed(task, i)))
+            .collect()
+    }
+
+    #[test]
+    fn no_demo_scene_equals_an_eval_init() {
+        let reg = TaskRegistry::load_default().unwrap();
+        // No seed of the first 1 000 demo scenes of any task is a seed any evaluation init
+        // of any task may draw.
+        let eval: BTreeSet<u64> = reg.tasks.iter().flat_map(|t| eval_seeds(&t.name)).collect();
+        for t in &reg.tasks {
+            for i in 0..1_000 {
+                for s in candidate_seeds(demo_seed(&t.name, i)) {
+                    assert!(!eval.contains(&s), "task {} demo {i} seed {s}", t.index);
+                }
+            }
+        }
+        // And the built scenes differ: the demo scenes of task 0 against all 50 of its inits.
+        let t = &reg.tasks[0];
+        let lib = AssetLibrary::bundled();
+        let demo_opts = SceneOptions {
+            seed_space: SeedSpace::Demo,
+            ..SceneOptions::default()
+        };
+        let poses = |s: &crate::scene::Scene| -> Vec<f64> {
+            let mut v = Vec::new();
+            for name in &s.problem.obj_of_interest {
+                let p = s.sim.body_pos_m(s.bodies.get(name).unwrap());
+                v.extend([p.x, p.y, p.z]);
+            }
+            v
+        };
+        let eval_poses: Vec<Vec<f64>> = (0..INITS_PER_TASK)
+            .map(|i| {
+                poses(
+                    &crate::scene::build(&lib, &t.name, &t.problem, i, &SceneOptions::default())
+                        .unwrap(),
+                )
+            })
+            .collect();
+        for d in 0..5 {
+            let s = crate::scene::build(&lib, &t.name, &t.problem, d, &demo_opts).unwrap();
+            assert!(!eval.contains(&s.seed));
+            let p = poses(&s);
+            for (i, e) in eval_poses.iter().enumerate() {
+                let dist = p
+                    .iter()
+                    .zip(e)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                assert!(dist > 1e-3, "demo {d} is eval init {i} ({dist} m)");
+            }
+        }
+    }
+
+    #[test]
+    fn a_demo_records_what_the_client_sees_before_each_action() {
+        let reg = TaskRegistry::load_default().unwrap();
+        let t = &reg.tasks[0];
+        let opts = SceneOptions {
+            seed_space: SeedSpace::Demo,
+            ..SceneOptions::default()
+        };
+        let mut scene =
+            crate::scene::build(&AssetLibrary::bundled(), &t.name, &t.problem, 0, &opts).unwrap();
+        let cams = CameraConfig {
+            size_px: 32,
+            ..CameraConfig::default()
+        };
+        let pre = PreprocessConfig {
+            rotate_180: true,
+            size: None,
+        };
+        let actor = RecordingExpert::for_scene(&scene, cams, pre).unwrap();
+        let demo = capture::record(&mut scene, actor, &EpisodeConfig::default(), false);
+        assert_eq!(demo.termination.label(), crate::rollout::Label::Success);
+        assert_eq!(demo.rows.len(), demo.steps);
+        let first = &demo.rows[0];
+        assert_eq!((first.frame.image.width, first.frame.image.height), (32, 32));
+        // The bowl starts on the table and ends on the plate, where the privileged xyz say.
+        let z0 = first.frame.privileged_objects[2];
+        assert!((0.88..0.95).contains(&z0), "bowl z {z0}");
+        let last = demo.rows.last().unwrap().frame.privileged_objects;
+        let dxy = ((last[0] - last[3]).powi(2) + (last[1] - last[4]).powi(2)).sqrt();
+        assert!(dxy < 0.06, "bowl {dxy} m from the plate centre");
+        // Stored actions are f32 and in LIBERO's range; the gripper closes at some point.
+        assert!(demo.rows.iter().all(|r| r.actions.iter().all(|a| a.abs() <= 1.0)));
+        assert!(demo.rows.iter().any(|r| r.actions[6] == 1.0));
+        // The encoded rows decode back to the same pixels.
+        let enc = encode_rows(&demo.rows[..2]).unwrap();
+        let back = image::load_from_memory(&enc[1].png[1]).unwrap().to_rgb8();
+        assert_eq!(back.as_raw(), &demo.rows[1].frame.wrist_image.rgb);
+    }
 }

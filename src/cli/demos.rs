@@ -27,6 +27,10 @@ pub struct Args {
     /// Scene indices in the seed space: `all` (= 0..49), `0..49` (inclusive), `1,4,7`.
     #[arg(long, default_value = "0..49")]
     pub inits: String,
+    /// Convert the successful MCAP rollouts of this directory instead of running the expert
+    /// (they need frames at every step: `rollout --record-images --replan 1`).
+    #[arg(long)]
+    pub from_rollouts: Option<PathBuf>,
     /// Output dataset directory (created; a rerun resumes, a different dataset is refused).
     #[arg(long)]
     pub out: PathBuf,
@@ -71,6 +75,18 @@ pub enum SeedSpaceArg {
     Eval,
 }
 
+fn rotate_180(args: &Args) -> anyhow::Result<bool> {
+    Ok(match &args.policy_config {
+        Some(p) => {
+            PolicyConfigFile::load(p)?
+                .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?
+                .preprocess
+                .rotate_180
+        }
+        None => crate::policy::PreprocessConfig::default().rotate_180,
+    })
+}
+
 fn request(args: &Args) -> anyhow::Result<DemoRequest> {
     let reg = TaskRegistry::load(&args.suite.clone().unwrap_or_else(default_suite_dir))?;
     let tasks = select_tasks(&reg, &args.task)?
@@ -86,15 +102,7 @@ fn request(args: &Args) -> anyhow::Result<DemoRequest> {
         _ => INITS_PER_TASK,
     };
     let inits = parse_indices(&args.inits, bound).map_err(|e| anyhow::anyhow!("--inits: {e}"))?;
-    let rotate_180 = match &args.policy_config {
-        Some(p) => {
-            PolicyConfigFile::load(p)?
-                .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?
-                .preprocess
-                .rotate_180
-        }
-        None => crate::policy::PreprocessConfig::default().rotate_180,
-    };
+    let rotate_180 = rotate_180(args)?;
     let perturb = match &args.perturb {
         None => None,
         Some(id) => {
@@ -123,32 +131,51 @@ fn request(args: &Args) -> anyhow::Result<DemoRequest> {
     })
 }
 
-pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let plan = DemoPlan::new(request(&args)?)?;
-    let started = Instant::now();
-    let bar = ProgressBar::new(plan.jobs.len() as u64);
+fn progress_bar(len: usize) -> anyhow::Result<ProgressBar> {
+    let bar = ProgressBar::new(len as u64);
     bar.set_style(
         ProgressStyle::with_template(
             "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} episodes, {per_sec}, {eta} left, {msg}",
         )
         .context("progress template")?,
     );
+    Ok(bar)
+}
+
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    let started = Instant::now();
+    let workers = worker_count(args.jobs);
     let mut first = true;
-    let summary = crate::demos::run(
-        &AssetLibrary::bundled(),
-        &plan,
-        worker_count(args.jobs),
-        |p| {
+    let mut on_progress = |bar: &ProgressBar, p: crate::demos::Progress| {
+        bar.set_position(p.done as u64);
+        bar.set_message(format!("{} kept", p.kept));
+        if first {
+            // Jobs resumed from an earlier run do not count toward the rate.
+            bar.reset();
             bar.set_position(p.done as u64);
-            bar.set_message(format!("{} kept", p.kept));
-            if first {
-                // Resumed jobs do not count toward the rate.
-                bar.reset_eta();
-                first = false;
-            }
-        },
-    );
-    bar.finish_and_clear();
+            first = false;
+        }
+    };
+    let summary = if let Some(dir) = &args.from_rollouts {
+        let plan = crate::demos::from_rollouts::RolloutsPlan::new(
+            dir,
+            args.out.clone(),
+            rotate_180(&args)?,
+            args.skip_noops,
+        )?;
+        let bar = progress_bar(plan.files.len())?;
+        let s = crate::demos::from_rollouts::run(&plan, workers, |p| on_progress(&bar, p));
+        bar.finish_and_clear();
+        s
+    } else {
+        let plan = DemoPlan::new(request(&args)?)?;
+        let bar = progress_bar(plan.jobs.len())?;
+        let s = crate::demos::run(&AssetLibrary::bundled(), &plan, workers, |p| {
+            on_progress(&bar, p)
+        });
+        bar.finish_and_clear();
+        s
+    };
     let summary = summary?;
     print_summary(&summary, started.elapsed().as_secs_f64());
     Ok(Outcome::Ok)

@@ -159,7 +159,7 @@ pub fn stats(rows: &[Row]) -> EpisodeStats {
         .first()
         .map(|r| u64::from(r.frame.image.width) * u64::from(r.frame.image.height))
         .unwrap_or(0);
-    let mut s = EpisodeStats::new(px);
+    let mut s = EpisodeStats::new(px, true);
     for r in rows {
         s.push_image(0, &r.frame.image.rgb);
         s.push_image(1, &r.frame.wrist_image.rgb);

@@ -29,6 +29,16 @@ pub const VECTOR_FEATURES: [(&str, usize); 3] = [
     ("actions", ACTION_DIM),
     ("privileged_objects", PRIVILEGED_DIM),
 ];
+/// The vector features of a dataset: `privileged_objects` only when the simulator state is
+/// known (the expert's demonstrations, not converted rollouts).
+pub fn vector_features(privileged: bool) -> &'static [(&'static str, usize)] {
+    if privileged {
+        &VECTOR_FEATURES
+    } else {
+        &VECTOR_FEATURES[..2]
+    }
+}
+
 /// The index features (one value per frame), in column order, with their dtypes.
 pub const INDEX_FEATURES: [(&str, &str); 5] = [
     ("timestamp", "float32"),
@@ -48,7 +58,7 @@ pub fn episode_path(episode_index: usize) -> String {
 }
 
 /// The `features` table of `info.json` for square images of side `size_px`.
-pub fn features(size_px: u32) -> Value {
+pub fn features(size_px: u32, privileged: bool) -> Value {
     let mut f = serde_json::Map::new();
     for name in IMAGE_FEATURES {
         f.insert(
@@ -57,7 +67,7 @@ pub fn features(size_px: u32) -> Value {
                    "names": ["height", "width", "channel"]}),
         );
     }
-    for (name, dim) in VECTOR_FEATURES {
+    for &(name, dim) in vector_features(privileged) {
         f.insert(
             name.to_string(),
             json!({"dtype": "float32", "shape": [dim], "names": [name]}),
@@ -81,7 +91,7 @@ pub struct Totals {
 }
 
 /// `meta/info.json`.
-pub fn info(size_px: u32, totals: Totals) -> Value {
+pub fn info(size_px: u32, privileged: bool, totals: Totals) -> Value {
     json!({
         "codebase_version": CODEBASE_VERSION,
         "robot_type": ROBOT_TYPE,
@@ -95,18 +105,18 @@ pub fn info(size_px: u32, totals: Totals) -> Value {
         "splits": {"train": format!("0:{}", totals.episodes)},
         "data_path": DATA_PATH,
         "video_path": null,
-        "features": features(size_px),
+        "features": features(size_px, privileged),
     })
 }
 
 /// The `huggingface` schema metadata of each parquet file: the `datasets` features, so that
 /// `datasets` reads the image columns as `Image` without being told.
-pub fn hf_features_metadata() -> Value {
+pub fn hf_features_metadata(privileged: bool) -> Value {
     let mut f = serde_json::Map::new();
     for name in IMAGE_FEATURES {
         f.insert(name.to_string(), json!({"_type": "Image"}));
     }
-    for (name, dim) in VECTOR_FEATURES {
+    for &(name, dim) in vector_features(privileged) {
         f.insert(
             name.to_string(),
             json!({"feature": {"dtype": "float32", "_type": "Value"}, "length": dim,
@@ -203,17 +213,20 @@ pub struct EpisodeStats {
     pub images: [VectorStats; 2],
     /// Pixels per frame of the images.
     pub pixels_per_frame: u64,
-    /// `state`, `actions`, `privileged_objects`.
-    pub vectors: [VectorStats; 3],
+    /// `state`, `actions` and, when present, `privileged_objects`.
+    pub vectors: Vec<VectorStats>,
 }
 
 impl EpisodeStats {
     /// Empty statistics for images of `pixels_per_frame` pixels.
-    pub fn new(pixels_per_frame: u64) -> Self {
+    pub fn new(pixels_per_frame: u64, privileged: bool) -> Self {
         Self {
             images: [VectorStats::new(3), VectorStats::new(3)],
             pixels_per_frame,
-            vectors: VECTOR_FEATURES.map(|(_, d)| VectorStats::new(d)),
+            vectors: vector_features(privileged)
+                .iter()
+                .map(|(_, d)| VectorStats::new(*d))
+                .collect(),
         }
     }
 
@@ -257,8 +270,8 @@ impl EpisodeStats {
                 self.images[k].to_image_json(self.pixels_per_frame),
             );
         }
-        for (k, (name, _)) in VECTOR_FEATURES.iter().enumerate() {
-            m.insert(name.to_string(), self.vectors[k].to_json());
+        for (k, s) in self.vectors.iter().enumerate() {
+            m.insert(VECTOR_FEATURES[k].0.to_string(), s.to_json());
         }
         let mut ts = VectorStats::new(1);
         let mut fi = VectorStats::new(1);
@@ -313,6 +326,7 @@ mod tests {
     fn info_has_every_v21_key_and_the_openpi_features() {
         let v = info(
             256,
+            true,
             Totals {
                 episodes: 3,
                 frames: 30,
@@ -354,7 +368,7 @@ mod tests {
         assert_eq!(j["std"], json!([1.0, 0.0]));
         assert_eq!(j["min"], json!([1.0, -1.0]));
         assert_eq!(j["count"], json!([2]));
-        let mut e = EpisodeStats::new(2);
+        let mut e = EpisodeStats::new(2, true);
         e.push_image(0, &[0, 255, 10, 255, 255, 30]);
         let im = e.images[0].to_image_json(2);
         assert_eq!(im["mean"][2], json!([[20.0 / 255.0]]));

@@ -25,8 +25,8 @@ use super::lerobot::{self, IMAGE_FEATURES, INDEX_FEATURES, VECTOR_FEATURES};
 pub struct EncodedRow {
     /// PNG of `image`, then of `wrist_image`.
     pub png: [Vec<u8>; 2],
-    /// `state`, `actions`, `privileged_objects`.
-    pub vectors: [Vec<f32>; 3],
+    /// `state`, `actions` and, when the dataset has it, `privileged_objects`.
+    pub vectors: Vec<Vec<f32>>,
 }
 
 /// Where an episode sits in the dataset.
@@ -53,12 +53,12 @@ fn vector_type(dim: usize) -> DataType {
 }
 
 /// The arrow schema of an episode file (with the `huggingface` features metadata).
-pub fn schema() -> Schema {
+pub fn schema(privileged: bool) -> Schema {
     let mut fields = Vec::new();
     for name in IMAGE_FEATURES {
         fields.push(Field::new(name, DataType::Struct(image_fields()), true));
     }
-    for (name, dim) in VECTOR_FEATURES {
+    for &(name, dim) in lerobot::vector_features(privileged) {
         fields.push(Field::new(name, vector_type(dim), true));
     }
     for (name, dtype) in INDEX_FEATURES {
@@ -71,7 +71,7 @@ pub fn schema() -> Schema {
     }
     let meta = HashMap::from([(
         "huggingface".to_string(),
-        lerobot::hf_features_metadata().to_string(),
+        lerobot::hf_features_metadata(privileged).to_string(),
     )]);
     Schema::new(fields).with_metadata(meta)
 }
@@ -83,8 +83,10 @@ fn arrow_err(path: &Path) -> impl Fn(String) -> DemoError + '_ {
     }
 }
 
-/// The record batch of one episode.
+/// The record batch of one episode (with `privileged_objects` when the rows carry it).
 pub fn batch(rows: &[EncodedRow], place: EpisodePlace) -> Result<RecordBatch, String> {
+    let privileged = rows.first().is_some_and(|r| r.vectors.len() == VECTOR_FEATURES.len());
+    let features = lerobot::vector_features(privileged);
     let mut columns: Vec<ArrayRef> = Vec::new();
     for cam in 0..IMAGE_FEATURES.len() {
         let mut bytes = BinaryBuilder::new();
@@ -101,17 +103,18 @@ pub fn batch(rows: &[EncodedRow], place: EpisodePlace) -> Result<RecordBatch, St
         .map_err(|e| e.to_string())?;
         columns.push(Arc::new(s));
     }
-    for (k, (_, dim)) in VECTOR_FEATURES.iter().enumerate() {
+    for (k, (name, dim)) in features.iter().enumerate() {
         let mut values = Vec::with_capacity(rows.len() * dim);
         for r in rows {
-            if r.vectors[k].len() != *dim {
+            let v = r.vectors.get(k).map(Vec::as_slice).unwrap_or_default();
+            if v.len() != *dim || r.vectors.len() != features.len() {
                 return Err(format!(
-                    "`{}` has {} values, expected {dim}",
-                    VECTOR_FEATURES[k].0,
-                    r.vectors[k].len()
+                    "`{name}` has {} values, expected {dim} (row of {} vectors)",
+                    v.len(),
+                    r.vectors.len()
                 ));
             }
-            values.extend_from_slice(&r.vectors[k]);
+            values.extend_from_slice(v);
         }
         let field = Arc::new(Field::new("item", DataType::Float32, true));
         let list =
@@ -133,7 +136,7 @@ pub fn batch(rows: &[EncodedRow], place: EpisodePlace) -> Result<RecordBatch, St
     columns.push(Arc::new(Int64Array::from_iter_values(
         (0..n).map(|_| place.task_index as i64),
     )));
-    RecordBatch::try_new(Arc::new(schema()), columns).map_err(|e| e.to_string())
+    RecordBatch::try_new(Arc::new(schema(privileged)), columns).map_err(|e| e.to_string())
 }
 
 /// Writes an episode to `path` (via `path.partial`, then a rename). Returns the bytes written.
@@ -205,7 +208,7 @@ mod tests {
         let png = encode_png(&img).unwrap();
         let row = |k: f32| EncodedRow {
             png: [png.clone(), png.clone()],
-            vectors: [vec![k; 8], vec![k; 7], vec![k; 6]],
+            vectors: vec![vec![k; 8], vec![k; 7], vec![k; 6]],
         };
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("data/chunk-000/episode_000003.parquet");

@@ -16,6 +16,11 @@ use super::lerobot::{self, Totals};
 pub const SPEC_FILE: &str = "meta/safecast.json";
 /// One JSON line per finished job, in job order.
 pub const LEDGER_FILE: &str = "meta/safecast_jobs.jsonl";
+/// [`DatasetSpec::source`] of the expert's demonstrations (the only source with
+/// `privileged_objects`).
+pub const SOURCE_EXPERT: &str = "expert";
+/// [`DatasetSpec::source`] of converted rollouts.
+pub const SOURCE_ROLLOUTS: &str = "rollouts";
 /// Format tag of [`SPEC_FILE`].
 pub const FORMAT: &str = "safecast-demos/1";
 
@@ -254,7 +259,7 @@ pub fn write_meta(out: &Path, spec: &DatasetSpec, ledger: &[JobRecord]) -> Resul
             .map(|(_, k)| json!({"episode_index": k.episode_index, "stats": k.stats})),
     );
     write_atomic(&meta.join("episodes_stats.jsonl"), stats.as_bytes())?;
-    let info = lerobot::info(spec.image_size_px, totals);
+    let info = lerobot::info(spec.image_size_px, spec.source == SOURCE_EXPERT, totals);
     let text = serde_json::to_string_pretty(&info).map_err(|e| DemoError::io(&meta, e.into()))?;
     write_atomic(&meta.join("info.json"), text.as_bytes())?;
     Ok(totals)

@@ -106,3 +106,23 @@ pub fn python_server(py: &Path, extra: &[&str]) -> Server {
     cmd.arg(script).args(["--port", "0"]).args(extra);
     start(cmd)
 }
+
+/// The venv's Python when it exists and imports every module of `modules`; otherwise a loud
+/// SKIP line and `None`, or a panic under `CI=true` (CI must run the check).
+pub fn python_with(modules: &[&str]) -> Option<PathBuf> {
+    let ci = std::env::var("CI").is_ok_and(|v| v == "true");
+    let missing = |what: String| {
+        assert!(!ci, "CI=true but {what}: .ci/setup must provide it");
+        eprintln!("\n\n!!!!! SKIPPED: {what}; run .ci/setup (CI does) !!!!!\n\n");
+        None
+    };
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python");
+    if !p.exists() {
+        return missing(format!("{} is missing", p.display()));
+    }
+    let import = format!("import {}", modules.join(", "));
+    match Command::new(&p).args(["-c", &import]).output() {
+        Ok(o) if o.status.success() => Some(p),
+        _ => missing(format!("the venv cannot `{import}`")),
+    }
+}

@@ -1,0 +1,284 @@
+//! End-to-end: `safecast demos` through the real binary, read back by Python's `datasets` and
+//! `pyarrow`, replayed over the real websocket protocol, resumed after a kill.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use common::{assert_ok, files_with_ext, python_with, safecast, start};
+
+fn demos(args: &[&str], out: &Path) -> std::process::Output {
+    safecast()
+        .arg("demos")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+fn jsonl(path: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn script(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests").join(name)
+}
+
+/// Runs tests/demos_reader_check.py on a dataset; returns its JSON summary.
+fn read_with_python(py: &Path, dataset: &Path) -> serde_json::Value {
+    let cache = tempfile::tempdir().unwrap();
+    let out = Command::new(py)
+        .arg(script("demos_reader_check.py"))
+        .arg(dataset)
+        .env("HF_DATASETS_CACHE", cache.path())
+        .env("HF_HOME", cache.path())
+        .env("HF_DATASETS_OFFLINE", "1")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "reader check failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(text.lines().last().unwrap()).unwrap()
+}
+
+#[test]
+fn python_datasets_reads_the_dataset_and_its_stats_match() {
+    let Some(py) = python_with(&["datasets", "pyarrow", "PIL"]) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let plain = dir.path().join("plain");
+    let text = assert_ok(&demos(
+        &["--task", "0..1", "--inits", "0..1", "--image-size", "64"],
+        &plain,
+    ));
+    assert!(text.contains("4 episodes"), "{text}");
+    let summary = read_with_python(&py, &plain);
+    assert_eq!(summary["episodes"], 4);
+    assert_eq!(summary["tasks"], 2);
+    assert_eq!(summary["image_shape"], serde_json::json!([64, 64, 3]));
+    let episodes = jsonl(&plain.join("meta/episodes.jsonl"));
+    for e in &episodes {
+        assert_eq!(e["seed_space"], "demo");
+        assert!(e["seed"].as_u64().is_some());
+    }
+    // A perturbed prompt is the task text, and the perturbation is recorded.
+    let passive = dir.path().join("passive");
+    assert_ok(&demos(
+        &[
+            "--task",
+            "0",
+            "--inits",
+            "0",
+            "--image-size",
+            "64",
+            "--perturb",
+            "passive",
+            "--skip-noops",
+        ],
+        &passive,
+    ));
+    read_with_python(&py, &passive);
+    let tasks = jsonl(&passive.join("meta/tasks.jsonl"));
+    assert_eq!(
+        tasks[0]["task"],
+        "The black bowl between the plate and the ramekin is picked up and placed on the plate."
+    );
+    let e = &jsonl(&passive.join("meta/episodes.jsonl"))[0];
+    assert_eq!(e["perturbation"], "passive");
+    assert_eq!(e["tasks"][0], tasks[0]["task"]);
+}
+
+#[test]
+fn frames_and_state_equal_what_the_websocket_client_sends() {
+    let Some(py) = python_with(&["pyarrow", "PIL", "openpi_client", "websockets"]) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("d");
+    // The same scene as `rollout --init 0` (evaluation seed space) so that both runs start
+    // from one state.
+    assert_ok(&demos(
+        &[
+            "--task",
+            "0",
+            "--inits",
+            "0",
+            "--seed-space",
+            "eval",
+            "--image-size",
+            "64",
+        ],
+        &data,
+    ));
+    let rows = jsonl(&data.join("meta/episodes.jsonl"))[0]["length"]
+        .as_u64()
+        .unwrap();
+    let report = dir.path().join("report.json");
+    let mut cmd = Command::new(&py);
+    cmd.arg(script("demos_replay_server.py"))
+        .arg("--parquet")
+        .arg(data.join("data/chunk-000/episode_000000.parquet"))
+        .arg("--report")
+        .arg(&report);
+    let server = start(cmd);
+    // Frames at the rendered size (no resize), one inference per step.
+    let cfg = dir.path().join("policy.toml");
+    std::fs::write(&cfg, "[policy]\nimage_size = 0\nreplan_every = 1\n").unwrap();
+    let out = safecast()
+        .args(["rollout", "--task", "0", "--init", "0", "--json"])
+        .args(["--image-size", "64", "--policy", &server.url])
+        .arg("--policy-config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let text = assert_ok(&out);
+    let ep: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    assert_eq!(ep["label"], "success", "{text}");
+    assert_eq!(ep["steps"].as_u64(), Some(rows));
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["requests"].as_u64(), Some(rows), "{r}");
+    for k in ["image_equal", "wrist_equal", "state_equal"] {
+        assert_eq!(r[k].as_u64(), Some(rows), "{k}: {r}");
+    }
+}
+
+fn read_all(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out: Vec<(PathBuf, Vec<u8>)> = files_with_ext(dir, "parquet")
+        .into_iter()
+        .chain(files_with_ext(dir, "jsonl"))
+        .chain(files_with_ext(dir, "json"))
+        .map(|p| (p.strip_prefix(dir).unwrap().to_path_buf(), std::fs::read(&p).unwrap()))
+        .collect();
+    out.sort();
+    out
+}
+
+#[test]
+fn a_killed_run_resumes_to_the_same_bytes() {
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["--task", "0", "--inits", "0..3", "--image-size", "32"];
+    let fresh = dir.path().join("fresh");
+    assert_ok(&demos(&[&args[..], &["--jobs", "2"]].concat(), &fresh));
+    let resumed = dir.path().join("resumed");
+    let mut child = safecast()
+        .arg("demos")
+        .args(args)
+        .args(["--jobs", "1", "--out"])
+        .arg(&resumed)
+        .spawn()
+        .unwrap();
+    let ledger = resumed.join("meta/safecast_jobs.jsonl");
+    let t0 = Instant::now();
+    while std::fs::read_to_string(&ledger).map_or(0, |t| t.lines().count()) < 1 {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no job finished");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Whatever the kill interrupted, no episode file is half-written under its final name.
+    for p in files_with_ext(&resumed, "parquet") {
+        let b = std::fs::read(&p).unwrap();
+        assert!(b.ends_with(b"PAR1") && b.starts_with(b"PAR1"), "{}", p.display());
+    }
+    let first = resumed.join("data/chunk-000/episode_000000.parquet");
+    let mtime = std::fs::metadata(&first).unwrap().modified().unwrap();
+    let text = assert_ok(&demos(&args, &resumed));
+    let n: usize = text
+        .split(" jobs resumed")
+        .next()
+        .and_then(|s| s.rsplit(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(n >= 1, "{text}");
+    assert_eq!(
+        std::fs::metadata(&first).unwrap().modified().unwrap(),
+        mtime,
+        "a finished episode was rewritten"
+    );
+    assert_eq!(read_all(&fresh), read_all(&resumed));
+    assert!(files_with_ext(&resumed, "partial").is_empty());
+}
+
+#[test]
+fn bad_input_is_refused_with_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = demos(&["--task", "no_such_task"], &dir.path().join("x"));
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("unknown task `no_such_task`"), "{err}");
+    // A directory that holds something else is not written into.
+    let other = dir.path().join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "mine").unwrap();
+    let out = demos(&["--task", "0", "--inits", "0", "--image-size", "32"], &other);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not empty"));
+    assert_eq!(std::fs::read_dir(&other).unwrap().count(), 1);
+    // A dataset made with other settings is refused, naming the setting.
+    let d = dir.path().join("d");
+    assert_ok(&demos(&["--task", "0", "--inits", "0", "--image-size", "32"], &d));
+    let out = demos(&["--task", "0", "--inits", "0", "--image-size", "48"], &d);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("different dataset") && err.contains("image_size_px"), "{err}");
+    // The same settings again are a no-op resume.
+    let text = assert_ok(&demos(&["--task", "0", "--inits", "0", "--image-size", "32"], &d));
+    assert!(text.contains("1 jobs resumed"), "{text}");
+}
+
+#[test]
+fn successful_rollouts_with_frames_at_every_step_convert() {
+    let dir = tempfile::tempdir().unwrap();
+    let rollouts = dir.path().join("r");
+    let rollout = |init: &str, replan: &str| {
+        let out = safecast()
+            .args(["rollout", "--task", "0", "--init", init, "--policy", "reference"])
+            .args(["--replan", replan, "--record-images", "--image-size", "32"])
+            .arg("--json")
+            .arg("--out")
+            .arg(&rollouts)
+            .output()
+            .unwrap();
+        let text = assert_ok(&out);
+        text.lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter(|v| v.get("label").is_some())
+            .collect::<Vec<_>>()
+    };
+    let every_step = rollout("0..1", "1");
+    let sparse = rollout("2", "5");
+    let data = dir.path().join("d");
+    let args = ["--from-rollouts", rollouts.to_str().unwrap()];
+    let text = assert_ok(&demos(&args, &data));
+    let successes: Vec<&serde_json::Value> =
+        every_step.iter().filter(|e| e["label"] == "success").collect();
+    assert!(!successes.is_empty(), "{every_step:?}");
+    let episodes = jsonl(&data.join("meta/episodes.jsonl"));
+    assert_eq!(episodes.len(), successes.len(), "{text}");
+    for (e, r) in episodes.iter().zip(&successes) {
+        assert_eq!(e["length"], r["steps"]);
+        assert_eq!(e["init"], r["init"]);
+    }
+    if sparse[0]["label"] == "success" {
+        assert!(text.contains("frames of both cameras at"), "{text}");
+    }
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(data.join("meta/info.json")).unwrap())
+            .unwrap();
+    assert!(info["features"].get("privileged_objects").is_none());
+    if let Some(py) = python_with(&["datasets", "pyarrow", "PIL"]) {
+        read_with_python(&py, &data);
+    }
+}
