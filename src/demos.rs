@@ -9,6 +9,7 @@
 //! to the job ledger, so a rerun resumes after the last committed job. The LeRobot meta files
 //! are rewritten from the ledger at the end.
 
+pub mod bench;
 pub mod capture;
 pub mod from_rollouts;
 pub mod lerobot;

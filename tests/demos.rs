@@ -62,12 +62,15 @@ fn python_datasets_reads_the_dataset_and_its_stats_match() {
         &["--task", "0..1", "--inits", "0..1", "--image-size", "64"],
         &plain,
     ));
-    assert!(text.contains("4 episodes"), "{text}");
+    let episodes = jsonl(&plain.join("meta/episodes.jsonl"));
+    // The expert may fail a scene; failures are listed and not written.
+    let not_kept = text.matches("not kept: ").count();
+    assert_eq!(episodes.len() + not_kept, 4, "{text}");
+    assert!(episodes.len() >= 3, "{text}");
     let summary = read_with_python(&py, &plain);
-    assert_eq!(summary["episodes"], 4);
+    assert_eq!(summary["episodes"].as_u64(), Some(episodes.len() as u64));
     assert_eq!(summary["tasks"], 2);
     assert_eq!(summary["image_shape"], serde_json::json!([64, 64, 3]));
-    let episodes = jsonl(&plain.join("meta/episodes.jsonl"));
     for e in &episodes {
         assert_eq!(e["seed_space"], "demo");
         assert!(e["seed"].as_u64().is_some());
@@ -154,12 +157,26 @@ fn frames_and_state_equal_what_the_websocket_client_sends() {
     }
 }
 
+/// Every parquet and LeRobot meta file of a dataset, and the ledger without its wall times.
 fn read_all(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
     let mut out: Vec<(PathBuf, Vec<u8>)> = files_with_ext(dir, "parquet")
         .into_iter()
         .chain(files_with_ext(dir, "jsonl"))
         .chain(files_with_ext(dir, "json"))
-        .map(|p| (p.strip_prefix(dir).unwrap().to_path_buf(), std::fs::read(&p).unwrap()))
+        .map(|p| {
+            let mut bytes = std::fs::read(&p).unwrap();
+            if p.ends_with("meta/safecast_jobs.jsonl") {
+                let lines: Vec<String> = jsonl(&p)
+                    .into_iter()
+                    .map(|mut v| {
+                        v["wall_secs"] = serde_json::Value::Null;
+                        v.to_string()
+                    })
+                    .collect();
+                bytes = lines.join("\n").into_bytes();
+            }
+            (p.strip_prefix(dir).unwrap().to_path_buf(), bytes)
+        })
         .collect();
     out.sort();
     out
@@ -207,7 +224,12 @@ fn a_killed_run_resumes_to_the_same_bytes() {
         mtime,
         "a finished episode was rewritten"
     );
-    assert_eq!(read_all(&fresh), read_all(&resumed));
+    let (a, b) = (read_all(&fresh), read_all(&resumed));
+    assert_eq!(a.len(), b.len());
+    for ((pa, ba), (pb, bb)) in a.iter().zip(&b) {
+        assert_eq!(pa, pb);
+        assert!(ba == bb, "{} differs after the resume", pa.display());
+    }
     assert!(files_with_ext(&resumed, "partial").is_empty());
 }
 
