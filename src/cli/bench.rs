@@ -1,6 +1,7 @@
 //! `safecast bench <target>`: speed figures printed to stdout (never asserted in tests).
 
 pub mod learned;
+pub mod demos;
 pub mod trainer;
 
 use crate::cli::Outcome;
@@ -18,11 +19,14 @@ pub enum Target {
     Trainer(trainer::Args),
     /// Training samples/s and inference latency of the learned policy.
     Learned(learned::Args),
+    /// `safecast demos` throughput against bare rollouts of the same episodes.
+    Demos(demos::Args),
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.target {
         Target::Trainer(a) => trainer::run(a),
         Target::Learned(a) => learned::run(a),
+        Target::Demos(a) => demos::run(a),
     }
 }
