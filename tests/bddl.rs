@@ -182,7 +182,7 @@ fn tasks_list_prints_index_name_prompt() {
 #[test]
 fn libero_files_when_available() {
     let Ok(root) = std::env::var("SAFECAST_LIBERO_BDDL") else {
-        eprintln!("SAFECAST_LIBERO_BDDL not set; skipping");
+        eprintln!("SKIP: SAFECAST_LIBERO_BDDL is not set (an optional LIBERO checkout, not a CI peer)");
         return;
     };
     let files = common::files_with_ext(Path::new(&root), "bddl");

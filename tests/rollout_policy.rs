@@ -212,9 +212,7 @@ fn private_ca(dir: &Path) -> Option<(std::path::PathBuf, std::path::PathBuf)> {
             Ok(o) if o.status.success() => {}
             Ok(o) => panic!("openssl {args:?}: {}", String::from_utf8_lossy(&o.stderr)),
             Err(_) => {
-                eprintln!(
-                    "\n\n!!!!! SKIPPED: openssl is missing; run .ci/setup (CI does) !!!!!\n\n"
-                );
+                common::peer_missing("the openssl CLI");
                 return None;
             }
         }

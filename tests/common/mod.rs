@@ -85,16 +85,28 @@ pub fn rust_server(extra: &[&str]) -> Server {
     start(cmd)
 }
 
-/// The venv `.ci/setup` makes, or `None` (loudly) when it is missing.
+/// Reports a peer a test needs but cannot find: under `CI=true` (CI provisions every peer
+/// with `.ci/setup`) the test fails; locally it prints a clear SKIP line and the caller returns.
+pub fn peer_missing(what: &str) {
+    let ci = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1");
+    assert!(
+        !ci,
+        "{what} is missing under CI=true; .ci/setup must provide it (a missing peer is a failure in CI)"
+    );
+    eprintln!("\n\nSKIP: {what} is missing; run .ci/setup to provide it (under CI=true this fails)\n\n");
+}
+
+/// The venv `.ci/setup` makes, or `None` after [`peer_missing`] (a failure under `CI=true`).
+/// `SAFECAST_TEST_PYENV` overrides the path (the skip test points it at nothing).
 pub fn python() -> Option<PathBuf> {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python");
+    let p = std::env::var_os("SAFECAST_TEST_PYENV").map_or_else(
+        || PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python"),
+        PathBuf::from,
+    );
     if p.exists() {
         Some(p)
     } else {
-        eprintln!(
-            "\n\n!!!!! SKIPPED: {} is missing; run .ci/setup to create the venv (CI does) !!!!!\n\n",
-            p.display()
-        );
+        peer_missing(&format!("the Python venv {}", p.display()));
         None
     }
 }
