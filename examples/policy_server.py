@@ -30,7 +30,12 @@ Fault injection for tests: ``--fault KIND --after N`` answers N requests normall
   garbage          sends bytes that are not msgpack,
   wrong-shape      sends actions of shape [H, 6],
   nan              sends a NaN in the actions,
-  traceback        raises inside the policy (text frame + close 1011).
+  traceback        raises inside the policy (text frame + close 1011),
+  nan-hidden       sends a NaN in the hidden state,
+  hidden-dim-change  sends a hidden state one longer than before,
+  huge-chunk       sends an action chunk of a million rows,
+  pings            sends a ping every 0.2 s and never replies,
+  trickle          sends the reply frame one byte every 0.2 s.
 """
 
 from __future__ import annotations
@@ -194,6 +199,18 @@ class Fault:
         return self.kind is not None and self.count > self.after
 
 
+def raw_frame(payload: bytes) -> bytes:
+    """An unmasked, final binary websocket frame (RFC 6455 section 5.2), as a server sends it."""
+    n = len(payload)
+    if n < 126:
+        head = bytes([0x82, n])
+    elif n < 1 << 16:
+        head = bytes([0x82, 126]) + n.to_bytes(2, "big")
+    else:
+        head = bytes([0x82, 127]) + n.to_bytes(8, "big")
+    return head + payload
+
+
 def make_handler(policy, hidden_key: str, fault: Fault):
     packer = msgpack_numpy.Packer()
 
@@ -214,7 +231,20 @@ def make_handler(policy, hidden_key: str, fault: Fault):
                     continue
                 if kind == "traceback":
                     raise RuntimeError("injected fault: the policy crashed")
+                if kind == "pings":
+                    while True:
+                        await ws.ping()
+                        await asyncio.sleep(0.2)
                 result = dict(policy.infer(obs))
+                if kind == "nan-hidden":
+                    h = np.array(result["hidden_state"], dtype=np.float32)
+                    h[3] = np.nan
+                    result["hidden_state"] = h
+                if kind == "hidden-dim-change":
+                    h = np.asarray(result["hidden_state"], dtype=np.float32)
+                    result["hidden_state"] = np.concatenate([h, np.zeros(1, dtype=np.float32)])
+                if kind == "huge-chunk":
+                    result["actions"] = np.zeros((1_000_000, 7), dtype=np.float32)
                 if kind == "wrong-shape":
                     result["actions"] = np.asarray(result["actions"])[:, :6].copy()
                 if kind == "nan":
@@ -226,6 +256,13 @@ def make_handler(policy, hidden_key: str, fault: Fault):
                 infer_ms = (time.monotonic() - t0) * 1000.0
                 result["policy_timing"] = {"infer_ms": infer_ms}
                 result["server_timing"] = {"infer_ms": infer_ms}
+                if kind == "trickle":
+                    # One binary frame, written to the socket a byte at a time.
+                    data = raw_frame(packer.pack(result))
+                    for i in range(len(data)):
+                        ws.transport.write(data[i : i + 1])
+                        await asyncio.sleep(0.2)
+                    continue
                 await ws.send(packer.pack(result))
             except websockets.ConnectionClosed:
                 break
@@ -328,7 +365,19 @@ async def main() -> None:
     ap.add_argument("--hidden-key", default="hidden_state")
     ap.add_argument(
         "--fault",
-        choices=["die-mid-episode", "never-answer", "garbage", "wrong-shape", "nan", "traceback"],
+        choices=[
+            "die-mid-episode",
+            "never-answer",
+            "garbage",
+            "wrong-shape",
+            "nan",
+            "traceback",
+            "nan-hidden",
+            "hidden-dim-change",
+            "huge-chunk",
+            "pings",
+            "trickle",
+        ],
     )
     ap.add_argument("--after", type=int, default=0, help="requests answered normally before the fault")
     ap.add_argument("--rest", action="store_true", help="serve OpenVLA-style POST /act instead of websockets")

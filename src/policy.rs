@@ -84,6 +84,12 @@ pub const DUMMY_ACTION: [f32; 7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0];
 pub const SETTLE_STEPS: usize = 10;
 /// Default replanning period (steps).
 pub const DEFAULT_REPLAN_EVERY: usize = 5;
+/// Most rows an action chunk may have (LIBERO episodes are 220 steps; openpi chunks are
+/// 10–50 rows). Longer chunks abort the episode.
+pub const MAX_CHUNK_ROWS: usize = 1024;
+/// Most values a hidden state may hold (`D` or `K × D`; OpenVLA's is 4096, pi0's 1024 per
+/// token). Larger ones abort the episode.
+pub const MAX_HIDDEN_VALUES: usize = 1 << 21;
 
 /// Errors from policies. Every variant aborts the episode (label `aborted`, never `failure`).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -118,6 +124,10 @@ pub enum PolicyError {
     ActionShape { shape: Vec<usize> },
     #[error("policy returned a non-finite action at chunk row {row}, dimension {dim}")]
     NonFiniteAction { row: usize, dim: usize },
+    #[error("policy returned an action chunk of {rows} rows; the limit is {limit}")]
+    ChunkTooLong { rows: usize, limit: usize },
+    #[error("policy returned a bad hidden state: {detail}")]
+    BadHidden { detail: String },
     #[error("a frame of {size} bytes exceeds the limit of {limit} bytes")]
     FrameTooLarge { limit: usize, size: usize },
     #[error("bad policy address `{address}`: {reason}")]
@@ -194,15 +204,7 @@ pub fn libero_state(
 
 /// Checks an action array: shape `[H, 7]` or `[7]`, H ≥ 1, all values finite.
 pub fn actions_from_array(shape: &[usize], values: &[f32]) -> Result<Vec<[f32; 7]>, PolicyError> {
-    let rows = match shape {
-        [7] => 1,
-        [h, 7] if *h >= 1 => *h,
-        _ => {
-            return Err(PolicyError::ActionShape {
-                shape: shape.to_vec(),
-            });
-        }
-    };
+    let rows = check_action_shape(shape)?;
     if values.len() != rows * 7 {
         return Err(PolicyError::ActionShape {
             shape: shape.to_vec(),
@@ -222,13 +224,60 @@ pub fn actions_from_array(shape: &[usize], values: &[f32]) -> Result<Vec<[f32; 7
     Ok(out)
 }
 
-/// Checks a hidden state: shape `[D]` or `[K, D]` matching the data length.
+/// The rows of an action array of `shape`: `[7]` or `[H, 7]` with 1 ≤ H ≤ [`MAX_CHUNK_ROWS`].
+/// Checked before any value is converted.
+pub fn check_action_shape(shape: &[usize]) -> Result<usize, PolicyError> {
+    let rows = match shape {
+        [7] => 1,
+        [h, 7] if *h >= 1 => *h,
+        _ => {
+            return Err(PolicyError::ActionShape {
+                shape: shape.to_vec(),
+            });
+        }
+    };
+    if rows > MAX_CHUNK_ROWS {
+        return Err(PolicyError::ChunkTooLong {
+            rows,
+            limit: MAX_CHUNK_ROWS,
+        });
+    }
+    Ok(rows)
+}
+
+/// Checks a hidden state's shape before its values are converted: `[D]` or `[K, D]`, at
+/// least one and at most [`MAX_HIDDEN_VALUES`] values.
+pub fn check_hidden_shape(shape: &[usize]) -> Result<usize, String> {
+    let n = shape
+        .iter()
+        .try_fold(1usize, |acc, &s| acc.checked_mul(s))
+        .unwrap_or(usize::MAX);
+    if !(1..=2).contains(&shape.len()) || n == 0 {
+        return Err(format!(
+            "hidden state of shape {shape:?}; expected [D] or [K, D] with D, K >= 1"
+        ));
+    }
+    if n > MAX_HIDDEN_VALUES {
+        return Err(format!(
+            "hidden state of shape {shape:?} holds {n} values; the limit is {MAX_HIDDEN_VALUES}"
+        ));
+    }
+    Ok(n)
+}
+
+/// Checks a hidden state: shape `[D]` or `[K, D]` matching the data length, every value finite.
 pub fn hidden_from_array(shape: &[usize], data: Vec<f32>) -> Result<Hidden, String> {
-    let n: usize = shape.iter().product();
-    if !(1..=2).contains(&shape.len()) || n != data.len() || n == 0 {
+    let n = check_hidden_shape(shape)?;
+    if n != data.len() {
         return Err(format!(
             "hidden state of shape {shape:?} with {} values; expected [D] or [K, D]",
             data.len()
+        ));
+    }
+    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+        return Err(format!(
+            "hidden state value {i} of shape {shape:?} is {} (NaN or infinite)",
+            data[i]
         ));
     }
     Ok(Hidden {
@@ -383,6 +432,8 @@ pub struct ChunkedPolicy {
     plan: Vec<[f32; 7]>,
     cursor: usize,
     inferences: usize,
+    /// Shape of the episode's first hidden state; later ones must match it.
+    hidden_shape: Option<Vec<usize>>,
 }
 
 impl ChunkedPolicy {
@@ -394,6 +445,7 @@ impl ChunkedPolicy {
             plan: Vec::new(),
             cursor: 0,
             inferences: 0,
+            hidden_shape: None,
         }
     }
 
@@ -407,12 +459,45 @@ impl ChunkedPolicy {
         self.plan.clear();
         self.cursor = 0;
         self.inferences = 0;
+        self.hidden_shape = None;
         self.inner.reset(task, prompt)
     }
 
     /// Number of inferences since `reset`.
     pub fn inferences(&self) -> usize {
         self.inferences
+    }
+
+    /// Every hidden state of an episode is finite and has the shape of the first one (a
+    /// recorded episode whose hidden size changes could never become a dataset row).
+    fn check_hidden(&mut self, h: &Hidden) -> Result<(), PolicyError> {
+        let bad = |detail: String| PolicyError::BadHidden { detail };
+        let n = check_hidden_shape(&h.shape).map_err(bad)?;
+        if n != h.data.len() {
+            return Err(bad(format!(
+                "shape {:?} but {} values",
+                h.shape,
+                h.data.len()
+            )));
+        }
+        if let Some(i) = h.data.iter().position(|v| !v.is_finite()) {
+            return Err(bad(format!(
+                "value {i} of the hidden state of inference {} is {} (NaN or infinite)",
+                self.inferences, h.data[i]
+            )));
+        }
+        match &self.hidden_shape {
+            None => self.hidden_shape = Some(h.shape.clone()),
+            Some(first) if *first != h.shape => {
+                return Err(bad(format!(
+                    "inference {} has a hidden state of shape {:?}, but the episode's first one \
+                     had shape {first:?}; the hidden size must not change within an episode",
+                    self.inferences, h.shape
+                )));
+            }
+            Some(_) => {}
+        }
+        Ok(())
     }
 
     /// The action for this control step, inferring a new chunk when the plan is used up.
@@ -423,6 +508,10 @@ impl ChunkedPolicy {
             let chunk_len = inf.actions.len();
             if chunk_len == 0 {
                 return Err(PolicyError::ActionShape { shape: vec![0, 7] });
+            }
+            check_action_shape(&[chunk_len, 7])?;
+            if let Some(h) = &inf.hidden {
+                self.check_hidden(h)?;
             }
             self.plan = inf.actions;
             self.plan.truncate(self.replan_every);

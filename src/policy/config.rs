@@ -24,6 +24,15 @@ use std::path::Path;
 
 use super::{PolicyError, PreprocessConfig};
 
+/// Longest timeout or back-off accepted (one day).
+pub const MAX_SECS: f64 = 86_400.0;
+/// Largest `max_frame_bytes` (1 GiB).
+pub const MAX_FRAME_BYTES: usize = 1 << 30;
+/// Largest `image_size` sent to a policy, in pixels.
+pub const MAX_IMAGE_SIZE_PX: u32 = 1024;
+/// Most connection attempts.
+pub const MAX_CONNECT_ATTEMPTS: u32 = 100;
+
 /// The `[policy]` table as written; every field is optional.
 #[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -89,10 +98,32 @@ impl PolicyConfigFile {
         let positive = |name: &str, v: Option<f64>, default: f64| -> Result<f64, PolicyError> {
             match v {
                 None => Ok(default),
-                Some(x) if x.is_finite() && x > 0.0 => Ok(x),
-                Some(x) => Err(err(format!("{name} must be a positive number, got {x}"))),
+                Some(x) if x.is_finite() && x > 0.0 && x <= MAX_SECS => Ok(x),
+                Some(x) => Err(err(format!(
+                    "{name} must be a number of seconds in (0, {MAX_SECS}], got {x}"
+                ))),
             }
         };
+        let at_most = |name: &str, v: Option<usize>, limit: usize| -> Result<(), PolicyError> {
+            match v {
+                Some(x) if x > limit => Err(err(format!("{name} is {x}; the limit is {limit}"))),
+                _ => Ok(()),
+            }
+        };
+        at_most("hidden_dim", self.hidden_dim, super::MAX_HIDDEN_VALUES)?;
+        at_most("horizon", self.horizon, super::MAX_CHUNK_ROWS)?;
+        at_most("replan_every", self.replan_every, super::MAX_CHUNK_ROWS)?;
+        at_most("max_frame_bytes", self.max_frame_bytes, MAX_FRAME_BYTES)?;
+        at_most(
+            "image_size",
+            self.image_size.map(|v| v as usize),
+            MAX_IMAGE_SIZE_PX as usize,
+        )?;
+        at_most(
+            "connect_attempts",
+            self.connect_attempts.map(|v| v as usize),
+            MAX_CONNECT_ATTEMPTS as usize,
+        )?;
         let api_key = match (&self.api_key, &self.api_key_env) {
             (Some(_), Some(_)) => {
                 return Err(err("set either api_key or api_key_env, not both".into()));

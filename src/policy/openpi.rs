@@ -5,7 +5,10 @@
 use rmpv::Value;
 
 use super::msgpack_numpy::{self as mn, NdArray, decode_array, encode_array, map_get};
-use super::{Hidden, Image, Inference, Observation, actions_from_array, hidden_from_array};
+use super::{
+    Hidden, Image, Inference, Observation, actions_from_array, check_action_shape,
+    check_hidden_shape, hidden_from_array,
+};
 
 pub const KEY_IMAGE: &str = "observation/image";
 pub const KEY_WRIST: &str = "observation/wrist_image";
@@ -137,7 +140,14 @@ pub fn value_to_reply(v: &Value, hidden_key: &str) -> Result<Reply, ReplyError> 
     let arr = decode_array(av)
         .map_err(|e| ReplyError::Malformed(format!("{KEY_ACTIONS}: {e}")))?
         .ok_or_else(|| ReplyError::Malformed(format!("`{KEY_ACTIONS}` is not an ndarray")))?;
+    // Shapes are checked against their bounds before any value is converted.
+    check_action_shape(&arr.shape).map_err(ReplyError::Actions)?;
     let actions = actions_from_array(&arr.shape, &arr.to_f32()).map_err(ReplyError::Actions)?;
+    let bad_hidden = |detail: String| {
+        ReplyError::Actions(super::PolicyError::BadHidden {
+            detail: format!("`{hidden_key}`: {detail}"),
+        })
+    };
     let hidden = match map_get(map, hidden_key) {
         None | Some(Value::Nil) => None,
         Some(hv) => {
@@ -146,7 +156,8 @@ pub fn value_to_reply(v: &Value, hidden_key: &str) -> Result<Reply, ReplyError> 
                 .ok_or_else(|| {
                     ReplyError::Malformed(format!("`{hidden_key}` is not an ndarray"))
                 })?;
-            Some(hidden_from_array(&h.shape, h.to_f32()).map_err(ReplyError::Malformed)?)
+            check_hidden_shape(&h.shape).map_err(bad_hidden)?;
+            Some(hidden_from_array(&h.shape, h.to_f32()).map_err(bad_hidden)?)
         }
     };
     let server_ms = timing_ms(map, KEY_POLICY_TIMING).or_else(|| timing_ms(map, KEY_SERVER_TIMING));

@@ -133,7 +133,11 @@ pub fn parse_reply(body: &str, hidden_key: &str) -> Result<ParsedReply, ReplyErr
         Some(h) => {
             let (shape, vals) =
                 numeric(h).map_err(|e| ReplyError::Malformed(format!("{hidden_key}: {e}")))?;
-            Some(hidden_from_array(&shape, vals).map_err(ReplyError::Malformed)?)
+            Some(hidden_from_array(&shape, vals).map_err(|detail| {
+                ReplyError::Actions(PolicyError::BadHidden {
+                    detail: format!("`{hidden_key}`: {detail}"),
+                })
+            })?)
         }
     };
     Ok((actions, hidden))

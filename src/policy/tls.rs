@@ -5,6 +5,7 @@ use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::path::Path;
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use rustls::pki_types::pem::PemObject;
 use rustls::pki_types::{CertificateDer, ServerName};
@@ -67,14 +68,70 @@ pub fn client_config(ca_file: Option<&Path>) -> Result<Arc<ClientConfig>, Policy
     Ok(Arc::new(config))
 }
 
+/// A socket whose reads stop at a deadline. Before every read the socket timeout is set to
+/// the smaller of the per-read timeout and what is left until the deadline, so a deadline
+/// bounds a whole reply however the server splits it, trickles it byte by byte or pads it with
+/// pings (TLS reads go through here too, record by record).
+#[derive(Debug)]
+pub struct DeadlineTcp {
+    tcp: TcpStream,
+    timeout: Option<Duration>,
+    deadline: Option<Instant>,
+}
+
+impl DeadlineTcp {
+    /// Wraps a socket; no deadline, no per-read timeout until set.
+    pub fn new(tcp: TcpStream) -> Self {
+        Self {
+            tcp,
+            timeout: None,
+            deadline: None,
+        }
+    }
+}
+
+impl Read for DeadlineTcp {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let left = self
+            .deadline
+            .map(|d| d.saturating_duration_since(Instant::now()));
+        if left.is_some_and(|l| l.is_zero()) {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::TimedOut,
+                "the reply deadline passed",
+            ));
+        }
+        let timeout = match (self.timeout, left) {
+            (Some(t), Some(l)) => Some(t.min(l)),
+            (t, l) => t.or(l),
+        };
+        self.tcp.set_read_timeout(timeout)?;
+        self.tcp.read(buf)
+    }
+}
+
+impl Write for DeadlineTcp {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.tcp.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.tcp.flush()
+    }
+}
+
 /// A TCP connection, plain or inside TLS.
 #[derive(Debug)]
 pub enum Stream {
-    Plain(TcpStream),
-    Tls(Box<StreamOwned<ClientConnection, TcpStream>>),
+    Plain(DeadlineTcp),
+    Tls(Box<StreamOwned<ClientConnection, DeadlineTcp>>),
 }
 
 impl Stream {
+    /// A plain connection.
+    pub fn plain(tcp: TcpStream) -> Stream {
+        Stream::Plain(DeadlineTcp::new(tcp))
+    }
+
     /// Wraps `tcp` in a TLS client session for `host` (the handshake runs on first use).
     pub fn tls(
         tcp: TcpStream,
@@ -90,15 +147,38 @@ impl Stream {
             address: address.to_string(),
             detail: format!("TLS: {e}"),
         })?;
-        Ok(Stream::Tls(Box::new(StreamOwned::new(conn, tcp))))
+        Ok(Stream::Tls(Box::new(StreamOwned::new(
+            conn,
+            DeadlineTcp::new(tcp),
+        ))))
     }
 
-    /// The socket underneath (for timeouts).
-    pub fn tcp(&self) -> &TcpStream {
+    fn socket(&mut self) -> &mut DeadlineTcp {
         match self {
             Stream::Plain(s) => s,
-            Stream::Tls(s) => s.get_ref(),
+            Stream::Tls(s) => s.get_mut(),
         }
+    }
+
+    /// The socket underneath.
+    pub fn tcp(&self) -> &TcpStream {
+        match self {
+            Stream::Plain(s) => &s.tcp,
+            Stream::Tls(s) => &s.get_ref().tcp,
+        }
+    }
+
+    /// Sets the timeout of each read and of each write.
+    pub fn set_timeouts(&mut self, timeout: Duration) -> std::io::Result<()> {
+        let s = self.socket();
+        s.timeout = Some(timeout);
+        s.tcp.set_read_timeout(Some(timeout))?;
+        s.tcp.set_write_timeout(Some(timeout))
+    }
+
+    /// Reads fail with `TimedOut` once `deadline` has passed (`None`: no deadline).
+    pub fn set_deadline(&mut self, deadline: Option<Instant>) {
+        self.socket().deadline = deadline;
     }
 }
 

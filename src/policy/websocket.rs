@@ -173,19 +173,16 @@ impl WebSocketPolicy {
             detail: e.to_string(),
         };
         stream.set_nodelay(true).map_err(io_err)?;
-        stream
-            .set_read_timeout(Some(connect_timeout))
-            .map_err(io_err)?;
-        stream
-            .set_write_timeout(Some(connect_timeout))
-            .map_err(io_err)?;
-
-        let stream = if tls {
+        let mut stream = if tls {
             let config = super::tls::client_config(cfg.tls_ca_file.as_deref())?;
             Stream::tls(stream, &host, config, &address)?
         } else {
-            Stream::Plain(stream)
+            Stream::plain(stream)
         };
+        // The TLS and websocket handshakes and the metadata frame, together, within the
+        // connect timeout.
+        stream.set_timeouts(connect_timeout).map_err(io_err)?;
+        stream.set_deadline(Some(Instant::now() + connect_timeout));
         let url = format!(
             "{}://{}:{port}{path}",
             if tls { "wss" } else { "ws" },
@@ -280,14 +277,8 @@ impl WebSocketPolicy {
             }
         };
         let read_timeout = secs(cfg.read_timeout_secs);
-        ws.get_ref()
-            .tcp()
-            .set_read_timeout(Some(read_timeout))
-            .map_err(io_err)?;
-        ws.get_ref()
-            .tcp()
-            .set_write_timeout(Some(read_timeout))
-            .map_err(io_err)?;
+        ws.get_mut().set_deadline(None);
+        ws.get_mut().set_timeouts(read_timeout).map_err(io_err)?;
         self.metadata = metadata;
         self.ws = Some(ws);
         Ok(())
@@ -295,10 +286,8 @@ impl WebSocketPolicy {
 
     /// After a text frame, waits briefly for the close frame to learn its code.
     fn read_close_code(ws: &mut WebSocket<Stream>) -> Option<u16> {
-        let _ = ws
-            .get_ref()
-            .tcp()
-            .set_read_timeout(Some(Duration::from_secs(1)));
+        ws.get_mut()
+            .set_deadline(Some(Instant::now() + Duration::from_secs(1)));
         for _ in 0..4 {
             match ws.read() {
                 Ok(Message::Close(frame)) => return frame.map(|f| u16::from(f.code)),
@@ -318,6 +307,8 @@ impl WebSocketPolicy {
             reason: "not connected (an earlier error closed the connection)".into(),
         })?;
         let t0 = Instant::now();
+        // `read_timeout_secs` bounds the whole reply: sending, pings, partial frames and all.
+        ws.get_mut().set_deadline(Some(t0 + secs(timeout)));
         let payload = mn::pack(&openpi::obs_to_value(obs));
         ws.send(Message::Binary(payload.into()))
             .map_err(|e| map_ws_error(&address, "sending the observation", timeout, e))?;
@@ -339,6 +330,7 @@ impl WebSocketPolicy {
                             },
                             ReplyError::Actions(err) => err,
                         })?;
+                    ws.get_mut().set_deadline(None);
                     return Ok(Inference {
                         actions: reply.actions,
                         hidden: reply.hidden,
@@ -398,10 +390,8 @@ impl Policy for WebSocketPolicy {
 impl Drop for WebSocketPolicy {
     fn drop(&mut self) {
         if let Some(ws) = self.ws.as_mut() {
-            let _ = ws
-                .get_ref()
-                .tcp()
-                .set_read_timeout(Some(Duration::from_millis(200)));
+            ws.get_mut()
+                .set_deadline(Some(Instant::now() + Duration::from_millis(200)));
             let _ = ws.close(None);
             let _ = ws.flush();
         }
