@@ -9,6 +9,8 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+pub mod lock;
+
 use crate::dtw::{ActiveRejection, Decision, OutcomePool, Point, RejectionParams};
 use crate::rollout::select::parse_indices;
 use crate::scene::INITS_PER_TASK;
@@ -205,6 +207,11 @@ impl Shard {
     }
 }
 
+/// Largest `contrast.tau` (m): end-effector paths are a metre or so long.
+pub const MAX_TAU: f64 = 10.0;
+/// Most trainer seeds.
+pub const MAX_SEEDS: usize = 1000;
+
 fn indices(field: &'static str, text: &str, count: usize) -> Result<Vec<usize>, CampaignError> {
     parse_indices(text, count).map_err(|message| CampaignError::Field { field, message })
 }
@@ -231,27 +238,15 @@ impl CampaignConfig {
         }
         let cs_inits = indices("contrast.inits", &self.contrast.inits, INITS_PER_TASK)?;
         let eval_inits = indices("eval.inits", &self.eval.inits, INITS_PER_TASK)?;
-        if self.contrast.cal_every == 0 {
-            return Err(CampaignError::Field {
-                field: "contrast.cal_every",
-                message: "must be at least 1".to_string(),
-            });
+        for (field, inits) in [("contrast.inits", &cs_inits), ("eval.inits", &eval_inits)] {
+            if let Some(i) = inits.iter().find(|i| train.contains(i) || cal.contains(i)) {
+                return Err(CampaignError::Field {
+                    field,
+                    message: format!("init {i} is also a source init; held-out inits must differ"),
+                });
+            }
         }
-        if !(16..=512).contains(&self.image_size) {
-            return Err(CampaignError::Field {
-                field: "image_size",
-                message: format!(
-                    "{} px is outside 16..=512 (the scenes' offscreen buffer)",
-                    self.image_size
-                ),
-            });
-        }
-        if !(self.contrast.tau >= 0.0 && self.contrast.tau.is_finite()) {
-            return Err(CampaignError::Field {
-                field: "contrast.tau",
-                message: format!("{} is not a distance", self.contrast.tau),
-            });
-        }
+        self.check_numbers()?;
         let expand_all = |ids: &[String]| -> Result<Vec<Option<String>>, CampaignError> {
             let mut out = Vec::new();
             for id in ids {
@@ -265,6 +260,27 @@ impl CampaignConfig {
         };
         let cs = expand_all(&self.contrast.perturbations)?;
         let ev = expand_all(&self.eval.perturbations)?;
+        for (field, ids, expanded) in [
+            ("contrast.perturbations", &self.contrast.perturbations, &cs),
+            ("eval.perturbations", &self.eval.perturbations, &ev),
+        ] {
+            if ids.is_empty() {
+                return Err(CampaignError::Field {
+                    field,
+                    message: "is empty; list at least one perturbation, pool or `source`".into(),
+                });
+            }
+            let mut seen = std::collections::BTreeSet::new();
+            if let Some(dup) = expanded.iter().find(|p| !seen.insert(*p)) {
+                return Err(CampaignError::Field {
+                    field,
+                    message: format!(
+                        "`{}` is listed twice (directly or through a pool); each would overwrite the other's records",
+                        dup.as_deref().unwrap_or("source")
+                    ),
+                });
+            }
+        }
         let mut jobs = Vec::new();
         for &task in &tasks {
             for (stage, inits) in [(Stage::SrcTrain, &train), (Stage::SrcCal, &cal)] {
@@ -299,6 +315,74 @@ impl CampaignConfig {
             }
         }
         Ok(jobs)
+    }
+
+    /// The numeric fields against their documented ranges (see `docs/campaign.md`).
+    fn check_numbers(&self) -> Result<(), CampaignError> {
+        let field = |field: &'static str, message: String| Err(CampaignError::Field { field, message });
+        let c = &self.contrast;
+        if c.cal_every == 0 {
+            return field("contrast.cal_every", "must be at least 1".to_string());
+        }
+        if !(16..=512).contains(&self.image_size) {
+            return field(
+                "image_size",
+                format!(
+                    "{} px is outside 16..=512 (the scenes' offscreen buffer)",
+                    self.image_size
+                ),
+            );
+        }
+        if !(0.0..=MAX_TAU).contains(&c.tau) {
+            return field(
+                "contrast.tau",
+                format!("{} is not a distance in [0, {MAX_TAU}] m", c.tau),
+            );
+        }
+        if c.radius > crate::dtw::MAX_RADIUS {
+            return field(
+                "contrast.radius",
+                format!("{} is over the limit of {}", c.radius, crate::dtw::MAX_RADIUS),
+            );
+        }
+        for (name, budget) in [
+            ("contrast.budget_success", c.budget_success),
+            ("contrast.budget_failure", c.budget_failure),
+        ] {
+            if budget == 0 {
+                return field(name, "must be at least 1 (a pool of 0 accepts nothing)".into());
+            }
+        }
+        if !(1..=MAX_SEEDS).contains(&self.seeds) {
+            return field(
+                "seeds",
+                format!("{} is outside 1..={MAX_SEEDS}", self.seeds),
+            );
+        }
+        Ok(())
+    }
+
+    /// The fields that decide which rollouts are run and how (tasks, inits, perturbations,
+    /// policy, image size) and differ between `self` and `other`. The others (budgets, τ,
+    /// radius, `cal_every`, seeds) only steer rejection and training, which every run
+    /// recomputes from the records, so they may change between runs of one directory.
+    pub fn rollout_fields_differing(&self, other: &CampaignConfig) -> Vec<&'static str> {
+        let (a, b) = (self, other);
+        [
+            ("policy", a.policy == b.policy),
+            ("tasks", a.tasks == b.tasks),
+            ("image_size", a.image_size == b.image_size),
+            ("source", a.source == b.source),
+            (
+                "contrast.perturbations",
+                a.contrast.perturbations == b.contrast.perturbations,
+            ),
+            ("contrast.inits", a.contrast.inits == b.contrast.inits),
+            ("eval", a.eval == b.eval),
+        ]
+        .into_iter()
+        .filter_map(|(name, same)| (!same).then_some(name))
+        .collect()
     }
 
     /// Rejection parameters of the contrast stage.

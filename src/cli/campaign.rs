@@ -67,7 +67,10 @@ pub struct Args {
     pub quiet: bool,
 }
 
-/// Writes `campaign.toml`, or checks that the directory was made by this same campaign.
+/// Writes `campaign.toml`, or checks that the directory was made by a campaign with the same
+/// rollouts. Fields that only steer rejection and training (budgets, τ, seeds, …) may change:
+/// every run recomputes those from the records, so a corrected config can always finish a
+/// directory. The file is replaced atomically, so a kill never leaves it half-written.
 fn pin_config(dir: &Path, cfg: &CampaignConfig) -> anyhow::Result<()> {
     let path = dir.join("campaign.toml");
     let text = toml::to_string(cfg).context("serialising the campaign")?;
@@ -76,14 +79,26 @@ fn pin_config(dir: &Path, cfg: &CampaignConfig) -> anyhow::Result<()> {
             .with_context(|| format!("reading {}", path.display()))?;
         let old: CampaignConfig =
             toml::from_str(&old).with_context(|| format!("parsing {}", path.display()))?;
+        let differ = old.rollout_fields_differing(cfg);
         anyhow::ensure!(
-            &old == cfg,
-            "{} was written by a different campaign; resume with the same config or use a new --out",
+            differ.is_empty(),
+            "{} was written by a different campaign (it differs in {}); resume with the same \
+             rollouts or use a new --out",
+            path.display(),
+            differ.join(", ")
+        );
+        if &old == cfg {
+            return Ok(());
+        }
+        println!(
+            "campaign: {} updated (rejection or training settings changed; records are reused)",
             path.display()
         );
-        return Ok(());
     }
-    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+    let tmp = dir.join(".campaign.toml.tmp");
+    std::fs::write(&tmp, text)
+        .and_then(|()| std::fs::rename(&tmp, &path))
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 fn progress(len: usize, quiet: bool, what: &str) -> anyhow::Result<ProgressBar> {
@@ -149,11 +164,20 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     };
     let jobs = cfg.plan(reg.len(), &expand)?;
     let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
+    // Everything that can be checked before the first rollout is checked here, so a bad
+    // config never reaches the directory.
+    let exp: crate::eval::experiment::ExperimentConfig =
+        super::load_toml(args.experiment.as_ref())?;
+    let exp_plan = exp.plan(Some(args.seeds.unwrap_or(cfg.seeds)))?;
 
     let out = &args.out;
     let rollouts_dir = out.join("rollouts");
     std::fs::create_dir_all(&rollouts_dir)
         .with_context(|| format!("creating {}", rollouts_dir.display()))?;
+    let lock = crate::campaign::lock::acquire(out, shard.map(|s| (s.index, s.count)))?;
+    if let Some(stale) = &lock.took_over {
+        println!("campaign: took over the stale lock of {stale}, which no longer runs");
+    }
     pin_config(out, &cfg)?;
 
     let policy_cfg = match &args.policy_config {
@@ -161,8 +185,14 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
         None => PolicyConfig::default(),
     };
+    let driver = Driver::parse(&cfg.policy, &policy_cfg)?;
+    anyhow::ensure!(
+        driver != Driver::Scripted,
+        "policy `scripted` (the privileged expert) records no hidden states, which a campaign's \
+         dataset needs; use `reference` or a server that sends them"
+    );
     let plan = BatchPlan {
-        driver: Driver::parse(&cfg.policy, &policy_cfg)?,
+        driver,
         address: cfg.policy.clone(),
         policy_cfg,
         cameras: Some(CameraConfig {
@@ -374,9 +404,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
 
     // 5. Train, calibrate and evaluate C1–C4.
     if !args.no_experiment {
-        let exp: crate::eval::experiment::ExperimentConfig =
-            super::load_toml(args.experiment.as_ref())?;
-        let exp_plan = exp.plan(Some(args.seeds.unwrap_or(cfg.seeds)))?;
         let res = crate::eval::experiment::run(
             &ds,
             &exp_plan,

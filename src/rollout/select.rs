@@ -22,6 +22,11 @@ pub fn parse_indices(text: &str, count: usize) -> Result<Vec<usize>, String> {
             if hi < lo {
                 return Err(format!("`{part}`: range end is below its start"));
             }
+            // Checked before the range is expanded, so `0..18446744073709551615` allocates
+            // nothing.
+            if hi >= count {
+                return Err(out_of_range(hi, count));
+            }
             out.extend(lo..=hi);
         } else {
             out.push(
@@ -31,12 +36,20 @@ pub fn parse_indices(text: &str, count: usize) -> Result<Vec<usize>, String> {
         }
     }
     if let Some(bad) = out.iter().find(|&&i| i >= count) {
-        return Err(format!(
-            "index {bad} is out of range (0..{})",
-            count.saturating_sub(1)
-        ));
+        return Err(out_of_range(*bad, count));
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    if let Some(dup) = out.iter().find(|&&i| !seen.insert(i)) {
+        return Err(format!("index {dup} is selected twice"));
     }
     Ok(out)
+}
+
+fn out_of_range(index: usize, count: usize) -> String {
+    format!(
+        "index {index} is out of range (0..{})",
+        count.saturating_sub(1)
+    )
 }
 
 #[cfg(test)]
@@ -51,5 +64,9 @@ mod tests {
         assert!(parse_indices("50", 50).is_err());
         assert!(parse_indices("3..1", 50).is_err());
         assert!(parse_indices("x", 50).is_err());
+        assert!(parse_indices("1,1", 50).unwrap_err().contains("twice"));
+        assert!(parse_indices("0..3,2", 50).unwrap_err().contains("twice"));
+        let huge = parse_indices("0..18446744073709551615", 50).unwrap_err();
+        assert!(huge.contains("out of range"), "{huge}");
     }
 }
