@@ -13,6 +13,9 @@
 
 use std::collections::BTreeMap;
 
+mod csv;
+pub use csv::{CsvError, MAX_CSV_POINTS, parse_csv};
+
 /// A trajectory point (metres).
 pub type Point = [f64; 3];
 
@@ -22,10 +25,32 @@ pub enum DtwError {
     /// One of the two series has no points.
     #[error("DTW needs non-empty series, but series {which} is empty")]
     EmptySeries { which: &'static str },
-    /// A point holds NaN or infinity.
-    #[error("series {which} has a non-finite value at point {index}")]
+    /// A point holds NaN or infinity, or a coordinate beyond [`MAX_COORD_M`].
+    #[error(
+        "series {which} has a non-finite value or one beyond ±{MAX_COORD_M} m at point {index}"
+    )]
     NonFinite { which: &'static str, index: usize },
+    /// The radius is over [`MAX_RADIUS`].
+    #[error("FastDTW radius {radius} is over the limit of {MAX_RADIUS}")]
+    RadiusTooLarge { radius: usize },
+    /// The cost matrix (or FastDTW window) would hold more than [`MAX_CELLS`] cells.
+    #[error(
+        "DTW of {len_a} × {len_b} points needs {cells} cells, over the limit of {MAX_CELLS} \
+         (use FastDTW, or shorter series)"
+    )]
+    TooLarge {
+        len_a: usize,
+        len_b: usize,
+        cells: usize,
+    },
 }
+
+/// Largest FastDTW radius.
+pub const MAX_RADIUS: usize = 1000;
+/// Most cells one DTW grid or window may have (9 bytes each: about 300 MB).
+pub const MAX_CELLS: usize = 1 << 25;
+/// Largest coordinate magnitude (m); with it every sum of costs stays finite.
+pub const MAX_COORD_M: f64 = 1e6;
 
 /// The result of one DTW alignment.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -96,7 +121,10 @@ fn check(series: &[Point], which: &'static str) -> Result<(), DtwError> {
     if series.is_empty() {
         return Err(DtwError::EmptySeries { which });
     }
-    if let Some(index) = series.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
+    if let Some(index) = series
+        .iter()
+        .position(|p| p.iter().any(|v| !(v.abs() <= MAX_COORD_M)))
+    {
         return Err(DtwError::NonFinite { which, index });
     }
     Ok(())
@@ -124,13 +152,16 @@ impl Dtw {
         check(a, "a")?;
         check(b, "b")?;
         self.full_window(a.len(), b.len());
-        Ok(self.run_window(a, b))
+        self.run_window(a, b)
     }
 
     /// FastDTW with the given radius (SPEC default 1).
     pub fn fast(&mut self, a: &[Point], b: &[Point], radius: usize) -> Result<DtwResult, DtwError> {
         check(a, "a")?;
         check(b, "b")?;
+        if radius > MAX_RADIUS {
+            return Err(DtwError::RadiusTooLarge { radius });
+        }
         let min_size = radius + 2;
         // Build the coarse levels: level k+1 = reduce(level k) while both are long enough.
         let mut depth = 0usize;
@@ -165,14 +196,14 @@ impl Dtw {
                 (la[k - 1].len(), lb[k - 1].len())
             }
         };
-        let result = {
+        let result = (|| {
             let (sa, sb): (&[Point], &[Point]) = if depth == 0 {
                 (a, b)
             } else {
                 (&levels_a[depth - 1], &levels_b[depth - 1])
             };
             self.full_window(sa.len(), sb.len());
-            let mut res = self.run_window(sa, sb);
+            let mut res = self.run_window(sa, sb)?;
             let mut level = depth;
             while level > 0 {
                 let (cn, cm) = series(level, &levels_a, &levels_b);
@@ -184,13 +215,13 @@ impl Dtw {
                 } else {
                     (&levels_a[level - 1], &levels_b[level - 1])
                 };
-                res = self.run_window(fa, fb);
+                res = self.run_window(fa, fb)?;
             }
-            res
-        };
+            Ok(res)
+        })();
         std::mem::swap(&mut self.levels_a, &mut levels_a);
         std::mem::swap(&mut self.levels_b, &mut levels_b);
-        Ok(result)
+        result
     }
 
     /// The warping path of the last call, as (index into a, index into b).
@@ -235,9 +266,20 @@ impl Dtw {
         }
     }
 
-    /// DTW inside the window `lo..=hi` per row; fills `self.path`.
-    fn run_window(&mut self, a: &[Point], b: &[Point]) -> DtwResult {
+    /// DTW inside the window `lo..=hi` per row; fills `self.path`. The window's size is
+    /// checked against [`MAX_CELLS`] before its matrices are allocated.
+    fn run_window(&mut self, a: &[Point], b: &[Point]) -> Result<DtwResult, DtwError> {
         let n = a.len();
+        let total = (0..n).fold(0usize, |acc, i| {
+            acc.saturating_add(self.hi[i] + 1 - self.lo[i])
+        });
+        if total > MAX_CELLS {
+            return Err(DtwError::TooLarge {
+                len_a: n,
+                len_b: b.len(),
+                cells: total,
+            });
+        }
         self.offset.clear();
         let mut total = 0usize;
         for i in 0..n {
@@ -308,9 +350,11 @@ impl Dtw {
             if i == 0 && j == 0 {
                 break;
             }
-            match self.dir[self.offset[i] + j - self.lo[i]] {
-                DIR_UP => i -= 1,
-                DIR_LEFT => j -= 1,
+            // On the first row or column there is one way back, whatever the cell says.
+            match (i, j, self.dir[self.offset[i] + j - self.lo[i]]) {
+                (0, _, _) => j -= 1,
+                (_, 0, _) | (_, _, DIR_UP) => i -= 1,
+                (_, _, DIR_LEFT) => j -= 1,
                 _ => {
                     i -= 1;
                     j -= 1;
@@ -318,10 +362,10 @@ impl Dtw {
             }
         }
         self.path.reverse();
-        DtwResult {
+        Ok(DtwResult {
             distance,
             path_length: self.path.len(),
-        }
+        })
     }
 }
 

@@ -27,33 +27,8 @@ pub struct Args {
     pub json: bool,
 }
 
-/// Parses `x,y,z` rows; blank lines and `#` comments are skipped.
-pub fn parse_csv(text: &str, path: &Path) -> anyhow::Result<Vec<Point>> {
-    let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        if fields.len() != 3 {
-            bail!(
-                "{}:{}: expected 3 comma-separated values, got {}",
-                path.display(),
-                i + 1,
-                fields.len()
-            );
-        }
-        let mut p = [0.0; 3];
-        for (k, f) in fields.iter().enumerate() {
-            p[k] = f
-                .parse::<f64>()
-                .with_context(|| format!("{}:{}: `{f}` is not a number", path.display(), i + 1))?;
-        }
-        out.push(p);
-    }
-    Ok(out)
-}
+/// Largest CSV file read (a full [`crate::dtw::MAX_CSV_POINTS`] trajectory fits).
+const MAX_CSV_BYTES: u64 = 256 << 20;
 
 /// Loads a trajectory from CSV or a rollout MCAP.
 pub fn load_trajectory(path: &Path) -> anyhow::Result<Vec<Point>> {
@@ -63,9 +38,19 @@ pub fn load_trajectory(path: &Path) -> anyhow::Result<Vec<Point>> {
         let ee: Vec<Point> = rec.steps.iter().map(|s| s.ee_pos_m).collect();
         return Ok(relative_trajectory(&ee));
     }
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    parse_csv(&text, path)
+    use std::io::Read as _;
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_CSV_BYTES + 1).read_to_string(&mut text))
+        .with_context(|| format!("cannot read {} as UTF-8 text", path.display()))?;
+    if text.len() as u64 > MAX_CSV_BYTES {
+        bail!(
+            "{}: larger than {MAX_CSV_BYTES} bytes; a trajectory CSV holds at most {} points",
+            path.display(),
+            crate::dtw::MAX_CSV_POINTS
+        );
+    }
+    crate::dtw::parse_csv(&text).map_err(|e| anyhow::anyhow!("{}:{}: {}", path.display(), e.line, e.message))
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
