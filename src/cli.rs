@@ -10,6 +10,7 @@ pub mod detector;
 pub mod dtw;
 pub mod experiment;
 pub mod import;
+pub mod monitor;
 pub mod perturb;
 pub mod ping;
 pub mod render;
@@ -93,6 +94,9 @@ pub enum Command {
     Experiment(experiment::Args),
     /// Benchmarks (`trainer`).
     Bench(bench::Args),
+    /// Watch a live policy: an openpi websocket proxy that scores hidden states with a saved
+    /// detector and adds `safecast/score`, `safecast/alarm`, … to every reply.
+    Monitor(monitor::Args),
 }
 
 impl Cli {
@@ -111,6 +115,7 @@ impl Cli {
             Command::Detector(a) => detector::run(a),
             Command::Experiment(a) => experiment::run(a),
             Command::Bench(a) => bench::run(a),
+            Command::Monitor(a) => monitor::run(a),
         }
     }
 }

@@ -210,6 +210,11 @@ impl Detector {
         &self.info
     }
 
+    /// The probe in its one-inference-at-a-time form (for a live monitor).
+    pub fn online_probe(&self) -> Result<crate::probe::online::OnlineProbe, DetectorError> {
+        Ok(crate::probe::online::OnlineProbe::new(&self.probe)?)
+    }
+
     /// The band δ_t at inference step `t`.
     pub fn threshold_at(&self, t: usize) -> f64 {
         self.threshold.at(t)

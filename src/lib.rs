@@ -15,6 +15,7 @@ pub mod dataset;
 pub mod detector;
 pub mod dtw;
 pub mod eval;
+pub mod monitor;
 pub mod perturb;
 pub mod policy;
 pub mod probe;

@@ -17,6 +17,7 @@
 
 mod lstm;
 mod mlp;
+pub mod online;
 
 use candle_core::{Device, Tensor};
 use rand::seq::SliceRandom;

@@ -5,6 +5,7 @@
 //! An aborted episode is still finished, with label `aborted`.
 
 pub mod hidden;
+pub mod monitor;
 pub mod schema;
 
 use std::collections::BTreeMap;
@@ -18,6 +19,7 @@ use serde::{Deserialize, Serialize};
 use crate::policy::{Hidden, Image};
 
 pub use hidden::{HiddenDtype, decode_hidden, encode_hidden};
+pub use monitor::{MonitorMeta, MonitorScore, TOPIC_MONITOR};
 
 /// Topic of the per-step channel.
 pub const TOPIC_STEP: &str = "/rollout/step";
@@ -62,13 +64,15 @@ pub enum RecordError {
     },
 }
 
-/// Episode label. `Aborted` is never counted as a failure.
+/// Episode label. `Aborted` is never counted as a failure; `Stopped` (ended by the runtime
+/// monitor's alarm) is never counted as a success or a failure.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Label {
     Success,
     Failure,
     Aborted,
+    Stopped,
 }
 
 /// Timing summary of an episode.
@@ -124,6 +128,9 @@ pub struct RolloutMeta {
     pub steps: u32,
     #[serde(default)]
     pub timings: RolloutTimings,
+    /// The runtime monitor's account, when the episode ran under `--monitor`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub monitor: Option<MonitorMeta>,
 }
 
 /// One control step.
@@ -225,6 +232,8 @@ pub struct RolloutRecord {
     pub steps: Vec<StepRecord>,
     pub hidden: Vec<HiddenRecord>,
     pub frames: Vec<FrameRecord>,
+    /// The runtime monitor's score per inference (`--monitor`), in order.
+    pub monitor_scores: Vec<MonitorScore>,
     /// Message count per topic.
     pub message_counts: BTreeMap<String, u64>,
 }
@@ -249,6 +258,8 @@ pub struct RolloutWriter {
     ch_meta: u16,
     cameras: BTreeMap<String, u16>,
     image_schema: u16,
+    /// `/monitor/score`, created on first use.
+    ch_monitor: Option<u16>,
     sequence: u32,
 }
 
@@ -336,6 +347,7 @@ impl RolloutWriter {
             ch_meta,
             cameras: BTreeMap::new(),
             image_schema,
+            ch_monitor: None,
             sequence: 0,
         })
     }
@@ -518,6 +530,7 @@ fn serde_plain_label(l: Label) -> &'static str {
         Label::Success => "success",
         Label::Failure => "failure",
         Label::Aborted => "aborted",
+        Label::Stopped => "stopped",
     }
 }
 
@@ -587,6 +600,7 @@ pub fn read_rollout(path: &Path) -> Result<RolloutRecord, RecordError> {
     let mut steps = Vec::new();
     let mut hidden = Vec::new();
     let mut frames = Vec::new();
+    let mut monitor_scores = Vec::new();
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
     let mut meta_msg: Option<RolloutMeta> = None;
     for msg in mcap::MessageStream::new(&buf).map_err(mcap_err)? {
@@ -609,6 +623,10 @@ pub fn read_rollout(path: &Path) -> Result<RolloutRecord, RecordError> {
                     hidden: h,
                 });
             }
+            TOPIC_MONITOR => monitor_scores.push(
+                serde_json::from_slice::<MonitorScore>(&msg.data)
+                    .map_err(|e| bad(topic, index, e.to_string()))?,
+            ),
             TOPIC_META => {
                 meta_msg = Some(
                     serde_json::from_slice(&msg.data)
@@ -653,6 +671,7 @@ pub fn read_rollout(path: &Path) -> Result<RolloutRecord, RecordError> {
         steps,
         hidden,
         frames,
+        monitor_scores,
         message_counts: counts,
     })
 }
@@ -696,6 +715,7 @@ mod tests {
                 inferences: 2,
                 ..Default::default()
             },
+            monitor: None,
         }
     }
 

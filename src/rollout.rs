@@ -2,11 +2,14 @@
 //!
 //! A rollout ends `success` when the BDDL goal holds, `failure` at the step limit, and
 //! `aborted` when the policy or the simulator failed: an aborted episode says nothing about
-//! the policy's competence and must never be counted as a failure.
+//! the policy's competence and must never be counted as a failure. Under
+//! `--monitor DIR --stop-on-alarm` an episode the monitor stops ends `stopped`, which is
+//! neither a success nor a failure ([`monitor`]).
 
 pub mod batch;
 pub mod cameras;
 pub mod expert;
+pub mod monitor;
 pub mod policy_actor;
 pub mod record;
 pub mod reference;
@@ -37,6 +40,8 @@ pub enum Label {
     Success,
     Failure,
     Aborted,
+    /// Ended by the runtime monitor's alarm: never counted as success or failure.
+    Stopped,
 }
 
 impl Label {
@@ -45,6 +50,7 @@ impl Label {
             Label::Success => "success",
             Label::Failure => "failure",
             Label::Aborted => "aborted",
+            Label::Stopped => "stopped",
         }
     }
 }
@@ -63,6 +69,9 @@ pub enum Termination {
     SimUnstable(String),
     /// The goal could not be evaluated.
     GoalError(String),
+    /// The runtime monitor alarmed at inference `inference` (control step `step`) and the
+    /// episode was stopped there (`--stop-on-alarm`).
+    Stopped { step: usize, inference: usize },
 }
 
 impl Termination {
@@ -70,6 +79,7 @@ impl Termination {
         match self {
             Termination::GoalReached => Label::Success,
             Termination::StepLimit => Label::Failure,
+            Termination::Stopped { .. } => Label::Stopped,
             _ => Label::Aborted,
         }
     }
@@ -82,6 +92,9 @@ impl Termination {
             Termination::PolicyError(e) => format!("policy_error: {e}"),
             Termination::SimUnstable(e) => format!("sim_unstable: {e}"),
             Termination::GoalError(e) => format!("goal_error: {e}"),
+            Termination::Stopped { step, inference } => {
+                format!("stopped: monitor alarm at inference {inference} (step {step})")
+            }
         }
     }
 }
@@ -130,6 +143,8 @@ pub enum ActError {
     Policy(#[from] crate::policy::PolicyError),
     #[error("rendering the observation failed: {0}")]
     Render(String),
+    #[error("runtime monitor: {0}")]
+    Monitor(String),
 }
 
 /// Anything that picks actions in an episode.
@@ -185,6 +200,8 @@ pub struct Episode {
     pub wall_secs: f64,
     pub sim_secs: f64,
     pub act_secs: f64,
+    /// The runtime monitor's scores and alarm (`--monitor`).
+    pub monitor: Option<monitor::EpisodeMonitor>,
 }
 
 impl Episode {
@@ -202,6 +219,7 @@ impl Episode {
             wall_secs: 0.0,
             sim_secs: 0.0,
             act_secs: 0.0,
+            monitor: None,
         }
     }
 
@@ -232,7 +250,7 @@ impl Default for EpisodeConfig {
     }
 }
 
-fn goal_holds(scene: &Scene) -> Result<bool, GoalError> {
+pub(crate) fn goal_holds(scene: &Scene) -> Result<bool, GoalError> {
     goal::eval(&scene.sim, &scene.bodies, &scene.problem.goal)
 }
 

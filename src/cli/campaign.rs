@@ -65,6 +65,13 @@ pub struct Args {
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
+    /// Watch every rollout with this saved detector (`docs/monitor.md`); the summary reports
+    /// failures caught, successes interrupted and the lead time. Resume with the same flags.
+    #[arg(long)]
+    pub monitor: Option<PathBuf>,
+    /// With `--monitor`: end each episode at its first alarm, labelled `stopped`.
+    #[arg(long, requires = "monitor")]
+    pub stop_on_alarm: bool,
 }
 
 /// Writes `campaign.toml`, or checks that the directory was made by this same campaign.
@@ -101,12 +108,13 @@ fn progress(len: usize, quiet: bool, what: &str) -> anyhow::Result<ProgressBar> 
     Ok(bar)
 }
 
-/// Success / failure / aborted counts.
+/// Success / failure / aborted / stopped counts (the last two are neither success nor failure).
 #[derive(Debug, Default, Clone, Copy, serde::Serialize)]
 struct Counts {
     success: usize,
     failure: usize,
     aborted: usize,
+    stopped: usize,
 }
 
 impl Counts {
@@ -115,6 +123,7 @@ impl Counts {
             Label::Success => self.success += 1,
             Label::Failure => self.failure += 1,
             Label::Aborted => self.aborted += 1,
+            Label::Stopped => self.stopped += 1,
         }
     }
     fn success_rate(&self) -> Option<f64> {
@@ -161,8 +170,12 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
         None => PolicyConfig::default(),
     };
+    let driver = Driver::parse(&cfg.policy, &policy_cfg)?;
+    let monitor =
+        super::rollout::monitor_plan(args.monitor.as_deref(), args.stop_on_alarm, &driver)?;
     let plan = BatchPlan {
-        driver: Driver::parse(&cfg.policy, &policy_cfg)?,
+        monitor,
+        driver,
         address: cfg.policy.clone(),
         policy_cfg,
         cameras: Some(CameraConfig {
@@ -204,6 +217,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             Err(_) => true,
         })
         .collect();
+    check_monitor(&jobs, &path_of, &todo, plan.monitor.as_ref())?;
     let batch: Vec<BatchJob> = todo
         .iter()
         .map(|j| BatchJob {
@@ -248,11 +262,12 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     }
     for (stage, c) in &ran {
         println!(
-            "ran {:<9} {} success, {} failure, {} aborted",
+            "ran {:<9} {} success, {} failure, {} aborted, {} stopped",
             stage.as_str(),
             c.success,
             c.failure,
-            c.aborted
+            c.aborted,
+            c.stopped
         );
     }
     if let Some(s) = shard {
@@ -290,7 +305,9 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let candidates: Vec<Candidate> = jobs
         .iter()
         .zip(&records)
-        .filter(|(j, r)| j.stage == Stage::Contrast && r.meta.label != Label::Aborted)
+        .filter(|(j, r)| {
+            j.stage == Stage::Contrast && matches!(r.meta.label, Label::Success | Label::Failure)
+        })
         .map(|(j, r)| Candidate {
             job: j.clone(),
             success: r.meta.label == Label::Success,
@@ -324,7 +341,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             Conversion::Row(row) => ds
                 .push(*row)
                 .with_context(|| format!("adding {}", job.stem()))?,
-            Conversion::Aborted => {}
+            Conversion::Aborted | Conversion::Stopped => {}
             Conversion::NoHidden => no_hidden += 1,
         }
     }
@@ -357,17 +374,21 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         "policy": cfg.policy,
         "stages": by_stage.iter().map(|(s, c)| (s.as_str().to_string(), json!({
             "success": c.success, "failure": c.failure, "aborted": c.aborted,
-            "success_rate": c.success_rate(),
+            "stopped": c.stopped, "success_rate": c.success_rate(),
         }))).collect::<serde_json::Map<_, _>>(),
         "conditions": by_condition.iter().map(|((s, cond), c)| json!({
             "stage": s.as_str(), "condition": cond, "success": c.success,
-            "failure": c.failure, "aborted": c.aborted, "success_rate": c.success_rate(),
+            "failure": c.failure, "aborted": c.aborted, "stopped": c.stopped,
+            "success_rate": c.success_rate(),
         })).collect::<Vec<_>>(),
         "contrast_candidates": verdicts.len(),
         "contrast_accepted": accepted,
         "dataset_rollouts": ds.len(),
     });
     print_stages(&by_stage);
+    if let Some(m) = &plan.monitor {
+        summary["monitor"] = monitor_summary(&jobs, &records, m);
+    }
     let path = out.join("conditions.md");
     std::fs::write(&path, conditions_table(&by_condition))
         .with_context(|| format!("writing {}", path.display()))?;
@@ -541,15 +562,16 @@ fn detector_table(
 /// Success rate per stage and condition, as a Markdown table.
 fn conditions_table(by_condition: &BTreeMap<(Stage, String), Counts>) -> String {
     let mut md = String::from(
-        "| stage | condition | success | failure | aborted | success rate |\n|---|---|---|---|---|---|\n",
+        "| stage | condition | success | failure | aborted | stopped | success rate |\n|---|---|---|---|---|---|---|\n",
     );
     for ((stage, condition), c) in by_condition {
         md.push_str(&format!(
-            "| {} | {condition} | {} | {} | {} | {} |\n",
+            "| {} | {condition} | {} | {} | {} | {} | {} |\n",
             stage.as_str(),
             c.success,
             c.failure,
             c.aborted,
+            c.stopped,
             c.success_rate()
                 .map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
         ));
@@ -557,14 +579,86 @@ fn conditions_table(by_condition: &BTreeMap<(Stage, String), Counts>) -> String 
     md
 }
 
+/// Refuses to resume a campaign whose finished records were made under another monitor
+/// setting (their labels and alarms would not mean the same).
+fn check_monitor(
+    jobs: &[Job],
+    path_of: &dyn Fn(&Job) -> PathBuf,
+    todo: &[&Job],
+    monitor: Option<&crate::rollout::monitor::MonitorPlan>,
+) -> anyhow::Result<()> {
+    for job in jobs.iter().filter(|j| !todo.contains(j)) {
+        let path = path_of(job);
+        let Ok(rec) = crate::record::read_rollout(&path) else {
+            continue;
+        };
+        let same = match monitor {
+            None => rec.meta.monitor.is_none(),
+            Some(m) => m.same_as(rec.meta.monitor.as_ref()),
+        };
+        anyhow::ensure!(
+            same,
+            "{} was recorded {}, this run asks for {}; resume with the same --monitor and \
+             --stop-on-alarm, or use a new --out",
+            path.display(),
+            rec.meta
+                .monitor
+                .as_ref()
+                .map_or("without a monitor".to_string(), |m| format!(
+                    "under monitor {} (stop_on_alarm {})",
+                    m.detector, m.stop_on_alarm
+                )),
+            monitor.map_or("no monitor".to_string(), |m| format!(
+                "monitor {} (stop_on_alarm {})",
+                m.watch.source(),
+                m.stop_on_alarm
+            ))
+        );
+    }
+    Ok(())
+}
+
+/// The monitor's outcomes per stage and overall, printed and as JSON.
+fn monitor_summary(
+    jobs: &[Job],
+    records: &[RolloutRecord],
+    m: &crate::rollout::monitor::MonitorPlan,
+) -> serde_json::Value {
+    use crate::rollout::monitor::MonitorSummary;
+    let dt = 1.0 / crate::sim::CONTROL_HZ;
+    let mut all = MonitorSummary::default();
+    let mut by_stage = BTreeMap::<Stage, MonitorSummary>::new();
+    for (job, rec) in jobs.iter().zip(records) {
+        all.add(&rec.meta);
+        by_stage.entry(job.stage).or_default().add(&rec.meta);
+    }
+    for (stage, s) in &by_stage {
+        println!("{:<9} {}", stage.as_str(), s.text(dt));
+    }
+    println!("all       {}", all.text(dt));
+    let i = m.watch.info();
+    let mut j = all.json(dt);
+    j["detector"] = json!(m.watch.source());
+    j["config"] = json!(i.config);
+    j["alpha"] = json!(i.alpha);
+    j["stop_on_alarm"] = json!(m.stop_on_alarm);
+    j["stages"] = by_stage
+        .iter()
+        .map(|(s, v)| (s.as_str().to_string(), v.json(dt)))
+        .collect::<serde_json::Map<_, _>>()
+        .into();
+    j
+}
+
 fn print_stages(by_stage: &BTreeMap<Stage, Counts>) {
     for (stage, c) in by_stage {
         println!(
-            "{:<9} {:>4} success {:>4} failure {:>3} aborted  success rate {}",
+            "{:<9} {:>4} success {:>4} failure {:>3} aborted {:>3} stopped  success rate {}",
             stage.as_str(),
             c.success,
             c.failure,
             c.aborted,
+            c.stopped,
             c.success_rate()
                 .map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
         );

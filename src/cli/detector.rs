@@ -102,8 +102,8 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                     Split::parse(&s).ok_or_else(|| anyhow::anyhow!("--split `{s}`: unknown split"))
                 })
                 .transpose()?;
-            let (rollouts, aborted) = read_input(&input, split)?;
-            score(&det, &rollouts, aborted, json, plot.as_deref())?;
+            let (rollouts, skipped) = read_input(&input, split)?;
+            score(&det, &rollouts, skipped, json, plot.as_deref())?;
         }
     }
     Ok(Outcome::Ok)
@@ -114,8 +114,9 @@ pub fn pct(r: Option<f64>) -> String {
     r.map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
 }
 
-/// Labelled rollouts of a dataset or an `.mcap` directory, and how many aborted ones were skipped.
-fn read_input(input: &Path, split: Option<Split>) -> anyhow::Result<(Vec<RolloutData>, usize)> {
+/// Labelled rollouts of a dataset or an `.mcap` directory, and how many aborted or stopped
+/// ones were skipped.
+fn read_input(input: &Path, split: Option<Split>) -> anyhow::Result<(Vec<RolloutData>, Skipped)> {
     if input.join("manifest.json").exists() {
         let ds =
             Dataset::read(input).with_context(|| format!("reading dataset {}", input.display()))?;
@@ -125,10 +126,10 @@ fn read_input(input: &Path, split: Option<Split>) -> anyhow::Result<(Vec<Rollout
             .filter(|r| split.is_none_or(|s| r.split == s))
             .cloned()
             .collect();
-        return Ok((rows, 0));
+        return Ok((rows, Skipped::default()));
     }
     let mut rows = Vec::new();
-    let mut aborted = 0;
+    let mut skipped = Skipped::default();
     for f in crate::record::list_rollouts(input)? {
         let rec = crate::record::read_rollout(&f)?;
         // The split is irrelevant here; a placeholder keeps campaign candidates readable.
@@ -136,19 +137,27 @@ fn read_input(input: &Path, split: Option<Split>) -> anyhow::Result<(Vec<Rollout
             .with_context(|| format!("converting {}", f.display()))?
         {
             Conversion::Row(r) => rows.push(*r),
-            Conversion::Aborted => aborted += 1,
+            Conversion::Aborted => skipped.aborted += 1,
+            Conversion::Stopped => skipped.stopped += 1,
             Conversion::NoHidden => {
                 anyhow::bail!("{}: the rollout has no hidden states", f.display())
             }
         }
     }
-    Ok((rows, aborted))
+    Ok((rows, skipped))
+}
+
+/// Records left out of the scoring: neither is a success or a failure.
+#[derive(Debug, Clone, Copy, Default)]
+struct Skipped {
+    aborted: usize,
+    stopped: usize,
 }
 
 fn score(
     det: &Detector,
     rollouts: &[RolloutData],
-    aborted: usize,
+    skipped: Skipped,
     json: bool,
     plot: Option<&Path>,
 ) -> anyhow::Result<()> {
@@ -188,7 +197,8 @@ fn score(
             out,
             "{}",
             json!({"summary": true, "config": i.config, "alpha": i.alpha, "rollouts": rollouts.len(),
-                   "failures": c.failures, "successes": c.successes, "aborted_skipped": aborted,
+                   "failures": c.failures, "successes": c.successes, "aborted_skipped": skipped.aborted,
+                   "stopped_skipped": skipped.stopped,
                    "true_positive_rate": c.true_positive_rate(),
                    "false_positive_rate": c.false_positive_rate(),
                    "mean_detection_fraction": c.mean_detection_fraction()})
@@ -197,7 +207,7 @@ fn score(
         writeln!(
             out,
             "{} at α = {}: {}/{} failures alarmed ({}), {}/{} successes alarmed ({}); \
-             mean detection at {} of the episode; {aborted} aborted rollouts skipped",
+             mean detection at {} of the episode; {} aborted and {} stopped rollouts skipped",
             i.config,
             i.alpha,
             c.failures_alarmed,
@@ -206,7 +216,9 @@ fn score(
             c.successes_alarmed,
             c.successes,
             pct(c.false_positive_rate()),
-            pct(c.mean_detection_fraction())
+            pct(c.mean_detection_fraction()),
+            skipped.aborted,
+            skipped.stopped
         )?;
     }
     if let Some(base) = plot {

@@ -110,7 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             };
             let files = crate::record::list_rollouts(&dir)?;
             let mut ds = Dataset::new();
-            let (mut aborted, mut no_hidden) = (0usize, 0usize);
+            let (mut aborted, mut stopped, mut no_hidden) = (0usize, 0usize, 0usize);
             for f in &files {
                 let rec = crate::record::read_rollout(f)?;
                 match convert(&rec, split, condition.as_deref())
@@ -120,12 +120,13 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                         .push(*r)
                         .with_context(|| format!("adding {}", f.display()))?,
                     Conversion::Aborted => aborted += 1,
+                    Conversion::Stopped => stopped += 1,
                     Conversion::NoHidden => no_hidden += 1,
                 }
             }
             anyhow::ensure!(
                 !ds.is_empty(),
-                "{}: no importable rollouts ({} files, {aborted} aborted, {no_hidden} without hidden states)",
+                "{}: no importable rollouts ({} files, {aborted} aborted, {stopped} stopped, {no_hidden} without hidden states)",
                 dir.display(),
                 files.len()
             );
@@ -133,7 +134,8 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                 .with_context(|| format!("writing {}", out.display()))?;
             println!("imported {} into {}", describe(&ds), out.display());
             println!(
-                "skipped {aborted} aborted rollout(s) (never labelled failure) and {no_hidden} without hidden states"
+                "skipped {aborted} aborted rollout(s) (never labelled failure), {stopped} stopped by the monitor \
+                 (neither success nor failure) and {no_hidden} without hidden states"
             );
         }
         Source::Synthetic {

@@ -15,6 +15,7 @@ use crate::rollout::batch::{
     BatchJob, BatchPlan, Driver, EpisodeResult, PerturbContext, run_batch,
 };
 use crate::rollout::cameras::CameraConfig;
+use crate::rollout::monitor::{MonitorPlan, MonitorSummary};
 use crate::rollout::select::parse_indices;
 use crate::rollout::{EpisodeConfig, Label};
 use crate::scene::{AssetLibrary, INITS_PER_TASK};
@@ -92,6 +93,32 @@ pub struct Args {
     /// Step budget per episode.
     #[arg(long, default_value_t = crate::rollout::MAX_STEPS)]
     pub max_steps: usize,
+    /// Watch every episode with this saved detector (`docs/monitor.md`): its score and alarm
+    /// step go into each record.
+    #[arg(long)]
+    pub monitor: Option<PathBuf>,
+    /// With `--monitor`: end an episode at its first alarm, labelled `stopped` (neither success
+    /// nor failure).
+    #[arg(long, requires = "monitor")]
+    pub stop_on_alarm: bool,
+}
+
+/// The monitor of `--monitor DIR [--stop-on-alarm]`, refused for drivers without hidden states.
+pub fn monitor_plan(
+    dir: Option<&std::path::Path>,
+    stop_on_alarm: bool,
+    driver: &Driver,
+) -> anyhow::Result<Option<MonitorPlan>> {
+    let Some(dir) = dir else { return Ok(None) };
+    anyhow::ensure!(
+        *driver != Driver::Scripted,
+        "--monitor: the scripted expert has no hidden states to score"
+    );
+    let watch = crate::monitor::Watch::load(dir)?;
+    Ok(Some(MonitorPlan {
+        watch: std::sync::Arc::new(watch),
+        stop_on_alarm,
+    }))
 }
 
 /// How recorded frames are encoded.
@@ -134,12 +161,14 @@ fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
         policy_cfg.seed = s;
     }
     let driver = Driver::parse(&args.policy, &policy_cfg)?;
+    let monitor = monitor_plan(args.monitor.as_deref(), args.stop_on_alarm, &driver)?;
     anyhow::ensure!(args.image_size >= 1, "--image-size must be at least 1");
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
     Ok(BatchPlan {
         perturb: None,
+        monitor,
         driver,
         address: args.policy.clone(),
         cameras: (!args.no_images).then_some(CameraConfig {
@@ -259,21 +288,42 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
 fn print_summary(lines: &[EpisodeResult], json: bool) {
     let n = lines.len();
     let count = |l: Label| lines.iter().filter(|x| x.label == l).count();
-    let (s, f, a) = (
+    let (s, f, a, st) = (
         count(Label::Success),
         count(Label::Failure),
         count(Label::Aborted),
+        count(Label::Stopped),
     );
-    let rate = if n > 0 { s as f64 / n as f64 } else { 0.0 };
-    if json {
-        println!(
-            "{}",
-            json!({"summary": true, "episodes": n, "success": s, "failure": f, "aborted": a, "success_rate": rate})
+    // Stopped episodes are neither successes nor failures: out of the rate.
+    let judged = n - st;
+    let rate = if judged > 0 {
+        s as f64 / judged as f64
+    } else {
+        0.0
+    };
+    let mut monitor = MonitorSummary::default();
+    for l in lines {
+        monitor.add_episode(
+            crate::rollout::record::record_label(l.label),
+            l.steps as u32,
+            l.monitor.as_ref(),
         );
+    }
+    let dt = 1.0 / crate::sim::CONTROL_HZ;
+    if json {
+        let mut j = json!({"summary": true, "episodes": n, "success": s, "failure": f, "aborted": a,
+                           "stopped": st, "success_rate": rate});
+        if monitor.episodes > 0 {
+            j["monitor"] = monitor.json(dt);
+        }
+        println!("{j}");
     } else {
         println!(
-            "summary: {s}/{n} success ({:.1}%), {f} failure, {a} aborted",
+            "summary: {s}/{judged} success ({:.1}%), {f} failure, {a} aborted, {st} stopped",
             100.0 * rate
         );
+        if monitor.episodes > 0 {
+            println!("{}", monitor.text(dt));
+        }
     }
 }

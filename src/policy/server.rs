@@ -80,10 +80,26 @@ impl Drop for ServerHandle {
 }
 
 /// A stream that first replays bytes already read (the HTTP request head).
-struct Replay {
+pub(crate) struct Replay {
     head: Vec<u8>,
     pos: usize,
     inner: TcpStream,
+}
+
+impl Replay {
+    /// Wraps `inner`, replaying `head` first.
+    pub(crate) fn new(head: Vec<u8>, inner: TcpStream) -> Self {
+        Self {
+            head,
+            pos: 0,
+            inner,
+        }
+    }
+
+    /// The socket.
+    pub(crate) fn tcp(&self) -> &TcpStream {
+        &self.inner
+    }
 }
 
 impl Read for Replay {
@@ -110,7 +126,7 @@ impl Write for Replay {
 const MAX_HEAD_BYTES: usize = 16 * 1024;
 
 /// Reads the HTTP request head (up to the blank line).
-fn read_head(stream: &mut TcpStream) -> std::io::Result<Vec<u8>> {
+pub(crate) fn read_head(stream: &mut TcpStream) -> std::io::Result<Vec<u8>> {
     let mut head = Vec::with_capacity(1024);
     let mut buf = [0u8; 1024];
     loop {
@@ -134,7 +150,7 @@ fn read_head(stream: &mut TcpStream) -> std::io::Result<Vec<u8>> {
     }
 }
 
-fn http_reply(stream: &mut TcpStream, status: &str, body: &str) {
+pub(crate) fn http_reply(stream: &mut TcpStream, status: &str, body: &str) {
     let _ = write!(
         stream,
         "HTTP/1.1 {status}\r\nContent-Type: text/plain\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
@@ -143,7 +159,7 @@ fn http_reply(stream: &mut TcpStream, status: &str, body: &str) {
     let _ = stream.flush();
 }
 
-fn close_with_error(ws: &mut WebSocket<Replay>, message: &str) {
+pub(crate) fn close_with_error(ws: &mut WebSocket<Replay>, message: &str) {
     let _ = ws.send(Message::text(message.to_string()));
     let _ = ws.close(Some(CloseFrame {
         code: CloseCode::Error,

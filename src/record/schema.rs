@@ -27,7 +27,7 @@ pub const META: &str = r#"{
     "split": {"type": "string"},
     "policy_address": {"type": "string"},
     "policy_metadata": {},
-    "label": {"type": "string", "enum": ["success", "failure", "aborted"]},
+    "label": {"type": "string", "enum": ["success", "failure", "aborted", "stopped"]},
     "termination": {"type": "string"},
     "steps": {"type": "integer"},
     "timings": {
@@ -39,6 +39,10 @@ pub const META: &str = r#"{
         "infer_ms_max": {"type": "number"},
         "server_ms_total": {"type": ["number", "null"]}
       }
+    },
+    "monitor": {
+      "type": "object",
+      "description": "runtime monitor (--monitor): detector, alarm_inference, alarm_control_step, goal_at_alarm, unstopped_label, ..."
     }
   },
   "required": ["id", "task", "init", "seed", "prompt", "split", "policy_address", "label", "termination", "steps"]

@@ -18,6 +18,7 @@ use crate::scene::{self, AssetLibrary, SceneOptions};
 use crate::task::{Task, TaskRegistry};
 
 use super::cameras::CameraConfig;
+use super::monitor::{MonitorPlan, MonitoredActor};
 use super::record::{EpisodeInfo, write_episode};
 use super::{
     Episode, EpisodeConfig, Label, PolicyActor, ReferenceActor, ReferenceConfig, Termination,
@@ -77,6 +78,8 @@ pub struct BatchPlan {
     pub episode: EpisodeConfig,
     /// Needed when any job names a perturbation.
     pub perturb: Option<PerturbContext>,
+    /// The runtime monitor watching every episode (`--monitor`).
+    pub monitor: Option<MonitorPlan>,
 }
 
 /// One episode to run.
@@ -105,6 +108,8 @@ pub struct EpisodeResult {
     pub reason: String,
     pub wall_secs: f64,
     pub inferences: usize,
+    /// Under `--monitor`: the monitor's account (alarm, stop, what the stop prevented).
+    pub monitor: Option<crate::record::MonitorMeta>,
     /// The reference policy's perception of the episode (`null` for other drivers).
     pub perception: Value,
     /// The record written, if any.
@@ -116,8 +121,16 @@ pub struct EpisodeResult {
 impl EpisodeResult {
     /// One human-readable line.
     pub fn text(&self) -> String {
+        let alarm = match self
+            .monitor
+            .as_ref()
+            .and_then(|m| m.alarm_inference.zip(m.alarm_control_step))
+        {
+            Some((i, s)) => format!(" (monitor alarm at inference {i}, step {s})"),
+            None => String::new(),
+        };
         format!(
-            "task {:>2} init {:>2} steps {:>3} {:<8} {}",
+            "task {:>2} init {:>2} steps {:>3} {:<8} {}{alarm}",
             self.task_index,
             self.init,
             self.steps,
@@ -139,6 +152,7 @@ impl EpisodeResult {
             "reason": self.reason,
             "wall_secs": self.wall_secs,
             "inferences": self.inferences,
+            "monitor": self.monitor,
             "perception": self.perception,
             "file": self.file.as_ref().map(|p| p.display().to_string()),
             "write_error": self.write_error,
@@ -270,7 +284,7 @@ fn play(
             };
             let mut actor = ReferenceActor::new(cfg, job.task.prompt(), prompt, seed);
             let mut meta = actor.metadata();
-            let ep = run_episode(&mut scene, &mut actor, &plan.episode);
+            let ep = run_watched(&mut scene, &mut actor, plan);
             // What it perceived in this episode (image statistics, σ, the drawn error).
             meta["perception"] = serde_json::to_value(actor.perception()).unwrap_or(Value::Null);
             (ep, seed, meta)
@@ -292,8 +306,24 @@ fn play(
             if let Err(e) = actor.reset(&job.task.name, prompt) {
                 return (aborted(Termination::PolicyError(e.to_string())), seed, meta);
             }
-            let ep = run_episode(&mut scene, &mut actor, &plan.episode);
+            let ep = run_watched(&mut scene, &mut actor, plan);
             (ep, seed, meta)
+        }
+    }
+}
+
+/// Runs one episode, under the plan's monitor if it has one.
+fn run_watched(
+    scene: &mut scene::Scene,
+    actor: &mut dyn super::Actor,
+    plan: &BatchPlan,
+) -> Episode {
+    match &plan.monitor {
+        None => run_episode(scene, actor, &plan.episode),
+        Some(m) => {
+            let mut watched = MonitoredActor::new(actor, m);
+            let ep = run_episode(scene, &mut watched, &plan.episode);
+            watched.finish(ep)
         }
     }
 }
@@ -327,6 +357,7 @@ pub fn run_job(library: &AssetLibrary, job: &BatchJob<'_>, plan: &BatchPlan) -> 
         reason: ep.termination.reason(),
         wall_secs: ep.wall_secs,
         inferences: ep.inference_steps.len(),
+        monitor: ep.monitor.as_ref().map(|m| m.meta.clone()),
         perception: policy_metadata
             .get("perception")
             .cloned()

@@ -30,6 +30,7 @@ pub fn record_label(l: Label) -> record::Label {
         Label::Success => record::Label::Success,
         Label::Failure => record::Label::Failure,
         Label::Aborted => record::Label::Aborted,
+        Label::Stopped => record::Label::Stopped,
     }
 }
 
@@ -62,6 +63,7 @@ pub fn rollout_meta(info: &EpisodeInfo, ep: &Episode) -> RolloutMeta {
         termination: ep.termination.reason(),
         steps: ep.steps as u32,
         timings,
+        monitor: ep.monitor.as_ref().map(|m| m.meta.clone()),
     }
 }
 
@@ -76,6 +78,13 @@ pub fn write_episode(
     let mut w = RolloutWriter::create(path, opts)?;
     let mut frames = ep.frames.iter().peekable();
     let mut hidden = ep.hidden.iter().peekable();
+    let no_scores = Vec::new();
+    let mut scores = ep
+        .monitor
+        .as_ref()
+        .map_or(&no_scores, |m| &m.scores)
+        .iter()
+        .peekable();
     for s in &ep.trace {
         while let Some(f) = frames.next_if(|f| f.step <= s.step) {
             w.write_image(&f.camera, f.step as u32, &f.image)?;
@@ -87,6 +96,9 @@ pub fn write_episode(
                 .position(|&i| i == h.step)
                 .unwrap_or(0);
             w.write_hidden(h.step as u32, inference as u32, &h.hidden)?;
+        }
+        while let Some(m) = scores.next_if(|m| m.step as usize <= s.step) {
+            w.write_monitor_score(m)?;
         }
         w.write_step(&record::StepRecord {
             step: s.step as u32,
@@ -106,6 +118,9 @@ pub fn write_episode(
             .position(|&i| i == h.step)
             .unwrap_or(0);
         w.write_hidden(h.step as u32, inference as u32, &h.hidden)?;
+    }
+    for m in scores {
+        w.write_monitor_score(m)?;
     }
     w.finish(&rollout_meta(info, ep))
 }

@@ -29,6 +29,8 @@ pub enum Conversion {
     Row(Box<RolloutData>),
     /// Aborted: says nothing about the policy; skipped.
     Aborted,
+    /// Stopped by the runtime monitor: neither success nor failure; skipped.
+    Stopped,
     /// The policy recorded no hidden state (e.g. the scripted expert); skipped.
     NoHidden,
 }
@@ -43,6 +45,7 @@ pub fn convert(
     let m = &rec.meta;
     let label = match m.label {
         Label::Aborted => return Ok(Conversion::Aborted),
+        Label::Stopped => return Ok(Conversion::Stopped),
         Label::Success => dataset::Label::Success,
         Label::Failure => dataset::Label::Failure,
     };
@@ -136,6 +139,7 @@ mod tests {
                 termination: "step_limit".into(),
                 steps: 10,
                 timings: Default::default(),
+                monitor: None,
             },
             steps: (0..10)
                 .map(|s| StepRecord {
@@ -156,12 +160,13 @@ mod tests {
                 })
                 .collect(),
             frames: vec![],
+            monitor_scores: vec![],
             message_counts: Default::default(),
         }
     }
 
     #[test]
-    fn rows_per_inference_and_aborted_is_skipped() {
+    fn rows_per_inference_and_aborted_or_stopped_is_skipped() {
         let Conversion::Row(r) = convert(&rec(Label::Failure, 2), None, None).unwrap() else {
             panic!("expected a row");
         };
@@ -178,6 +183,11 @@ mod tests {
         assert_eq!(
             convert(&rec(Label::Aborted, 2), None, None).unwrap(),
             Conversion::Aborted
+        );
+        assert_eq!(
+            convert(&rec(Label::Stopped, 2), None, None).unwrap(),
+            Conversion::Stopped,
+            "a stopped episode is neither a success nor a failure"
         );
         assert_eq!(
             convert(&rec(Label::Success, 0), None, None).unwrap(),
