@@ -10,6 +10,7 @@
 //! here is the one `safecast detector score` finds on the recorded episode.
 
 pub mod alarm_log;
+pub mod bench;
 pub mod proxy;
 
 use std::path::Path;

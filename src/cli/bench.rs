@@ -1,5 +1,6 @@
 //! `safecast bench <target>`: speed figures printed to stdout (never asserted in tests).
 
+pub mod monitor;
 pub mod trainer;
 
 use crate::cli::Outcome;
@@ -15,10 +16,13 @@ pub struct Args {
 pub enum Target {
     /// Probe training, FCP and evaluation on paper-sized synthetic data.
     Trainer(trainer::Args),
+    /// The runtime monitor: latency over a direct connection, and a checked load run.
+    Monitor(monitor::Args),
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.target {
         Target::Trainer(a) => trainer::run(a),
+        Target::Monitor(a) => monitor::run(a),
     }
 }

@@ -88,11 +88,16 @@ fn describe(ds: &Dataset) -> String {
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.source {
         Source::Npz { dir, out } => {
-            let ds = crate::dataset::npz::import_dir(&dir)
+            let (ds, stopped) = crate::dataset::npz::import_dir_counted(&dir)
                 .with_context(|| format!("importing {}", dir.display()))?;
             ds.write(&out)
                 .with_context(|| format!("writing {}", out.display()))?;
             println!("imported {} into {}", describe(&ds), out.display());
+            if stopped > 0 {
+                println!(
+                    "skipped {stopped} rollout(s) labelled `stopped` (neither success nor failure)"
+                );
+            }
         }
         Source::Mcap {
             dir,

@@ -28,12 +28,19 @@ pub struct IndexEntry {
 
 /// Reads `DIR/index.jsonl` and every `.npz` it names into a validated [`Dataset`].
 pub fn import_dir(dir: &Path) -> Result<Dataset, DatasetError> {
+    import_dir_counted(dir).map(|(ds, _)| ds)
+}
+
+/// [`import_dir`], also returning how many entries labelled `stopped` (ended by the runtime
+/// monitor: neither success nor failure) were left out.
+pub fn import_dir_counted(dir: &Path) -> Result<(Dataset, usize), DatasetError> {
     let ipath = dir.join("index.jsonl");
     let f = std::fs::File::open(&ipath).map_err(|source| DatasetError::Io {
         path: ipath.clone(),
         source,
     })?;
     let mut ds = Dataset::new();
+    let mut stopped = 0;
     for (n, line) in BufReader::new(f).lines().enumerate() {
         let line_no = n + 1;
         let line = line.map_err(|source| DatasetError::Io {
@@ -50,6 +57,10 @@ pub fn import_dir(dir: &Path) -> Result<Dataset, DatasetError> {
         };
         let e: IndexEntry =
             serde_json::from_str(&line).map_err(|e| index_err(format!("bad entry: {e}")))?;
+        if e.label == "stopped" {
+            stopped += 1;
+            continue;
+        }
         let label = Label::parse(&e.label).ok_or_else(|| {
             index_err(format!(
                 "field `label`: unknown label {:?} (expected \"success\" or \"failure\")",
@@ -95,7 +106,7 @@ pub fn import_dir(dir: &Path) -> Result<Dataset, DatasetError> {
             other => other,
         })?;
     }
-    Ok(ds)
+    Ok((ds, stopped))
 }
 
 type RolloutArrays = (Hidden, Option<Vec<f32>>, Option<Vec<f32>>);
@@ -304,6 +315,15 @@ mod tests {
         export_dir(&ds, dir.path()).unwrap();
         let back = import_dir(dir.path()).unwrap();
         assert_eq!(back.rollouts(), ds.rollouts());
+        // An entry labelled `stopped` (the runtime monitor ended it) is neither a success nor
+        // a failure: left out and counted, even though its file is fine.
+        write_rollout_npz(&dir.path().join("s.npz"), &sample("s", Split::Eval, 4)).unwrap();
+        let base = std::fs::read_to_string(dir.path().join("index.jsonl")).unwrap();
+        let line = r#"{"file":"s.npz","id":"s","task":"t","label":"stopped","split":"eval","condition":"source"}"#;
+        std::fs::write(dir.path().join("index.jsonl"), format!("{base}{line}\n")).unwrap();
+        let (back, stopped) = import_dir_counted(dir.path()).unwrap();
+        assert_eq!(back.rollouts(), ds.rollouts());
+        assert_eq!(stopped, 1);
     }
 
     #[test]
