@@ -91,6 +91,12 @@ pub fn python() -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
+        // CI provisions the venv: a missing peer there is a failure, not a skip.
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "{} is missing and CI=true: run .ci/setup",
+            p.display()
+        );
         eprintln!(
             "\n\n!!!!! SKIPPED: {} is missing; run .ci/setup to create the venv (CI does) !!!!!\n\n",
             p.display()
