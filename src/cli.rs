@@ -11,6 +11,7 @@ pub mod detector;
 pub mod dtw;
 pub mod experiment;
 pub mod import;
+pub mod monitor;
 pub mod perturb;
 pub mod ping;
 pub mod policy;
@@ -99,6 +100,9 @@ pub enum Command {
     Bench(bench::Args),
     /// Train the embedded learned policy on demonstrations; show a model's card.
     Policy(policy::Args),
+    /// Watch a live policy: an openpi websocket proxy that scores hidden states with a saved
+    /// detector and adds `safecast/score`, `safecast/alarm`, … to every reply.
+    Monitor(monitor::Args),
 }
 
 impl Cli {
@@ -119,6 +123,7 @@ impl Cli {
             Command::Experiment(a) => experiment::run(a),
             Command::Bench(a) => bench::run(a),
             Command::Policy(a) => policy::run(a),
+            Command::Monitor(a) => monitor::run(a),
         }
     }
 }

@@ -2,6 +2,7 @@
 
 pub mod learned;
 pub mod demos;
+pub mod monitor;
 pub mod trainer;
 
 use crate::cli::Outcome;
@@ -21,6 +22,8 @@ pub enum Target {
     Learned(learned::Args),
     /// `safecast demos` throughput against bare rollouts of the same episodes.
     Demos(demos::Args),
+    /// The runtime monitor: latency over a direct connection, and a checked load run.
+    Monitor(monitor::Args),
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
@@ -28,5 +31,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         Target::Trainer(a) => trainer::run(a),
         Target::Learned(a) => learned::run(a),
         Target::Demos(a) => demos::run(a),
+        Target::Monitor(a) => monitor::run(a),
     }
 }

@@ -88,11 +88,16 @@ fn describe(ds: &Dataset) -> String {
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.source {
         Source::Npz { dir, out } => {
-            let ds = crate::dataset::npz::import_dir(&dir)
+            let (ds, stopped) = crate::dataset::npz::import_dir_counted(&dir)
                 .with_context(|| format!("importing {}", dir.display()))?;
             ds.write(&out)
                 .with_context(|| format!("writing {}", out.display()))?;
             println!("imported {} into {}", describe(&ds), out.display());
+            if stopped > 0 {
+                println!(
+                    "skipped {stopped} rollout(s) labelled `stopped` (neither success nor failure)"
+                );
+            }
         }
         Source::Mcap {
             dir,
@@ -110,7 +115,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             };
             let files = crate::record::list_rollouts(&dir)?;
             let mut ds = Dataset::new();
-            let (mut aborted, mut no_hidden) = (0usize, 0usize);
+            let (mut aborted, mut stopped, mut no_hidden) = (0usize, 0usize, 0usize);
             for f in &files {
                 let rec = crate::record::read_rollout(f)?;
                 match convert(&rec, split, condition.as_deref())
@@ -120,12 +125,13 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                         .push(*r)
                         .with_context(|| format!("adding {}", f.display()))?,
                     Conversion::Aborted => aborted += 1,
+                    Conversion::Stopped => stopped += 1,
                     Conversion::NoHidden => no_hidden += 1,
                 }
             }
             anyhow::ensure!(
                 !ds.is_empty(),
-                "{}: no importable rollouts ({} files, {aborted} aborted, {no_hidden} without hidden states)",
+                "{}: no importable rollouts ({} files, {aborted} aborted, {stopped} stopped, {no_hidden} without hidden states)",
                 dir.display(),
                 files.len()
             );
@@ -133,7 +139,8 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                 .with_context(|| format!("writing {}", out.display()))?;
             println!("imported {} into {}", describe(&ds), out.display());
             println!(
-                "skipped {aborted} aborted rollout(s) (never labelled failure) and {no_hidden} without hidden states"
+                "skipped {aborted} aborted rollout(s) (never labelled failure), {stopped} stopped by the monitor \
+                 (neither success nor failure) and {no_hidden} without hidden states"
             );
         }
         Source::Synthetic {

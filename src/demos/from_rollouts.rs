@@ -155,6 +155,7 @@ fn convert(plan: &RolloutsPlan, path: &Path, key: &str) -> Finished {
         record::Label::Success => "success",
         record::Label::Failure => "failure",
         record::Label::Aborted => "aborted",
+        record::Label::Stopped => "stopped",
     }
     .to_string();
     record.steps = r.meta.steps as usize;

@@ -1,5 +1,5 @@
 //! Success tables: episode results counted by task and by perturbation, as Markdown.
-//! Aborted episodes are counted apart and never enter a success rate.
+//! Aborted and stopped episodes are counted apart and never enter a success rate.
 
 use std::collections::BTreeMap;
 
@@ -12,6 +12,8 @@ pub struct Counts {
     pub success: usize,
     pub failure: usize,
     pub aborted: usize,
+    /// Ended by a monitor's alarm: neither success nor failure.
+    pub stopped: usize,
 }
 
 impl Counts {
@@ -20,6 +22,7 @@ impl Counts {
             Label::Success => self.success += 1,
             Label::Failure => self.failure += 1,
             Label::Aborted => self.aborted += 1,
+            Label::Stopped => self.stopped += 1,
         }
     }
 
@@ -56,12 +59,15 @@ impl Tally {
         let row = |name: &str, c: &Counts| {
             let rate = c.rate().map_or("–".into(), |r| format!("{:.1}%", 100.0 * r));
             format!(
-                "| {name} | {} | {} | {} | {rate} |\n",
-                c.success, c.failure, c.aborted
+                "| {name} | {} | {} | {} | {} | {rate} |\n",
+                c.success, c.failure, c.aborted, c.stopped
             )
         };
         let head = |k: &str| {
-            format!("| {k} | success | failure | aborted | success rate |\n|---|---|---|---|---|\n")
+            format!(
+                "| {k} | success | failure | aborted | stopped | success rate |\n\
+                 |---|---|---|---|---|---|\n"
+            )
         };
         let mut s = head("perturbation");
         for (k, c) in &self.by_perturbation {
@@ -114,7 +120,7 @@ mod tests {
         assert_eq!(t.by_task[&0].aborted, 1);
         assert_eq!(t.all.rate(), Some(2.0 / 3.0));
         let md = t.markdown();
-        assert!(md.contains("| red | 1 | 1 | 0 | 50.0% |"), "{md}");
+        assert!(md.contains("| red | 1 | 1 | 0 | 0 | 50.0% |"), "{md}");
         assert_eq!(Counts::default().rate(), None);
     }
 }
