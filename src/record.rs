@@ -5,6 +5,7 @@
 //! An aborted episode is still finished, with label `aborted`.
 
 pub mod hidden;
+pub mod meta;
 pub mod schema;
 
 use std::collections::BTreeMap;
