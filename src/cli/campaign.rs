@@ -5,6 +5,11 @@
 //! `rejection.jsonl`, `dataset/`, `report/` and `summary.json`. A rerun skips every job whose
 //! finished record is already there and reruns aborted ones; `--shard i/n` runs one share of
 //! the rollouts on one machine, and a final run without `--shard` finishes the rest.
+//! `--slurm --shards N` submits that as a Slurm job array and a finalize job
+//! (`docs/slurm.md`); `safecast campaign status DIR` shows how far it is.
+
+pub mod slurm;
+pub mod status;
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -14,6 +19,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
+use crate::campaign::server::{PORT_PLACEHOLDER, PolicyServerProcess};
 use crate::campaign::{CampaignConfig, Candidate, Job, Shard, Stage, Verdict, reject};
 use crate::cli::Outcome;
 use crate::dataset::{Dataset, Split};
@@ -29,12 +35,15 @@ use crate::scene::AssetLibrary;
 use crate::task::{TaskRegistry, default_suite_dir};
 
 #[derive(Debug, clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct Args {
+    #[command(subcommand)]
+    pub command: Option<Command>,
     /// Campaign TOML (`docs/campaign.md`); default: the small built-in campaign.
     pub config: Option<PathBuf>,
     /// Campaign directory (created; reused to resume).
-    #[arg(long)]
-    pub out: PathBuf,
+    #[arg(long, required = true)]
+    pub out: Option<PathBuf>,
     /// Policy address, overriding the config's (`reference`, `ws://HOST:PORT`, …).
     #[arg(long)]
     pub policy: Option<String>,
@@ -65,6 +74,79 @@ pub struct Args {
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
+    /// Start this policy server for the run (`sh -c`, `{port}` replaced by a free port) and
+    /// stop it at the end; the policy address must contain `{port}` too.
+    #[arg(long, value_name = "'CMD {port}'")]
+    pub policy_server_cmd: Option<String>,
+    /// Seconds to wait for the policy server's port to answer.
+    #[arg(long, value_name = "SECS", default_value_t = 600.0)]
+    pub policy_server_timeout: f64,
+    /// Submit the campaign to Slurm: a job array of `--shards` tasks, then a finalize job.
+    #[arg(long, requires = "shards", conflicts_with = "shard")]
+    pub slurm: bool,
+    /// Number of array tasks (shards) for `--slurm`.
+    #[arg(long, requires = "slurm")]
+    pub shards: Option<usize>,
+    /// Extra `#SBATCH` option for both scripts (repeatable), e.g. `--sbatch-arg=--gres=gpu:1`.
+    #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true, requires = "slurm")]
+    pub sbatch_args: Vec<String>,
+    /// With `--slurm`: write and print the scripts, submit nothing.
+    #[arg(long, requires = "slurm")]
+    pub dry_run: bool,
+    /// With `--slurm`: submit only the shards that still have missing or aborted records.
+    #[arg(long, requires = "slurm")]
+    pub only_missing: bool,
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Command {
+    /// Done, aborted and missing records per stage and shard (and the Slurm jobs' states).
+    Status(status::Args),
+}
+
+/// A campaign's config and plan, resolved against the suite and the perturbations.
+pub(crate) struct Loaded {
+    pub cfg: CampaignConfig,
+    pub reg: TaskRegistry,
+    pub set: crate::perturb::PerturbationSet,
+    pub jobs: Vec<Job>,
+    pub suite_dir: PathBuf,
+    pub perturbations_dir: PathBuf,
+}
+
+/// Loads the config (or the built-in one), the suite and the perturbations, and plans.
+pub(crate) fn load(
+    config: Option<&PathBuf>,
+    suite: Option<&PathBuf>,
+    perturbations: Option<&PathBuf>,
+    policy: Option<&String>,
+) -> anyhow::Result<Loaded> {
+    let mut cfg: CampaignConfig = super::load_toml(config)?;
+    if let Some(p) = policy {
+        cfg.policy = p.clone();
+    }
+    let suite_dir = suite.cloned().unwrap_or_else(default_suite_dir);
+    let reg = TaskRegistry::load(&suite_dir)?;
+    let perturbations_dir = perturbations
+        .cloned()
+        .unwrap_or_else(crate::perturb::default_dir);
+    let set = crate::perturb::PerturbationSet::load_dir(&perturbations_dir)?;
+    let expand = |id: &str| {
+        Ok(set
+            .expand(id)?
+            .into_iter()
+            .map(|p| p.id().to_string())
+            .collect())
+    };
+    let jobs = cfg.plan(reg.len(), &expand)?;
+    Ok(Loaded {
+        cfg,
+        reg,
+        set,
+        jobs,
+        suite_dir,
+        perturbations_dir,
+    })
 }
 
 /// Writes `campaign.toml`, or checks that the directory was made by this same campaign.
@@ -130,63 +212,59 @@ fn relative_path(rec: &RolloutRecord) -> Vec<[f64; 3]> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let mut cfg: CampaignConfig = super::load_toml(args.config.as_ref())?;
-    if let Some(p) = &args.policy {
-        cfg.policy = p.clone();
+    if let Some(Command::Status(a)) = args.command {
+        return status::run(a);
     }
-    let reg = TaskRegistry::load(&args.suite.clone().unwrap_or_else(default_suite_dir))?;
-    let dir = args
-        .perturbations
-        .clone()
-        .unwrap_or_else(crate::perturb::default_dir);
-    let set = crate::perturb::PerturbationSet::load_dir(&dir)?;
-    let expand = |id: &str| {
-        Ok(set
-            .expand(id)?
-            .into_iter()
-            .map(|p| p.id().to_string())
-            .collect())
-    };
-    let jobs = cfg.plan(reg.len(), &expand)?;
+    let out = args.out.clone().context("--out DIR is required")?;
+    let Loaded {
+        cfg,
+        reg,
+        set,
+        jobs,
+        suite_dir,
+        perturbations_dir,
+    } = load(
+        args.config.as_ref(),
+        args.suite.as_ref(),
+        args.perturbations.as_ref(),
+        args.policy.as_ref(),
+    )?;
     let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
+    let uses_port = cfg.policy.contains(PORT_PLACEHOLDER);
+    match &args.policy_server_cmd {
+        Some(cmd) => anyhow::ensure!(
+            cmd.contains(PORT_PLACEHOLDER) && uses_port,
+            "with --policy-server-cmd both the command (`{cmd}`) and the policy address (`{}`) \
+             need a `{PORT_PLACEHOLDER}` placeholder, e.g. `ws://127.0.0.1:{PORT_PLACEHOLDER}`",
+            cfg.policy
+        ),
+        None => anyhow::ensure!(
+            !uses_port,
+            "policy address `{}` has a `{PORT_PLACEHOLDER}` placeholder, which only \
+             --policy-server-cmd fills in",
+            cfg.policy
+        ),
+    }
 
-    let out = &args.out;
+    let out = &out;
     let rollouts_dir = out.join("rollouts");
     std::fs::create_dir_all(&rollouts_dir)
         .with_context(|| format!("creating {}", rollouts_dir.display()))?;
     pin_config(out, &cfg)?;
+
+    if args.slurm {
+        return slurm::run(&args, out, &jobs, &suite_dir, &perturbations_dir);
+    }
 
     let policy_cfg = match &args.policy_config {
         Some(p) => PolicyConfigFile::load(p)?
             .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
         None => PolicyConfig::default(),
     };
-    let plan = BatchPlan {
-        driver: Driver::parse(&cfg.policy, &policy_cfg)?,
-        address: cfg.policy.clone(),
-        policy_cfg,
-        cameras: Some(CameraConfig {
-            size_px: cfg.image_size,
-            profile: RenderProfile::Fast,
-        }),
-        record_images: false,
-        prompt: None,
-        out: Some(rollouts_dir.clone()),
-        record_opts: RecordOptions {
-            hidden_f16: false,
-            images: ImageMode::None,
-            control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
-            compression: crate::record::Compression::Zstd,
-        },
-        episode: EpisodeConfig {
-            max_steps: MAX_STEPS,
-            ..EpisodeConfig::default()
-        },
-        perturb: Some(PerturbContext {
-            set: set.clone(),
-            tasks: reg.clone(),
-        }),
-    };
+    if args.policy_server_cmd.is_none() {
+        // Fail on a bad address before any episode runs.
+        Driver::parse(&cfg.policy, &policy_cfg)?;
+    }
     let path_of = |job: &Job| rollouts_dir.join(format!("{}.mcap", job.stem()));
     let library = AssetLibrary::bundled();
     if shard.is_none_or(|s| s.index == 0) {
@@ -224,6 +302,50 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         )),
         cfg.policy
     );
+    // The policy server of this run, only when there is something to run; stopped on drop.
+    let server = match &args.policy_server_cmd {
+        Some(cmd) if !batch.is_empty() => {
+            let timeout = std::time::Duration::from_secs_f64(args.policy_server_timeout.max(0.0));
+            let server = PolicyServerProcess::start(cmd, &cfg.policy, timeout)?;
+            println!(
+                "policy server: pid {} answered on {} after {:.1} s",
+                server.pid(),
+                server.address,
+                server.startup_secs
+            );
+            Some(server)
+        }
+        _ => None,
+    };
+    let address = server
+        .as_ref()
+        .map_or_else(|| cfg.policy.clone(), |s| s.address.clone());
+    let plan = BatchPlan {
+        driver: Driver::parse(&address, &policy_cfg)?,
+        address,
+        policy_cfg,
+        cameras: Some(CameraConfig {
+            size_px: cfg.image_size,
+            profile: RenderProfile::Fast,
+        }),
+        record_images: false,
+        prompt: None,
+        out: Some(rollouts_dir.clone()),
+        record_opts: RecordOptions {
+            hidden_f16: false,
+            images: ImageMode::None,
+            control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
+            compression: crate::record::Compression::Zstd,
+        },
+        episode: EpisodeConfig {
+            max_steps: MAX_STEPS,
+            ..EpisodeConfig::default()
+        },
+        perturb: Some(PerturbContext {
+            set: set.clone(),
+            tasks: reg.clone(),
+        }),
+    };
     let bar = progress(batch.len(), args.quiet, "rollouts")?;
     let mut ran = BTreeMap::<Stage, Counts>::new();
     let results = run_batch(
@@ -240,6 +362,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         },
     );
     bar.finish_and_clear();
+    drop(server);
     if let Some(bad) = results.iter().find(|r| r.write_error.is_some()) {
         anyhow::bail!(
             "writing rollout files failed: {}",

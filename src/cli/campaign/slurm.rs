@@ -1,0 +1,94 @@
+//! `safecast campaign … --slurm --shards N`: writes `DIR/slurm/{array,finalize}.sbatch` and
+//! submits them (or, with `--dry-run`, prints them). The logic is `crate::campaign::slurm`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+use crate::campaign::Job;
+use crate::campaign::slurm::{Forwarded, SlurmSetup, submit};
+use crate::campaign::status::{observe, tally};
+use crate::cli::Outcome;
+
+fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
+    std::fs::canonicalize(p).with_context(|| format!("resolving {}", p.display()))
+}
+
+pub fn run(
+    args: &super::Args,
+    out: &Path,
+    jobs: &[Job],
+    suite_dir: &Path,
+    perturbations_dir: &Path,
+) -> anyhow::Result<Outcome> {
+    let abs = |p: &Option<PathBuf>| p.as_deref().map(absolute).transpose();
+    let setup = SlurmSetup {
+        binary: std::env::current_exe().context("locating the safecast binary")?,
+        dir: absolute(out)?,
+        shards: args.shards.unwrap_or(1),
+        sbatch_args: args.sbatch_args.clone(),
+        forwarded: Forwarded {
+            policy_config: abs(&args.policy_config)?,
+            perturbations: absolute(perturbations_dir)?,
+            suite: absolute(suite_dir)?,
+            jobs: args.jobs,
+            experiment: abs(&args.experiment)?,
+            seeds: args.seeds,
+            no_experiment: args.no_experiment,
+            policy_server_cmd: args.policy_server_cmd.clone(),
+            policy_server_timeout_secs: args
+                .policy_server_cmd
+                .as_ref()
+                .map(|_| args.policy_server_timeout),
+        },
+    };
+    setup.write_scripts()?;
+    // With --only-missing, the shards that still own a missing or aborted record.
+    let only = if args.only_missing {
+        let status = tally(jobs, &observe(&out.join("rollouts"), jobs), setup.shards);
+        Some(status.shards_to_run())
+    } else {
+        None
+    };
+    if args.dry_run {
+        for path in [setup.array_path(), setup.finalize_path()] {
+            println!("==> {} <==", path.display());
+            print!(
+                "{}",
+                std::fs::read_to_string(&path)
+                    .with_context(|| format!("reading {}", path.display()))?
+            );
+        }
+        let array = only.as_deref().map(crate::campaign::slurm::array_spec);
+        let [first, second] = setup.sbatch_commands(array.as_deref());
+        match array.as_deref() {
+            Some("") => println!("dry run: no shard has anything left; would submit"),
+            _ => println!("dry run: would submit\n  {}", first.join(" ")),
+        }
+        println!("  {}", second.join(" "));
+        return Ok(Outcome::Ok);
+    }
+    let sub = submit(&setup, only.as_deref())?;
+    match (&sub.array_job, &sub.array) {
+        (Some(id), Some(array)) => println!(
+            "submitted array job {id} (shards {array} of {}): {}",
+            setup.shards,
+            setup.array_path().display()
+        ),
+        _ => println!("no shard has anything left to run; submitting only finalize"),
+    }
+    println!(
+        "submitted finalize job {}{}: {}",
+        sub.finalize_job,
+        sub.array_job
+            .as_ref()
+            .map_or(String::new(), |id| format!(" (after array job {id} succeeds)")),
+        setup.finalize_path().display()
+    );
+    println!(
+        "logs: {}; progress: safecast campaign status {}",
+        setup.slurm_dir().join("logs").display(),
+        setup.dir.display()
+    );
+    Ok(Outcome::Ok)
+}
