@@ -282,93 +282,17 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             Err(_) => true,
         })
         .collect();
-    let batch: Vec<BatchJob> = todo
-        .iter()
-        .map(|j| BatchJob {
-            task: &reg.tasks[j.task],
-            init: j.init,
-            perturbation: j.perturbation.clone(),
-            split: j.stage.as_str().to_string(),
-            file_stem: Some(j.stem()),
-        })
-        .collect();
     println!(
         "campaign: {} jobs planned ({} to run now{}), policy {}",
         jobs.len(),
-        batch.len(),
+        todo.len(),
         shard.map_or(String::new(), |s| format!(
             ", shard {}/{}",
             s.index, s.count
         )),
         cfg.policy
     );
-    // The policy server of this run, only when there is something to run; stopped on drop.
-    let server = match &args.policy_server_cmd {
-        Some(cmd) if !batch.is_empty() => {
-            let timeout = std::time::Duration::from_secs_f64(args.policy_server_timeout.max(0.0));
-            let server = PolicyServerProcess::start(cmd, &cfg.policy, timeout)?;
-            println!(
-                "policy server: pid {} answered on {} after {:.1} s",
-                server.pid(),
-                server.address,
-                server.startup_secs
-            );
-            Some(server)
-        }
-        _ => None,
-    };
-    let address = server
-        .as_ref()
-        .map_or_else(|| cfg.policy.clone(), |s| s.address.clone());
-    let plan = BatchPlan {
-        driver: Driver::parse(&address, &policy_cfg)?,
-        address,
-        policy_cfg,
-        cameras: Some(CameraConfig {
-            size_px: cfg.image_size,
-            profile: RenderProfile::Fast,
-        }),
-        record_images: false,
-        prompt: None,
-        out: Some(rollouts_dir.clone()),
-        record_opts: RecordOptions {
-            hidden_f16: false,
-            images: ImageMode::None,
-            control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
-            compression: crate::record::Compression::Zstd,
-        },
-        episode: EpisodeConfig {
-            max_steps: MAX_STEPS,
-            ..EpisodeConfig::default()
-        },
-        perturb: Some(PerturbContext {
-            set: set.clone(),
-            tasks: reg.clone(),
-        }),
-    };
-    let bar = progress(batch.len(), args.quiet, "rollouts")?;
-    let mut ran = BTreeMap::<Stage, Counts>::new();
-    let results = run_batch(
-        &library,
-        &batch,
-        &plan,
-        super::rollout::worker_count(args.jobs),
-        |i, r| {
-            ran.entry(todo[i].stage)
-                .or_default()
-                .add(crate::rollout::record::record_label(r.label));
-            bar.inc(1);
-            bar.set_message(format!("{} {}", todo[i].stem(), r.label.as_str()));
-        },
-    );
-    bar.finish_and_clear();
-    drop(server);
-    if let Some(bad) = results.iter().find(|r| r.write_error.is_some()) {
-        anyhow::bail!(
-            "writing rollout files failed: {}",
-            bad.write_error.clone().unwrap_or_default()
-        );
-    }
+    let ran = run_rollouts(&args, &cfg, &reg, &set, &library, &rollouts_dir, &todo, policy_cfg)?;
     for (stage, c) in &ran {
         println!(
             "ran {:<9} {} success, {} failure, {} aborted",
@@ -563,6 +487,102 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         .with_context(|| format!("writing {}", path.display()))?;
     println!("campaign done: {}", out.display());
     Ok(Outcome::Ok)
+}
+
+/// Runs the rollouts of `todo` (starting the policy server first when there is one) and
+/// counts their labels per stage.
+#[allow(clippy::too_many_arguments)]
+fn run_rollouts(
+    args: &Args,
+    cfg: &CampaignConfig,
+    reg: &TaskRegistry,
+    set: &crate::perturb::PerturbationSet,
+    library: &AssetLibrary,
+    rollouts_dir: &Path,
+    todo: &[&Job],
+    policy_cfg: PolicyConfig,
+) -> anyhow::Result<BTreeMap<Stage, Counts>> {
+    let mut ran = BTreeMap::<Stage, Counts>::new();
+    if todo.is_empty() {
+        return Ok(ran);
+    }
+    let batch: Vec<BatchJob> = todo
+        .iter()
+        .map(|j| BatchJob {
+            task: &reg.tasks[j.task],
+            init: j.init,
+            perturbation: j.perturbation.clone(),
+            split: j.stage.as_str().to_string(),
+            file_stem: Some(j.stem()),
+        })
+        .collect();
+    // The policy server of this run (there is something to run); stopped on drop.
+    let server = match &args.policy_server_cmd {
+        Some(cmd) => {
+            let timeout = std::time::Duration::from_secs_f64(args.policy_server_timeout.max(0.0));
+            let server = PolicyServerProcess::start(cmd, &cfg.policy, timeout)?;
+            println!(
+                "policy server: pid {} answered on {} after {:.1} s",
+                server.pid(),
+                server.address,
+                server.startup_secs
+            );
+            Some(server)
+        }
+        _ => None,
+    };
+    let address = server
+        .as_ref()
+        .map_or_else(|| cfg.policy.clone(), |s| s.address.clone());
+    let plan = BatchPlan {
+        driver: Driver::parse(&address, &policy_cfg)?,
+        address,
+        policy_cfg,
+        cameras: Some(CameraConfig {
+            size_px: cfg.image_size,
+            profile: RenderProfile::Fast,
+        }),
+        record_images: false,
+        prompt: None,
+        out: Some(rollouts_dir.to_path_buf()),
+        record_opts: RecordOptions {
+            hidden_f16: false,
+            images: ImageMode::None,
+            control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
+            compression: crate::record::Compression::Zstd,
+        },
+        episode: EpisodeConfig {
+            max_steps: MAX_STEPS,
+            ..EpisodeConfig::default()
+        },
+        perturb: Some(PerturbContext {
+            set: set.clone(),
+            tasks: reg.clone(),
+        }),
+    };
+    let bar = progress(batch.len(), args.quiet, "rollouts")?;
+    let results = run_batch(
+        library,
+        &batch,
+        &plan,
+        super::rollout::worker_count(args.jobs),
+        |i, r| {
+            ran.entry(todo[i].stage)
+                .or_default()
+                .add(crate::rollout::record::record_label(r.label));
+            bar.inc(1);
+            bar.set_message(format!("{} {}", todo[i].stem(), r.label.as_str()));
+        },
+    );
+    bar.finish_and_clear();
+    drop(server);
+    if let Some(bad) = results.iter().find(|r| r.write_error.is_some()) {
+        anyhow::bail!(
+            "writing rollout files failed: {}",
+            bad.write_error.clone().unwrap_or_default()
+        );
+    }
+    Ok(ran)
 }
 
 /// `contrast_<id>.png` per contrast entry: the first agentview frame of the first contrast job's
