@@ -6,6 +6,7 @@
 
 pub mod hidden;
 pub mod monitor;
+pub mod meta;
 pub mod schema;
 
 use std::collections::BTreeMap;
