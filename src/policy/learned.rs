@@ -171,7 +171,19 @@ impl Model {
             _ => SmallImage::black(px),
         };
         let (agent, wrist) = (small(&obs.agentview), small(&obs.wrist));
-        let prompt = prompt_features(&obs.prompt, shape.prompt_buckets);
+        self.act_small(&agent, &wrist, obs.state, &obs.prompt)
+    }
+
+    /// [`Model::act`] on images already at the input side.
+    pub fn act_small(
+        &self,
+        agent: &SmallImage,
+        wrist: &SmallImage,
+        state: [f32; 8],
+        prompt: &str,
+    ) -> Result<(Vec<[f32; 7]>, Vec<f32>), LearnedError> {
+        let shape = &self.card.net;
+        let prompt = prompt_features(prompt, shape.prompt_buckets);
         let err = |what| {
             move |e: candle_core::Error| LearnedError::Tensor {
                 what,
@@ -181,7 +193,7 @@ impl Model {
         let input = net_input(
             shape,
             &self.card.norm,
-            &[(&agent, &wrist, obs.state, prompt.as_slice())],
+            &[(agent, wrist, state, prompt.as_slice())],
             &[],
         )
         .map_err(err("featurising"))?;

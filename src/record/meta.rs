@@ -73,6 +73,7 @@ mod tests {
             termination: "policy error".into(),
             steps: 1,
             timings: Default::default(),
+            monitor: None,
         };
         w.finish(&meta).unwrap();
         assert_eq!(read_meta(&path).unwrap(), meta);

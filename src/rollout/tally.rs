@@ -103,6 +103,7 @@ mod tests {
             perception: serde_json::Value::Null,
             file: None,
             write_error: None,
+            monitor: None,
         }
     }
 

@@ -52,7 +52,7 @@ pub fn training_samples_per_sec(
 ) -> Result<f64, LearnedError> {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let eps = vec![noise_episode(shape.image_px, batch.max(1), &mut rng)];
-    let norm = Normaliser::fit(&eps);
+    let norm = Normaliser::fit(&eps, false);
     let prompts = episode_prompts(&eps, &shape);
     let net = Net::init(shape, 0).map_err(tensor_err("init"))?;
     let mut opt = AdamW::new(&net.params, AdamWParams::default()).map_err(tensor_err("opt"))?;

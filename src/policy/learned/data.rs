@@ -93,14 +93,22 @@ pub struct Normaliser {
 }
 
 impl Normaliser {
-    /// Statistics over every frame of `episodes`.
-    pub fn fit(episodes: &[DemoEpisode]) -> Self {
+    /// Statistics over every frame of `episodes`; with `actions` false the action block is
+    /// the identity (mean 0, std 1).
+    pub fn fit(episodes: &[DemoEpisode], actions: bool) -> Self {
         let frames = || episodes.iter().flat_map(|e| e.frames.iter());
         let states: Vec<[f32; STATE_FEATURES]> =
             frames().map(|f| state_features(&f.state)).collect();
         Self {
             state: Stats::of(states.iter().map(|s| s.as_slice()), STATE_FEATURES),
-            action: Stats::of(frames().map(|f| f.action.as_slice()), 7),
+            action: if actions {
+                Stats::of(frames().map(|f| f.action.as_slice()), 7)
+            } else {
+                Stats {
+                    mean: vec![0.0; 7],
+                    std: vec![1.0; 7],
+                }
+            },
             aux: Stats::of(frames().map(|f| f.aux.as_slice()), AUX_DIM),
         }
     }

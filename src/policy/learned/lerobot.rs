@@ -265,3 +265,23 @@ mod tests {
         assert_eq!(format_template("a/{other}/{episode_index}", 0, 7), "a/{other}/7");
     }
 }
+
+#[cfg(test)]
+mod debug_tests {
+    #[test]
+    #[ignore]
+    fn debug_replay_first_episode() {
+        let dir = std::path::Path::new("/work/demos128");
+        let files = super::episode_files(dir).unwrap();
+        let (f, prompt, len) = &files[0];
+        let ep = super::read_episode(f, prompt.clone(), *len, 64).unwrap();
+        let m = crate::policy::learned::Model::load(std::path::Path::new("/work/model_v1")).unwrap();
+        // Use the model directly on the cached small images.
+        for t in (0..ep.frames.len()).step_by(15) {
+            let fr = &ep.frames[t];
+            let (a, _) = m.act_small(&fr.agent, &fr.wrist, fr.state, &ep.prompt).unwrap();
+            println!("t {t}\n  expert {:?}\n  model  {:?}", fr.action, a[0]);
+        }
+        println!("{prompt}");
+    }
+}

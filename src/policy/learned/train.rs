@@ -40,6 +40,10 @@ pub struct TrainConfig {
     pub val_every: usize,
     /// Train on every k-th frame of each episode (1: all).
     pub frame_stride: usize,
+    /// Standardise the action targets per dimension. Off by default: actions are already in
+    /// [-1, 1], and a dimension whose spread comes from rare large moves (the expert's yaw
+    /// flips) would otherwise make its small everyday errors cheap.
+    pub normalise_actions: bool,
 }
 
 impl Default for TrainConfig {
@@ -56,6 +60,7 @@ impl Default for TrainConfig {
             aux_weight: 0.5,
             val_every: 25,
             frame_stride: 1,
+            normalise_actions: false,
         }
     }
 }
@@ -346,7 +351,7 @@ pub fn train(
                 config: file.clone(),
                 epochs_done: 0,
                 optimiser_steps: 0,
-                norm: Normaliser::fit(episodes),
+                norm: Normaliser::fit(episodes, cfg.normalise_actions),
                 epoch_train_loss: Vec::new(),
                 epoch_val_loss: Vec::new(),
                 step_loss: Vec::new(),
