@@ -305,7 +305,12 @@ fn run_jobs(
     Ok(summarize(out, &ledger, totals, resumed))
 }
 
-fn summarize(out: &Path, ledger: &[JobRecord], totals: lerobot::Totals, resumed: usize) -> DemoSummary {
+fn summarize(
+    out: &Path,
+    ledger: &[JobRecord],
+    totals: lerobot::Totals,
+    resumed: usize,
+) -> DemoSummary {
     let mut per_task: Vec<(String, TaskKeep)> = Vec::new();
     let mut dropped = Vec::new();
     let (mut bytes, mut noops) = (0, 0);
@@ -405,7 +410,12 @@ impl<'a> Committer<'a> {
                 task_index,
                 noops_dropped,
                 bytes,
-                stats: stats.to_json(rows.len(), place.episode_index, place.first_index, task_index),
+                stats: stats.to_json(
+                    rows.len(),
+                    place.episode_index,
+                    place.first_index,
+                    task_index,
+                ),
             });
             self.episodes += 1;
             self.frames += rows.len();
@@ -427,16 +437,25 @@ fn build_scene(
         ..SceneOptions::default()
     };
     match (&job.perturbation, &plan.perturb) {
-        (None, _) => crate::scene::build(library, &job.task.name, &job.task.problem, job.init, &base)
-            .map(|s| (s, job.task.prompt().to_string()))
-            .map_err(|e| format!("scene: {e}")),
+        (None, _) => {
+            crate::scene::build(library, &job.task.name, &job.task.problem, job.init, &base)
+                .map(|s| (s, job.task.prompt().to_string()))
+                .map_err(|e| format!("scene: {e}"))
+        }
         (Some(id), None) => Err(format!("perturbation {id}: no perturbation set was loaded")),
         (Some(id), Some((set, reg))) => {
-            let resolved =
-                crate::perturb::apply::resolve_id(set, id, &job.task, reg, library.root(), job.init)
+            let resolved = crate::perturb::apply::resolve_id(
+                set,
+                id,
+                &job.task,
+                reg,
+                library.root(),
+                job.init,
+            )
+            .map_err(|e| format!("perturbation {id}: {e}"))?;
+            let prepared =
+                crate::perturb::apply::prepare(&resolved, &job.task, job.init, library, &base)
                     .map_err(|e| format!("perturbation {id}: {e}"))?;
-            let prepared = crate::perturb::apply::prepare(&resolved, &job.task, job.init, library, &base)
-                .map_err(|e| format!("perturbation {id}: {e}"))?;
             let scene = prepared
                 .build(library, &job.task, job.init)
                 .map_err(|e| format!("perturbation {id}: {e}"))?;
@@ -469,7 +488,10 @@ fn run_job(library: &AssetLibrary, plan: &DemoPlan, job: &DemoJob) -> Finished {
     };
     record.seed = scene.seed;
     let Some(actor) = RecordingExpert::for_scene(&scene, plan.cameras, plan.preprocess) else {
-        return aborted(record, "the task has no object to move and receptacle".into());
+        return aborted(
+            record,
+            "the task has no object to move and receptacle".into(),
+        );
     };
     let demo = capture::record(&mut scene, actor, &plan.episode, plan.skip_noops);
     record.label = demo.termination.label().as_str().to_string();
@@ -605,7 +627,10 @@ mod tests {
         assert_eq!(demo.termination.label(), crate::rollout::Label::Success);
         assert_eq!(demo.rows.len(), demo.steps);
         let first = &demo.rows[0];
-        assert_eq!((first.frame.image.width, first.frame.image.height), (32, 32));
+        assert_eq!(
+            (first.frame.image.width, first.frame.image.height),
+            (32, 32)
+        );
         // The bowl starts on the table and ends on the plate, where the privileged xyz say.
         let z0 = first.frame.privileged_objects[2];
         assert!((0.88..0.95).contains(&z0), "bowl z {z0}");
@@ -613,7 +638,11 @@ mod tests {
         let dxy = ((last[0] - last[3]).powi(2) + (last[1] - last[4]).powi(2)).sqrt();
         assert!(dxy < 0.06, "bowl {dxy} m from the plate centre");
         // Stored actions are f32 and in LIBERO's range; the gripper closes at some point.
-        assert!(demo.rows.iter().all(|r| r.actions.iter().all(|a| a.abs() <= 1.0)));
+        assert!(
+            demo.rows
+                .iter()
+                .all(|r| r.actions.iter().all(|a| a.abs() <= 1.0))
+        );
         assert!(demo.rows.iter().any(|r| r.actions[6] == 1.0));
         // The encoded rows decode back to the same pixels.
         let enc = encode_rows(&demo.rows[..2]).unwrap();

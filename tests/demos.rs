@@ -28,7 +28,9 @@ fn jsonl(path: &Path) -> Vec<serde_json::Value> {
 }
 
 fn script(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join(name)
 }
 
 /// Runs tests/demos_reader_check.py on a dataset; returns its JSON summary.
@@ -207,7 +209,11 @@ fn a_killed_run_resumes_to_the_same_bytes() {
     // Whatever the kill interrupted, no episode file is half-written under its final name.
     for p in files_with_ext(&resumed, "parquet") {
         let b = std::fs::read(&p).unwrap();
-        assert!(b.ends_with(b"PAR1") && b.starts_with(b"PAR1"), "{}", p.display());
+        assert!(
+            b.ends_with(b"PAR1") && b.starts_with(b"PAR1"),
+            "{}",
+            p.display()
+        );
     }
     let first = resumed.join("data/chunk-000/episode_000000.parquet");
     let mtime = std::fs::metadata(&first).unwrap().modified().unwrap();
@@ -244,19 +250,31 @@ fn bad_input_is_refused_with_a_clear_error() {
     let other = dir.path().join("other");
     std::fs::create_dir_all(&other).unwrap();
     std::fs::write(other.join("notes.txt"), "mine").unwrap();
-    let out = demos(&["--task", "0", "--inits", "0", "--image-size", "32"], &other);
+    let out = demos(
+        &["--task", "0", "--inits", "0", "--image-size", "32"],
+        &other,
+    );
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("not empty"));
     assert_eq!(std::fs::read_dir(&other).unwrap().count(), 1);
     // A dataset made with other settings is refused, naming the setting.
     let d = dir.path().join("d");
-    assert_ok(&demos(&["--task", "0", "--inits", "0", "--image-size", "32"], &d));
+    assert_ok(&demos(
+        &["--task", "0", "--inits", "0", "--image-size", "32"],
+        &d,
+    ));
     let out = demos(&["--task", "0", "--inits", "0", "--image-size", "48"], &d);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("different dataset") && err.contains("image_size_px"), "{err}");
+    assert!(
+        err.contains("different dataset") && err.contains("image_size_px"),
+        "{err}"
+    );
     // The same settings again are a no-op resume.
-    let text = assert_ok(&demos(&["--task", "0", "--inits", "0", "--image-size", "32"], &d));
+    let text = assert_ok(&demos(
+        &["--task", "0", "--inits", "0", "--image-size", "32"],
+        &d,
+    ));
     assert!(text.contains("1 jobs resumed"), "{text}");
 }
 
@@ -266,7 +284,15 @@ fn successful_rollouts_with_frames_at_every_step_convert() {
     let rollouts = dir.path().join("r");
     let rollout = |init: &str, replan: &str| {
         let out = safecast()
-            .args(["rollout", "--task", "0", "--init", init, "--policy", "reference"])
+            .args([
+                "rollout",
+                "--task",
+                "0",
+                "--init",
+                init,
+                "--policy",
+                "reference",
+            ])
             .args(["--replan", replan, "--record-images", "--image-size", "32"])
             .arg("--json")
             .arg("--out")
@@ -284,8 +310,10 @@ fn successful_rollouts_with_frames_at_every_step_convert() {
     let data = dir.path().join("d");
     let args = ["--from-rollouts", rollouts.to_str().unwrap()];
     let text = assert_ok(&demos(&args, &data));
-    let successes: Vec<&serde_json::Value> =
-        every_step.iter().filter(|e| e["label"] == "success").collect();
+    let successes: Vec<&serde_json::Value> = every_step
+        .iter()
+        .filter(|e| e["label"] == "success")
+        .collect();
     assert!(!successes.is_empty(), "{every_step:?}");
     let episodes = jsonl(&data.join("meta/episodes.jsonl"));
     assert_eq!(episodes.len(), successes.len(), "{text}");

@@ -102,7 +102,13 @@ pub fn run(
     let n = plan.jobs.len();
     // Warm the per-task caches (asset extents) so that neither timing pays for them.
     for job in plan.jobs.iter().take(1) {
-        let _ = crate::scene::build(library, &job.task.name, &job.task.problem, 0, &SceneOptions::default());
+        let _ = crate::scene::build(
+            library,
+            &job.task.name,
+            &job.task.problem,
+            0,
+            &SceneOptions::default(),
+        );
     }
     let bare_secs = bare_rollouts(library, &plan, workers);
     let t = Instant::now();

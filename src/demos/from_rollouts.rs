@@ -31,7 +31,12 @@ pub struct RolloutsPlan {
 impl RolloutsPlan {
     /// Lists the rollouts of `dir`; the image size is that of the first successful rollout
     /// with frames (every converted episode must match it).
-    pub fn new(dir: &Path, out: PathBuf, rotate_180: bool, skip_noops: bool) -> Result<Self, DemoError> {
+    pub fn new(
+        dir: &Path,
+        out: PathBuf,
+        rotate_180: bool,
+        skip_noops: bool,
+    ) -> Result<Self, DemoError> {
         let err = |detail: String| DemoError::Rollouts {
             path: dir.to_path_buf(),
             detail,
@@ -56,7 +61,11 @@ impl RolloutsPlan {
         let size = size.ok_or_else(|| err("no successful rollout with camera frames".into()))?;
         let names = files
             .iter()
-            .map(|f| f.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default())
+            .map(|f| {
+                f.file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            })
             .collect();
         let spec = DatasetSpec {
             format: store::FORMAT.to_string(),
@@ -108,7 +117,10 @@ fn decode(f: &FrameRecord) -> Result<Image, String> {
     if f.format == "rgb8" {
         let side = ((f.data.len() / 3) as f64).sqrt().round() as u32;
         if (side * side * 3) as usize != f.data.len() {
-            return Err(format!("raw frame of {} bytes is not a square RGB image", f.data.len()));
+            return Err(format!(
+                "raw frame of {} bytes is not a square RGB image",
+                f.data.len()
+            ));
         }
         return Ok(Image {
             width: side,
@@ -150,7 +162,8 @@ fn convert(plan: &RolloutsPlan, path: &Path, key: &str) -> Finished {
     record.task_name = r.meta.task.clone();
     record.init = r.meta.init as usize;
     record.seed = r.meta.seed;
-    record.perturbation = (!r.meta.perturbation_ids.is_empty()).then(|| r.meta.perturbation_ids.join(","));
+    record.perturbation =
+        (!r.meta.perturbation_ids.is_empty()).then(|| r.meta.perturbation_ids.join(","));
     record.label = match r.meta.label {
         record::Label::Success => "success",
         record::Label::Failure => "failure",
@@ -181,7 +194,10 @@ fn convert(plan: &RolloutsPlan, path: &Path, key: &str) -> Finished {
 }
 
 /// The rows of a successful rollout: every step, with both of its frames.
-fn rows(plan: &RolloutsPlan, r: &RolloutRecord) -> Result<(Vec<EncodedRow>, EpisodeStats, usize), String> {
+fn rows(
+    plan: &RolloutsPlan,
+    r: &RolloutRecord,
+) -> Result<(Vec<EncodedRow>, EpisodeStats, usize), String> {
     let mut by_step: BTreeMap<(u32, &str), &FrameRecord> = BTreeMap::new();
     for f in &r.frames {
         by_step.insert((f.step, f.camera.as_str()), f);
@@ -189,7 +205,10 @@ fn rows(plan: &RolloutsPlan, r: &RolloutRecord) -> Result<(Vec<EncodedRow>, Epis
     let framed = r
         .steps
         .iter()
-        .filter(|s| by_step.contains_key(&(s.step, AGENTVIEW)) && by_step.contains_key(&(s.step, EYE_IN_HAND)))
+        .filter(|s| {
+            by_step.contains_key(&(s.step, AGENTVIEW))
+                && by_step.contains_key(&(s.step, EYE_IN_HAND))
+        })
         .count();
     if framed != r.steps.len() || r.steps.is_empty() {
         return Err(format!(

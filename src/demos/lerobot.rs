@@ -262,7 +262,13 @@ impl EpisodeStats {
     /// The `stats` object of an `episodes_stats.jsonl` line. The index columns of the
     /// episode are given as (timestamps, frame indices, episode index, first global index,
     /// task index).
-    pub fn to_json(&self, frames: usize, episode_index: usize, first_index: usize, task_index: usize) -> Value {
+    pub fn to_json(
+        &self,
+        frames: usize,
+        episode_index: usize,
+        first_index: usize,
+        task_index: usize,
+    ) -> Value {
         let mut m = serde_json::Map::new();
         for (k, name) in IMAGE_FEATURES.iter().enumerate() {
             m.insert(

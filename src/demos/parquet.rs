@@ -15,7 +15,8 @@ use arrow_array::{
 };
 use arrow_schema::{DataType, Field, Fields, Schema};
 use parquet::arrow::ArrowWriter;
-use parquet::file::properties::WriterProperties;
+use parquet::file::properties::{EnabledStatistics, WriterProperties};
+use parquet::schema::types::ColumnPath;
 
 use super::DemoError;
 use super::lerobot::{self, IMAGE_FEATURES, INDEX_FEATURES, VECTOR_FEATURES};
@@ -85,7 +86,9 @@ fn arrow_err(path: &Path) -> impl Fn(String) -> DemoError + '_ {
 
 /// The record batch of one episode (with `privileged_objects` when the rows carry it).
 pub fn batch(rows: &[EncodedRow], place: EpisodePlace) -> Result<RecordBatch, String> {
-    let privileged = rows.first().is_some_and(|r| r.vectors.len() == VECTOR_FEATURES.len());
+    let privileged = rows
+        .first()
+        .is_some_and(|r| r.vectors.len() == VECTOR_FEATURES.len());
     let features = lerobot::vector_features(privileged);
     let mut columns: Vec<ArrayRef> = Vec::new();
     for cam in 0..IMAGE_FEATURES.len() {
@@ -117,16 +120,22 @@ pub fn batch(rows: &[EncodedRow], place: EpisodePlace) -> Result<RecordBatch, St
             values.extend_from_slice(v);
         }
         let field = Arc::new(Field::new("item", DataType::Float32, true));
-        let list =
-            FixedSizeListArray::try_new(field, *dim as i32, Arc::new(Float32Array::from(values)), None)
-                .map_err(|e| e.to_string())?;
+        let list = FixedSizeListArray::try_new(
+            field,
+            *dim as i32,
+            Arc::new(Float32Array::from(values)),
+            None,
+        )
+        .map_err(|e| e.to_string())?;
         columns.push(Arc::new(list));
     }
     let n = rows.len();
     columns.push(Arc::new(Float32Array::from_iter_values(
         (0..n).map(lerobot::timestamp),
     )));
-    columns.push(Arc::new(Int64Array::from_iter_values((0..n).map(|f| f as i64))));
+    columns.push(Arc::new(Int64Array::from_iter_values(
+        (0..n).map(|f| f as i64),
+    )));
     columns.push(Arc::new(Int64Array::from_iter_values(
         (0..n).map(|_| place.episode_index as i64),
     )));
@@ -140,7 +149,11 @@ pub fn batch(rows: &[EncodedRow], place: EpisodePlace) -> Result<RecordBatch, St
 }
 
 /// Writes an episode to `path` (via `path.partial`, then a rename). Returns the bytes written.
-pub fn write_episode(path: &Path, rows: &[EncodedRow], place: EpisodePlace) -> Result<u64, DemoError> {
+pub fn write_episode(
+    path: &Path,
+    rows: &[EncodedRow],
+    place: EpisodePlace,
+) -> Result<u64, DemoError> {
     let err = arrow_err(path);
     let batch = batch(rows, place).map_err(&err)?;
     if let Some(dir) = path.parent() {
@@ -148,11 +161,20 @@ pub fn write_episode(path: &Path, rows: &[EncodedRow], place: EpisodePlace) -> R
     }
     let partial = partial_path(path);
     let file = std::fs::File::create(&partial).map_err(|e| DemoError::io(&partial, e))?;
-    // PNG bytes do not compress further; a row group of 64 frames keeps reads light.
-    let props = WriterProperties::builder()
+    // PNG bytes neither compress nor repeat: no dictionary, and no min/max statistics over
+    // them. A row group of 64 frames keeps reads light.
+    let mut props = WriterProperties::builder()
         .set_max_row_group_row_count(Some(64))
-        .build();
-    let mut w = ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(|e| err(e.to_string()))?;
+        .set_dictionary_enabled(false);
+    for name in IMAGE_FEATURES {
+        props = props.set_column_statistics_enabled(
+            ColumnPath::from(vec![name.to_string(), "bytes".to_string()]),
+            EnabledStatistics::None,
+        );
+    }
+    let props = props.build();
+    let mut w =
+        ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(|e| err(e.to_string()))?;
     w.write(&batch).map_err(|e| err(e.to_string()))?;
     w.close().map_err(|e| err(e.to_string()))?;
     let size = std::fs::metadata(&partial)
@@ -220,7 +242,10 @@ mod tests {
         write_episode(&path, &[row(0.5), row(1.5)], place).unwrap();
         assert!(!partial_path(&path).exists());
         let f = std::fs::File::open(&path).unwrap();
-        let reader = ParquetRecordBatchReaderBuilder::try_new(f).unwrap().build().unwrap();
+        let reader = ParquetRecordBatchReaderBuilder::try_new(f)
+            .unwrap()
+            .build()
+            .unwrap();
         let batches: Vec<RecordBatch> = reader.map(|b| b.unwrap()).collect();
         let b = &batches[0];
         assert_eq!(b.num_rows(), 2);

@@ -83,7 +83,11 @@ pub struct JobRecord {
 
 /// Opens `out` for `spec`: creates it, or checks that it holds the same dataset and returns
 /// the jobs already finished (a prefix of the job list, checked against `job_keys`).
-pub fn open(out: &Path, spec: &DatasetSpec, job_keys: &[String]) -> Result<Vec<JobRecord>, DemoError> {
+pub fn open(
+    out: &Path,
+    spec: &DatasetSpec,
+    job_keys: &[String],
+) -> Result<Vec<JobRecord>, DemoError> {
     let spec_path = out.join(SPEC_FILE);
     if spec_path.exists() {
         let text = std::fs::read_to_string(&spec_path).map_err(|e| DemoError::io(&spec_path, e))?;
@@ -113,7 +117,8 @@ pub fn open(out: &Path, spec: &DatasetSpec, job_keys: &[String]) -> Result<Vec<J
     }
     let meta = out.join("meta");
     std::fs::create_dir_all(&meta).map_err(|e| DemoError::io(&meta, e))?;
-    let text = serde_json::to_string_pretty(spec).map_err(|e| DemoError::io(&spec_path, e.into()))?;
+    let text =
+        serde_json::to_string_pretty(spec).map_err(|e| DemoError::io(&spec_path, e.into()))?;
     write_atomic(&spec_path, text.as_bytes())?;
     Ok(Vec::new())
 }
@@ -132,7 +137,11 @@ fn spec_difference(old: &DatasetSpec, new: &DatasetSpec) -> String {
             if a.get(k) != b.get(k) {
                 let short = |v: Option<&Value>| {
                     let s = v.map(|v| v.to_string()).unwrap_or_else(|| "none".into());
-                    if s.len() > 80 { format!("{}…", &s[..80]) } else { s }
+                    if s.len() > 80 {
+                        format!("{}…", &s[..80])
+                    } else {
+                        s
+                    }
                 };
                 return format!(
                     "it holds a different dataset: `{k}` is {} there, {} here",
@@ -222,10 +231,19 @@ fn jsonl(values: impl Iterator<Item = Value>) -> String {
 
 /// Writes `info.json`, `tasks.jsonl`, `episodes.jsonl` and `episodes_stats.jsonl` from the
 /// ledger. Returns the totals.
-pub fn write_meta(out: &Path, spec: &DatasetSpec, ledger: &[JobRecord]) -> Result<Totals, DemoError> {
-    let kept: Vec<(&JobRecord, &KeptEpisode)> =
-        ledger.iter().filter_map(|r| Some((r, r.kept.as_ref()?))).collect();
-    let mut tasks: Vec<(usize, &str)> = kept.iter().map(|(_, k)| (k.task_index, k.task.as_str())).collect();
+pub fn write_meta(
+    out: &Path,
+    spec: &DatasetSpec,
+    ledger: &[JobRecord],
+) -> Result<Totals, DemoError> {
+    let kept: Vec<(&JobRecord, &KeptEpisode)> = ledger
+        .iter()
+        .filter_map(|r| Some((r, r.kept.as_ref()?)))
+        .collect();
+    let mut tasks: Vec<(usize, &str)> = kept
+        .iter()
+        .map(|(_, k)| (k.task_index, k.task.as_str()))
+        .collect();
     tasks.sort();
     tasks.dedup();
     let totals = Totals {

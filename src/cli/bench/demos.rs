@@ -29,11 +29,18 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let reg = TaskRegistry::load_default()?;
-    let tasks: Vec<_> = select_tasks(&reg, &args.task)?.into_iter().cloned().collect();
+    let tasks: Vec<_> = select_tasks(&reg, &args.task)?
+        .into_iter()
+        .cloned()
+        .collect();
     let inits = parse_indices(&args.inits, 100_000).map_err(|e| anyhow::anyhow!("--inits: {e}"))?;
     let workers = worker_count(args.jobs);
     let library = AssetLibrary::bundled();
-    println!("workers {workers}, {} tasks x {} demo inits", tasks.len(), inits.len());
+    println!(
+        "workers {workers}, {} tasks x {} demo inits",
+        tasks.len(),
+        inits.len()
+    );
     println!("size_px  episodes  rollout_ep_per_min  demos_ep_per_min  ratio  MiB_per_episode");
     for size in &args.sizes {
         let tmp = tempfile_dir()?;
