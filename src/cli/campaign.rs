@@ -206,18 +206,21 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         write_sheets(&cfg, &set, &reg, &library, out, &jobs)?;
     }
 
-    // 1. Rollouts: every owned job without a finished, non-aborted record.
-    let todo: Vec<&Job> = jobs
-        .iter()
-        .enumerate()
-        .filter(|(k, _)| shard.is_none_or(|s| s.owns(*k)))
-        .map(|(_, j)| j)
-        .filter(|j| match crate::record::read_rollout(&path_of(j)) {
-            Ok(rec) => rec.meta.label == Label::Aborted,
-            Err(_) => true,
-        })
-        .collect();
-    check_monitor(&jobs, &path_of, &todo, plan.monitor.as_ref())?;
+    // 1. Rollouts: every owned job without a finished, non-aborted record. A finished record
+    // made under another monitor setting stops the run.
+    let mut todo: Vec<&Job> = Vec::new();
+    for (k, job) in jobs.iter().enumerate() {
+        if !shard.is_none_or(|s| s.owns(k)) {
+            continue;
+        }
+        let path = path_of(job);
+        match crate::record::read_rollout(&path) {
+            Ok(rec) if rec.meta.label != Label::Aborted => {
+                check_monitor(&path, &rec, plan.monitor.as_ref())?
+            }
+            _ => todo.push(job),
+        }
+    }
     let batch: Vec<BatchJob> = todo
         .iter()
         .map(|j| BatchJob {
@@ -323,7 +326,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
 
     // 4. The dataset: one row per labelled rollout with hidden states.
     let mut ds = Dataset::new();
-    let mut no_hidden = 0usize;
+    let (mut no_hidden, mut stopped) = (0usize, 0usize);
     for (job, rec) in jobs.iter().zip(&records) {
         let split = match job.stage {
             Stage::SrcTrain => Split::SrcTrain,
@@ -341,7 +344,8 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             Conversion::Row(row) => ds
                 .push(*row)
                 .with_context(|| format!("adding {}", job.stem()))?,
-            Conversion::Aborted | Conversion::Stopped => {}
+            Conversion::Aborted => {}
+            Conversion::Stopped => stopped += 1,
             Conversion::NoHidden => no_hidden += 1,
         }
     }
@@ -360,8 +364,9 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     );
     anyhow::ensure!(
         !ds.is_empty(),
-        "no rollout has hidden states ({no_hidden} labelled rollouts without them): policy `{}` \
-         records none; use `reference` or a server that sends them",
+        "no labelled rollout with hidden states for the dataset ({no_hidden} without them, \
+         {stopped} stopped by the monitor): policy `{}` must send hidden states (`reference` or \
+         a server that sends them), and a monitor must not stop every episode",
         cfg.policy
     );
     let ds_dir = out.join("dataset");
@@ -579,42 +584,35 @@ fn conditions_table(by_condition: &BTreeMap<(Stage, String), Counts>) -> String 
     md
 }
 
-/// Refuses to resume a campaign whose finished records were made under another monitor
-/// setting (their labels and alarms would not mean the same).
+/// Refuses to resume over a finished record made under another monitor setting (its label
+/// and alarm would not mean the same).
 fn check_monitor(
-    jobs: &[Job],
-    path_of: &dyn Fn(&Job) -> PathBuf,
-    todo: &[&Job],
+    path: &Path,
+    rec: &RolloutRecord,
     monitor: Option<&crate::rollout::monitor::MonitorPlan>,
 ) -> anyhow::Result<()> {
-    for job in jobs.iter().filter(|j| !todo.contains(j)) {
-        let path = path_of(job);
-        let Ok(rec) = crate::record::read_rollout(&path) else {
-            continue;
-        };
-        let same = match monitor {
-            None => rec.meta.monitor.is_none(),
-            Some(m) => m.same_as(rec.meta.monitor.as_ref()),
-        };
-        anyhow::ensure!(
-            same,
-            "{} was recorded {}, this run asks for {}; resume with the same --monitor and \
-             --stop-on-alarm, or use a new --out",
-            path.display(),
-            rec.meta
-                .monitor
-                .as_ref()
-                .map_or("without a monitor".to_string(), |m| format!(
-                    "under monitor {} (stop_on_alarm {})",
-                    m.detector, m.stop_on_alarm
-                )),
-            monitor.map_or("no monitor".to_string(), |m| format!(
-                "monitor {} (stop_on_alarm {})",
-                m.watch.source(),
-                m.stop_on_alarm
-            ))
-        );
-    }
+    let same = match monitor {
+        None => rec.meta.monitor.is_none(),
+        Some(m) => m.same_as(rec.meta.monitor.as_ref()),
+    };
+    anyhow::ensure!(
+        same,
+        "{} was recorded {}, this run asks for {}; resume with the same --monitor and \
+         --stop-on-alarm, or use a new --out",
+        path.display(),
+        rec.meta
+            .monitor
+            .as_ref()
+            .map_or("without a monitor".to_string(), |m| format!(
+                "under monitor {} (stop_on_alarm {})",
+                m.detector, m.stop_on_alarm
+            )),
+        monitor.map_or("no monitor".to_string(), |m| format!(
+            "monitor {} (stop_on_alarm {})",
+            m.watch.source(),
+            m.stop_on_alarm
+        ))
+    );
     Ok(())
 }
 
