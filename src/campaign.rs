@@ -5,6 +5,7 @@
 //! [`CampaignConfig::plan`] resolves it against the suite and the perturbation set into an
 //! ordered list of [`Job`]s. Planning and rejection are pure; running episodes is the CLI's.
 
+pub mod scaling;
 pub mod server;
 pub mod slurm;
 pub mod status;

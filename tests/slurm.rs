@@ -173,9 +173,18 @@ impl Cluster {
             .arg("--foreground")
             .arg(format!("--key-file={}", key_file.display()))
             .arg(format!("--socket={}", socket.display()))
-            .arg(format!("--pid-file={}", run_dir.join("munged.pid").display()))
-            .arg(format!("--log-file={}", key_dir.join("munged.log").display()))
-            .arg(format!("--seed-file={}", key_dir.join("munged.seed").display()))
+            .arg(format!(
+                "--pid-file={}",
+                run_dir.join("munged.pid").display()
+            ))
+            .arg(format!(
+                "--log-file={}",
+                key_dir.join("munged.log").display()
+            ))
+            .arg(format!(
+                "--seed-file={}",
+                key_dir.join("munged.seed").display()
+            ))
             .uid(munge_uid)
             .gid(munge_gid)
             .stdout(log_file("munged.out"))
@@ -184,16 +193,10 @@ impl Cluster {
             .unwrap();
         daemons.push(("munged", munged));
 
-        let host = String::from_utf8(
-            Command::new("hostname")
-                .arg("-s")
-                .output()
-                .unwrap()
-                .stdout,
-        )
-        .unwrap()
-        .trim()
-        .to_string();
+        let host = String::from_utf8(Command::new("hostname").arg("-s").output().unwrap().stdout)
+            .unwrap()
+            .trim()
+            .to_string();
         let conf = root.join("slurm.conf");
         std::fs::write(
             &conf,
@@ -226,11 +229,7 @@ impl Cluster {
             ),
         )
         .unwrap();
-        let mut cluster = Cluster {
-            dir,
-            conf,
-            daemons,
-        };
+        let mut cluster = Cluster { dir, conf, daemons };
         cluster.wait_for("munge socket", || socket.exists());
         for daemon in ["slurmctld", "slurmd"] {
             let child = Command::new(daemon)
@@ -280,7 +279,10 @@ impl Cluster {
         for p in common::files_with_ext(&self.dir.path().join("log"), "log")
             .into_iter()
             .chain(common::files_with_ext(&self.dir.path().join("log"), "err"))
-            .chain(common::files_with_ext(&self.dir.path().join("munge"), "log"))
+            .chain(common::files_with_ext(
+                &self.dir.path().join("munge"),
+                "log",
+            ))
         {
             let text = std::fs::read_to_string(&p).unwrap_or_default();
             let tail: Vec<&str> = text.lines().rev().take(30).collect();
@@ -413,7 +415,12 @@ fn run(cmd: &mut Command) -> Output {
 #[test]
 fn slurm_campaigns_match_local_runs_and_recover_a_failed_shard() {
     let t0 = Instant::now();
-    let phase = |what: &str| eprintln!("slurm test: {what} after {:.1} s", t0.elapsed().as_secs_f64());
+    let phase = |what: &str| {
+        eprintln!(
+            "slurm test: {what} after {:.1} s",
+            t0.elapsed().as_secs_f64()
+        )
+    };
     let Some(cluster) = Cluster::start() else {
         return;
     };
@@ -471,9 +478,12 @@ fn slurm_campaigns_match_local_runs_and_recover_a_failed_shard() {
     assert!(dataset.contains("manifest.json"), "{dataset:?}");
     assert_eq!(file_names(&viaslurm.join("dataset")), dataset);
     let dataset = dataset.iter().map(|f| format!("dataset/{f}"));
-    for f in ["rejection.jsonl".to_string(), "report/metrics.csv".to_string()]
-        .into_iter()
-        .chain(dataset)
+    for f in [
+        "rejection.jsonl".to_string(),
+        "report/metrics.csv".to_string(),
+    ]
+    .into_iter()
+    .chain(dataset)
     {
         assert_eq!(
             std::fs::read(viaslurm.join(&f)).unwrap(),
@@ -523,10 +533,21 @@ fn slurm_campaigns_match_local_runs_and_recover_a_failed_shard() {
     };
     let logs = job_logs(&failing);
     assert_eq!(state_of(&states, &format!("{array}_1")), "FAILED", "{logs}");
-    assert_eq!(state_of(&states, &format!("{array}_0")), "COMPLETED", "{logs}");
-    assert_eq!(state_of(&states, &format!("{array}_2")), "COMPLETED", "{logs}");
+    assert_eq!(
+        state_of(&states, &format!("{array}_0")),
+        "COMPLETED",
+        "{logs}"
+    );
+    assert_eq!(
+        state_of(&states, &format!("{array}_2")),
+        "COMPLETED",
+        "{logs}"
+    );
     assert_eq!(state_of(&states, &finalize), "CANCELLED", "{logs}");
-    assert!(logs.contains("no GPU on this node") && logs.contains("exited"), "{logs}");
+    assert!(
+        logs.contains("no GPU on this node") && logs.contains("exited"),
+        "{logs}"
+    );
     assert!(!failing.join("summary.json").exists() && !failing.join("dataset").exists());
 
     // Status names shard 1's jobs (plan positions 1 and 4 of 6) and the Slurm states.
@@ -546,7 +567,10 @@ fn slurm_campaigns_match_local_runs_and_recover_a_failed_shard() {
         .args(["campaign", "status"])
         .arg(&failing)));
     assert!(text.contains("FAILED (NonZeroExitCode)"), "{text}");
-    assert!(text.contains("CANCELLED DependencyNeverSatisfied"), "{text}");
+    assert!(
+        text.contains("CANCELLED DependencyNeverSatisfied"),
+        "{text}"
+    );
     for p in &pending {
         assert!(text.contains(p["stem"].as_str().unwrap()), "{text}");
     }
@@ -560,7 +584,11 @@ fn slurm_campaigns_match_local_runs_and_recover_a_failed_shard() {
     let states = cluster.wait_jobs(&[&array, &finalize], &failing);
     phase("resubmitted shard and finalize");
     let logs = job_logs(&failing);
-    assert_eq!(state_of(&states, &format!("{array}_1")), "COMPLETED", "{logs}");
+    assert_eq!(
+        state_of(&states, &format!("{array}_1")),
+        "COMPLETED",
+        "{logs}"
+    );
     assert_eq!(state_of(&states, &finalize), "COMPLETED", "{logs}");
     assert!(failing.join("summary.json").exists(), "{logs}");
     assert_eq!(file_names(&failing.join("rollouts")).len(), 6);
@@ -581,4 +609,86 @@ fn slurm_campaigns_match_local_runs_and_recover_a_failed_shard() {
             .is_some_and(|(_, rest)| !rest.trim_start().starts_with('Z'));
         assert!(!running, "policy server {pid} is still running");
     }
+}
+
+#[test]
+fn dry_runs_write_the_scripts_and_bad_server_options_are_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = tmp.path().join("c.toml");
+    std::fs::write(&cfg, SERVED).unwrap();
+    let dir = tmp.path().join("run");
+    let server = "safecast serve --policy scripted-noise --port {port}";
+    let text = assert_ok(
+        &common::safecast()
+            .arg("campaign")
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&dir)
+            .args(["--slurm", "--shards", "4", "--dry-run", "--no-experiment"])
+            .args([
+                "--sbatch-arg=--gres=gpu:1",
+                "--sbatch-arg",
+                "--time=01:00:00",
+            ])
+            .args(["--policy-server-cmd", server])
+            .output()
+            .unwrap(),
+    );
+    let array = std::fs::read_to_string(dir.join("slurm/array.sbatch")).unwrap();
+    let finalize = std::fs::read_to_string(dir.join("slurm/finalize.sbatch")).unwrap();
+    assert!(text.contains(&array) && text.contains(&finalize), "{text}");
+    assert!(text.contains("would submit"), "{text}");
+    assert!(array.contains("#SBATCH --array=0-3\n"), "{array}");
+    assert!(
+        array.contains("#SBATCH --gres=gpu:1\n#SBATCH --time=01:00:00\n"),
+        "{array}"
+    );
+    assert!(
+        array.contains(&format!("--policy-server-cmd '{server}'")),
+        "{array}"
+    );
+    assert!(finalize.contains("--no-experiment") && !finalize.contains("--shard"));
+    assert!(
+        !dir.join("slurm/submissions.jsonl").exists(),
+        "a dry run submits nothing"
+    );
+    for script in ["array.sbatch", "finalize.sbatch"] {
+        let out = Command::new("bash")
+            .arg("-n")
+            .arg(dir.join("slurm").join(script))
+            .output()
+            .unwrap();
+        assert_ok(&out);
+    }
+
+    // A placeholder on one side only is refused before anything runs.
+    let refused = |extra: &[&str], config: &str| {
+        let cfg = tmp.path().join("bad.toml");
+        std::fs::write(&cfg, config).unwrap();
+        let out = common::safecast()
+            .arg("campaign")
+            .arg(&cfg)
+            .arg("--out")
+            .arg(tmp.path().join("bad"))
+            .args(extra)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2));
+        std::fs::remove_dir_all(tmp.path().join("bad")).ok();
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = refused(&[], SERVED);
+    assert!(
+        err.contains("{port}") && err.contains("--policy-server-cmd"),
+        "{err}"
+    );
+    let err = refused(&["--policy-server-cmd", "serve --port 8000"], SERVED);
+    assert!(
+        err.contains("serve --port 8000") && err.contains("{port}"),
+        "{err}"
+    );
+    let err = refused(&["--policy-server-cmd", server], CONFIG);
+    assert!(err.contains("`reference`"), "{err}");
+    let err = refused(&["--slurm", "--shards", "0", "--dry-run"], CONFIG);
+    assert!(err.contains("--shards"), "{err}");
 }

@@ -126,7 +126,10 @@ fn install_signal_handlers() {
     for sig in [libc::SIGTERM, libc::SIGINT, libc::SIGHUP] {
         // SAFETY: `on_signal` only calls async-signal-safe functions and reads an atomic.
         unsafe {
-            libc::signal(sig, on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t);
+            libc::signal(
+                sig,
+                on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t,
+            );
         }
     }
 }
@@ -314,14 +317,14 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let pidfile = dir.path().join("pid");
         // A child of the shell that never listens; it must die with the group.
-        let cmd = format!("sleep 300 & echo $! > {}; wait # {{port}}", pidfile.display());
+        let cmd = format!(
+            "sleep 300 & echo $! > {}; wait # {{port}}",
+            pidfile.display()
+        );
         let t0 = Instant::now();
-        let err = PolicyServerProcess::start(
-            &cmd,
-            "ws://127.0.0.1:{port}",
-            Duration::from_millis(800),
-        )
-        .unwrap_err();
+        let err =
+            PolicyServerProcess::start(&cmd, "ws://127.0.0.1:{port}", Duration::from_millis(800))
+                .unwrap_err();
         assert!(matches!(err, ServerError::Timeout { .. }), "{err}");
         assert!(t0.elapsed() < Duration::from_secs(8));
         let pid = std::fs::read_to_string(&pidfile).unwrap();
@@ -331,6 +334,9 @@ mod tests {
             s.rsplit_once(')')
                 .is_some_and(|(_, rest)| !rest.trim_start().starts_with('Z'))
         });
-        assert!(!running, "the server's child {pid} outlived the failed start");
+        assert!(
+            !running,
+            "the server's child {pid} outlived the failed start"
+        );
     }
 }

@@ -338,7 +338,12 @@ fn sbatch(args: &[String]) -> Result<String, SlurmError> {
     }
     let stdout = String::from_utf8_lossy(&out.stdout).trim().to_string();
     // `--parsable` prints `<id>` or `<id>;<cluster>`.
-    let id = stdout.split(';').next().unwrap_or_default().trim().to_string();
+    let id = stdout
+        .split(';')
+        .next()
+        .unwrap_or_default()
+        .trim()
+        .to_string();
     if id.is_empty() || !id.chars().all(|c| c.is_ascii_digit()) {
         return Err(SlurmError::NoJobId { command, stdout });
     }
@@ -510,9 +515,15 @@ mod tests {
         let s = setup().array_script();
         assert!(s.starts_with("#!/bin/bash\n"), "{s}");
         assert!(s.contains("#SBATCH --array=0-2\n"), "{s}");
-        assert!(s.contains("#SBATCH --partition=gpu\n#SBATCH --gres=gpu:1\n"), "{s}");
+        assert!(
+            s.contains("#SBATCH --partition=gpu\n#SBATCH --gres=gpu:1\n"),
+            "{s}"
+        );
         assert!(s.contains("--shard \"${SLURM_ARRAY_TASK_ID}/3\""), "{s}");
-        assert!(s.contains("'/shared/runs/my campaign/campaign.toml'"), "{s}");
+        assert!(
+            s.contains("'/shared/runs/my campaign/campaign.toml'"),
+            "{s}"
+        );
         assert!(
             s.contains("--policy-server-cmd 'serve.py --port {port} --name '\\''x'\\'''"),
             "{s}"

@@ -105,7 +105,10 @@ pub fn tally(jobs: &[Job], states: &[RecordState], shards: usize) -> Status {
         by_stage.entry(job.stage).or_default().add(state);
         by_shard[shard].add(state);
         cells.entry((job.stage, shard)).or_default().add(state);
-        if !matches!(state, RecordState::Finished(Label::Success | Label::Failure)) {
+        if !matches!(
+            state,
+            RecordState::Finished(Label::Success | Label::Failure)
+        ) {
             pending.push(Pending {
                 stem: job.stem(),
                 stage: job.stage.as_str(),
@@ -118,10 +121,7 @@ pub fn tally(jobs: &[Job], states: &[RecordState], shards: usize) -> Status {
         jobs: jobs.len(),
         shards,
         total,
-        by_stage: by_stage
-            .into_iter()
-            .map(|(s, t)| (s.as_str(), t))
-            .collect(),
+        by_stage: by_stage.into_iter().map(|(s, t)| (s.as_str(), t)).collect(),
         by_shard,
         cells: cells
             .into_iter()
@@ -207,7 +207,17 @@ mod tests {
                 ("eval__t00__i04__source", 0)
             ]
         );
-        assert_eq!(s.by_stage[0], ("src_train", Tally { done: 1, aborted: 1, ..Tally::default() }));
+        assert_eq!(
+            s.by_stage[0],
+            (
+                "src_train",
+                Tally {
+                    done: 1,
+                    aborted: 1,
+                    ..Tally::default()
+                }
+            )
+        );
         assert_eq!(s.cells.len(), 5);
 
         let done = vec![RecordState::Finished(Label::Success); 5];

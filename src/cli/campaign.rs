@@ -88,7 +88,12 @@ pub struct Args {
     #[arg(long, requires = "slurm")]
     pub shards: Option<usize>,
     /// Extra `#SBATCH` option for both scripts (repeatable), e.g. `--sbatch-arg=--gres=gpu:1`.
-    #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true, requires = "slurm")]
+    #[arg(
+        long = "sbatch-arg",
+        value_name = "ARG",
+        allow_hyphen_values = true,
+        requires = "slurm"
+    )]
     pub sbatch_args: Vec<String>,
     /// With `--slurm`: write and print the scripts, submit nothing.
     #[arg(long, requires = "slurm")]
@@ -216,19 +221,19 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         return status::run(a);
     }
     let out = args.out.clone().context("--out DIR is required")?;
-    let Loaded {
-        cfg,
-        reg,
-        set,
-        jobs,
-        suite_dir,
-        perturbations_dir,
-    } = load(
+    let loaded = load(
         args.config.as_ref(),
         args.suite.as_ref(),
         args.perturbations.as_ref(),
         args.policy.as_ref(),
     )?;
+    let Loaded {
+        cfg,
+        reg,
+        set,
+        jobs,
+        ..
+    } = &loaded;
     let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
     let uses_port = cfg.policy.contains(PORT_PLACEHOLDER);
     match &args.policy_server_cmd {
@@ -253,7 +258,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     pin_config(out, &cfg)?;
 
     if args.slurm {
-        return slurm::run(&args, out, &jobs, &suite_dir, &perturbations_dir);
+        return slurm::run(&args, out, &loaded);
     }
 
     let policy_cfg = match &args.policy_config {
@@ -292,7 +297,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         )),
         cfg.policy
     );
-    let ran = run_rollouts(&args, &cfg, &reg, &set, &library, &rollouts_dir, &todo, policy_cfg)?;
+    let ran = run_rollouts(&args, &loaded, &library, &rollouts_dir, &todo, policy_cfg)?;
     for (stage, c) in &ran {
         println!(
             "ran {:<9} {} success, {} failure, {} aborted",
@@ -312,7 +317,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
 
     // 2. Read every record back; the plan must be complete.
     let mut records = Vec::with_capacity(jobs.len());
-    for job in &jobs {
+    for job in jobs {
         let path = path_of(job);
         let rec = crate::record::read_rollout(&path)
             .with_context(|| format!("reading {} (job {})", path.display(), job.stem()))?;
@@ -491,17 +496,15 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
 
 /// Runs the rollouts of `todo` (starting the policy server first when there is one) and
 /// counts their labels per stage.
-#[allow(clippy::too_many_arguments)]
 fn run_rollouts(
     args: &Args,
-    cfg: &CampaignConfig,
-    reg: &TaskRegistry,
-    set: &crate::perturb::PerturbationSet,
+    loaded: &Loaded,
     library: &AssetLibrary,
     rollouts_dir: &Path,
     todo: &[&Job],
     policy_cfg: PolicyConfig,
 ) -> anyhow::Result<BTreeMap<Stage, Counts>> {
+    let Loaded { cfg, reg, set, .. } = loaded;
     let mut ran = BTreeMap::<Stage, Counts>::new();
     if todo.is_empty() {
         return Ok(ran);

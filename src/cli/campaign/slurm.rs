@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
-use crate::campaign::Job;
 use crate::campaign::slurm::{Forwarded, SlurmSetup, submit};
 use crate::campaign::status::{observe, tally};
 use crate::cli::Outcome;
@@ -14,13 +13,12 @@ fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
     std::fs::canonicalize(p).with_context(|| format!("resolving {}", p.display()))
 }
 
-pub fn run(
+pub(crate) fn run(
     args: &super::Args,
     out: &Path,
-    jobs: &[Job],
-    suite_dir: &Path,
-    perturbations_dir: &Path,
+    loaded: &super::Loaded,
 ) -> anyhow::Result<Outcome> {
+    let jobs = &loaded.jobs;
     let abs = |p: &Option<PathBuf>| p.as_deref().map(absolute).transpose();
     let setup = SlurmSetup {
         binary: std::env::current_exe().context("locating the safecast binary")?,
@@ -29,8 +27,8 @@ pub fn run(
         sbatch_args: args.sbatch_args.clone(),
         forwarded: Forwarded {
             policy_config: abs(&args.policy_config)?,
-            perturbations: absolute(perturbations_dir)?,
-            suite: absolute(suite_dir)?,
+            perturbations: absolute(&loaded.perturbations_dir)?,
+            suite: absolute(&loaded.suite_dir)?,
             jobs: args.jobs,
             experiment: abs(&args.experiment)?,
             seeds: args.seeds,
@@ -80,9 +78,9 @@ pub fn run(
     println!(
         "submitted finalize job {}{}: {}",
         sub.finalize_job,
-        sub.array_job
-            .as_ref()
-            .map_or(String::new(), |id| format!(" (after array job {id} succeeds)")),
+        sub.array_job.as_ref().map_or(String::new(), |id| format!(
+            " (after array job {id} succeeds)"
+        )),
         setup.finalize_path().display()
     );
     println!(

@@ -138,7 +138,10 @@ fn print_text(args: &Args, status: &Status, slurm: &std::collections::BTreeMap<u
         t.aborted,
         t.missing,
         if t.partial > 0 {
-            format!(" ({} with a .partial file: running or interrupted)", t.partial)
+            format!(
+                " ({} with a .partial file: running or interrupted)",
+                t.partial
+            )
         } else {
             String::new()
         }
@@ -176,7 +179,12 @@ fn print_text(args: &Args, status: &Status, slurm: &std::collections::BTreeMap<u
     if !status.pending.is_empty() {
         println!("missing or aborted ({}):", status.pending.len());
         for p in status.pending.iter().take(args.list) {
-            println!("  shard {:<3} {} ({})", p.shard, p.stem, state_name(&p.state));
+            println!(
+                "  shard {:<3} {} ({})",
+                p.shard,
+                p.stem,
+                state_name(&p.state)
+            );
         }
         if status.pending.len() > args.list {
             println!("  … and {} more", status.pending.len() - args.list);

@@ -1,0 +1,151 @@
+//! How campaign rollouts scale with worker threads (`safecast bench workers`).
+//!
+//! [`measure`] runs one batch of episodes on `workers` threads and reports wall time, the
+//! process's CPU time (all threads, including the GL driver's: llvmpipe rasterises on threads
+//! of its own) and control steps, so that `cpu / wall` says how many cores were busy. The raw
+//! MuJoCo costs of the same scene ([`raw_control_steps_per_sec`], [`raw_camera_pairs_per_sec`])
+//! put the figures next to what the physics and the renderer alone can do on one thread.
+
+use std::time::Instant;
+
+use crate::render::{RenderError, RenderProfile, Renderer};
+use crate::rollout::Label;
+use crate::rollout::batch::{BatchJob, BatchPlan, run_batch};
+use crate::rollout::cameras::{AGENTVIEW, EYE_IN_HAND};
+use crate::scene::{AssetLibrary, Scene};
+
+/// One measured batch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScalingRun {
+    pub workers: usize,
+    pub episodes: usize,
+    pub aborted: usize,
+    /// Control steps of all episodes (settle steps included).
+    pub control_steps: usize,
+    pub wall_secs: f64,
+    /// User + system CPU time of the whole process during the batch.
+    pub cpu_secs: f64,
+}
+
+impl ScalingRun {
+    pub fn episodes_per_sec(&self) -> f64 {
+        self.episodes as f64 / self.wall_secs
+    }
+
+    pub fn control_steps_per_sec(&self) -> f64 {
+        self.control_steps as f64 / self.wall_secs
+    }
+
+    /// Average number of busy cores (CPU time over wall time).
+    pub fn cores_busy(&self) -> f64 {
+        self.cpu_secs / self.wall_secs
+    }
+}
+
+/// User + system CPU seconds of this process so far (every thread).
+pub fn process_cpu_secs() -> f64 {
+    // SAFETY: `rusage` is plain old data, so all-zero is a valid value, and getrusage only
+    // writes into the struct we pass.
+    let usage = unsafe {
+        let mut u: libc::rusage = std::mem::zeroed();
+        if libc::getrusage(libc::RUSAGE_SELF, &mut u) != 0 {
+            return 0.0;
+        }
+        u
+    };
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    secs(usage.ru_utime) + secs(usage.ru_stime)
+}
+
+/// Runs `jobs` on `workers` threads and times them.
+pub fn measure(
+    library: &AssetLibrary,
+    jobs: &[BatchJob<'_>],
+    plan: &BatchPlan,
+    workers: usize,
+) -> ScalingRun {
+    let cpu0 = process_cpu_secs();
+    let t0 = Instant::now();
+    let results = run_batch(library, jobs, plan, workers, |_, _| {});
+    let wall_secs = t0.elapsed().as_secs_f64();
+    let cpu_secs = process_cpu_secs() - cpu0;
+    let settle = plan.episode.settle_steps;
+    ScalingRun {
+        workers,
+        episodes: results.len(),
+        aborted: results.iter().filter(|r| r.label == Label::Aborted).count(),
+        control_steps: results.iter().map(|r| r.steps + settle).sum(),
+        wall_secs,
+        cpu_secs,
+    }
+}
+
+/// Raw physics of `scene` on this thread: `mj_step` only, controls held, in control steps/s.
+pub fn raw_control_steps_per_sec(scene: &mut Scene, control_steps: usize) -> f64 {
+    let n = control_steps * crate::sim::SUBSTEPS;
+    let t0 = Instant::now();
+    scene.sim.raw_steps(n);
+    control_steps as f64 / t0.elapsed().as_secs_f64()
+}
+
+/// Raw rendering of `scene` on this thread: `mjr_render` + read-pixels of both cameras, in
+/// camera pairs per second.
+pub fn raw_camera_pairs_per_sec(
+    scene: &mut Scene,
+    size_px: u32,
+    profile: RenderProfile,
+    pairs: usize,
+) -> Result<f64, RenderError> {
+    let model = scene.sim.model_arc();
+    let mut r = Renderer::new(&model, size_px, profile)?;
+    let cams = [
+        Renderer::camera_id(&model, AGENTVIEW)?,
+        Renderer::camera_id(&model, EYE_IN_HAND)?,
+    ];
+    for &c in &cams {
+        r.render_raw(scene.sim.data_mut(), c, false)?;
+    }
+    let t0 = Instant::now();
+    for _ in 0..pairs {
+        for &c in &cams {
+            r.render_raw(scene.sim.data_mut(), c, false)?;
+        }
+    }
+    Ok(pairs as f64 / t0.elapsed().as_secs_f64())
+}
+
+/// The 1-, 5- and 15-minute load averages (`/proc/loadavg`), to say how quiet the machine was.
+pub fn load_average() -> Option<[f64; 3]> {
+    let text = std::fs::read_to_string("/proc/loadavg").ok()?;
+    let mut it = text.split_whitespace().map(|w| w.parse::<f64>().ok());
+    Some([it.next()??, it.next()??, it.next()??])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_time_grows_with_work_and_rates_divide_by_wall_time() {
+        let before = process_cpu_secs();
+        let mut x = 0u64;
+        let t0 = Instant::now();
+        while t0.elapsed().as_millis() < 50 {
+            x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
+        }
+        assert!(x != 1);
+        assert!(process_cpu_secs() > before);
+        let run = ScalingRun {
+            workers: 2,
+            episodes: 10,
+            aborted: 0,
+            control_steps: 1000,
+            wall_secs: 4.0,
+            cpu_secs: 7.0,
+        };
+        assert_eq!(run.episodes_per_sec(), 2.5);
+        assert_eq!(run.control_steps_per_sec(), 250.0);
+        assert_eq!(run.cores_busy(), 1.75);
+        assert!(load_average().is_some());
+    }
+}
