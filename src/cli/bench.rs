@@ -4,6 +4,7 @@ pub mod learned;
 pub mod demos;
 pub mod monitor;
 pub mod trainer;
+pub mod workers;
 
 use crate::cli::Outcome;
 
@@ -24,6 +25,8 @@ pub enum Target {
     Demos(demos::Args),
     /// The runtime monitor: latency over a direct connection, and a checked load run.
     Monitor(monitor::Args),
+    /// Campaign rollouts on 1 vs 2 worker threads, with and without cameras.
+    Workers(workers::Args),
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
@@ -32,5 +35,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         Target::Learned(a) => learned::run(a),
         Target::Demos(a) => demos::run(a),
         Target::Monitor(a) => monitor::run(a),
+        Target::Workers(a) => workers::run(a),
     }
 }

@@ -96,7 +96,12 @@ pub struct Args {
     #[arg(long, requires = "slurm")]
     pub shards: Option<usize>,
     /// Extra `#SBATCH` option for both scripts (repeatable), e.g. `--sbatch-arg=--gres=gpu:1`.
-    #[arg(long = "sbatch-arg", value_name = "ARG", allow_hyphen_values = true, requires = "slurm")]
+    #[arg(
+        long = "sbatch-arg",
+        value_name = "ARG",
+        allow_hyphen_values = true,
+        requires = "slurm"
+    )]
     pub sbatch_args: Vec<String>,
     /// With `--slurm`: write and print the scripts, submit nothing.
     #[arg(long, requires = "slurm")]
@@ -241,19 +246,19 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         return status::run(a);
     }
     let out = args.out.clone().context("--out DIR is required")?;
-    let Loaded {
-        cfg,
-        reg,
-        set,
-        jobs,
-        suite_dir,
-        perturbations_dir,
-    } = load(
+    let loaded = load(
         args.config.as_ref(),
         args.suite.as_ref(),
         args.perturbations.as_ref(),
         args.policy.as_ref(),
     )?;
+    let Loaded {
+        cfg,
+        reg,
+        set,
+        jobs,
+        ..
+    } = &loaded;
     let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
     // Everything that can be checked before the first rollout is checked here, so a bad
     // config never reaches the directory.
@@ -287,7 +292,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     pin_config(out, &cfg)?;
 
     if args.slurm {
-        return slurm::run(&args, out, &jobs, &suite_dir, &perturbations_dir);
+        return slurm::run(&args, out, &loaded);
     }
 
     let policy_cfg = match &args.policy_config {
@@ -344,9 +349,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     );
     let ran = run_rollouts(
         &args,
-        &cfg,
-        &reg,
-        &set,
+        &loaded,
         &library,
         &rollouts_dir,
         &todo,
@@ -373,7 +376,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
 
     // 2. Read every record back; the plan must be complete.
     let mut records = Vec::with_capacity(jobs.len());
-    for job in &jobs {
+    for job in jobs {
         let path = path_of(job);
         let rec = crate::record::read_rollout(&path)
             .with_context(|| format!("reading {} (job {})", path.display(), job.stem()))?;
@@ -557,18 +560,16 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
 
 /// Runs the rollouts of `todo` (starting the policy server first when there is one) and
 /// counts their labels per stage.
-#[allow(clippy::too_many_arguments)]
 fn run_rollouts(
     args: &Args,
-    cfg: &CampaignConfig,
-    reg: &TaskRegistry,
-    set: &crate::perturb::PerturbationSet,
+    loaded: &Loaded,
     library: &AssetLibrary,
     rollouts_dir: &Path,
     todo: &[&Job],
     policy_cfg: PolicyConfig,
     monitor: Option<MonitorPlan>,
 ) -> anyhow::Result<BTreeMap<Stage, Counts>> {
+    let Loaded { cfg, reg, set, .. } = loaded;
     let mut ran = BTreeMap::<Stage, Counts>::new();
     if todo.is_empty() {
         return Ok(ran);
