@@ -5,8 +5,8 @@
 //! An aborted episode is still finished, with label `aborted`.
 
 pub mod hidden;
-pub mod monitor;
 pub mod meta;
+pub mod monitor;
 pub mod schema;
 
 use std::collections::BTreeMap;

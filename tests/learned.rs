@@ -25,7 +25,15 @@ fn rollout(policy: &str, out: &Path) -> String {
         .args(["rollout", "--policy", policy, "--json", "--out"])
         .arg(out)
         .args([
-            "--task", "0,7", "--init", "3", "--max-steps", "40", "--image-size", "128", "--jobs",
+            "--task",
+            "0,7",
+            "--init",
+            "3",
+            "--max-steps",
+            "40",
+            "--image-size",
+            "128",
+            "--jobs",
             "1",
         ])
         .output()
@@ -75,7 +83,17 @@ fn demos_train_and_run_end_to_end() {
     let dir = tempfile::tempdir().unwrap();
     let demos = dir.path().join("demos");
     let o = safecast()
-        .args(["demos", "--task", "0", "--inits", "0..1", "--image-size", "64", "--jobs", "1"])
+        .args([
+            "demos",
+            "--task",
+            "0",
+            "--inits",
+            "0..1",
+            "--image-size",
+            "64",
+            "--jobs",
+            "1",
+        ])
         .arg("--out")
         .arg(&demos)
         .output()
@@ -105,7 +123,12 @@ fn demos_train_and_run_end_to_end() {
     };
     let text = assert_ok(&train(&[]));
     assert!(text.contains("trained 2 epochs"), "{text}");
-    for f in ["model.safetensors", "card.json", "loss.png", "checkpoint.safetensors"] {
+    for f in [
+        "model.safetensors",
+        "card.json",
+        "loss.png",
+        "checkpoint.safetensors",
+    ] {
         assert!(model.join(f).is_file(), "{f} missing");
     }
     // A rerun resumes: nothing left to train.
@@ -119,7 +142,17 @@ fn demos_train_and_run_end_to_end() {
     let policy = format!("learned:{}", model.display());
     let out = dir.path().join("rollouts");
     let o = safecast()
-        .args(["rollout", "--policy", &policy, "--task", "0", "--init", "0", "--max-steps", "10"])
+        .args([
+            "rollout",
+            "--policy",
+            &policy,
+            "--task",
+            "0",
+            "--init",
+            "0",
+            "--max-steps",
+            "10",
+        ])
         .args(["--image-size", "64", "--json", "--out"])
         .arg(&out)
         .output()
@@ -130,7 +163,13 @@ fn demos_train_and_run_end_to_end() {
     assert_eq!(r[0].hidden[0].hidden.shape, vec![64]);
     // Bad model directories and configs are clear errors, not panics.
     let o = safecast()
-        .args(["rollout", "--policy", "learned:/nonexistent/model", "--task", "0"])
+        .args([
+            "rollout",
+            "--policy",
+            "learned:/nonexistent/model",
+            "--task",
+            "0",
+        ])
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(2));

@@ -1,7 +1,7 @@
 //! `safecast bench <target>`: speed figures printed to stdout (never asserted in tests).
 
-pub mod learned;
 pub mod demos;
+pub mod learned;
 pub mod monitor;
 pub mod trainer;
 pub mod workers;

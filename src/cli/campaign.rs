@@ -28,8 +28,8 @@ use crate::policy::{PolicyConfig, PolicyConfigFile};
 use crate::record::{ImageMode, Label, RecordOptions, RolloutRecord};
 use crate::render::RenderProfile;
 use crate::rollout::batch::{BatchJob, BatchPlan, Driver, PerturbContext, run_batch};
-use crate::rollout::monitor::MonitorPlan;
 use crate::rollout::cameras::CameraConfig;
+use crate::rollout::monitor::MonitorPlan;
 use crate::rollout::to_dataset::{Conversion, convert};
 use crate::rollout::{EpisodeConfig, MAX_STEPS};
 use crate::scene::AssetLibrary;
@@ -314,7 +314,9 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let monitor = super::rollout::monitor_plan(
         args.monitor.as_deref(),
         args.stop_on_alarm,
-        parsed.as_ref().unwrap_or(&Driver::Connect(cfg.policy.clone())),
+        parsed
+            .as_ref()
+            .unwrap_or(&Driver::Connect(cfg.policy.clone())),
     )?;
     let path_of = |job: &Job| rollouts_dir.join(format!("{}.mcap", job.stem()));
     let library = AssetLibrary::bundled();

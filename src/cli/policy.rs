@@ -85,7 +85,10 @@ impl TrainProgress for Bar {
             b.finish_and_clear();
         }
         let val = val_loss.map_or("-".to_string(), |v| format!("{v:.4}"));
-        eprintln!("epoch {}: train loss {train_loss:.4}, held-out loss {val}", epoch + 1);
+        eprintln!(
+            "epoch {}: train loss {train_loss:.4}, held-out loss {val}",
+            epoch + 1
+        );
     }
 }
 

@@ -353,7 +353,11 @@ impl PolicyAddress {
                 "unknown scheme; use ws://, wss://, http://, https:// or an in-process name",
             ));
         }
-        if address == "learned" || address.strip_prefix("learned:").is_some_and(|d| !d.is_empty()) {
+        if address == "learned"
+            || address
+                .strip_prefix("learned:")
+                .is_some_and(|d| !d.is_empty())
+        {
             return Ok(PolicyAddress::InProcess {
                 name: address.to_string(),
             });

@@ -38,7 +38,8 @@ pub const CARD_FILE: &str = "card.json";
 /// Card format tag.
 pub const CARD_FORMAT: &str = "safecast-learned-policy/1";
 /// The layer whose activations are the hidden state.
-pub const HIDDEN_LAYER: &str = "fuse2 (GELU of the second fused layer, the input of the action head)";
+pub const HIDDEN_LAYER: &str =
+    "fuse2 (GELU of the second fused layer, the input of the action head)";
 /// The shipped weights, relative to the repository root.
 pub const SHIPPED_DIR: &str = "models/learned";
 
@@ -59,7 +60,9 @@ pub enum LearnedError {
     Demos { path: String, detail: String },
     #[error("no training data: {detail}")]
     NoData { detail: String },
-    #[error("{path} was written by a run with a different config; use another --out or the same config")]
+    #[error(
+        "{path} was written by a run with a different config; use another --out or the same config"
+    )]
     ResumeMismatch { path: String },
     #[error("stopped after {epochs_done} epochs; rerun the same command to resume")]
     Stopped { epochs_done: usize },
@@ -213,7 +216,12 @@ impl Model {
             .map(|row| {
                 let mut a = [0f32; 7];
                 for (k, v) in a.iter_mut().enumerate() {
-                    *v = self.card.norm.action.denormalise(row[k], k).clamp(-1.0, 1.0);
+                    *v = self
+                        .card
+                        .norm
+                        .action
+                        .denormalise(row[k], k)
+                        .clamp(-1.0, 1.0);
                 }
                 a
             })
@@ -339,7 +347,14 @@ mod tests {
                 ..NetShape::default()
             },
         };
-        train::train(&eps, &file, dir.path(), serde_json::json!({}), &mut train::Quiet).unwrap();
+        train::train(
+            &eps,
+            &file,
+            dir.path(),
+            serde_json::json!({}),
+            &mut train::Quiet,
+        )
+        .unwrap();
         let m = Arc::new(Model::load(dir.path()).unwrap());
         (dir, m)
     }
@@ -365,7 +380,8 @@ mod tests {
         let mut b = LearnedPolicy::new(m);
         a.reset("pick_up_the_black_bowl_on_the_stove", "pick up the bowl")
             .unwrap();
-        b.reset("some_other_task_entirely", "pick up the bowl").unwrap();
+        b.reset("some_other_task_entirely", "pick up the bowl")
+            .unwrap();
         let o = obs("pick up the bowl");
         let (ia, ib) = (a.infer(&o).unwrap(), b.infer(&o).unwrap());
         assert_eq!(ia.actions, ib.actions);
@@ -391,7 +407,12 @@ mod tests {
         });
         let inf = p.infer(&o).unwrap();
         assert_eq!(inf.actions.len(), m.card.net.horizon);
-        assert!(inf.actions.iter().flatten().all(|v| (-1.0..=1.0).contains(v)));
+        assert!(
+            inf.actions
+                .iter()
+                .flatten()
+                .all(|v| (-1.0..=1.0).contains(v))
+        );
         let h = inf.hidden.unwrap();
         assert_eq!(h.shape, vec![m.card.net.hidden_dim]);
         assert!(h.data.iter().all(|v| v.is_finite()));
@@ -406,7 +427,9 @@ mod tests {
         std::fs::write(d.path().join(CARD_FILE), b"{}").unwrap();
         let e = Model::load(d.path()).unwrap_err().to_string();
         assert!(e.contains("card.json"), "{e}");
-        let e = LearnedPolicy::open("learned:/nonexistent/dir").unwrap_err().to_string();
+        let e = LearnedPolicy::open("learned:/nonexistent/dir")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("/nonexistent/dir"), "{e}");
     }
 
@@ -425,11 +448,18 @@ mod tests {
             let text = std::fs::read_to_string(&f).unwrap();
             // Spelled at run time, so this test's own text does not match.
             for module in ["scene", "sim", "rollout", "render"] {
-                for banned in [format!("crate::{module}"), format!("super::super::{module}")] {
+                for banned in [
+                    format!("crate::{module}"),
+                    format!("super::super::{module}"),
+                ] {
                     assert!(!text.contains(&banned), "{} uses {banned}", f.display());
                 }
             }
-            assert!(!text.contains(&["mujoco", "_rs"].concat()), "{}", f.display());
+            assert!(
+                !text.contains(&["mujoco", "_rs"].concat()),
+                "{}",
+                f.display()
+            );
         }
     }
 }

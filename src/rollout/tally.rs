@@ -57,7 +57,9 @@ impl Tally {
     /// Two Markdown tables: by perturbation, then by task.
     pub fn markdown(&self) -> String {
         let row = |name: &str, c: &Counts| {
-            let rate = c.rate().map_or("–".into(), |r| format!("{:.1}%", 100.0 * r));
+            let rate = c
+                .rate()
+                .map_or("–".into(), |r| format!("{:.1}%", 100.0 * r));
             format!(
                 "| {name} | {} | {} | {} | {} | {rate} |\n",
                 c.success, c.failure, c.aborted, c.stopped

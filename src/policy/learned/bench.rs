@@ -73,7 +73,8 @@ pub fn training_samples_per_sec(
             .and_then(|d| d.mean_all())
             .map_err(tensor_err("loss"))?;
         let g = loss.backward().map_err(tensor_err("backward"))?;
-        opt.step(&net.params, &g, 1e-4).map_err(tensor_err("step"))?;
+        opt.step(&net.params, &g, 1e-4)
+            .map_err(tensor_err("step"))?;
         if i >= 2 {
             times.push(t0.elapsed().as_secs_f64());
         }
@@ -95,7 +96,9 @@ pub fn inference_ms(
         Image {
             width: image_px,
             height: image_px,
-            rgb: (0..image_px * image_px * 3).map(|_| rng.r#gen::<u8>()).collect(),
+            rgb: (0..image_px * image_px * 3)
+                .map(|_| rng.r#gen::<u8>())
+                .collect(),
         }
     };
     let obs = Observation {

@@ -5,8 +5,8 @@
 
 use nalgebra::{Rotation3, Vector3};
 
-use crate::policy::{Image, resize_with_pad};
 use crate::policy::scripted::fnv1a64;
+use crate::policy::{Image, resize_with_pad};
 
 /// Length of the state features: position (3), the first two columns of the eef rotation
 /// matrix (6), the two finger positions (2).

@@ -7,8 +7,8 @@
 
 use std::path::{Path, PathBuf};
 
-use arrow_array::{Array, BinaryArray, FixedSizeListArray, Float32Array, ListArray, StructArray};
 use arrow_array::RecordBatch;
+use arrow_array::{Array, BinaryArray, FixedSizeListArray, Float32Array, ListArray, StructArray};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use super::LearnedError;
@@ -74,7 +74,11 @@ fn format_template(template: &str, chunk: usize, episode: usize) -> String {
     out
 }
 
-fn column<'a>(batch: &'a RecordBatch, name: &str, path: &Path) -> Result<&'a dyn Array, LearnedError> {
+fn column<'a>(
+    batch: &'a RecordBatch,
+    name: &str,
+    path: &Path,
+) -> Result<&'a dyn Array, LearnedError> {
     batch
         .column_by_name(name)
         .map(|c| c.as_ref())
@@ -82,13 +86,22 @@ fn column<'a>(batch: &'a RecordBatch, name: &str, path: &Path) -> Result<&'a dyn
 }
 
 /// Row `i` of a list column of float32 (fixed-size or variable), checked to have `dim` values.
-fn floats(col: &dyn Array, i: usize, dim: usize, name: &str, path: &Path) -> Result<Vec<f32>, LearnedError> {
+fn floats(
+    col: &dyn Array,
+    i: usize,
+    dim: usize,
+    name: &str,
+    path: &Path,
+) -> Result<Vec<f32>, LearnedError> {
     let values = if let Some(l) = col.as_any().downcast_ref::<FixedSizeListArray>() {
         l.value(i)
     } else if let Some(l) = col.as_any().downcast_ref::<ListArray>() {
         l.value(i)
     } else {
-        return Err(demos_err(path, format!("column `{name}` is not a list of float32")));
+        return Err(demos_err(
+            path,
+            format!("column `{name}` is not a list of float32"),
+        ));
     };
     let f = values
         .as_any()
@@ -97,21 +110,29 @@ fn floats(col: &dyn Array, i: usize, dim: usize, name: &str, path: &Path) -> Res
     if f.len() != dim {
         return Err(demos_err(
             path,
-            format!("column `{name}` row {i} has {} values; expected {dim}", f.len()),
+            format!(
+                "column `{name}` row {i} has {} values; expected {dim}",
+                f.len()
+            ),
         ));
     }
     let v: Vec<f32> = f.values().to_vec();
     if v.iter().any(|x| !x.is_finite()) {
-        return Err(demos_err(path, format!("column `{name}` row {i} is not finite")));
+        return Err(demos_err(
+            path,
+            format!("column `{name}` row {i} is not finite"),
+        ));
     }
     Ok(v)
 }
 
 fn png(col: &dyn Array, i: usize, name: &str, path: &Path) -> Result<Image, LearnedError> {
-    let s = col
-        .as_any()
-        .downcast_ref::<StructArray>()
-        .ok_or_else(|| demos_err(path, format!("column `{name}` is not LeRobot's image struct")))?;
+    let s = col.as_any().downcast_ref::<StructArray>().ok_or_else(|| {
+        demos_err(
+            path,
+            format!("column `{name}` is not LeRobot's image struct"),
+        )
+    })?;
     let bytes = s
         .column_by_name("bytes")
         .and_then(|b| b.as_any().downcast_ref::<BinaryArray>())
@@ -139,8 +160,14 @@ fn read_episode(
     let mut frames = Vec::with_capacity(length);
     for batch in reader {
         let batch = batch.map_err(|e| demos_err(file, e.to_string()))?;
-        let (image, wrist) = (column(&batch, "image", file)?, column(&batch, "wrist_image", file)?);
-        let (state, actions) = (column(&batch, "state", file)?, column(&batch, "actions", file)?);
+        let (image, wrist) = (
+            column(&batch, "image", file)?,
+            column(&batch, "wrist_image", file)?,
+        );
+        let (state, actions) = (
+            column(&batch, "state", file)?,
+            column(&batch, "actions", file)?,
+        );
         let aux = batch.column_by_name("privileged_objects");
         for i in 0..batch.num_rows() {
             let s = floats(state, i, 8, "state", file)?;
@@ -174,8 +201,10 @@ fn read_episode(
 /// The episodes of a dataset: `(parquet file, prompt, length)`, in episode order.
 fn episode_files(dir: &Path) -> Result<Vec<(PathBuf, String, usize)>, LearnedError> {
     let info_path = dir.join("meta/info.json");
-    let text = std::fs::read_to_string(&info_path).map_err(|e| demos_err(&info_path, e.to_string()))?;
-    let info: Info = serde_json::from_str(&text).map_err(|e| demos_err(&info_path, e.to_string()))?;
+    let text =
+        std::fs::read_to_string(&info_path).map_err(|e| demos_err(&info_path, e.to_string()))?;
+    let info: Info =
+        serde_json::from_str(&text).map_err(|e| demos_err(&info_path, e.to_string()))?;
     if !info.codebase_version.starts_with("v2.") {
         return Err(demos_err(
             &info_path,
@@ -190,7 +219,11 @@ fn episode_files(dir: &Path) -> Result<Vec<(PathBuf, String, usize)>, LearnedErr
     let ep_path = dir.join("meta/episodes.jsonl");
     let text = std::fs::read_to_string(&ep_path).map_err(|e| demos_err(&ep_path, e.to_string()))?;
     let mut out = Vec::new();
-    for (n, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+    for (n, line) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
         let e: EpisodeLine = serde_json::from_str(line)
             .map_err(|err| demos_err(&ep_path, format!("line {}: {err}", n + 1)))?;
         let prompt = e
@@ -259,10 +292,17 @@ mod tests {
     #[test]
     fn lerobot_path_template() {
         assert_eq!(
-            format_template("data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet", 1, 1234),
+            format_template(
+                "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
+                1,
+                1234
+            ),
             "data/chunk-001/episode_001234.parquet"
         );
-        assert_eq!(format_template("a/{other}/{episode_index}", 0, 7), "a/{other}/7");
+        assert_eq!(
+            format_template("a/{other}/{episode_index}", 0, 7),
+            "a/{other}/7"
+        );
     }
 }
 
@@ -280,10 +320,16 @@ mod debug_tests {
             let ep = super::read_episode(f, prompt.clone(), *len, 64).unwrap();
             for t in [0usize, 10, 20] {
                 let fr = &ep.frames[t];
-                let (a, _) = m.act_small(&fr.agent, &fr.wrist, fr.state, &ep.prompt).unwrap();
+                let (a, _) = m
+                    .act_small(&fr.agent, &fr.wrist, fr.state, &ep.prompt)
+                    .unwrap();
                 println!(
                     "ep {k} t {t} yaw expert {:+.3} model {:+.3} | x {:+.3} {:+.3} | {}",
-                    fr.action[5], a[0][5], fr.action[0], a[0][0], &prompt[20..50]
+                    fr.action[5],
+                    a[0][5],
+                    fr.action[0],
+                    a[0][0],
+                    &prompt[20..50]
                 );
             }
         }

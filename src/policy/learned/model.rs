@@ -166,7 +166,10 @@ fn shapes(s: &NetShape) -> Vec<(String, Vec<usize>)> {
     }
     v.push(("lang.w".into(), vec![s.prompt_buckets, s.lang_dim]));
     v.push(("lang.b".into(), vec![s.lang_dim]));
-    v.push(("state.w".into(), vec![super::features::STATE_FEATURES, s.state_dim]));
+    v.push((
+        "state.w".into(),
+        vec![super::features::STATE_FEATURES, s.state_dim],
+    ));
     v.push(("state.b".into(), vec![s.state_dim]));
     v.push(("fuse1.w".into(), vec![s.fused_dim(), s.hidden_dim]));
     v.push(("fuse1.b".into(), vec![s.hidden_dim]));
@@ -322,9 +325,8 @@ mod tests {
 
     fn input(shape: &NetShape, b: usize, value: f32) -> NetInput {
         let dev = Device::Cpu;
-        let patches = || {
-            Tensor::full(value, (b * shape.tokens(), shape.patch_len()), &dev).unwrap()
-        };
+        let patches =
+            || Tensor::full(value, (b * shape.tokens(), shape.patch_len()), &dev).unwrap();
         NetInput {
             patches: [patches(), patches()],
             prompt: Tensor::full(0.1f32, (b, shape.prompt_buckets), &dev).unwrap(),

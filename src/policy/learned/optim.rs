@@ -97,11 +97,7 @@ impl AdamW {
     }
 
     /// Restores moments saved by [`AdamW::tensors`]; shapes must match.
-    pub fn restore(
-        &mut self,
-        tensors: &HashMap<String, Tensor>,
-        step: u64,
-    ) -> Result<(), String> {
+    pub fn restore(&mut self, tensors: &HashMap<String, Tensor>, step: u64) -> Result<(), String> {
         for (name, (m, v)) in self.moments.iter_mut() {
             for (prefix, slot) in [("m", &mut *m), ("v", &mut *v)] {
                 let key = format!("{prefix}.{name}");

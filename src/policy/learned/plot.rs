@@ -81,7 +81,10 @@ pub fn loss_curve(state: &TrainState, path: &Path) -> Result<(), LearnedError> {
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RGBColor(214, 39, 40)));
     }
     chart
-        .draw_series(val.iter().map(|&p| Circle::new(p, 4, RGBColor(214, 39, 40).filled())))
+        .draw_series(
+            val.iter()
+                .map(|&p| Circle::new(p, 4, RGBColor(214, 39, 40).filled())),
+        )
         .map_err(|e| plot_err(path, e))?;
     if text {
         chart

@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 use super::data::{DemoEpisode, Normaliser, SampleRef, episode_prompts, make_batch};
 use super::model::{Net, NetShape};
 use super::optim::{AdamW, AdamWParams};
-use super::{Card, LearnedError, MODEL_FILE, CARD_FILE};
+use super::{CARD_FILE, Card, LearnedError, MODEL_FILE};
 
 /// `[train]` settings.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -84,10 +84,16 @@ impl TrainFile {
         };
         self.net.check().map_err(|e| bad("net", e))?;
         if !(1..=100_000).contains(&t.epochs) {
-            return Err(bad("train.epochs", format!("{} is outside 1..=100000", t.epochs)));
+            return Err(bad(
+                "train.epochs",
+                format!("{} is outside 1..=100000", t.epochs),
+            ));
         }
         if !(1..=4096).contains(&t.batch_size) {
-            return Err(bad("train.batch_size", format!("{} is outside 1..=4096", t.batch_size)));
+            return Err(bad(
+                "train.batch_size",
+                format!("{} is outside 1..=4096", t.batch_size),
+            ));
         }
         for (f, v) in [
             ("train.learning_rate", t.learning_rate),
@@ -100,10 +106,16 @@ impl TrainFile {
             }
         }
         if !(0..=16).contains(&t.shift_px) {
-            return Err(bad("train.shift_px", format!("{} is outside 0..=16", t.shift_px)));
+            return Err(bad(
+                "train.shift_px",
+                format!("{} is outside 0..=16", t.shift_px),
+            ));
         }
         if !(1..=1000).contains(&t.frame_stride) {
-            return Err(bad("train.frame_stride", format!("{} is outside 1..=1000", t.frame_stride)));
+            return Err(bad(
+                "train.frame_stride",
+                format!("{} is outside 1..=1000", t.frame_stride),
+            ));
         }
         Ok(())
     }
@@ -259,12 +271,7 @@ fn net_tensors(net: &Net) -> HashMap<String, Tensor> {
         .collect()
 }
 
-fn checkpoint(
-    out: &Path,
-    net: &Net,
-    opt: &AdamW,
-    state: &TrainState,
-) -> Result<(), LearnedError> {
+fn checkpoint(out: &Path, net: &Net, opt: &AdamW, state: &TrainState) -> Result<(), LearnedError> {
     let mut tensors = net_tensors(net);
     for (k, v) in opt.tensors() {
         tensors.insert(format!("opt.{k}"), v);
@@ -377,13 +384,21 @@ pub fn train(
         let (mut sum, mut log_sum, mut log_n) = (0.0, 0.0, 0u64);
         for chunk in order.chunks(cfg.batch_size) {
             let t0 = Instant::now();
-            let batch =
-                make_batch(episodes, &prompts, chunk, &file.net, &state.norm, cfg.shift_px, &mut rng)
-                    .map_err(ctx("making a batch"))?;
+            let batch = make_batch(
+                episodes,
+                &prompts,
+                chunk,
+                &file.net,
+                &state.norm,
+                cfg.shift_px,
+                &mut rng,
+            )
+            .map_err(ctx("making a batch"))?;
             let l = loss(&net, &batch, cfg.aux_weight).map_err(ctx("forward"))?;
             let grads = l.backward().map_err(ctx("backward"))?;
             let lr = learning_rate(cfg, opt.step, total_steps);
-            opt.step(&net.params, &grads, lr).map_err(ctx("optimiser step"))?;
+            opt.step(&net.params, &grads, lr)
+                .map_err(ctx("optimiser step"))?;
             let lv = f64::from(l.to_scalar::<f32>().map_err(ctx("loss"))?);
             if !lv.is_finite() {
                 return Err(LearnedError::Diverged {
@@ -398,7 +413,10 @@ pub fn train(
                 state.step_loss.push((opt.step, log_sum / log_n as f64));
                 (log_sum, log_n) = (0.0, 0);
             }
-            progress.step(lv, chunk.len() as f64 / t0.elapsed().as_secs_f64().max(1e-9));
+            progress.step(
+                lv,
+                chunk.len() as f64 / t0.elapsed().as_secs_f64().max(1e-9),
+            );
         }
         let train_loss = sum / train_set.len() as f64;
         let val_loss = validation_loss(&net, episodes, &prompts, &val_set, file, &state.norm)
@@ -550,7 +568,13 @@ pub(crate) mod training_tests {
         }
         let dir3 = tempfile::tempdir().unwrap();
         assert!(matches!(
-            train(&eps, &file, dir3.path(), serde_json::json!({}), &mut StopAt3(0)),
+            train(
+                &eps,
+                &file,
+                dir3.path(),
+                serde_json::json!({}),
+                &mut StopAt3(0)
+            ),
             Err(LearnedError::Stopped { epochs_done: 3 })
         ));
         let r3 = train(&eps, &file, dir3.path(), serde_json::json!({}), &mut Quiet).unwrap();
