@@ -306,32 +306,3 @@ mod tests {
     }
 }
 
-#[cfg(test)]
-mod debug_tests {
-    #[test]
-    #[ignore]
-    fn debug_replay_first_episode() {
-        let dir = std::path::Path::new("/work/demos128");
-        let files = super::episode_files(dir).unwrap();
-        let mdir = std::env::var("DEBUG_MODEL").unwrap_or_else(|_| "/work/model_v1".into());
-        let m = crate::policy::learned::Model::load(std::path::Path::new(&mdir)).unwrap();
-        for k in (0..files.len()).step_by(15) {
-            let (f, prompt, len) = &files[k];
-            let ep = super::read_episode(f, prompt.clone(), *len, 64).unwrap();
-            for t in [0usize, 10, 20] {
-                let fr = &ep.frames[t];
-                let (a, _) = m
-                    .act_small(&fr.agent, &fr.wrist, fr.state, &ep.prompt)
-                    .unwrap();
-                println!(
-                    "ep {k} t {t} yaw expert {:+.3} model {:+.3} | x {:+.3} {:+.3} | {}",
-                    fr.action[5],
-                    a[0][5],
-                    fr.action[0],
-                    a[0][0],
-                    &prompt[20..50]
-                );
-            }
-        }
-    }
-}
