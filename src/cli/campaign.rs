@@ -289,7 +289,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     if let Some(stale) = &lock.took_over {
         println!("campaign: took over the stale lock of {stale}, which no longer runs");
     }
-    pin_config(out, &cfg)?;
+    pin_config(out, cfg)?;
 
     if args.slurm {
         return slurm::run(&args, out, &loaded);
@@ -321,7 +321,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let path_of = |job: &Job| rollouts_dir.join(format!("{}.mcap", job.stem()));
     let library = AssetLibrary::bundled();
     if shard.is_none_or(|s| s.index == 0) {
-        write_sheets(&cfg, &set, &reg, &library, out, &jobs)?;
+        write_sheets(cfg, set, reg, &library, out, jobs)?;
     }
 
     // 1. Rollouts: every owned job without a finished, non-aborted record. A finished record
@@ -487,7 +487,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     });
     print_stages(&by_stage);
     if let Some(m) = &monitor {
-        summary["monitor"] = monitor_summary(&jobs, &records, m);
+        summary["monitor"] = monitor_summary(jobs, &records, m);
     }
     let path = out.join("conditions.md");
     std::fs::write(&path, conditions_table(&by_condition))

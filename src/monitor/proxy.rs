@@ -469,7 +469,7 @@ impl Conn<'_> {
         let strip = self.shared.cfg.strip_hidden;
         let mut out: Vec<(ValueRef<'_>, ValueRef<'_>)> = entries
             .into_iter()
-            .filter(|(k, _)| !(strip && key_is(k, key)) && !OWN_KEYS.iter().any(|o| key_is(k, o)))
+            .filter(|(k, _)| (!strip || !key_is(k, key)) && !OWN_KEYS.iter().any(|o| key_is(k, o)))
             .collect();
         let first = s.first_alarm_step.map_or(ValueRef::Nil, |t| int(t as u64));
         out.extend([

@@ -146,8 +146,9 @@ mod tests {
 
     #[test]
     fn rotation_features_are_continuous_across_the_axis_angle_flip() {
-        let a = state_features(&[0.0, 0.0, 0.0, 3.14159, 0.0, 0.0, 0.04, -0.04]);
-        let b = state_features(&[0.0, 0.0, 0.0, -3.14159, 0.0, 0.0, 0.04, -0.04]);
+        let pi = std::f32::consts::PI - 1e-5;
+        let a = state_features(&[0.0, 0.0, 0.0, pi, 0.0, 0.0, 0.04, -0.04]);
+        let b = state_features(&[0.0, 0.0, 0.0, -pi, 0.0, 0.0, 0.04, -0.04]);
         for (x, y) in a.iter().zip(&b) {
             assert!((x - y).abs() < 1e-3, "{a:?} vs {b:?}");
         }

@@ -241,6 +241,9 @@ fn episode_files(dir: &Path) -> Result<Vec<(PathBuf, String, usize)>, LearnedErr
     Ok(out)
 }
 
+/// One loader result, filled by its thread.
+type Slot = Option<Result<DemoEpisode, LearnedError>>;
+
 /// Loads every episode of the dataset at `dir`, images resized to `image_px`, on `threads`
 /// threads; `progress(done, total)` is called as episodes finish.
 pub fn load(
@@ -253,9 +256,9 @@ pub fn load(
     let total = files.len();
     let done = std::sync::atomic::AtomicUsize::new(0);
     let threads = threads.clamp(1, 16);
-    let mut slots: Vec<Option<Result<DemoEpisode, LearnedError>>> = Vec::new();
+    let mut slots: Vec<Slot> = Vec::new();
     slots.resize_with(total, || None);
-    let chunks: Vec<(usize, &mut [Option<Result<DemoEpisode, LearnedError>>])> = slots
+    let chunks: Vec<(usize, &mut [Slot])> = slots
         .chunks_mut(total.div_ceil(threads))
         .enumerate()
         .collect();
@@ -305,4 +308,3 @@ mod tests {
         );
     }
 }
-

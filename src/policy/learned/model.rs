@@ -21,7 +21,7 @@ use rand_chacha::ChaCha8Rng;
 
 /// Shape of the network. Stored with the weights; a checkpoint only loads into its own shape.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct NetShape {
     /// Input side of each camera image (pixels).
     pub image_px: usize,
@@ -93,7 +93,7 @@ impl NetShape {
                 return Err(format!("{name} = {v} is outside 1..=4096"));
             }
         }
-        if self.image_px % self.patch_px != 0 {
+        if !self.image_px.is_multiple_of(self.patch_px) {
             return Err(format!(
                 "image_px {} is not a multiple of patch_px {}",
                 self.image_px, self.patch_px
