@@ -137,8 +137,8 @@ fn spec_difference(old: &DatasetSpec, new: &DatasetSpec) -> String {
             if a.get(k) != b.get(k) {
                 let short = |v: Option<&Value>| {
                     let s = v.map(|v| v.to_string()).unwrap_or_else(|| "none".into());
-                    if s.len() > 80 {
-                        format!("{}…", &s[..80])
+                    if s.chars().count() > 80 {
+                        format!("{}…", s.chars().take(80).collect::<String>())
                     } else {
                         s
                     }
