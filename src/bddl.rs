@@ -13,6 +13,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use sexpr::Sexpr;
+pub use sexpr::MAX_DEPTH;
 pub use validate::validate;
 
 /// A 1-based line and column in the source.
@@ -92,7 +93,58 @@ pub enum ErrorKind {
     UndeclaredTarget { region: String, target: String },
     #[error("`{0}` is declared twice")]
     DuplicateName(String),
+    #[error("parentheses nest deeper than {limit} levels")]
+    TooDeep { limit: usize },
+    #[error("`{field}` value {} is outside [{lo}, {hi}]{unit}", short_number(*value))]
+    OutOfRange {
+        field: String,
+        value: f64,
+        lo: f64,
+        hi: f64,
+        unit: &'static str,
+    },
+    #[error(
+        "`{field}` is inverted: {lo_name} {} > {hi_name} {}",
+        short_number(*lo),
+        short_number(*hi)
+    )]
+    Inverted {
+        field: String,
+        lo_name: &'static str,
+        lo: f64,
+        hi_name: &'static str,
+        hi: f64,
+    },
+    #[error("`:goal` holds no predicate; an empty goal would be reached at the first step")]
+    EmptyGoal,
+    #[error("`({0})` has no operands; give at least one predicate")]
+    EmptyConnective(String),
+    #[error(
+        "region `{region}` is on the table `{target}` but has no `:ranges`; a table region needs at least one (x_min y_min x_max y_max) box"
+    )]
+    RegionWithoutRanges { region: String, target: String },
+    #[error("not UTF-8 text")]
+    NotUtf8,
+    #[error("file is {bytes} bytes; BDDL files are at most {limit} bytes")]
+    TooLarge { bytes: u64, limit: u64 },
 }
+
+/// A number as written by a person: `1e308` rather than its 309 digits.
+pub fn short_number(v: f64) -> String {
+    if v != 0.0 && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        v.to_string()
+    }
+}
+
+/// Largest BDDL file read (LIBERO's are under 10 kB).
+pub const MAX_FILE_BYTES: u64 = 4 << 20;
+/// Region coordinates lie within ±this many metres of the target's origin (the table is
+/// 1.0 × 1.2 m).
+pub const MAX_COORD_M: f64 = 10.0;
+/// Yaw bounds lie within ±this many radians.
+pub const MAX_YAW_RAD: f64 = 2.0 * std::f64::consts::PI;
 
 /// Section keywords of a problem, in the order the writer emits them.
 pub const SECTIONS: [&str; 8] = [
@@ -241,6 +293,8 @@ pub struct Parsed {
     pub references: Vec<Reference>,
     /// Every declaration, with its position.
     pub declared_at: Vec<(String, Pos)>,
+    /// The position of each region's name, in the order of `problem.regions`.
+    pub region_at: Vec<Pos>,
 }
 
 /// A use of a name outside the declarations.
@@ -341,6 +395,7 @@ struct Builder {
     goal: Option<Predicate>,
     references: Vec<Reference>,
     declared_at: Vec<(String, Pos)>,
+    region_at: Vec<Pos>,
 }
 
 impl Builder {
@@ -427,6 +482,9 @@ impl Builder {
                 replace(&mut self.init, preds).map_err(|_| dup())
             }
             ":goal" => {
+                if body.is_empty() {
+                    return Err((head.pos(), ErrorKind::EmptyGoal));
+                }
                 let mut preds = body
                     .iter()
                     .map(|p| self.predicate(p, ReferenceKind::Goal))
@@ -489,6 +547,7 @@ impl Builder {
                             .as_slice()
                             .try_into()
                             .map_err(|_| (range.pos(), ErrorKind::RangeArity(v.len())))?;
+                        check_range(range.pos(), &arr)?;
                         ranges.push(arr);
                     }
                 }
@@ -511,6 +570,21 @@ impl Builder {
                             },
                         ));
                     };
+                    for v in [*lo, *hi] {
+                        within(pair.pos(), ":yaw_rotation", v, MAX_YAW_RAD, " rad")?;
+                    }
+                    if lo > hi {
+                        return Err((
+                            pair.pos(),
+                            ErrorKind::Inverted {
+                                field: ":yaw_rotation".into(),
+                                lo_name: "lo",
+                                lo: *lo,
+                                hi_name: "hi",
+                                hi: *hi,
+                            },
+                        ));
+                    }
                     yaw_rotation = Some((*lo, *hi));
                 }
                 ":rgba" => {
@@ -528,6 +602,20 @@ impl Builder {
                             },
                         )
                     })?;
+                    for v in arr {
+                        if !(0.0..=1.0).contains(&v) {
+                            return Err((
+                                list.pos(),
+                                ErrorKind::OutOfRange {
+                                    field: ":rgba".into(),
+                                    value: v,
+                                    lo: 0.0,
+                                    hi: 1.0,
+                                    unit: "",
+                                },
+                            ));
+                        }
+                    }
                     rgba = Some(arr);
                 }
                 _ => {
@@ -540,6 +628,7 @@ impl Builder {
         }
         let target =
             target.ok_or_else(|| (head.pos(), ErrorKind::RegionWithoutTarget(local.into())))?;
+        self.region_at.push(head.pos());
         Ok(Region {
             name: format!("{target}_{local}"),
             target,
@@ -591,6 +680,9 @@ impl Builder {
         let lower = name.to_ascii_lowercase();
         match lower.as_str() {
             "and" | "or" => {
+                if args.is_empty() {
+                    return Err((head.pos(), ErrorKind::EmptyConnective(name.to_string())));
+                }
                 let ps = args
                     .iter()
                     .map(|a| self.predicate(a, kind))
@@ -656,8 +748,53 @@ impl Builder {
             },
             references: self.references,
             declared_at: self.declared_at,
+            region_at: self.region_at,
         })
     }
+}
+
+/// `v` lies within `[-limit, limit]`.
+fn within(pos: Pos, field: &str, v: f64, limit: f64, unit: &'static str) -> Res<()> {
+    if (-limit..=limit).contains(&v) {
+        return Ok(());
+    }
+    Err((
+        pos,
+        ErrorKind::OutOfRange {
+            field: field.to_string(),
+            value: v,
+            lo: -limit,
+            hi: limit,
+            unit,
+        },
+    ))
+}
+
+/// A `:ranges` box: coordinates within [`MAX_COORD_M`], minimum not above maximum.
+fn check_range(pos: Pos, r: &[f64; 4]) -> Res<()> {
+    for &v in r {
+        within(pos, ":ranges", v, MAX_COORD_M, " m")?;
+    }
+    for (axis, lo, hi) in [("x", r[0], r[2]), ("y", r[1], r[3])] {
+        if lo > hi {
+            let (lo_name, hi_name) = if axis == "x" {
+                ("x_min", "x_max")
+            } else {
+                ("y_min", "y_max")
+            };
+            return Err((
+                pos,
+                ErrorKind::Inverted {
+                    field: ":ranges".into(),
+                    lo_name,
+                    lo,
+                    hi_name,
+                    hi,
+                },
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn arity(head: &Sexpr, name: &str, expected: usize, found: usize) -> (Pos, ErrorKind) {

@@ -159,7 +159,7 @@ impl TaskRegistry {
                     name: file_name,
                 });
             }
-            let src = std::fs::read_to_string(&path).map_err(io(&path))?;
+            let src = read_bddl(&path)?;
             let problem = bddl::parse(&src, &path)?;
             let name = path
                 .file_stem()
@@ -220,6 +220,44 @@ impl TaskRegistry {
     pub fn is_empty(&self) -> bool {
         self.tasks.is_empty()
     }
+}
+
+/// Reads a BDDL file as UTF-8, refusing one larger than [`bddl::MAX_FILE_BYTES`] before
+/// reading it whole (the bound holds for pipes and devices too, whose size is unknown).
+pub fn read_bddl(path: &Path) -> Result<String, TaskError> {
+    use std::io::Read as _;
+    let io = |source| TaskError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut bytes = Vec::new();
+    file.take(bddl::MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    let at_start = |kind| {
+        TaskError::Bddl(BddlError {
+            file: path.to_path_buf(),
+            pos: bddl::Pos { line: 1, col: 1 },
+            kind,
+        })
+    };
+    if bytes.len() as u64 > bddl::MAX_FILE_BYTES {
+        return Err(at_start(bddl::ErrorKind::TooLarge {
+            bytes: std::fs::metadata(path).map_or(bytes.len() as u64, |m| m.len()),
+            limit: bddl::MAX_FILE_BYTES,
+        }));
+    }
+    String::from_utf8(bytes).map_err(|e| {
+        let before = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+        let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+        let col = before.iter().rev().take_while(|&&b| b != b'\n').count() + 1;
+        TaskError::Bddl(BddlError {
+            file: path.to_path_buf(),
+            pos: bddl::Pos { line, col },
+            kind: bddl::ErrorKind::NotUtf8,
+        })
+    })
 }
 
 #[cfg(test)]

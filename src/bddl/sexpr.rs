@@ -5,6 +5,11 @@
 
 use super::{ErrorKind, Pos};
 
+/// Deepest nesting of parentheses a file may have. LIBERO's files nest 6 deep; the bound keeps
+/// every later walk over the tree (the predicate builder, goal evaluation, the writer, even
+/// dropping the tree) far from the stack limit, whatever the input.
+pub const MAX_DEPTH: usize = 64;
+
 /// One node of the tree.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Sexpr {
@@ -122,6 +127,9 @@ pub fn read_all(src: &str) -> Result<Vec<Sexpr>, (Pos, ErrorKind)> {
         let Some(c) = cur.peek() else { break };
         match c {
             '(' => {
+                if stack.len() >= MAX_DEPTH {
+                    return Err((pos, ErrorKind::TooDeep { limit: MAX_DEPTH }));
+                }
                 cur.bump();
                 stack.push((Vec::new(), pos));
             }
@@ -225,6 +233,16 @@ mod tests {
     fn comments_are_skipped() {
         let forms = read_all("; head\n(a ; note )\n b)").unwrap();
         assert_eq!(forms[0].list().unwrap().len(), 2);
+    }
+
+    #[test]
+    fn nesting_deeper_than_the_limit_is_an_error_not_a_stack_overflow() {
+        let ok = format!("{}{}", "(".repeat(MAX_DEPTH), ")".repeat(MAX_DEPTH));
+        assert!(read_all(&ok).is_ok());
+        let deep = "(".repeat(1_000_000);
+        let (pos, kind) = read_all(&deep).unwrap_err();
+        assert_eq!(kind, ErrorKind::TooDeep { limit: MAX_DEPTH });
+        assert_eq!(pos, Pos { line: 1, col: MAX_DEPTH + 1 });
     }
 
     #[test]

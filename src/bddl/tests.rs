@@ -72,7 +72,7 @@ fn writer_round_trips_every_predicate_and_rgba() {
             Predicate::TurnOff("flat_stove_1".into()),
             Predicate::Up("akita_black_bowl_2".into()),
         ]),
-        Predicate::And(vec![]),
+        Predicate::Or(vec![Predicate::Up("plate_1".into())]),
     ]);
     let back = parse(&p.to_bddl(), file()).unwrap();
     assert_eq!(back, p);
@@ -192,6 +192,75 @@ fn undeclared_region_and_target() {
             target: "flat_stove_2".into()
         }
     );
+}
+
+#[test]
+fn regions_must_mean_something() {
+    // A region with ranges on an undeclared target.
+    let src = TASK.replacen("(:target main_table)", "(:target main_tabel)", 1);
+    assert_eq!(
+        err(&src).kind,
+        ErrorKind::UndeclaredTarget {
+            region: "plate_region".into(),
+            target: "main_tabel".into()
+        }
+    );
+    // A table region without ranges.
+    let src = TASK.replace(
+        "(:ranges (\n          (0.05 0.19 0.07 0.21)\n        )\n      )",
+        "",
+    );
+    let e = err(&src);
+    assert!(
+        matches!(e.kind, ErrorKind::RegionWithoutRanges { ref region, .. } if region == "plate_region"),
+        "{e}"
+    );
+    let line = TASK.lines().position(|l| l.contains("(plate_region")).unwrap() + 1;
+    assert_eq!(e.pos, Pos { line, col: 6 });
+}
+
+#[test]
+fn empty_goals_and_connectives_are_refused() {
+    let e = err(&TASK.replace("(And (On akita_black_bowl_1 plate_1))", ""));
+    assert_eq!(e.kind, ErrorKind::EmptyGoal);
+    let e = err(&TASK.replace("(And (On akita_black_bowl_1 plate_1))", "(And)"));
+    assert_eq!(e.kind, ErrorKind::EmptyConnective("And".into()));
+    let e = err(&TASK.replace("(On akita_black_bowl_1 plate_1)", "(Or)"));
+    assert_eq!(e.kind, ErrorKind::EmptyConnective("Or".into()));
+}
+
+#[test]
+fn numbers_are_finite_and_in_their_documented_range() {
+    let cases = [
+        ("(0.05 0.19 0.07 0.21)", "(0.05 0.19 0.07 1e308)", "outside [-10, 10] m"),
+        ("(0.05 0.19 0.07 0.21)", "(0.05 0.19 0.07 inf)", "`inf` is not a number"),
+        ("(0.05 0.19 0.07 0.21)", "(0.05 0.19 0.07 NaN)", "`NaN` is not a number"),
+        ("(0.05 0.19 0.07 0.21)", "(0.07 0.19 0.05 0.21)", "x_min 0.07 > x_max 0.05"),
+        ("(0.05 0.19 0.07 0.21)", "(0.05 0.21 0.07 0.19)", "y_min 0.21 > y_max 0.19"),
+        ("(2.661 2.724)", "(2.724 2.661)", "`:yaw_rotation` is inverted"),
+        ("(2.661 2.724)", "(2.661 1e300)", "outside [-6.28"),
+    ];
+    for (from, to, want) in cases {
+        let e = err(&TASK.replace(from, to)).to_string();
+        assert!(e.contains(want), "{e} does not contain {want}");
+        assert!(e.starts_with("t.bddl:"), "{e}");
+    }
+    let mut p = parse(TASK, file()).unwrap();
+    p.regions[0].rgba = Some([0.5, 0.25, 1.5, 1.0]);
+    let e = err(&p.to_bddl()).to_string();
+    assert!(e.contains("`:rgba` value 1.5 is outside [0, 1]"), "{e}");
+}
+
+#[test]
+fn deep_goal_nesting_is_an_error_not_a_stack_overflow() {
+    let n = 100_000;
+    let deep = format!(
+        "{}(On akita_black_bowl_1 plate_1){}",
+        "(Not ".repeat(n),
+        ")".repeat(n)
+    );
+    let e = err(&TASK.replace("(And (On akita_black_bowl_1 plate_1))", &deep));
+    assert_eq!(e.kind, ErrorKind::TooDeep { limit: 64 });
 }
 
 #[test]

@@ -9,8 +9,10 @@ use super::{BddlError, ErrorKind, Parsed, ReferenceKind};
 /// `:goal` is a fixture, an object or a region's full name, and that a region used there targets
 /// a declared fixture or object. Reports the first problem in source order.
 ///
-/// A region whose target is undeclared but which is never used is accepted: LIBERO's own
-/// `libero_goal` files declare `bowl_drainer_1` regions without the fixture.
+/// Regions must mean something: a region with `:ranges` must target a declared fixture or
+/// object, and a region on a table fixture must have `:ranges`. A range-less region (a site)
+/// whose target is undeclared but which is never used is accepted: LIBERO's own `libero_goal`
+/// files declare `bowl_drainer_1` sites without the fixture.
 pub fn validate(parsed: &Parsed, file: &Path) -> Result<(), BddlError> {
     let err = |pos, kind| BddlError {
         file: file.to_path_buf(),
@@ -21,6 +23,33 @@ pub fn validate(parsed: &Parsed, file: &Path) -> Result<(), BddlError> {
     for (name, pos) in &parsed.declared_at {
         if !entities.insert(name.as_str()) {
             return Err(err(*pos, ErrorKind::DuplicateName(name.clone())));
+        }
+    }
+    let tables: BTreeSet<&str> = parsed
+        .problem
+        .fixtures
+        .iter()
+        .filter(|d| d.type_name == "table")
+        .map(|d| d.name.as_str())
+        .collect();
+    for (r, pos) in parsed.problem.regions.iter().zip(&parsed.region_at) {
+        if !r.ranges.is_empty() && !entities.contains(r.target.as_str()) {
+            return Err(err(
+                *pos,
+                ErrorKind::UndeclaredTarget {
+                    region: r.local_name().to_string(),
+                    target: r.target.clone(),
+                },
+            ));
+        }
+        if r.ranges.is_empty() && tables.contains(r.target.as_str()) {
+            return Err(err(
+                *pos,
+                ErrorKind::RegionWithoutRanges {
+                    region: r.local_name().to_string(),
+                    target: r.target.clone(),
+                },
+            ));
         }
     }
     let regions: BTreeMap<&str, &str> = parsed

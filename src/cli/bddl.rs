@@ -2,8 +2,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-
 use crate::bddl;
 use crate::cli::Outcome;
 
@@ -32,16 +30,10 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
 fn check(files: &[PathBuf]) -> anyhow::Result<Outcome> {
     let mut failed = 0usize;
     for file in files {
-        let result = std::fs::read(file)
-            .with_context(|| format!("{}: cannot read", file.display()))
-            .and_then(|bytes| {
-                String::from_utf8(bytes)
-                    .map_err(|e| anyhow::anyhow!("{}: not UTF-8: {e}", file.display()))
-            });
-        let src = match result {
+        let src = match crate::task::read_bddl(file) {
             Ok(src) => src,
             Err(e) => {
-                println!("{e:#}");
+                println!("{e}");
                 failed += 1;
                 continue;
             }

@@ -48,6 +48,8 @@ pub enum GoalError {
     Unknown(String),
     #[error("predicate `{0}` is not modelled by this simulator")]
     Unsupported(String),
+    #[error("the goal nests deeper than {limit} predicates")]
+    TooDeep { limit: usize },
 }
 
 /// Names of the problem resolved to simulator ids.
@@ -148,12 +150,23 @@ fn body_of(bodies: &Bodies, name: &str) -> Result<usize, GoalError> {
         .ok_or_else(|| GoalError::Unknown(name.to_string()))
 }
 
-/// Evaluates a predicate on the current state.
+/// Evaluates a predicate on the current state. The recursion is depth-checked: a predicate
+/// nested deeper than [`crate::bddl::MAX_DEPTH`] (which no parsed file reaches) is an error.
 pub fn eval(sim: &Sim, bodies: &Bodies, p: &Predicate) -> Result<bool, GoalError> {
+    eval_at(sim, bodies, p, 0)
+}
+
+fn eval_at(sim: &Sim, bodies: &Bodies, p: &Predicate, depth: usize) -> Result<bool, GoalError> {
+    if depth >= crate::bddl::MAX_DEPTH {
+        return Err(GoalError::TooDeep {
+            limit: crate::bddl::MAX_DEPTH,
+        });
+    }
+    let eval = |q: &Predicate| eval_at(sim, bodies, q, depth + 1);
     Ok(match p {
         Predicate::And(ps) => {
             for q in ps {
-                if !eval(sim, bodies, q)? {
+                if !eval(q)? {
                     return Ok(false);
                 }
             }
@@ -161,13 +174,13 @@ pub fn eval(sim: &Sim, bodies: &Bodies, p: &Predicate) -> Result<bool, GoalError
         }
         Predicate::Or(ps) => {
             for q in ps {
-                if eval(sim, bodies, q)? {
+                if eval(q)? {
                     return Ok(true);
                 }
             }
             false
         }
-        Predicate::Not(q) => !eval(sim, bodies, q)?,
+        Predicate::Not(q) => !eval(q)?,
         Predicate::On(a, b) => {
             let ab = body_of(bodies, a)?;
             if let Some(site) = bodies.site(b) {
