@@ -414,6 +414,7 @@ impl Resolver<'_> {
                     })
                 } else if let Some(img) = &t.image {
                     let path = self.asset(p, &f("texture.image"), img.span(), &img.get_ref().0)?;
+                    check_png(&path).map_err(|m| p.error(img.span(), &f("texture.image"), m))?;
                     TextureLook::Image { path }
                 } else {
                     return Err(missing(p, prefix));
@@ -967,3 +968,36 @@ pub fn goal_atom(problem: &Problem) -> &Predicate {
         g => g,
     }
 }
+/// Largest side of a texture image, in pixels.
+pub const MAX_TEXTURE_PX: u32 = 4096;
+
+/// A texture image must be a PNG (what MuJoCo reads) of at most [`MAX_TEXTURE_PX`] a side;
+/// the size is checked from the header before the image is decoded.
+fn check_png(path: &std::path::Path) -> Result<(), String> {
+    let reader = image::ImageReader::open(path)
+        .and_then(|r| r.with_guessed_format())
+        .map_err(|e| format!("cannot read `{}`: {e}", path.display()))?;
+    if reader.format() != Some(image::ImageFormat::Png) {
+        return Err(format!(
+            "`{}` is not a PNG image (MuJoCo textures are PNG files)",
+            path.display()
+        ));
+    }
+    let (w, h) = reader
+        .into_dimensions()
+        .map_err(|e| format!("`{}` is not a readable PNG: {e}", path.display()))?;
+    if w == 0 || h == 0 || w > MAX_TEXTURE_PX || h > MAX_TEXTURE_PX {
+        return Err(format!(
+            "`{}` is {w}x{h} px; textures are 1 to {MAX_TEXTURE_PX} px a side",
+            path.display()
+        ));
+    }
+    // The header is sound and the size bounded: decode it all, as MuJoCo will.
+    image::ImageReader::open(path)
+        .and_then(|r| r.with_guessed_format())
+        .map_err(|e| format!("cannot read `{}`: {e}", path.display()))?
+        .decode()
+        .map_err(|e| format!("`{}` is not a readable PNG: {e}", path.display()))?;
+    Ok(())
+}
+

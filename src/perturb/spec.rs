@@ -323,18 +323,82 @@ ranged_f64!(Magnitude, 0.0, 1.0, "magnitude (rad)");
 ranged_f64!(ShiftM, 0.0, 0.2, "shift (m)");
 ranged_f64!(Positive, 1e-6, 1e6, "value");
 
-/// A direction vector, not zero.
+/// A direction vector: finite, each component within ±1000, not zero.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Direction(pub [f64; 3]);
 
 impl<'de> Deserialize<'de> for Direction {
     fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
         let v = <[f64; 3]>::deserialize(d)?;
+        if let Some(bad) = v.iter().find(|x| !(-1e3..=1e3).contains(*x)) {
+            return Err(D::Error::custom(format!(
+                "direction component {} is not a number in [-1000, 1000]",
+                crate::bddl::short_number(*bad)
+            )));
+        }
         if v.iter().map(|x| x * x).sum::<f64>() < 1e-12 {
             return Err(D::Error::custom("direction is the zero vector"));
         }
         Ok(Direction(v))
     }
+}
+
+/// Positions and boxes in the world (= table) frame lie within ±this many metres.
+pub const MAX_POSITION_M: f64 = 10.0;
+/// Largest texture repeat count.
+pub const MAX_TEXREPEAT: f64 = 1000.0;
+
+fn coordinates_m<E: serde::de::Error>(v: &[f64]) -> Result<(), E> {
+    match v
+        .iter()
+        .find(|x| !(-MAX_POSITION_M..=MAX_POSITION_M).contains(*x))
+    {
+        Some(bad) => Err(E::custom(format!(
+            "coordinate {} is not a number in [-{MAX_POSITION_M}, {MAX_POSITION_M}] m",
+            crate::bddl::short_number(*bad)
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// An optional position `[x, y, z]` (m): finite, within [`MAX_POSITION_M`].
+fn position_m<'de, D: Deserializer<'de>>(d: D) -> Result<Option<[f64; 3]>, D::Error> {
+    let v = Option::<[f64; 3]>::deserialize(d)?;
+    if let Some(p) = &v {
+        coordinates_m(p)?;
+    }
+    Ok(v)
+}
+
+/// An optional box `[x_min, y_min, x_max, y_max]` (m): finite, within [`MAX_POSITION_M`],
+/// minimum not above maximum.
+fn box_m<'de, D: Deserializer<'de>>(d: D) -> Result<Option<[f64; 4]>, D::Error> {
+    let v = Option::<[f64; 4]>::deserialize(d)?;
+    if let Some(b) = &v {
+        coordinates_m(b)?;
+        if b[0] > b[2] || b[1] > b[3] {
+            return Err(D::Error::custom(format!(
+                "box {b:?} is inverted (x_min > x_max or y_min > y_max)"
+            )));
+        }
+    }
+    Ok(v)
+}
+
+/// Optional texture repeats `[u, v]`, each in (0, [`MAX_TEXREPEAT`]].
+fn texrepeat<'de, D: Deserializer<'de>>(d: D) -> Result<Option<[f64; 2]>, D::Error> {
+    let v = Option::<[f64; 2]>::deserialize(d)?;
+    if let Some(bad) = v
+        .iter()
+        .flatten()
+        .find(|x| !(**x > 0.0 && **x <= MAX_TEXREPEAT))
+    {
+        return Err(D::Error::custom(format!(
+            "texrepeat {} is not a number in (0, {MAX_TEXREPEAT}]",
+            crate::bddl::short_number(*bad)
+        )));
+    }
+    Ok(v)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -365,6 +429,7 @@ pub struct DistractorParams {
     #[serde(default)]
     pub placement: Placement,
     /// Box `[x_min, y_min, x_max, y_max]` for `placement = "region"`.
+    #[serde(default, deserialize_with = "box_m")]
     pub region: Option<[f64; 4]>,
     /// For `near_target`: maximum centre distance from the target (m).
     pub near_m: Option<Positive>,
@@ -422,6 +487,7 @@ pub struct LightParams {
     pub specular: Option<Rgb>,
     pub ambient: Option<Rgb>,
     /// Position in the world (= table) frame.
+    #[serde(default, deserialize_with = "position_m")]
     pub pos_m: Option<[f64; 3]>,
     pub dir: Option<Direction>,
     pub castshadow: Option<bool>,
@@ -451,6 +517,7 @@ pub struct TextureParams {
     /// A PNG under assets/.
     pub image: Option<Spanned<AssetPath>>,
     /// Texture repeats over the surface.
+    #[serde(default, deserialize_with = "texrepeat")]
     pub texrepeat: Option<[f64; 2]>,
 }
 
