@@ -250,6 +250,8 @@ pub struct RolloutWriter {
     cameras: BTreeMap<String, u16>,
     image_schema: u16,
     sequence: u32,
+    /// Set once the file has its final name; until then, dropping removes the partial file.
+    finished: bool,
 }
 
 impl RolloutWriter {
@@ -263,11 +265,11 @@ impl RolloutWriter {
         let partial = partial_path(path);
         let file = File::create(&partial).map_err(|e| RecordError::Io {
             path: partial.clone(),
-            detail: e.to_string(),
+            detail: error_chain(&e),
         })?;
         let mcap_err = |e: mcap::McapError| RecordError::Mcap {
             path: partial.clone(),
-            detail: e.to_string(),
+            detail: error_chain(&e),
         };
         let mut w = mcap::WriteOptions::new()
             .compression(opts.compression.mcap())
@@ -337,6 +339,7 @@ impl RolloutWriter {
             cameras: BTreeMap::new(),
             image_schema,
             sequence: 0,
+            finished: false,
         })
     }
 
@@ -369,7 +372,7 @@ impl RolloutWriter {
         )
         .map_err(|e| RecordError::Mcap {
             path: partial,
-            detail: e.to_string(),
+            detail: error_chain(&e),
         })
     }
 
@@ -430,7 +433,7 @@ impl RolloutWriter {
                     .add_channel(schema, &topic, "json", &ch_meta)
                     .map_err(|e| RecordError::Mcap {
                         path: partial,
-                        detail: e.to_string(),
+                        detail: error_chain(&e),
                     })?;
                 self.cameras.insert(camera.to_string(), c);
                 c
@@ -470,7 +473,7 @@ impl RolloutWriter {
         let partial = self.partial.clone();
         let mcap_err = |e: mcap::McapError| RecordError::Mcap {
             path: partial.clone(),
-            detail: e.to_string(),
+            detail: error_chain(&e),
         };
         let mut w = self.writer.take().ok_or_else(|| RecordError::Mcap {
             path: partial.clone(),
@@ -494,22 +497,58 @@ impl RolloutWriter {
         use std::io::Write as _;
         inner.flush().map_err(|e| RecordError::Io {
             path: partial.clone(),
-            detail: e.to_string(),
+            detail: error_chain(&e),
         })?;
         let file = inner.into_inner().map_err(|e| RecordError::Io {
             path: partial.clone(),
-            detail: e.to_string(),
+            detail: error_chain(e.error()),
         })?;
         file.sync_all().map_err(|e| RecordError::Io {
             path: partial.clone(),
-            detail: e.to_string(),
+            detail: error_chain(&e),
         })?;
         drop(file);
         std::fs::rename(&partial, &self.final_path).map_err(|e| RecordError::Io {
             path: self.final_path.clone(),
             detail: format!("cannot rename from {}: {e}", partial.display()),
         })?;
+        self.finished = true;
         Ok(self.final_path.clone())
+    }
+}
+
+/// An error with its sources, naming a full disk (ENOSPC) outright: the MCAP writer's own
+/// message ("I/O error from writing ...") hides it.
+pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = e.to_string();
+    let mut disk_full = false;
+    let mut cur: Option<&(dyn std::error::Error + 'static)> = Some(e);
+    while let Some(err) = cur {
+        if let Some(io) = err.downcast_ref::<std::io::Error>()
+            && (io.raw_os_error() == Some(28) || io.kind() == std::io::ErrorKind::StorageFull)
+        {
+            disk_full = true;
+        }
+        if let Some(src) = err.source() {
+            text.push_str(&format!(": {src}"));
+        }
+        cur = err.source();
+    }
+    if disk_full {
+        text.push_str(" (ENOSPC: the disk is full; free space and rerun)");
+    }
+    text
+}
+
+impl Drop for RolloutWriter {
+    /// A writer dropped before [`RolloutWriter::finish`] (an error, a full disk) removes its
+    /// `.partial` file, so nothing half-written is left behind. A killed process leaves it;
+    /// the next writer of the same record truncates and reuses it.
+    fn drop(&mut self) {
+        if !self.finished {
+            drop(self.writer.take());
+            let _ = std::fs::remove_file(&self.partial);
+        }
     }
 }
 
@@ -556,10 +595,148 @@ pub fn read_rollout(path: &Path) -> Result<RolloutRecord, RecordError> {
             path: path.to_path_buf(),
         });
     }
-    let buf = std::fs::read(path).map_err(|e| RecordError::Io {
+    use std::io::Read as _;
+    let io = |detail: String| RecordError::Io {
         path: path.to_path_buf(),
-        detail: e.to_string(),
-    })?;
+        detail,
+    };
+    if let Ok(m) = std::fs::metadata(path)
+        && m.len() > MAX_RECORD_BYTES
+    {
+        return Err(io(format!(
+            "{} bytes, larger than {MAX_RECORD_BYTES}; not a rollout record",
+            m.len()
+        )));
+    }
+    let mut buf = Vec::new();
+    File::open(path)
+        .and_then(|f| f.take(MAX_RECORD_BYTES + 1).read_to_end(&mut buf))
+        .map_err(|e| io(e.to_string()))?;
+    if buf.len() as u64 > MAX_RECORD_BYTES {
+        return Err(io(format!(
+            "larger than {MAX_RECORD_BYTES} bytes; not a rollout record"
+        )));
+    }
+    read_rollout_bytes(&buf, path)
+}
+
+/// Largest record file read (a 220-step episode with raw 256 px frames of two cameras is
+/// under 100 MB).
+pub const MAX_RECORD_BYTES: u64 = 4 << 30;
+
+/// Largest uncompressed chunk accepted. The writer's chunks are under 1 MiB; a message larger
+/// than that gets a chunk of its own, and the largest message safecast writes is a hidden state
+/// of at most 8 MiB.
+pub const MAX_CHUNK_BYTES: u64 = 32 << 20;
+
+/// Walks the top-level records without decoding them and refuses a chunk that claims more
+/// than [`MAX_CHUNK_BYTES`] uncompressed, before the MCAP reader allocates that much.
+fn check_chunk_sizes(buf: &[u8], path: &Path) -> Result<(), RecordError> {
+    let u64_at = |at: usize| -> Option<u64> {
+        let b: [u8; 8] = buf.get(at..at.checked_add(8)?)?.try_into().ok()?;
+        Some(u64::from_le_bytes(b))
+    };
+    let mut pos = 8; // the magic
+    while let (Some(&op), Some(len)) = (buf.get(pos), u64_at(pos + 1)) {
+        let body = pos + 9;
+        if op == 0x06
+            && let Some(size) = u64_at(body + 16)
+            && size > MAX_CHUNK_BYTES
+        {
+            return Err(RecordError::Mcap {
+                path: path.to_path_buf(),
+                detail: format!(
+                    "a chunk at byte {pos} claims {size} bytes uncompressed, over the limit of \
+                     {MAX_CHUNK_BYTES}"
+                ),
+            });
+        }
+        match usize::try_from(len).ok().and_then(|l| body.checked_add(l)) {
+            Some(end) if op != 0x02 && end <= buf.len() => pos = end,
+            _ => break,
+        }
+    }
+    Ok(())
+}
+
+/// The messages of an MCAP buffer, read with a record length limit of [`MAX_CHUNK_BYTES`] (so
+/// no length a record claims, inside a chunk or out, is allocated beyond it) and fed at most
+/// 1 MiB at a time.
+struct Messages<'a> {
+    reader: mcap::sans_io::MessageReader,
+    rest: &'a [u8],
+}
+
+fn messages(buf: &[u8]) -> Messages<'_> {
+    let options = mcap::sans_io::LinearReaderOptions::default()
+        .with_record_length_limit(MAX_CHUNK_BYTES as usize);
+    Messages {
+        reader: mcap::sans_io::MessageReader::new_with_options(options),
+        rest: buf,
+    }
+}
+
+impl Iterator for Messages<'_> {
+    type Item = mcap::McapResult<mcap::Message<'static>>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        use mcap::sans_io::MessageReadEvent;
+        loop {
+            match self.reader.next_event()? {
+                Err(e) => return Some(Err(e)),
+                Ok(MessageReadEvent::Message(m)) => return Some(Ok(m)),
+                Ok(MessageReadEvent::ReadRequest(want)) => {
+                    let n = want.min(self.rest.len()).min(1 << 20);
+                    self.reader
+                        .insert(n)
+                        .copy_from_slice(&self.rest[..n]);
+                    self.reader.notify_read(n);
+                    self.rest = &self.rest[n..];
+                }
+            }
+        }
+    }
+}
+
+/// `mcap::read::Summary::read` with a record length limit of [`MAX_CHUNK_BYTES`] and reads
+/// of at most 1 MiB.
+fn read_summary(buf: &[u8]) -> mcap::McapResult<Option<mcap::read::Summary>> {
+    use mcap::sans_io::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
+    let mut reader = SummaryReader::new_with_options(
+        SummaryReaderOptions::default()
+            .with_file_size(buf.len() as u64)
+            .with_record_length_limit(MAX_CHUNK_BYTES as usize),
+    );
+    let mut pos = 0usize;
+    while let Some(event) = reader.next_event() {
+        match event? {
+            SummaryReadEvent::ReadRequest(want) => {
+                let rest = buf.get(pos..).unwrap_or_default();
+                let n = want.min(rest.len()).min(1 << 20);
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                pos += n;
+            }
+            SummaryReadEvent::SeekRequest(to) => {
+                let target = match to {
+                    std::io::SeekFrom::Start(p) => Some(p),
+                    std::io::SeekFrom::End(d) => (buf.len() as u64).checked_add_signed(d),
+                    std::io::SeekFrom::Current(d) => (pos as u64).checked_add_signed(d),
+                };
+                pos = target
+                    .and_then(|p| usize::try_from(p).ok())
+                    .filter(|&p| p <= buf.len())
+                    .ok_or(mcap::McapError::BadFooter)?;
+                reader.notify_seeked(pos as u64);
+            }
+        }
+    }
+    Ok(reader.finish())
+}
+
+/// Decodes the bytes of a finished rollout; `path` is used in error messages.
+pub fn read_rollout_bytes(buf: &[u8], path: &Path) -> Result<RolloutRecord, RecordError> {
+    check_chunk_sizes(buf, path)?;
     let mcap_err = |e: mcap::McapError| RecordError::Mcap {
         path: path.to_path_buf(),
         detail: e.to_string(),
@@ -571,7 +748,7 @@ pub fn read_rollout(path: &Path) -> Result<RolloutRecord, RecordError> {
         detail,
     };
     let mut meta: Option<RolloutMeta> = None;
-    if let Some(summary) = mcap::read::Summary::read(&buf).map_err(mcap_err)? {
+    if let Some(summary) = read_summary(buf).map_err(mcap_err)? {
         for idx in summary
             .metadata_indexes
             .iter()
@@ -589,7 +766,7 @@ pub fn read_rollout(path: &Path) -> Result<RolloutRecord, RecordError> {
     let mut frames = Vec::new();
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
     let mut meta_msg: Option<RolloutMeta> = None;
-    for msg in mcap::MessageStream::new(&buf).map_err(mcap_err)? {
+    for msg in messages(buf) {
         let msg = msg.map_err(mcap_err)?;
         let topic = msg.channel.topic.as_str();
         let n = counts.entry(topic.to_string()).or_insert(0);
@@ -778,21 +955,22 @@ mod tests {
                 action: [0.0; 7],
             })
             .unwrap();
-            // Dropped without finish: a crash mid-episode.
+            // Dropped without finish (an error): the partial file goes with it.
         }
         assert!(!path.exists());
         let partial = partial_path(&path);
+        assert!(!partial.exists());
+        // A crash mid-episode (no destructor runs) leaves it.
+        let w = RolloutWriter::create(&path, RecordOptions::default()).unwrap();
+        std::mem::forget(w);
         assert!(partial.exists());
         assert!(matches!(
             read_rollout(&partial),
             Err(RecordError::Partial { .. })
         ));
-        // Even renamed by hand, it has no metadata.
+        // Even renamed by hand, it is no rollout.
         std::fs::rename(&partial, &path).unwrap();
-        assert!(matches!(
-            read_rollout(&path),
-            Err(RecordError::MissingMeta { .. })
-        ));
+        assert!(read_rollout(&path).is_err());
         assert!(matches!(
             RolloutWriter::create(&dir.path().join("y.bin"), RecordOptions::default()),
             Err(RecordError::BadPath { .. })

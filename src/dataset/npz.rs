@@ -7,13 +7,18 @@
 //!   `{"file": "x.npz", "id": "...", "task": "...", "label": "success"|"failure",
 //!     "split": "src_train"|"src_cal"|"cs_train"|"cs_cal"|"eval", "condition": "..."}`.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 
 use npyz::WriterBuilder;
 use serde::{Deserialize, Serialize};
 
 use super::{Dataset, DatasetError, Hidden, Label, RolloutData, Split};
+
+/// Largest `index.jsonl` read.
+pub const MAX_INDEX_BYTES: u64 = 64 << 20;
+/// Most values one array of a rollout file may hold (512 MiB as float32), checked against the
+/// shape in its header before anything is read.
+pub const MAX_ARRAY_VALUES: u64 = 1 << 27;
 
 /// One line of `index.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -28,18 +33,26 @@ pub struct IndexEntry {
 
 /// Reads `DIR/index.jsonl` and every `.npz` it names into a validated [`Dataset`].
 pub fn import_dir(dir: &Path) -> Result<Dataset, DatasetError> {
+    use std::io::Read as _;
     let ipath = dir.join("index.jsonl");
-    let f = std::fs::File::open(&ipath).map_err(|source| DatasetError::Io {
+    let io = |source| DatasetError::Io {
         path: ipath.clone(),
         source,
-    })?;
-    let mut ds = Dataset::new();
-    for (n, line) in BufReader::new(f).lines().enumerate() {
-        let line_no = n + 1;
-        let line = line.map_err(|source| DatasetError::Io {
+    };
+    let mut text = String::new();
+    std::fs::File::open(&ipath)
+        .and_then(|f| f.take(MAX_INDEX_BYTES + 1).read_to_string(&mut text))
+        .map_err(io)?;
+    if text.len() as u64 > MAX_INDEX_BYTES {
+        return Err(DatasetError::Index {
             path: ipath.clone(),
-            source,
-        })?;
+            line: 1,
+            message: format!("the index is larger than {MAX_INDEX_BYTES} bytes"),
+        });
+    }
+    let mut ds = Dataset::new();
+    for (n, line) in text.lines().enumerate() {
+        let line_no = n + 1;
         if line.trim().is_empty() {
             continue;
         }
@@ -102,15 +115,23 @@ type RolloutArrays = (Hidden, Option<Vec<f32>>, Option<Vec<f32>>);
 
 /// Reads the arrays of one rollout file.
 pub fn read_rollout_npz(file: &Path) -> Result<RolloutArrays, DatasetError> {
+    let npz = npyz::npz::NpzArchive::open(file).map_err(|source| DatasetError::Io {
+        path: file.to_path_buf(),
+        source,
+    })?;
+    read_rollout_npz_from(npz, file)
+}
+
+/// Reads the arrays of one rollout from an open archive; `file` is used in error messages.
+pub fn read_rollout_npz_from<R: std::io::Read + std::io::Seek>(
+    mut npz: npyz::npz::NpzArchive<R>,
+    file: &Path,
+) -> Result<RolloutArrays, DatasetError> {
     let arr_err = |field: &'static str, message: String| DatasetError::Array {
         file: file.to_path_buf(),
         field,
         message,
     };
-    let mut npz = npyz::npz::NpzArchive::open(file).map_err(|source| DatasetError::Io {
-        path: file.to_path_buf(),
-        source,
-    })?;
     let (shape, data) = read_array(&mut npz, file, "hidden")?
         .ok_or_else(|| arr_err("hidden", "missing array".into()))?;
     let hidden = match shape.as_slice() {
@@ -161,8 +182,8 @@ pub fn read_rollout_npz(file: &Path) -> Result<RolloutArrays, DatasetError> {
 /// An array's shape and its values as f32.
 type ShapedArray = (Vec<usize>, Vec<f32>);
 
-fn read_array(
-    npz: &mut npyz::npz::NpzArchive<BufReader<std::fs::File>>,
+fn read_array<R: std::io::Read + std::io::Seek>(
+    npz: &mut npyz::npz::NpzArchive<R>,
     file: &Path,
     field: &'static str,
 ) -> Result<Option<ShapedArray>, DatasetError> {
@@ -176,6 +197,16 @@ fn read_array(
     };
     if npy.order() != npyz::Order::C {
         return Err(err("Fortran-ordered arrays are not supported".into()));
+    }
+    let values = npy
+        .shape()
+        .iter()
+        .try_fold(1u64, |acc, &s| acc.checked_mul(s));
+    if values.is_none_or(|n| n > MAX_ARRAY_VALUES) {
+        return Err(err(format!(
+            "shape {:?} in the header holds more than {MAX_ARRAY_VALUES} values",
+            npy.shape()
+        )));
     }
     let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
     let dtype = npy.dtype().descr();

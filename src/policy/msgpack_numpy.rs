@@ -322,8 +322,90 @@ pub fn pack(value: &Value) -> Vec<u8> {
     out
 }
 
-/// Parses exactly one msgpack value from `bytes`.
+/// Most msgpack values one frame may hold (an observation or a reply holds a few dozen; an
+/// array's data is one `bin` value). Bounds the decoded tree to about 32 bytes a value.
+pub const MAX_VALUES: usize = 1 << 20;
+
+/// The size of a length field of `n` bytes at `pos`.
+fn be_len(bytes: &[u8], pos: usize, n: usize) -> Option<usize> {
+    let field = bytes.get(pos..pos.checked_add(n)?)?;
+    Some(field.iter().fold(0usize, |acc, &b| (acc << 8) | usize::from(b)))
+}
+
+/// Walks one msgpack value without allocating, before anything is decoded: every length it
+/// claims must fit in the bytes that are left, and it holds at most [`MAX_VALUES`] values.
+/// Returns how many bytes the value spans.
+fn skim(bytes: &[u8]) -> Result<usize, CodecError> {
+    let truncated = |pos: usize| CodecError::NotMsgpack {
+        detail: format!("truncated or oversized value at byte {pos} of {}", bytes.len()),
+    };
+    let (mut pos, mut pending, mut count) = (0usize, 1usize, 0usize);
+    while pending > 0 {
+        pending -= 1;
+        count += 1;
+        if count > MAX_VALUES {
+            return Err(CodecError::NotMsgpack {
+                detail: format!("more than {MAX_VALUES} values"),
+            });
+        }
+        let start = pos;
+        let b = *bytes.get(pos).ok_or_else(|| truncated(start))?;
+        pos += 1;
+        let len = |n: usize| be_len(bytes, pos, n).ok_or_else(|| truncated(start));
+        // (header bytes after the marker, payload bytes, child values)
+        let (head, payload, children) = match b {
+            0x00..=0x7f | 0xc0 | 0xc2 | 0xc3 | 0xe0..=0xff => (0, 0, 0),
+            0x80..=0x8f => (0, 0, 2 * usize::from(b & 0x0f)),
+            0x90..=0x9f => (0, 0, usize::from(b & 0x0f)),
+            0xa0..=0xbf => (0, usize::from(b & 0x1f), 0),
+            0xc4 | 0xd9 => (1, len(1)?, 0),
+            0xc5 | 0xda => (2, len(2)?, 0),
+            0xc6 | 0xdb => (4, len(4)?, 0),
+            0xc7 => (1, len(1)? + 1, 0),
+            0xc8 => (2, len(2)? + 1, 0),
+            0xc9 => (4, len(4)?.saturating_add(1), 0),
+            0xcc | 0xd0 => (0, 1, 0),
+            0xcd | 0xd1 => (0, 2, 0),
+            0xca | 0xce | 0xd2 => (0, 4, 0),
+            0xcb | 0xcf | 0xd3 => (0, 8, 0),
+            0xd4 => (0, 2, 0),
+            0xd5 => (0, 3, 0),
+            0xd6 => (0, 5, 0),
+            0xd7 => (0, 9, 0),
+            0xd8 => (0, 17, 0),
+            0xdc => (2, 0, len(2)?),
+            0xdd => (4, 0, len(4)?),
+            0xde => (2, 0, 2 * len(2)?),
+            0xdf => (4, 0, len(4)?.saturating_mul(2)),
+            0xc1 => {
+                return Err(CodecError::NotMsgpack {
+                    detail: format!("reserved marker 0xc1 at byte {start}"),
+                });
+            }
+        };
+        pos = pos
+            .checked_add(head)
+            .and_then(|p| p.checked_add(payload))
+            .filter(|&p| p <= bytes.len())
+            .ok_or_else(|| truncated(start))?;
+        // Every child takes at least one byte.
+        pending = pending
+            .checked_add(children)
+            .filter(|&n| n <= bytes.len() - pos)
+            .ok_or_else(|| truncated(start))?;
+    }
+    Ok(pos)
+}
+
+/// Parses exactly one msgpack value from `bytes`. The bytes are first walked without
+/// allocating (see [`MAX_VALUES`]), so memory stays bounded whatever they claim.
 pub fn unpack(bytes: &[u8]) -> Result<Value, CodecError> {
+    let span = skim(bytes)?;
+    if span < bytes.len() {
+        return Err(CodecError::TrailingBytes {
+            extra: bytes.len() - span,
+        });
+    }
     let mut rd = bytes;
     let value = rmpv::decode::read_value_with_max_depth(&mut rd, 64).map_err(|e| {
         CodecError::NotMsgpack {
