@@ -25,3 +25,6 @@ pub mod rollout;
 pub mod scene;
 pub mod sim;
 pub mod task;
+
+#[cfg(test)]
+mod properties;
