@@ -12,8 +12,8 @@ mod writer;
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use sexpr::Sexpr;
 pub use sexpr::MAX_DEPTH;
+use sexpr::Sexpr;
 pub use validate::validate;
 
 /// A 1-based line and column in the source.

@@ -319,7 +319,8 @@ impl CampaignConfig {
 
     /// The numeric fields against their documented ranges (see `docs/campaign.md`).
     fn check_numbers(&self) -> Result<(), CampaignError> {
-        let field = |field: &'static str, message: String| Err(CampaignError::Field { field, message });
+        let field =
+            |field: &'static str, message: String| Err(CampaignError::Field { field, message });
         let c = &self.contrast;
         if c.cal_every == 0 {
             return field("contrast.cal_every", "must be at least 1".to_string());
@@ -342,7 +343,11 @@ impl CampaignConfig {
         if c.radius > crate::dtw::MAX_RADIUS {
             return field(
                 "contrast.radius",
-                format!("{} is over the limit of {}", c.radius, crate::dtw::MAX_RADIUS),
+                format!(
+                    "{} is over the limit of {}",
+                    c.radius,
+                    crate::dtw::MAX_RADIUS
+                ),
             );
         }
         for (name, budget) in [
@@ -350,7 +355,10 @@ impl CampaignConfig {
             ("contrast.budget_failure", c.budget_failure),
         ] {
             if budget == 0 {
-                return field(name, "must be at least 1 (a pool of 0 accepts nothing)".into());
+                return field(
+                    name,
+                    "must be at least 1 (a pool of 0 accepts nothing)".into(),
+                );
             }
         }
         if !(1..=MAX_SEEDS).contains(&self.seeds) {

@@ -89,48 +89,85 @@ fn peak_during<T>(f: impl FnOnce() -> T) -> (T, usize) {
 
 /// Tokens spliced in by mutations: syntax, hostile numbers, keywords of the formats.
 const TOKENS: &[&str] = &[
-    "(", ")", "((((((((", ")))", " ", "\n", ";", "#", ",", "-", "=", "[", "]", "{", "}", "\"",
-    "1e308", "-1e308", "NaN", "nan", "inf", "-inf", "0", "-1", "18446744073709551615",
-    "4294967295", "0.5", "1e-320", ":goal", ":ranges", "(Not ", "(And ", "(Or)", ":target",
-    "seeds", "level", "[[", "\u{0}", "\u{feff}", "é", "\\", "'''", "true",
+    "(",
+    ")",
+    "((((((((",
+    ")))",
+    " ",
+    "\n",
+    ";",
+    "#",
+    ",",
+    "-",
+    "=",
+    "[",
+    "]",
+    "{",
+    "}",
+    "\"",
+    "1e308",
+    "-1e308",
+    "NaN",
+    "nan",
+    "inf",
+    "-inf",
+    "0",
+    "-1",
+    "18446744073709551615",
+    "4294967295",
+    "0.5",
+    "1e-320",
+    ":goal",
+    ":ranges",
+    "(Not ",
+    "(And ",
+    "(Or)",
+    ":target",
+    "seeds",
+    "level",
+    "[[",
+    "\u{0}",
+    "\u{feff}",
+    "é",
+    "\\",
+    "'''",
+    "true",
 ];
 
 /// A list of edits applied to a base input: delete, insert a token, replace with a token,
 /// duplicate a slice, or flip a byte; positions are taken modulo the length.
 fn mutations(base: &'static [u8]) -> impl Strategy<Value = Vec<u8>> {
-    prop::collection::vec(
-        (any::<usize>(), 0u8..5, 0..TOKENS.len(), 0usize..64),
-        1..8,
-    )
-    .prop_map(move |edits| {
-        let mut v = base.to_vec();
-        for (at, op, token, len) in edits {
-            let n = v.len();
-            let at = if n == 0 { 0 } else { at % n };
-            let end = (at + len).min(n);
-            match op {
-                0 => {
-                    v.drain(at..end);
-                }
-                1 => {
-                    v.splice(at..at, TOKENS[token].bytes());
-                }
-                2 => {
-                    v.splice(at..end, TOKENS[token].bytes());
-                }
-                3 => {
-                    let slice = v[at..end].to_vec();
-                    v.splice(at..at, slice.into_iter().cycle().take(len * 8));
-                }
-                _ => {
-                    if let Some(b) = v.get_mut(at) {
-                        *b ^= 1 << (len % 8);
+    prop::collection::vec((any::<usize>(), 0u8..5, 0..TOKENS.len(), 0usize..64), 1..8).prop_map(
+        move |edits| {
+            let mut v = base.to_vec();
+            for (at, op, token, len) in edits {
+                let n = v.len();
+                let at = if n == 0 { 0 } else { at % n };
+                let end = (at + len).min(n);
+                match op {
+                    0 => {
+                        v.drain(at..end);
+                    }
+                    1 => {
+                        v.splice(at..at, TOKENS[token].bytes());
+                    }
+                    2 => {
+                        v.splice(at..end, TOKENS[token].bytes());
+                    }
+                    3 => {
+                        let slice = v[at..end].to_vec();
+                        v.splice(at..at, slice.into_iter().cycle().take(len * 8));
+                    }
+                    _ => {
+                        if let Some(b) = v.get_mut(at) {
+                            *b ^= 1 << (len % 8);
+                        }
                     }
                 }
             }
-        }
-        v
-    })
+            v
+        },
+    )
 }
 
 /// Arbitrary bytes (a quarter of the cases) or mutations of one of `bases`.

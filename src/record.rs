@@ -687,9 +687,7 @@ impl Iterator for Messages<'_> {
                 Ok(MessageReadEvent::Message(m)) => return Some(Ok(m)),
                 Ok(MessageReadEvent::ReadRequest(want)) => {
                     let n = want.min(self.rest.len()).min(1 << 20);
-                    self.reader
-                        .insert(n)
-                        .copy_from_slice(&self.rest[..n]);
+                    self.reader.insert(n).copy_from_slice(&self.rest[..n]);
                     self.reader.notify_read(n);
                     self.rest = &self.rest[n..];
                 }

@@ -182,7 +182,9 @@ fn tasks_list_prints_index_name_prompt() {
 #[test]
 fn libero_files_when_available() {
     let Ok(root) = std::env::var("SAFECAST_LIBERO_BDDL") else {
-        eprintln!("SKIP: SAFECAST_LIBERO_BDDL is not set (an optional LIBERO checkout, not a CI peer)");
+        eprintln!(
+            "SKIP: SAFECAST_LIBERO_BDDL is not set (an optional LIBERO checkout, not a CI peer)"
+        );
         return;
     };
     let files = common::files_with_ext(Path::new(&root), "bddl");

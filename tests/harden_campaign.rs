@@ -93,7 +93,11 @@ fn config_errors_are_reported_at_plan_time_before_any_rollout() {
     ];
     for (k, (from, to, want)) in cases.iter().enumerate() {
         assert!(TINY.contains(from), "{from}");
-        let cfg = write_config(tmp.path(), &format!("bad{k}.toml"), &TINY.replacen(from, to, 1));
+        let cfg = write_config(
+            tmp.path(),
+            &format!("bad{k}.toml"),
+            &TINY.replacen(from, to, 1),
+        );
         let out = tmp.path().join(format!("out{k}"));
         let started = Instant::now();
         let o = campaign(&cfg, &out, &[]).output().unwrap();
@@ -106,7 +110,11 @@ fn config_errors_are_reported_at_plan_time_before_any_rollout() {
             "{to}: took {:?}",
             started.elapsed()
         );
-        assert!(!out.exists(), "{to}: a refused config created {}", out.display());
+        assert!(
+            !out.exists(),
+            "{to}: a refused config created {}",
+            out.display()
+        );
     }
 }
 
@@ -121,7 +129,10 @@ fn start_and_wait_for_lock(cfg: &Path, out: &Path) -> std::process::Child {
     let want = format!("pid={} ", child.id());
     let started = Instant::now();
     while !std::fs::read_to_string(&lock).is_ok_and(|t| t.starts_with(&want)) {
-        assert!(child.try_wait().unwrap().is_none(), "the campaign ended early");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the campaign ended early"
+        );
         assert!(started.elapsed() < Duration::from_secs(30), "no lock taken");
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -168,16 +179,23 @@ fn one_campaign_per_directory_and_a_dead_holder_is_detected_by_its_pid() {
             .replace("seeds = 1", "seeds = 2")
             .replace("budget_success = 2", "budget_success = 1"),
     );
-    let o = campaign(&changed, &out, &["--no-experiment"]).output().unwrap();
+    let o = campaign(&changed, &out, &["--no-experiment"])
+        .output()
+        .unwrap();
     let t = text(&o);
     assert!(o.status.success(), "{t}");
-    assert!(t.contains("campaign.toml updated") && t.contains("(0 to run now"), "{t}");
+    assert!(
+        t.contains("campaign.toml updated") && t.contains("(0 to run now"),
+        "{t}"
+    );
     let other = write_config(
         tmp.path(),
         "other.toml",
         &TINY.replace("inits = \"40\"", "inits = \"41\""),
     );
-    let o = campaign(&other, &out, &["--no-experiment"]).output().unwrap();
+    let o = campaign(&other, &out, &["--no-experiment"])
+        .output()
+        .unwrap();
     let t = text(&o);
     assert_eq!(o.status.code(), Some(2), "{t}");
     assert!(t.contains("differs in eval"), "{t}");
@@ -202,10 +220,7 @@ fn results(dir: &Path) -> (BTreeMap<String, RolloutRecord>, BTreeMap<String, Vec
         })
         .collect();
     let mut files = BTreeMap::new();
-    let mut paths = vec![
-        dir.join("rejection.jsonl"),
-        dir.join("report/metrics.csv"),
-    ];
+    let mut paths = vec![dir.join("rejection.jsonl"), dir.join("report/metrics.csv")];
     paths.extend(common::files_with_ext(&dir.join("dataset"), "f32"));
     paths.extend(common::files_with_ext(&dir.join("dataset"), "json"));
     for p in paths {
@@ -259,12 +274,18 @@ fn a_campaign_killed_at_seeded_random_moments_resumes_to_the_uninterrupted_resul
     let o = campaign(&cfg, &killed, &[]).output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     let got = results(&killed);
-    assert_eq!(got.0.keys().collect::<Vec<_>>(), expected.0.keys().collect::<Vec<_>>());
+    assert_eq!(
+        got.0.keys().collect::<Vec<_>>(),
+        expected.0.keys().collect::<Vec<_>>()
+    );
     for (name, rec) in &expected.0 {
         assert!(got.0[name] == *rec, "{name} differs after resuming");
     }
     for (name, bytes) in &expected.1 {
-        assert!(got.1.get(name) == Some(bytes), "{name} differs after resuming");
+        assert!(
+            got.1.get(name) == Some(bytes),
+            "{name} differs after resuming"
+        );
     }
     assert_eq!(got.1.len(), expected.1.len());
     for e in std::fs::read_dir(killed.join("rollouts")).unwrap() {

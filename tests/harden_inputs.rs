@@ -78,10 +78,26 @@ fn deep_bddl_is_an_error_in_check_and_in_rollout() {
 fn bddl_numbers_are_finite_and_within_their_documented_ranges() {
     let tmp = tempfile::tempdir().unwrap();
     let cases = [
-        ("(0.05 0.19 0.07 0.21)", "(0.05 0.19 0.07 1e308)", "`:ranges` value 1e308 is outside [-10, 10] m"),
-        ("(0.05 0.19 0.07 0.21)", "(0.05 0.19 NaN 0.21)", "`NaN` is not a number"),
-        ("(0.05 0.19 0.07 0.21)", "(0.05 -inf 0.07 0.21)", "`-inf` is not a number"),
-        ("(2.661 2.724)", "(2.661 1e300)", "`:yaw_rotation` value 1e300 is outside"),
+        (
+            "(0.05 0.19 0.07 0.21)",
+            "(0.05 0.19 0.07 1e308)",
+            "`:ranges` value 1e308 is outside [-10, 10] m",
+        ),
+        (
+            "(0.05 0.19 0.07 0.21)",
+            "(0.05 0.19 NaN 0.21)",
+            "`NaN` is not a number",
+        ),
+        (
+            "(0.05 0.19 0.07 0.21)",
+            "(0.05 -inf 0.07 0.21)",
+            "`-inf` is not a number",
+        ),
+        (
+            "(2.661 2.724)",
+            "(2.661 1e300)",
+            "`:yaw_rotation` value 1e300 is outside",
+        ),
     ];
     for (k, (from, to, want)) in cases.iter().enumerate() {
         let name = format!("n{k}.bddl");
@@ -118,11 +134,18 @@ fn bddl_check_refuses_files_that_parse_but_mean_nothing() {
             TASK.replacen("(:target main_table)", "(:target main_tabel)", 1),
             "region `plate_region` targets `main_tabel`, which is not a declared fixture",
         ),
-        (no_ranges, "region `plate_region` is on the table `main_table` but has no `:ranges`"),
+        (
+            no_ranges,
+            "region `plate_region` is on the table `main_table` but has no `:ranges`",
+        ),
     ];
     for (k, (src, want)) in cases.iter().enumerate() {
         let name = format!("m{k}.bddl");
-        refused(bddl_check(tmp.path(), &name, src), 1, &[&format!("{name}:"), want]);
+        refused(
+            bddl_check(tmp.path(), &name, src),
+            1,
+            &[&format!("{name}:"), want],
+        );
     }
 }
 
@@ -154,7 +177,11 @@ fn perturbation_numbers_and_textures_are_checked() {
     refused(
         perturb_check(d, "l", &light("dir = [0.0, nan, -1.0]"), None),
         1,
-        &["l.toml", "lighting.lights[0].dir", "direction component NaN"],
+        &[
+            "l.toml",
+            "lighting.lights[0].dir",
+            "direction component NaN",
+        ],
     );
     let texture = |field: &str| {
         format!("id = \"t\"\nfamily = \"texture\"\n[texture]\nrgb = [0.5, 0.5, 0.5]\n{field}\n")
@@ -180,7 +207,12 @@ fn perturbation_numbers_and_textures_are_checked() {
     refused(
         perturb_check(d, "i", image, Some(&assets)),
         1,
-        &["i.toml", "texture.image", "fake.png", "is not a readable PNG"],
+        &[
+            "i.toml",
+            "texture.image",
+            "fake.png",
+            "is not a readable PNG",
+        ],
     );
 }
 
@@ -219,18 +251,40 @@ fn sizes_are_checked_before_anything_is_allocated() {
     cmd.args(["rollout", "--task", "0..18446744073709551615"]);
     refused(cmd, 2, &["`0..18446744073709551615`"]);
     let mut cmd = common::safecast();
-    cmd.args(["rollout", "--task", "0", "--init", "0..18446744073709551615"]);
+    cmd.args([
+        "rollout",
+        "--task",
+        "0",
+        "--init",
+        "0..18446744073709551615",
+    ]);
     refused(cmd, 2, &["index 18446744073709551615 is out of range"]);
     let a = csv_of(d, "a.csv", 100_000);
     let b = csv_of(d, "b.csv", 100_000);
     let mut cmd = common::safecast();
     cmd.args(["dtw", "--exact"]).arg(&a).arg(&b);
-    refused(cmd, 2, &["DTW of 100000 × 100000 points needs 10000000000 cells"]);
+    refused(
+        cmd,
+        2,
+        &["DTW of 100000 × 100000 points needs 10000000000 cells"],
+    );
     let mut cmd = common::safecast();
-    cmd.arg("dtw").arg(&a).arg(&b).args(["--radius", "1000000000000"]);
-    refused(cmd, 2, &["FastDTW radius 1000000000000 is over the limit of 1000"]);
+    cmd.arg("dtw")
+        .arg(&a)
+        .arg(&b)
+        .args(["--radius", "1000000000000"]);
+    refused(
+        cmd,
+        2,
+        &["FastDTW radius 1000000000000 is over the limit of 1000"],
+    );
     // FastDTW of the same series is linear and runs.
-    let o = common::safecast().arg("dtw").arg(&a).arg(&b).output().unwrap();
+    let o = common::safecast()
+        .arg("dtw")
+        .arg(&a)
+        .arg(&b)
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 
     let ds = d.join("npz");
@@ -242,15 +296,36 @@ fn sizes_are_checked_before_anything_is_allocated() {
     )
     .unwrap();
     let mut cmd = common::safecast();
-    cmd.args(["import", "npz"]).arg(&ds).arg("--out").arg(d.join("ds"));
-    refused(cmd, 2, &["r.npz", "hidden", "holds more than 134217728 values"]);
+    cmd.args(["import", "npz"])
+        .arg(&ds)
+        .arg("--out")
+        .arg(d.join("ds"));
+    refused(
+        cmd,
+        2,
+        &["r.npz", "hidden", "holds more than 134217728 values"],
+    );
 
     let cfg = d.join("p.toml");
     std::fs::write(&cfg, "[policy]\nhidden_dim = 1000000000000\n").unwrap();
     let mut cmd = common::safecast();
-    cmd.args(["rollout", "--policy", "scripted-noise", "--task", "0", "--policy-config"])
-        .arg(&cfg);
-    refused(cmd, 2, &["p.toml", "hidden_dim is 1000000000000; the limit is 2097152"]);
+    cmd.args([
+        "rollout",
+        "--policy",
+        "scripted-noise",
+        "--task",
+        "0",
+        "--policy-config",
+    ])
+    .arg(&cfg);
+    refused(
+        cmd,
+        2,
+        &[
+            "p.toml",
+            "hidden_dim is 1000000000000; the limit is 2097152",
+        ],
+    );
 }
 
 /// A filesystem that is full: a 128 KiB tmpfs when this process may mount one, else
@@ -267,18 +342,41 @@ fn a_full_disk_is_named_and_leaves_no_partial_file() {
         .is_ok_and(|o| o.status.success());
     let rollout = || {
         let mut cmd = common::safecast();
-        cmd.args(["rollout", "--policy", "reference", "--task", "0", "--init", "0..1"])
-            .args(["--image-size", "64", "--record-images", "--max-steps", "40", "--out"])
-            .arg(&out);
+        cmd.args([
+            "rollout",
+            "--policy",
+            "reference",
+            "--task",
+            "0",
+            "--init",
+            "0..1",
+        ])
+        .args([
+            "--image-size",
+            "64",
+            "--record-images",
+            "--max-steps",
+            "40",
+            "--out",
+        ])
+        .arg(&out);
         cmd
     };
     if !mounted {
         // Learn the record's name, then make its `.partial` the full device.
         let probe = tmp.path().join("probe");
         let mut cmd = common::safecast();
-        cmd.args(["rollout", "--policy", "reference", "--task", "0", "--init", "0"])
-            .args(["--max-steps", "1", "--image-size", "64", "--out"])
-            .arg(&probe);
+        cmd.args([
+            "rollout",
+            "--policy",
+            "reference",
+            "--task",
+            "0",
+            "--init",
+            "0",
+        ])
+        .args(["--max-steps", "1", "--image-size", "64", "--out"])
+        .arg(&probe);
         assert!(cmd.output().unwrap().status.success());
         let name = common::files_with_ext(&probe, "mcap")[0]
             .file_name()

@@ -47,8 +47,7 @@ fn faulty_episode(kind: &str) -> Option<(String, Duration)> {
         "{kind}: {stdout}\n{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
     assert_eq!(summary["aborted"], 1, "{kind}: {stdout}");
     assert_eq!(summary["failure"], 0, "{kind}: {stdout}");
     let files = list_rollouts(&out).unwrap();
@@ -98,7 +97,10 @@ fn a_hidden_size_change_mid_episode_aborts_the_episode() {
 #[test]
 fn a_million_row_chunk_aborts_the_episode() {
     if let Some((t, wall)) = faulty_episode("huge-chunk") {
-        assert!(t.contains("chunk of 1000000 rows; the limit is 1024"), "{t}");
+        assert!(
+            t.contains("chunk of 1000000 rows; the limit is 1024"),
+            "{t}"
+        );
         assert_bounded("huge-chunk", wall);
     }
 }

@@ -21,7 +21,10 @@ fn probe(ci: Option<&str>) -> Output {
     let mut cmd = Command::new(std::env::current_exe().unwrap());
     cmd.args(["--exact", "venv_probe", "--nocapture", "--test-threads=1"])
         .env("SAFECAST_PROBE", "1")
-        .env("SAFECAST_TEST_PYENV", "/nonexistent/safecast-pyenv/bin/python");
+        .env(
+            "SAFECAST_TEST_PYENV",
+            "/nonexistent/safecast-pyenv/bin/python",
+        );
     match ci {
         Some(v) => cmd.env("CI", v),
         None => cmd.env_remove("CI"),
@@ -39,7 +42,10 @@ fn a_missing_peer_fails_under_ci_and_is_a_loud_skip_locally() {
     );
     assert!(!out.status.success(), "CI=true must fail:\n{text}");
     assert!(text.contains("is missing under CI=true"), "{text}");
-    assert!(text.contains("/nonexistent/safecast-pyenv/bin/python"), "{text}");
+    assert!(
+        text.contains("/nonexistent/safecast-pyenv/bin/python"),
+        "{text}"
+    );
 
     let out = probe(None);
     let text = format!(
@@ -47,6 +53,9 @@ fn a_missing_peer_fails_under_ci_and_is_a_loud_skip_locally() {
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(out.status.success(), "locally a missing peer skips:\n{text}");
+    assert!(
+        out.status.success(),
+        "locally a missing peer skips:\n{text}"
+    );
     assert!(text.contains("SKIP: the Python venv"), "{text}");
 }

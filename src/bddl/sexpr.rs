@@ -242,7 +242,13 @@ mod tests {
         let deep = "(".repeat(1_000_000);
         let (pos, kind) = read_all(&deep).unwrap_err();
         assert_eq!(kind, ErrorKind::TooDeep { limit: MAX_DEPTH });
-        assert_eq!(pos, Pos { line: 1, col: MAX_DEPTH + 1 });
+        assert_eq!(
+            pos,
+            Pos {
+                line: 1,
+                col: MAX_DEPTH + 1
+            }
+        );
     }
 
     #[test]

@@ -215,7 +215,11 @@ fn regions_must_mean_something() {
         matches!(e.kind, ErrorKind::RegionWithoutRanges { ref region, .. } if region == "plate_region"),
         "{e}"
     );
-    let line = TASK.lines().position(|l| l.contains("(plate_region")).unwrap() + 1;
+    let line = TASK
+        .lines()
+        .position(|l| l.contains("(plate_region"))
+        .unwrap()
+        + 1;
     assert_eq!(e.pos, Pos { line, col: 6 });
 }
 
@@ -232,12 +236,36 @@ fn empty_goals_and_connectives_are_refused() {
 #[test]
 fn numbers_are_finite_and_in_their_documented_range() {
     let cases = [
-        ("(0.05 0.19 0.07 0.21)", "(0.05 0.19 0.07 1e308)", "outside [-10, 10] m"),
-        ("(0.05 0.19 0.07 0.21)", "(0.05 0.19 0.07 inf)", "`inf` is not a number"),
-        ("(0.05 0.19 0.07 0.21)", "(0.05 0.19 0.07 NaN)", "`NaN` is not a number"),
-        ("(0.05 0.19 0.07 0.21)", "(0.07 0.19 0.05 0.21)", "x_min 0.07 > x_max 0.05"),
-        ("(0.05 0.19 0.07 0.21)", "(0.05 0.21 0.07 0.19)", "y_min 0.21 > y_max 0.19"),
-        ("(2.661 2.724)", "(2.724 2.661)", "`:yaw_rotation` is inverted"),
+        (
+            "(0.05 0.19 0.07 0.21)",
+            "(0.05 0.19 0.07 1e308)",
+            "outside [-10, 10] m",
+        ),
+        (
+            "(0.05 0.19 0.07 0.21)",
+            "(0.05 0.19 0.07 inf)",
+            "`inf` is not a number",
+        ),
+        (
+            "(0.05 0.19 0.07 0.21)",
+            "(0.05 0.19 0.07 NaN)",
+            "`NaN` is not a number",
+        ),
+        (
+            "(0.05 0.19 0.07 0.21)",
+            "(0.07 0.19 0.05 0.21)",
+            "x_min 0.07 > x_max 0.05",
+        ),
+        (
+            "(0.05 0.19 0.07 0.21)",
+            "(0.05 0.21 0.07 0.19)",
+            "y_min 0.21 > y_max 0.19",
+        ),
+        (
+            "(2.661 2.724)",
+            "(2.724 2.661)",
+            "`:yaw_rotation` is inverted",
+        ),
         ("(2.661 2.724)", "(2.661 1e300)", "outside [-6.28"),
     ];
     for (from, to, want) in cases {

@@ -227,7 +227,10 @@ mod tests {
         let d = dir.path();
         let whole = acquire(d, None).unwrap();
         assert!(matches!(acquire(d, None), Err(LockError::Held { .. })));
-        assert!(matches!(acquire(d, Some((0, 2))), Err(LockError::Held { .. })));
+        assert!(matches!(
+            acquire(d, Some((0, 2))),
+            Err(LockError::Held { .. })
+        ));
         drop(whole);
         let s0 = acquire(d, Some((0, 2))).unwrap();
         let s1 = acquire(d, Some((1, 2))).unwrap();

@@ -50,7 +50,8 @@ pub fn load_trajectory(path: &Path) -> anyhow::Result<Vec<Point>> {
             crate::dtw::MAX_CSV_POINTS
         );
     }
-    crate::dtw::parse_csv(&text).map_err(|e| anyhow::anyhow!("{}:{}: {}", path.display(), e.line, e.message))
+    crate::dtw::parse_csv(&text)
+        .map_err(|e| anyhow::anyhow!("{}:{}: {}", path.display(), e.line, e.message))
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {

@@ -1000,4 +1000,3 @@ fn check_png(path: &std::path::Path) -> Result<(), String> {
         .map_err(|e| format!("`{}` is not a readable PNG: {e}", path.display()))?;
     Ok(())
 }
-

@@ -329,7 +329,11 @@ pub const MAX_VALUES: usize = 1 << 20;
 /// The size of a length field of `n` bytes at `pos`.
 fn be_len(bytes: &[u8], pos: usize, n: usize) -> Option<usize> {
     let field = bytes.get(pos..pos.checked_add(n)?)?;
-    Some(field.iter().fold(0usize, |acc, &b| (acc << 8) | usize::from(b)))
+    Some(
+        field
+            .iter()
+            .fold(0usize, |acc, &b| (acc << 8) | usize::from(b)),
+    )
 }
 
 /// Walks one msgpack value without allocating, before anything is decoded: every length it
@@ -337,7 +341,10 @@ fn be_len(bytes: &[u8], pos: usize, n: usize) -> Option<usize> {
 /// Returns how many bytes the value spans.
 fn skim(bytes: &[u8]) -> Result<usize, CodecError> {
     let truncated = |pos: usize| CodecError::NotMsgpack {
-        detail: format!("truncated or oversized value at byte {pos} of {}", bytes.len()),
+        detail: format!(
+            "truncated or oversized value at byte {pos} of {}",
+            bytes.len()
+        ),
     };
     let (mut pos, mut pending, mut count) = (0usize, 1usize, 0usize);
     while pending > 0 {

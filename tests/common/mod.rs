@@ -93,7 +93,9 @@ pub fn peer_missing(what: &str) {
         !ci,
         "{what} is missing under CI=true; .ci/setup must provide it (a missing peer is a failure in CI)"
     );
-    eprintln!("\n\nSKIP: {what} is missing; run .ci/setup to provide it (under CI=true this fails)\n\n");
+    eprintln!(
+        "\n\nSKIP: {what} is missing; run .ci/setup to provide it (under CI=true this fails)\n\n"
+    );
 }
 
 /// The venv `.ci/setup` makes, or `None` after [`peer_missing`] (a failure under `CI=true`).
