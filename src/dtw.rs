@@ -123,7 +123,7 @@ fn check(series: &[Point], which: &'static str) -> Result<(), DtwError> {
     }
     if let Some(index) = series
         .iter()
-        .position(|p| p.iter().any(|v| !(v.abs() <= MAX_COORD_M)))
+        .position(|p| p.iter().any(|v| !v.is_finite() || v.abs() > MAX_COORD_M))
     {
         return Err(DtwError::NonFinite { which, index });
     }

@@ -752,7 +752,7 @@ pub fn read_rollout_bytes(buf: &[u8], path: &Path) -> Result<RolloutRecord, Reco
             .iter()
             .filter(|i| i.name == METADATA_NAME)
         {
-            let m = mcap::read::metadata(&buf, idx).map_err(mcap_err)?;
+            let m = mcap::read::metadata(buf, idx).map_err(mcap_err)?;
             if let Some(j) = m.metadata.get("json") {
                 meta =
                     Some(serde_json::from_str(j).map_err(|e| bad("metadata", 0, e.to_string()))?);

@@ -62,7 +62,7 @@ pub fn import_dir(dir: &Path) -> Result<Dataset, DatasetError> {
             message,
         };
         let e: IndexEntry =
-            serde_json::from_str(&line).map_err(|e| index_err(format!("bad entry: {e}")))?;
+            serde_json::from_str(line).map_err(|e| index_err(format!("bad entry: {e}")))?;
         let label = Label::parse(&e.label).ok_or_else(|| {
             index_err(format!(
                 "field `label`: unknown label {:?} (expected \"success\" or \"failure\")",

@@ -38,7 +38,7 @@ pub fn parse_csv(text: &str) -> Result<Vec<Point>, CsvError> {
             let v: f64 = f
                 .parse()
                 .map_err(|_| err(format!("`{f}` is not a number")))?;
-            if !(v.abs() <= MAX_COORD_M) {
+            if !v.is_finite() || v.abs() > MAX_COORD_M {
                 return Err(err(format!(
                     "{v} is not a finite coordinate within ±{MAX_COORD_M} m"
                 )));
