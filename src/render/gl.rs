@@ -1,6 +1,7 @@
 //! A headless OpenGL context over EGL (Mesa's llvmpipe on CPU machines).
 
 use std::num::NonZero;
+use std::sync::Mutex;
 
 use glutin::api::egl::device::Device;
 use glutin::api::egl::display::Display;
@@ -31,6 +32,37 @@ fn describe(device: &Device) -> String {
     }
 }
 
+/// The EGL devices this process opened a display on (by [`describe`]), for [`shutdown`].
+static OPENED: Mutex<Vec<String>> = Mutex::new(Vec::new());
+
+/// Terminates the EGL displays this process opened. glutin never calls `eglTerminate` on a
+/// display it cannot reference-count (Mesa's device platform), so without this the llvmpipe
+/// screen and its threads (`llvmpipe-0`, …, the shader-cache queue) were still running when
+/// `exit` ran the libraries' destructors, which then freed memory those threads used:
+/// `corrupted size vs. prev_size in fastbins` in about one run in 140 (issue 14). Call it once
+/// no [`GlContext`] is left, as `main` does before it returns; it joins those threads.
+pub fn shutdown() {
+    let opened = match OPENED.lock() {
+        Ok(mut v) => std::mem::take(&mut *v),
+        Err(_) => return,
+    };
+    if opened.is_empty() {
+        return;
+    }
+    let Ok(devices) = Device::query_devices() else {
+        return;
+    };
+    for device in devices.filter(|d| opened.contains(&describe(d))) {
+        // SAFETY: `with_device` returns this process's display of the device (EGL hands out one
+        // handle per device) with no native display; the caller guarantees that no context or
+        // surface on it is left, so terminating it frees nothing still in use.
+        if let Ok(display) = unsafe { Display::with_device(&device, None) } {
+            // SAFETY: as above; every context of this process on the display is gone.
+            unsafe { display.terminate() };
+        }
+    }
+}
+
 impl GlContext {
     /// Opens a context on the first EGL device that yields one.
     ///
@@ -48,6 +80,12 @@ impl GlContext {
         })?;
         let mut errors = Vec::new();
         for device in devices {
+            // A display is initialised on every device tried, whether a context follows or not.
+            if let Ok(mut opened) = OPENED.lock()
+                && !opened.contains(&describe(&device))
+            {
+                opened.push(describe(&device));
+            }
             match Self::on_device(&device, w, h) {
                 Ok((context, surface)) => {
                     return Ok(Self {
