@@ -27,3 +27,6 @@ pub mod rollout;
 pub mod scene;
 pub mod sim;
 pub mod task;
+
+#[cfg(test)]
+mod properties;
