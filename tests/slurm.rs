@@ -566,6 +566,7 @@ fn slurm_campaigns_match_local_runs_and_recover_a_failed_shard() {
         .safecast()
         .args(["campaign", "status"])
         .arg(&failing)));
+    eprintln!("campaign status after the failed shard:\n{text}");
     assert!(text.contains("FAILED (NonZeroExitCode)"), "{text}");
     assert!(
         text.contains("CANCELLED DependencyNeverSatisfied"),

@@ -156,12 +156,13 @@ fn print_text(args: &Args, status: &Status, slurm: &std::collections::BTreeMap<u
     for (k, total) in status.by_shard.iter().enumerate() {
         let mut row = format!("{k:<6}");
         for s in &stages {
+            // A shard that owns no job of a stage shows `-`.
             let c = status
                 .cells
                 .iter()
                 .find(|(st, sh, _)| st == s && *sh == k)
-                .map_or_else(Tally::default, |(_, _, t)| *t);
-            row.push_str(&format!(" {:>10}", cell(&c)));
+                .map_or_else(|| "-".to_string(), |(_, _, t)| cell(t));
+            row.push_str(&format!(" {c:>10}"));
         }
         row.push_str(&format!(
             " {:>10}  {}",
