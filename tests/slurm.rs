@@ -349,8 +349,37 @@ impl Cluster {
 }
 
 impl Drop for Cluster {
-    /// Stops the daemons this test started, by PID: SIGTERM, then SIGKILL after 10 s.
+    /// Cancels whatever still runs on the cluster (after a failed assertion), then stops the
+    /// daemons this test started, by PID: SIGTERM, then SIGKILL after 10 s.
     fn drop(&mut self) {
+        let queued = self
+            .client("squeue")
+            .args([
+                "-h",
+                "-o",
+                "%A",
+                "--states=PENDING,RUNNING,CONFIGURING,COMPLETING",
+            ])
+            .output()
+            .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+            .unwrap_or_default();
+        let ids: Vec<&str> = queued.split_whitespace().collect();
+        if !ids.is_empty() {
+            let _ = self.client("scancel").args(&ids).status();
+            let t0 = Instant::now();
+            while t0.elapsed() < Duration::from_secs(15) {
+                let left = self
+                    .client("squeue")
+                    .args(["-h", "-o", "%A", "--states=RUNNING,COMPLETING"])
+                    .output()
+                    .map(|o| !o.stdout.is_empty())
+                    .unwrap_or(false);
+                if !left {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(200));
+            }
+        }
         for (_, child) in self.daemons.iter_mut().rev() {
             // SAFETY: signalling a child process of this test by its PID.
             unsafe {
