@@ -22,6 +22,9 @@ pub struct ScalingRun {
     pub aborted: usize,
     /// Control steps of all episodes (settle steps included).
     pub control_steps: usize,
+    /// Policy inferences of all episodes (a camera pair is rendered for each one, when the
+    /// policy looks).
+    pub inferences: usize,
     pub wall_secs: f64,
     /// User + system CPU time of the whole process during the batch.
     pub cpu_secs: f64,
@@ -39,6 +42,15 @@ impl ScalingRun {
     /// Average number of busy cores (CPU time over wall time).
     pub fn cores_busy(&self) -> f64 {
         self.cpu_secs / self.wall_secs
+    }
+
+    /// What the raw MuJoCo work of the batch takes on one thread, over the batch's
+    /// wall time × workers: 1.0 means every worker ran at the raw one-thread rate.
+    /// `camera_pairs_per_sec`: `Some` when a camera pair was rendered per inference.
+    pub fn raw_ratio(&self, raw_steps_per_sec: f64, camera_pairs_per_sec: Option<f64>) -> f64 {
+        let raw_secs = self.control_steps as f64 / raw_steps_per_sec
+            + camera_pairs_per_sec.map_or(0.0, |r| self.inferences as f64 / r);
+        raw_secs / (self.wall_secs * self.workers as f64)
     }
 }
 
@@ -75,6 +87,7 @@ pub fn measure(
         episodes: results.len(),
         aborted: results.iter().filter(|r| r.label == Label::Aborted).count(),
         control_steps: results.iter().map(|r| r.steps + settle).sum(),
+        inferences: results.iter().map(|r| r.inferences).sum(),
         wall_secs,
         cpu_secs,
     }
@@ -140,12 +153,16 @@ mod tests {
             episodes: 10,
             aborted: 0,
             control_steps: 1000,
+            inferences: 200,
             wall_secs: 4.0,
             cpu_secs: 7.0,
         };
         assert_eq!(run.episodes_per_sec(), 2.5);
         assert_eq!(run.control_steps_per_sec(), 250.0);
         assert_eq!(run.cores_busy(), 1.75);
+        // 1000 steps at 500/s + 200 pairs at 100/s = 4 s of one thread's raw work, over 8.
+        assert_eq!(run.raw_ratio(500.0, Some(100.0)), 0.5);
+        assert_eq!(run.raw_ratio(500.0, None), 0.25);
         assert!(load_average().is_some());
     }
 }

@@ -65,6 +65,38 @@ fn median_by(runs: &[ScalingRun], key: impl Fn(&ScalingRun) -> f64) -> ScalingRu
     v[v.len() / 2]
 }
 
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// One line per worker count: the median run by episodes/s, its speed-up over the first.
+fn print_runs(workers: &[usize], runs: &[Vec<ScalingRun>], raw_steps: f64, raw_pairs: Option<f64>) {
+    let raw = if raw_pairs.is_some() {
+        "raw mj_step + render"
+    } else {
+        "raw mj_step"
+    };
+    let mut base: Option<f64> = None;
+    for (k, &w) in workers.iter().enumerate() {
+        let r = median_by(&runs[k], ScalingRun::episodes_per_sec);
+        let eps = r.episodes_per_sec();
+        let speedup = base.map_or(1.0, |b| eps / b);
+        base.get_or_insert(eps);
+        println!(
+            "  {w} worker(s): {eps:>6.2} episodes/s, {:>6.0} control steps/s, ratio {:.3} to {w} x {raw}, {:.2} cores busy, speed-up {speedup:.2}x{}",
+            r.control_steps_per_sec(),
+            r.raw_ratio(raw_steps, raw_pairs),
+            r.cores_busy(),
+            if r.aborted > 0 {
+                format!(", {} aborted", r.aborted)
+            } else {
+                String::new()
+            }
+        );
+    }
+}
+
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let reg = TaskRegistry::load_default()?;
     let tasks =
@@ -99,7 +131,8 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         load(load_average())
     );
 
-    // Raw MuJoCo on one thread, same scene (first task and init), same run.
+    // Raw MuJoCo on one thread, same scene (first task and init), measured in every round
+    // next to the runs, so that a noisy neighbour hits both alike.
     let first = &reg.tasks[tasks[0]];
     let mut scene = crate::scene::build(
         &library,
@@ -109,15 +142,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         &SceneOptions::default(),
     )
     .context("building the raw-rate scene")?;
-    let raw_steps = raw_control_steps_per_sec(&mut scene, 2000);
-    let raw_pairs =
-        raw_camera_pairs_per_sec(&mut scene, args.image_size, RenderProfile::Fast, 200)?;
-    println!(
-        "raw, 1 thread: {raw_steps:.0} control steps/s (mj_step x {}), {raw_pairs:.1} camera pairs/s ({} px fast, mjr_render + read pixels)",
-        crate::sim::SUBSTEPS,
-        args.image_size
-    );
-
     for (name, cameras) in [
         ("no cameras (scripted expert)", None),
         (
@@ -130,30 +154,26 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     ] {
         let plan = plan(cameras)?;
         let mut runs: Vec<Vec<ScalingRun>> = vec![Vec::new(); args.workers.len()];
+        let (mut raw_steps, mut raw_pairs) = (Vec::new(), Vec::new());
         for _ in 0..args.rounds {
+            raw_steps.push(raw_control_steps_per_sec(&mut scene, 1000));
+            raw_pairs.push(raw_camera_pairs_per_sec(
+                &mut scene,
+                args.image_size,
+                RenderProfile::Fast,
+                100,
+            )?);
             for (k, &w) in args.workers.iter().enumerate() {
                 runs[k].push(measure(&library, &jobs, &plan, w));
             }
         }
-        println!("{name}:");
-        let mut base: Option<f64> = None;
-        for (k, &w) in args.workers.iter().enumerate() {
-            let r = median_by(&runs[k], ScalingRun::episodes_per_sec);
-            let eps = r.episodes_per_sec();
-            let speedup = base.map_or(1.0, |b| eps / b);
-            base.get_or_insert(eps);
-            println!(
-                "  {w} worker(s): {eps:>6.2} episodes/s, {:>6.0} control steps/s ({:.3} of {w} x raw mj_step), {:.2} cores busy, speed-up {speedup:.2}x{}",
-                r.control_steps_per_sec(),
-                r.control_steps_per_sec() / (w as f64 * raw_steps),
-                r.cores_busy(),
-                if r.aborted > 0 {
-                    format!(", {} aborted", r.aborted)
-                } else {
-                    String::new()
-                }
-            );
-        }
+        let (raw_steps, raw_pairs) = (median(raw_steps), median(raw_pairs));
+        println!(
+            "{name}; raw on 1 thread: {raw_steps:.0} control steps/s (mj_step x {}), {raw_pairs:.1} camera pairs/s ({} px fast, mjr_render + read pixels)",
+            crate::sim::SUBSTEPS,
+            args.image_size
+        );
+        print_runs(&args.workers, &runs, raw_steps, cameras.map(|_| raw_pairs));
     }
     println!("load average at the end {}", load(load_average()));
     Ok(Outcome::Ok)
