@@ -255,7 +255,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let rollouts_dir = out.join("rollouts");
     std::fs::create_dir_all(&rollouts_dir)
         .with_context(|| format!("creating {}", rollouts_dir.display()))?;
-    pin_config(out, &cfg)?;
+    pin_config(out, cfg)?;
 
     if args.slurm {
         return slurm::run(&args, out, &loaded);
@@ -273,7 +273,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let path_of = |job: &Job| rollouts_dir.join(format!("{}.mcap", job.stem()));
     let library = AssetLibrary::bundled();
     if shard.is_none_or(|s| s.index == 0) {
-        write_sheets(&cfg, &set, &reg, &library, out, &jobs)?;
+        write_sheets(cfg, set, reg, &library, out, jobs)?;
     }
 
     // 1. Rollouts: every owned job without a finished, non-aborted record.
