@@ -127,6 +127,14 @@ pub fn raw_camera_pairs_per_sec(
     Ok(pairs as f64 / t0.elapsed().as_secs_f64())
 }
 
+/// The GL device the renderer runs on (e.g. `llvmpipe (LLVM 15.0.6, 256 bits)`).
+pub fn render_device(scene: &Scene) -> Result<String, RenderError> {
+    let model = scene.sim.model_arc();
+    Ok(Renderer::new(&model, 16, RenderProfile::Fast)?
+        .device()
+        .to_string())
+}
+
 /// The 1-, 5- and 15-minute load averages (`/proc/loadavg`), to say how quiet the machine was.
 pub fn load_average() -> Option<[f64; 3]> {
     let text = std::fs::read_to_string("/proc/loadavg").ok()?;

@@ -7,6 +7,7 @@ use anyhow::Context;
 
 use crate::campaign::scaling::{
     ScalingRun, load_average, measure, raw_camera_pairs_per_sec, raw_control_steps_per_sec,
+    render_device,
 };
 use crate::cli::Outcome;
 use crate::policy::PolicyConfig;
@@ -142,6 +143,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         &SceneOptions::default(),
     )
     .context("building the raw-rate scene")?;
+    println!("renderer: {}", render_device(&scene)?);
     for (name, cameras) in [
         ("no cameras (scripted expert)", None),
         (
