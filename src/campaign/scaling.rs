@@ -28,6 +28,8 @@ pub struct ScalingRun {
     pub wall_secs: f64,
     /// User + system CPU time of the whole process during the batch.
     pub cpu_secs: f64,
+    /// Busy CPU time of the whole machine during the batch (`/proc/stat`; 0 when unknown).
+    pub machine_cpu_secs: f64,
 }
 
 impl ScalingRun {
@@ -42,6 +44,11 @@ impl ScalingRun {
     /// Average number of busy cores (CPU time over wall time).
     pub fn cores_busy(&self) -> f64 {
         self.cpu_secs / self.wall_secs
+    }
+
+    /// Average number of cores other processes kept busy meanwhile.
+    pub fn other_cores_busy(&self) -> f64 {
+        ((self.machine_cpu_secs - self.cpu_secs) / self.wall_secs).max(0.0)
     }
 
     /// What the raw MuJoCo work of the batch takes on one thread, over the batch's
@@ -69,6 +76,30 @@ pub fn process_cpu_secs() -> f64 {
     secs(usage.ru_utime) + secs(usage.ru_stime)
 }
 
+/// Busy (non-idle, non-iowait) CPU seconds of the whole machine since boot, from the first
+/// line of `/proc/stat`; `None` where there is none.
+pub fn machine_cpu_secs() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/stat").ok()?;
+    let fields: Vec<f64> = text
+        .lines()
+        .next()?
+        .split_whitespace()
+        .skip(1)
+        .filter_map(|w| w.parse().ok())
+        .collect();
+    // user nice system idle iowait irq softirq steal (guest time is inside user).
+    let busy: f64 = fields
+        .iter()
+        .take(8)
+        .enumerate()
+        .filter(|(i, _)| *i != 3 && *i != 4)
+        .map(|(_, v)| v)
+        .sum();
+    // SAFETY: sysconf has no preconditions.
+    let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    (ticks > 0).then(|| busy / ticks as f64)
+}
+
 /// Runs `jobs` on `workers` threads and times them.
 pub fn measure(
     library: &AssetLibrary,
@@ -76,11 +107,16 @@ pub fn measure(
     plan: &BatchPlan,
     workers: usize,
 ) -> ScalingRun {
+    let machine0 = machine_cpu_secs();
     let cpu0 = process_cpu_secs();
     let t0 = Instant::now();
     let results = run_batch(library, jobs, plan, workers, |_, _| {});
     let wall_secs = t0.elapsed().as_secs_f64();
     let cpu_secs = process_cpu_secs() - cpu0;
+    let machine_cpu_secs = match (machine0, machine_cpu_secs()) {
+        (Some(a), Some(b)) => b - a,
+        _ => 0.0,
+    };
     let settle = plan.episode.settle_steps;
     ScalingRun {
         workers,
@@ -90,6 +126,7 @@ pub fn measure(
         inferences: results.iter().map(|r| r.inferences).sum(),
         wall_secs,
         cpu_secs,
+        machine_cpu_secs,
     }
 }
 
@@ -164,10 +201,13 @@ mod tests {
             inferences: 200,
             wall_secs: 4.0,
             cpu_secs: 7.0,
+            machine_cpu_secs: 7.4,
         };
         assert_eq!(run.episodes_per_sec(), 2.5);
         assert_eq!(run.control_steps_per_sec(), 250.0);
         assert_eq!(run.cores_busy(), 1.75);
+        assert!((run.other_cores_busy() - 0.1).abs() < 1e-9);
+        assert!(machine_cpu_secs().is_some_and(|s| s > 0.0));
         // 1000 steps at 500/s + 200 pairs at 100/s = 4 s of one thread's raw work, over 8.
         assert_eq!(run.raw_ratio(500.0, Some(100.0)), 0.5);
         assert_eq!(run.raw_ratio(500.0, None), 0.25);

@@ -85,10 +85,11 @@ fn print_runs(workers: &[usize], runs: &[Vec<ScalingRun>], raw_steps: f64, raw_p
         let speedup = base.map_or(1.0, |b| eps / b);
         base.get_or_insert(eps);
         println!(
-            "  {w} worker(s): {eps:>6.2} episodes/s, {:>6.0} control steps/s, ratio {:.3} to {w} x {raw}, {:.2} cores busy, speed-up {speedup:.2}x{}",
+            "  {w} worker(s): {eps:>6.2} episodes/s, {:>6.0} control steps/s, ratio {:.3} to {w} x {raw}, {:.2} cores busy (other processes {:.2}), speed-up {speedup:.2}x{}",
             r.control_steps_per_sec(),
             r.raw_ratio(raw_steps, raw_pairs),
             r.cores_busy(),
+            r.other_cores_busy(),
             if r.aborted > 0 {
                 format!(", {} aborted", r.aborted)
             } else {
