@@ -529,6 +529,45 @@ fn garbage_and_tracebacks_from_the_upstream() {
     }
 }
 
+/// A `wss://` upstream with a private CA: trusted through `tls_ca_file` in `--policy-config`,
+/// replies come through; untrusted, the client gets the error contract naming the certificate.
+#[test]
+fn wss_upstream_with_a_private_ca() {
+    let Some(py) = python() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let Some((cert, key)) = common::private_ca(tmp.path()) else {
+        return;
+    };
+    let det = toy_detector(tmp.path());
+    let cfg = tmp.path().join("tls.toml");
+    std::fs::write(&cfg, "[policy]\ntls_ca_file = \"ca.pem\"\n").unwrap();
+    let (cert, key) = (cert.to_str().unwrap(), key.to_str().unwrap());
+    let up = python_server(
+        &py,
+        &["--tls-cert", cert, "--tls-key", key, "--hidden-dim", "32"],
+    );
+    assert!(up.url.starts_with("wss://"), "{}", up.url);
+    let mon = monitor(&det, &up.url, &["--policy-config", cfg.to_str().unwrap()]);
+    let mut p = WebSocketPolicy::connect(&mon.url, &client_cfg(30.0)).unwrap();
+    assert_eq!(p.infer(&obs("a")).unwrap().actions.len(), 10);
+    assert_eq!(
+        p.metadata()["safecast/monitor"]["upstream"],
+        up.url.as_str()
+    );
+    let untrusted = monitor(&det, &up.url, &[]);
+    match WebSocketPolicy::connect(&untrusted.url, &client_cfg(30.0)) {
+        Err(PolicyError::ServerError { message, .. }) => {
+            let m = message.to_lowercase();
+            assert!(
+                m.contains("certificate") || m.contains("issuer"),
+                "{message}"
+            );
+        }
+        Err(e) => panic!("expected the error contract, got {e}"),
+        Ok(_) => panic!("an untrusted certificate was accepted"),
+    }
+}
+
 /// Replies without the hidden state, a detector of another width, and bad arguments.
 #[test]
 fn wrong_setups_are_clear_errors() {

@@ -35,6 +35,7 @@ fn meta(label: Label, steps: u32) -> RolloutMeta {
         },
         steps,
         timings: RolloutTimings::default(),
+        monitor: None,
     }
 }
 

@@ -168,60 +168,6 @@ fn python_server_drives_rollouts() {
     assert_same_rollouts(&recs, &records(&local), 1e-5);
 }
 
-/// A private CA (`ca.pem`) and a server certificate it signed for localhost / 127.0.0.1
-/// (`cert.pem`, `key.pem`), made with `openssl` (`.ci/setup` installs it when missing).
-fn private_ca(dir: &Path) -> Option<(std::path::PathBuf, std::path::PathBuf)> {
-    let p = |f: &str| dir.join(f).to_str().unwrap().to_string();
-    std::fs::write(
-        dir.join("leaf.ext"),
-        "basicConstraints=critical,CA:FALSE\nsubjectAltName=DNS:localhost,IP:127.0.0.1\n",
-    )
-    .unwrap();
-    let steps: [Vec<String>; 3] = [
-        [
-            "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .chain(["-subj", "/CN=safecast test CA", "-keyout"].map(String::from))
-        .chain([p("ca.key"), "-out".into(), p("ca.pem")])
-        .collect(),
-        [
-            "req",
-            "-newkey",
-            "rsa:2048",
-            "-nodes",
-            "-subj",
-            "/CN=localhost",
-            "-keyout",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .chain([p("key.pem"), "-out".into(), p("leaf.csr")])
-        .collect(),
-        ["x509", "-req", "-days", "2", "-in"]
-            .iter()
-            .map(|s| s.to_string())
-            .chain([p("leaf.csr"), "-CA".into(), p("ca.pem"), "-CAkey".into()])
-            .chain([p("ca.key"), "-CAcreateserial".into(), "-out".into()])
-            .chain([p("cert.pem"), "-extfile".into(), p("leaf.ext")])
-            .collect(),
-    ];
-    for args in &steps {
-        match std::process::Command::new("openssl").args(args).output() {
-            Ok(o) if o.status.success() => {}
-            Ok(o) => panic!("openssl {args:?}: {}", String::from_utf8_lossy(&o.stderr)),
-            Err(_) => {
-                eprintln!(
-                    "\n\n!!!!! SKIPPED: openssl is missing; run .ci/setup (CI does) !!!!!\n\n"
-                );
-                return None;
-            }
-        }
-    }
-    Some((dir.join("cert.pem"), dir.join("key.pem")))
-}
-
 /// `wss://` and `https://` servers with a certificate of a private CA: trusted through
 /// `tls_ca_file`, the episodes run as over plain sockets; without it they abort with the
 /// certificate error, never a failure.
@@ -229,7 +175,7 @@ fn private_ca(dir: &Path) -> Option<(std::path::PathBuf, std::path::PathBuf)> {
 fn tls_servers_drive_rollouts_when_their_certificate_is_trusted() {
     let Some(py) = python() else { return };
     let dir = tempfile::tempdir().unwrap();
-    let Some((cert, key)) = private_ca(dir.path()) else {
+    let Some((cert, key)) = common::private_ca(dir.path()) else {
         return;
     };
     let cfg = dir.path().join("tls.toml");

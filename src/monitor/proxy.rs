@@ -467,10 +467,10 @@ impl Conn<'_> {
             .observe(&self.shared.watch, &hidden)
             .map_err(|e| format!("{key}: {e}"))?;
         let strip = self.shared.cfg.strip_hidden;
-        let mut out: Vec<(ValueRef<'_>, ValueRef<'_>)> = entries
-            .into_iter()
-            .filter(|(k, _)| !(strip && key_is(k, key)) && !OWN_KEYS.iter().any(|o| key_is(k, o)))
-            .collect();
+        let dropped =
+            |k: &ValueRef<'_>| (strip && key_is(k, key)) || OWN_KEYS.iter().any(|o| key_is(k, o));
+        let mut out: Vec<(ValueRef<'_>, ValueRef<'_>)> =
+            entries.into_iter().filter(|(k, _)| !dropped(k)).collect();
         let first = s.first_alarm_step.map_or(ValueRef::Nil, |t| int(t as u64));
         out.extend([
             (ValueRef::from(KEY_SCORE), ValueRef::F64(f64::from(s.score))),

@@ -112,3 +112,61 @@ pub fn python_server(py: &Path, extra: &[&str]) -> Server {
     cmd.arg(script).args(["--port", "0"]).args(extra);
     start(cmd)
 }
+
+/// A private CA (`ca.pem`) and a server certificate it signed for localhost / 127.0.0.1
+/// (`cert.pem`, `key.pem`), made with `openssl` (`.ci/setup` installs it when missing).
+pub fn private_ca(dir: &Path) -> Option<(PathBuf, PathBuf)> {
+    let p = |f: &str| dir.join(f).to_str().unwrap().to_string();
+    std::fs::write(
+        dir.join("leaf.ext"),
+        "basicConstraints=critical,CA:FALSE\nsubjectAltName=DNS:localhost,IP:127.0.0.1\n",
+    )
+    .unwrap();
+    let steps: [Vec<String>; 3] = [
+        [
+            "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(["-subj", "/CN=safecast test CA", "-keyout"].map(String::from))
+        .chain([p("ca.key"), "-out".into(), p("ca.pem")])
+        .collect(),
+        [
+            "req",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-subj",
+            "/CN=localhost",
+            "-keyout",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([p("key.pem"), "-out".into(), p("leaf.csr")])
+        .collect(),
+        ["x509", "-req", "-days", "2", "-in"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain([p("leaf.csr"), "-CA".into(), p("ca.pem"), "-CAkey".into()])
+            .chain([p("ca.key"), "-CAcreateserial".into(), "-out".into()])
+            .chain([p("cert.pem"), "-extfile".into(), p("leaf.ext")])
+            .collect(),
+    ];
+    for args in &steps {
+        match std::process::Command::new("openssl").args(args).output() {
+            Ok(o) if o.status.success() => {}
+            Ok(o) => panic!("openssl {args:?}: {}", String::from_utf8_lossy(&o.stderr)),
+            Err(_) => {
+                assert!(
+                    std::env::var("CI").as_deref() != Ok("true"),
+                    "openssl is missing and CI=true: run .ci/setup"
+                );
+                eprintln!(
+                    "\n\n!!!!! SKIPPED: openssl is missing; run .ci/setup (CI does) !!!!!\n\n"
+                );
+                return None;
+            }
+        }
+    }
+    Some((dir.join("cert.pem"), dir.join("key.pem")))
+}
