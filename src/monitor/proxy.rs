@@ -36,6 +36,8 @@ use crate::policy::{PolicyConfig, hidden_from_array};
 
 /// How often an idle connection checks whether the monitor is stopping.
 const POLL: Duration = Duration::from_millis(200);
+/// How long the client may take to answer the close frame of the error contract.
+const CLOSE_WAIT: Duration = Duration::from_secs(1);
 
 /// Reply keys the monitor owns (an upstream's own values under them are replaced).
 const OWN_KEYS: [&str; 7] = [
@@ -228,6 +230,8 @@ fn handle(mut stream: TcpStream, id: u64, shared: &Shared) {
     else {
         return;
     };
+    // Bounded waits from here on: a client that never answers a close cannot pin this thread.
+    let _ = client.get_ref().tcp().set_read_timeout(Some(CLOSE_WAIT));
     let upstream = match connect_raw(&shared.cfg.upstream, &shared.cfg.policy) {
         Ok(u) => u,
         Err(e) => {
@@ -489,6 +493,11 @@ impl Conn<'_> {
 
     /// openpi's error contract to the client (text frame, close 1011), then drops the upstream.
     fn fail(&mut self, fault: &Fault) {
+        let _ = self
+            .client
+            .get_ref()
+            .tcp()
+            .set_read_timeout(Some(CLOSE_WAIT));
         match fault {
             Fault::Error(msg) => close_with_error(&mut self.client, msg),
             Fault::Upstream(traceback) => {

@@ -41,10 +41,14 @@ pub struct Args {
     /// synthetic data of width `--hidden-dim` (its weights do not change the timing).
     #[arg(long)]
     pub detector: Option<PathBuf>,
+    /// Probe of the detector fitted here (H = 256 either way).
+    #[arg(long, value_enum, default_value_t = super::trainer::Kind::Mlp)]
+    pub probe: super::trainer::Kind,
 }
 
-/// A SAFE-MLP detector (H = 256) fitted in a few epochs on synthetic `dim`-wide rollouts.
-fn synthetic_watch(dim: usize) -> anyhow::Result<Watch> {
+/// A SAFE-MLP or SAFE-LSTM detector (H = 256) fitted in a few epochs on synthetic `dim`-wide
+/// rollouts.
+fn synthetic_watch(dim: usize, kind: crate::probe::ProbeKind) -> anyhow::Result<Watch> {
     let mut spec = SynthSpec::demo(0);
     spec.dim = dim;
     spec.steps = 44;
@@ -57,10 +61,29 @@ fn synthetic_watch(dim: usize) -> anyhow::Result<Watch> {
         ..ExperimentConfig::default()
     };
     cfg.probe.max_epochs = 3;
+    cfg.probe.kind = kind;
     cfg.probe.min_epochs = 1;
     let plan = cfg.plan(None)?;
     let det = crate::detector::fit(&ds, &plan, "C1", 0, 0.2, |_| {})?;
     Ok(Watch::new(det, format!("synthetic (D = {dim})"))?)
+}
+
+/// Median µs of one [`crate::monitor::EpisodeWatch::observe`] on this traffic's hidden states.
+fn scoring_cost_us(watch: &Watch, t: &Traffic) -> f64 {
+    let policy = t.policy();
+    let hidden: Vec<_> = (0..44)
+        .map(|i| policy.hidden(&crate::monitor::bench::observation(t, 0, i)))
+        .collect();
+    let mut times = Vec::with_capacity(440);
+    for _ in 0..10 {
+        let mut ep = watch.episode();
+        for h in &hidden {
+            let t0 = Instant::now();
+            let _ = ep.observe(watch, h);
+            times.push(t0.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    median(&times)
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
@@ -68,7 +91,13 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let t0 = Instant::now();
     let watch = Arc::new(match &args.detector {
         Some(d) => Watch::load(d)?,
-        None => synthetic_watch(args.hidden_dim).context("fitting the bench detector")?,
+        None => {
+            let kind = match args.probe {
+                super::trainer::Kind::Mlp => crate::probe::ProbeKind::Mlp,
+                super::trainer::Kind::Lstm => crate::probe::ProbeKind::Lstm,
+            };
+            synthetic_watch(args.hidden_dim, kind).context("fitting the bench detector")?
+        }
     });
     let traffic = Traffic {
         image_px: args.image_size,
@@ -85,6 +114,10 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         traffic.image_px,
         1 + args.clients,
         std::thread::available_parallelism().map_or(1, |n| n.get()),
+    );
+    let scoring_us = scoring_cost_us(&watch, &traffic);
+    println!(
+        "scoring alone (pool + probe step + band, one hidden state): {scoring_us:.1} µs median"
     );
     let t = traffic;
     let factory: PolicyFactory = Arc::new(move || Ok(Box::new(t.policy()) as Box<dyn Policy>));
