@@ -16,7 +16,7 @@ use tungstenite::Message;
 use super::{KEY_ALARM, KEY_CONNECTION, KEY_EPISODE, KEY_FIRST_ALARM, KEY_SCORE, KEY_STEP, Watch};
 use crate::policy::msgpack_numpy::{self as mn, decode_array, map_get};
 use crate::policy::scripted::ScriptedNoise;
-use crate::policy::websocket::{RawConnection, connect_raw, map_ws_error};
+use crate::policy::websocket::{RawConnection, WebSocketPolicy, map_ws_error};
 use crate::policy::{Image, Observation, PolicyConfig, PolicyError, openpi};
 
 /// What the clients send and what the upstream computes.
@@ -79,7 +79,7 @@ pub struct RawClient {
 impl RawClient {
     pub fn connect(address: &str, cfg: &PolicyConfig) -> Result<RawClient, PolicyError> {
         Ok(RawClient {
-            conn: connect_raw(address, cfg)?,
+            conn: WebSocketPolicy::connect_raw(address, cfg)?,
             address: address.to_string(),
             timeout_secs: cfg.read_timeout_secs,
         })

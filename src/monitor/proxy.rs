@@ -31,7 +31,7 @@ use super::{
 use crate::policy::msgpack_numpy::decode_array;
 use crate::policy::openpi;
 use crate::policy::server::{Replay, close_with_error, http_reply, read_head};
-use crate::policy::websocket::{RawConnection, connect_raw, map_ws_error};
+use crate::policy::websocket::{RawConnection, WebSocketPolicy, map_ws_error};
 use crate::policy::{PolicyConfig, hidden_from_array};
 
 /// How often an idle connection checks whether the monitor is stopping.
@@ -232,7 +232,7 @@ fn handle(mut stream: TcpStream, id: u64, shared: &Shared) {
     };
     // Bounded waits from here on: a client that never answers a close cannot pin this thread.
     let _ = client.get_ref().tcp().set_read_timeout(Some(CLOSE_WAIT));
-    let upstream = match connect_raw(&shared.cfg.upstream, &shared.cfg.policy) {
+    let upstream = match WebSocketPolicy::connect_raw(&shared.cfg.upstream, &shared.cfg.policy) {
         Ok(u) => u,
         Err(e) => {
             close_with_error(

@@ -18,6 +18,12 @@ use super::msgpack_numpy as mn;
 use super::openpi::{self, ReplyError};
 use super::{Inference, Observation, Policy, PolicyAddress, PolicyConfig, PolicyError, Timing};
 
+/// An open openpi websocket and the server's metadata frame ([`WebSocketPolicy::connect_raw`]).
+pub struct RawConnection {
+    pub ws: WebSocket<Stream>,
+    pub metadata: rmpv::Value,
+}
+
 /// A connected openpi websocket policy.
 pub struct WebSocketPolicy {
     address: String,
@@ -115,10 +121,189 @@ impl WebSocketPolicy {
     }
 
     fn open(&mut self) -> Result<(), PolicyError> {
-        let raw = connect_raw(&self.address, &self.cfg)?;
+        let raw = Self::connect_raw(&self.address, &self.cfg)?;
         self.metadata = openpi::value_to_json(&raw.metadata);
         self.ws = Some(raw.ws);
         Ok(())
+    }
+
+    /// Connects (with retries and backoff), performs the handshake and reads the metadata
+    /// frame, leaving read and write timeouts at `cfg.read_timeout_secs`: for proxies that
+    /// relay frames as they are.
+    pub fn connect_raw(address: &str, cfg: &PolicyConfig) -> Result<RawConnection, PolicyError> {
+        let address = address.to_string();
+        let (host, port, path, tls) = match PolicyAddress::parse(&address)? {
+            PolicyAddress::WebSocket {
+                host,
+                port,
+                path,
+                tls,
+            } => (host, port, path, tls),
+            _ => {
+                return Err(PolicyError::BadAddress {
+                    address,
+                    reason: "not a ws:// address".into(),
+                });
+            }
+        };
+        let connect_timeout = secs(cfg.connect_timeout_secs);
+        let mut last_err = String::new();
+        let mut attempts = 0;
+        let mut stream = None;
+        while attempts < cfg.connect_attempts {
+            if attempts > 0 {
+                let wait = cfg.retry_backoff_secs * 2f64.powi(attempts as i32 - 1);
+                std::thread::sleep(secs(wait.min(30.0)));
+            }
+            attempts += 1;
+            let addrs: Vec<SocketAddr> = match (host.as_str(), port).to_socket_addrs() {
+                Ok(a) => a.collect(),
+                Err(e) => {
+                    last_err = format!("cannot resolve {host}: {e}");
+                    continue;
+                }
+            };
+            for a in &addrs {
+                match TcpStream::connect_timeout(a, connect_timeout) {
+                    Ok(s) => {
+                        stream = Some(s);
+                        break;
+                    }
+                    Err(e) => last_err = format!("{a}: {e}"),
+                }
+            }
+            if stream.is_some() {
+                break;
+            }
+        }
+        let Some(stream) = stream else {
+            return Err(PolicyError::Connect {
+                address,
+                attempts,
+                detail: last_err,
+            });
+        };
+        let io_err = |e: std::io::Error| PolicyError::Io {
+            address: address.clone(),
+            detail: e.to_string(),
+        };
+        stream.set_nodelay(true).map_err(io_err)?;
+        stream
+            .set_read_timeout(Some(connect_timeout))
+            .map_err(io_err)?;
+        stream
+            .set_write_timeout(Some(connect_timeout))
+            .map_err(io_err)?;
+
+        let stream = if tls {
+            let config = super::tls::client_config(cfg.tls_ca_file.as_deref())?;
+            Stream::tls(stream, &host, config, &address)?
+        } else {
+            Stream::Plain(stream)
+        };
+        let url = format!(
+            "{}://{}:{port}{path}",
+            if tls { "wss" } else { "ws" },
+            if host.contains(':') {
+                format!("[{host}]")
+            } else {
+                host.clone()
+            }
+        );
+        let mut request =
+            url.as_str()
+                .into_client_request()
+                .map_err(|e| PolicyError::BadAddress {
+                    address: address.clone(),
+                    reason: e.to_string(),
+                })?;
+        if let Some(key) = &cfg.api_key {
+            let value = tungstenite::http::HeaderValue::from_str(&format!("Api-Key {key}"))
+                .map_err(|_| PolicyError::Config {
+                    path: "api_key".into(),
+                    detail: "the API key holds characters not allowed in an HTTP header".into(),
+                })?;
+            request.headers_mut().insert("Authorization", value);
+        }
+        let ws_cfg = WebSocketConfig::default()
+            .max_message_size(Some(cfg.max_frame_bytes))
+            .max_frame_size(Some(cfg.max_frame_bytes));
+        let (mut ws, _resp) =
+            match tungstenite::client::client_with_config(request, stream, Some(ws_cfg)) {
+                Ok(ok) => ok,
+                Err(HandshakeError::Failure(tungstenite::Error::Http(resp))) => {
+                    let body = resp
+                        .body()
+                        .as_ref()
+                        .map(|b| String::from_utf8_lossy(b).into_owned())
+                        .unwrap_or_default();
+                    return Err(PolicyError::Connect {
+                        address,
+                        attempts,
+                        detail: format!("handshake refused with HTTP {}: {body}", resp.status()),
+                    });
+                }
+                Err(HandshakeError::Failure(e)) => {
+                    return Err(map_ws_error(
+                        &address,
+                        "in the websocket handshake",
+                        cfg.connect_timeout_secs,
+                        e,
+                    ));
+                }
+                Err(HandshakeError::Interrupted(_)) => {
+                    return Err(PolicyError::Timeout {
+                        address,
+                        phase: "in the websocket handshake",
+                        timeout_secs: cfg.connect_timeout_secs,
+                    });
+                }
+            };
+        // The metadata frame.
+        let metadata = loop {
+            match ws.read() {
+                Ok(Message::Binary(b)) => {
+                    let v = mn::unpack(&b).map_err(|e| PolicyError::Malformed {
+                        address: address.clone(),
+                        detail: format!("metadata frame: {e}"),
+                    })?;
+                    break v;
+                }
+                Ok(Message::Text(t)) => {
+                    return Err(PolicyError::ServerError {
+                        address,
+                        message: t.to_string(),
+                        close_code: None,
+                    });
+                }
+                Ok(Message::Close(frame)) => {
+                    return Err(PolicyError::Closed {
+                        address,
+                        code: frame.as_ref().map(|f| u16::from(f.code)),
+                        reason: frame.map(|f| f.reason.to_string()).unwrap_or_default(),
+                    });
+                }
+                Ok(_) => continue,
+                Err(e) => {
+                    return Err(map_ws_error(
+                        &address,
+                        "waiting for the metadata frame",
+                        cfg.connect_timeout_secs,
+                        e,
+                    ));
+                }
+            }
+        };
+        let read_timeout = secs(cfg.read_timeout_secs);
+        ws.get_ref()
+            .tcp()
+            .set_read_timeout(Some(read_timeout))
+            .map_err(io_err)?;
+        ws.get_ref()
+            .tcp()
+            .set_write_timeout(Some(read_timeout))
+            .map_err(io_err)?;
+        Ok(RawConnection { ws, metadata })
     }
 
     /// After a text frame, waits briefly for the close frame to learn its code.
@@ -195,193 +380,6 @@ impl WebSocketPolicy {
             }
         }
     }
-}
-
-/// An open openpi websocket with its metadata frame, read and write timeouts set to
-/// `cfg.read_timeout_secs`: for proxies that relay frames as they are.
-pub struct RawConnection {
-    pub ws: WebSocket<Stream>,
-    /// The server's metadata frame.
-    pub metadata: rmpv::Value,
-}
-
-/// Connects (with retries and backoff), performs the handshake and reads the metadata frame.
-pub fn connect_raw(address: &str, cfg: &PolicyConfig) -> Result<RawConnection, PolicyError> {
-    let address = address.to_string();
-    let (host, port, path, tls) = match PolicyAddress::parse(&address)? {
-        PolicyAddress::WebSocket {
-            host,
-            port,
-            path,
-            tls,
-        } => (host, port, path, tls),
-        _ => {
-            return Err(PolicyError::BadAddress {
-                address,
-                reason: "not a ws:// address".into(),
-            });
-        }
-    };
-    let connect_timeout = secs(cfg.connect_timeout_secs);
-    let mut last_err = String::new();
-    let mut attempts = 0;
-    let mut stream = None;
-    while attempts < cfg.connect_attempts {
-        if attempts > 0 {
-            let wait = cfg.retry_backoff_secs * 2f64.powi(attempts as i32 - 1);
-            std::thread::sleep(secs(wait.min(30.0)));
-        }
-        attempts += 1;
-        let addrs: Vec<SocketAddr> = match (host.as_str(), port).to_socket_addrs() {
-            Ok(a) => a.collect(),
-            Err(e) => {
-                last_err = format!("cannot resolve {host}: {e}");
-                continue;
-            }
-        };
-        for a in &addrs {
-            match TcpStream::connect_timeout(a, connect_timeout) {
-                Ok(s) => {
-                    stream = Some(s);
-                    break;
-                }
-                Err(e) => last_err = format!("{a}: {e}"),
-            }
-        }
-        if stream.is_some() {
-            break;
-        }
-    }
-    let Some(stream) = stream else {
-        return Err(PolicyError::Connect {
-            address,
-            attempts,
-            detail: last_err,
-        });
-    };
-    let io_err = |e: std::io::Error| PolicyError::Io {
-        address: address.clone(),
-        detail: e.to_string(),
-    };
-    stream.set_nodelay(true).map_err(io_err)?;
-    stream
-        .set_read_timeout(Some(connect_timeout))
-        .map_err(io_err)?;
-    stream
-        .set_write_timeout(Some(connect_timeout))
-        .map_err(io_err)?;
-
-    let stream = if tls {
-        let config = super::tls::client_config(cfg.tls_ca_file.as_deref())?;
-        Stream::tls(stream, &host, config, &address)?
-    } else {
-        Stream::Plain(stream)
-    };
-    let url = format!(
-        "{}://{}:{port}{path}",
-        if tls { "wss" } else { "ws" },
-        if host.contains(':') {
-            format!("[{host}]")
-        } else {
-            host.clone()
-        }
-    );
-    let mut request = url
-        .as_str()
-        .into_client_request()
-        .map_err(|e| PolicyError::BadAddress {
-            address: address.clone(),
-            reason: e.to_string(),
-        })?;
-    if let Some(key) = &cfg.api_key {
-        let value =
-            tungstenite::http::HeaderValue::from_str(&format!("Api-Key {key}")).map_err(|_| {
-                PolicyError::Config {
-                    path: "api_key".into(),
-                    detail: "the API key holds characters not allowed in an HTTP header".into(),
-                }
-            })?;
-        request.headers_mut().insert("Authorization", value);
-    }
-    let ws_cfg = WebSocketConfig::default()
-        .max_message_size(Some(cfg.max_frame_bytes))
-        .max_frame_size(Some(cfg.max_frame_bytes));
-    let (mut ws, _resp) =
-        match tungstenite::client::client_with_config(request, stream, Some(ws_cfg)) {
-            Ok(ok) => ok,
-            Err(HandshakeError::Failure(tungstenite::Error::Http(resp))) => {
-                let body = resp
-                    .body()
-                    .as_ref()
-                    .map(|b| String::from_utf8_lossy(b).into_owned())
-                    .unwrap_or_default();
-                return Err(PolicyError::Connect {
-                    address,
-                    attempts,
-                    detail: format!("handshake refused with HTTP {}: {body}", resp.status()),
-                });
-            }
-            Err(HandshakeError::Failure(e)) => {
-                return Err(map_ws_error(
-                    &address,
-                    "in the websocket handshake",
-                    cfg.connect_timeout_secs,
-                    e,
-                ));
-            }
-            Err(HandshakeError::Interrupted(_)) => {
-                return Err(PolicyError::Timeout {
-                    address,
-                    phase: "in the websocket handshake",
-                    timeout_secs: cfg.connect_timeout_secs,
-                });
-            }
-        };
-    // The metadata frame.
-    let metadata = loop {
-        match ws.read() {
-            Ok(Message::Binary(b)) => {
-                let v = mn::unpack(&b).map_err(|e| PolicyError::Malformed {
-                    address: address.clone(),
-                    detail: format!("metadata frame: {e}"),
-                })?;
-                break v;
-            }
-            Ok(Message::Text(t)) => {
-                return Err(PolicyError::ServerError {
-                    address,
-                    message: t.to_string(),
-                    close_code: None,
-                });
-            }
-            Ok(Message::Close(frame)) => {
-                return Err(PolicyError::Closed {
-                    address,
-                    code: frame.as_ref().map(|f| u16::from(f.code)),
-                    reason: frame.map(|f| f.reason.to_string()).unwrap_or_default(),
-                });
-            }
-            Ok(_) => continue,
-            Err(e) => {
-                return Err(map_ws_error(
-                    &address,
-                    "waiting for the metadata frame",
-                    cfg.connect_timeout_secs,
-                    e,
-                ));
-            }
-        }
-    };
-    let read_timeout = secs(cfg.read_timeout_secs);
-    ws.get_ref()
-        .tcp()
-        .set_read_timeout(Some(read_timeout))
-        .map_err(io_err)?;
-    ws.get_ref()
-        .tcp()
-        .set_write_timeout(Some(read_timeout))
-        .map_err(io_err)?;
-    Ok(RawConnection { ws, metadata })
 }
 
 impl Policy for WebSocketPolicy {
