@@ -73,6 +73,8 @@ pub struct DemoRequest {
     pub rotate_180: bool,
     pub seed_space: SeedSpace,
     pub skip_noops: bool,
+    /// DART noise on the applied actions (0 = none; see [`capture::Dart`]).
+    pub dart_noise: f64,
     pub max_steps: usize,
     pub out: PathBuf,
 }
@@ -106,6 +108,7 @@ pub struct DemoPlan {
     pub seed_space: SeedSpace,
     pub episode: EpisodeConfig,
     pub skip_noops: bool,
+    pub dart_noise: f64,
     pub perturb: Option<(PerturbationSet, TaskRegistry)>,
 }
 
@@ -117,6 +120,12 @@ impl DemoPlan {
         }
         if req.cameras.size_px == 0 {
             return Err(DemoError::Empty("--image-size must be at least 1".into()));
+        }
+        if !(0.0..=1.0).contains(&req.dart_noise) {
+            return Err(DemoError::Empty(format!(
+                "--dart-noise must be in [0, 1] (action units), not {}",
+                req.dart_noise
+            )));
         }
         let (perturb_id, members, perturb) = match req.perturb {
             None => (None, vec![None], None),
@@ -157,6 +166,7 @@ impl DemoPlan {
             rotate_180: req.rotate_180,
             seed_space: req.seed_space.as_str().to_string(),
             skip_noops: req.skip_noops,
+            dart_noise: req.dart_noise,
             max_steps: req.max_steps,
             rollouts: Vec::new(),
         };
@@ -175,6 +185,7 @@ impl DemoPlan {
                 ..EpisodeConfig::default()
             },
             skip_noops: req.skip_noops,
+            dart_noise: req.dart_noise,
             perturb,
         })
     }
@@ -487,7 +498,9 @@ fn run_job(library: &AssetLibrary, plan: &DemoPlan, job: &DemoJob) -> Finished {
         Err(e) => return aborted(record, e),
     };
     record.seed = scene.seed;
-    let Some(actor) = RecordingExpert::for_scene(&scene, plan.cameras, plan.preprocess) else {
+    let dart = capture::Dart::new(plan.dart_noise, scene.seed);
+    let Some(actor) = RecordingExpert::for_scene(&scene, plan.cameras, plan.preprocess, dart)
+    else {
         return aborted(
             record,
             "the task has no object to move and receptacle".into(),
@@ -622,7 +635,7 @@ mod tests {
             rotate_180: true,
             size: None,
         };
-        let actor = RecordingExpert::for_scene(&scene, cams, pre).unwrap();
+        let actor = RecordingExpert::for_scene(&scene, cams, pre, None).unwrap();
         let demo = capture::record(&mut scene, actor, &EpisodeConfig::default(), false);
         assert_eq!(demo.termination.label(), crate::rollout::Label::Success);
         assert_eq!(demo.rows.len(), demo.steps);

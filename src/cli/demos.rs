@@ -46,6 +46,10 @@ pub struct Args {
     /// Drop zero-motion steps (OpenVLA's no-op filter).
     #[arg(long)]
     pub skip_noops: bool,
+    /// DART noise: standard deviation (action units) of a Gaussian added to the applied
+    /// motion, held for 5 steps; the stored actions stay the expert's labels.
+    #[arg(long, default_value_t = 0.0)]
+    pub dart_noise: f64,
     /// Run under a perturbation id or pool (each member is its own episode; its prompt is the
     /// task text).
     #[arg(long)]
@@ -126,6 +130,7 @@ fn request(args: &Args) -> anyhow::Result<DemoRequest> {
         rotate_180,
         seed_space,
         skip_noops: args.skip_noops,
+        dart_noise: args.dart_noise,
         max_steps: args.max_steps,
         out: args.out.clone(),
     })

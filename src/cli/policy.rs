@@ -32,9 +32,9 @@ pub enum Command {
 pub struct TrainArgs {
     /// Optional TOML with `[train]` and `[net]` tables (defaults: `docs/learned.md`).
     pub config: Option<PathBuf>,
-    /// LeRobot v2.1 dataset written by `safecast demos`.
-    #[arg(long)]
-    pub demos: PathBuf,
+    /// LeRobot v2.1 dataset written by `safecast demos` (repeat to train on several, in order).
+    #[arg(long, required = true)]
+    pub demos: Vec<PathBuf>,
     /// Output directory: weights, card, checkpoint, loss curve.
     #[arg(long)]
     pub out: PathBuf,
@@ -123,22 +123,26 @@ fn train_cmd(args: TrainArgs) -> anyhow::Result<Outcome> {
             .progress_chars("=> "),
     );
     let started = std::time::Instant::now();
-    let episodes = lerobot::load(&args.demos, file.net.image_px, args.jobs, &|d, t| {
-        bar.set_length(t as u64);
-        bar.set_position(d as u64);
-    })?;
+    let mut episodes = Vec::new();
+    for dir in &args.demos {
+        episodes.extend(lerobot::load(dir, file.net.image_px, args.jobs, &|d, t| {
+            bar.set_length(t as u64);
+            bar.set_position(d as u64);
+        })?);
+    }
     bar.finish_and_clear();
+    let demos: Vec<String> = args.demos.iter().map(|d| d.display().to_string()).collect();
     let frames: usize = episodes.iter().map(|e| e.frames.len()).sum();
     eprintln!(
         "loaded {} episodes, {frames} frames from {} in {:.1} s",
         episodes.len(),
-        args.demos.display(),
+        demos.join(", "),
         started.elapsed().as_secs_f64()
     );
     let command: Vec<String> = std::env::args().collect();
     let provenance = serde_json::json!({
         "command": command.join(" "),
-        "demos": args.demos.display().to_string(),
+        "demos": demos.join(" "),
         "episodes": episodes.len(),
         "frames": frames,
     });

@@ -1,6 +1,10 @@
 //! One demonstration: the scripted expert in the episode loop, with both cameras rendered and
 //! converted as the websocket client would send them at every control step.
 
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
 use crate::policy::{Image, PreprocessConfig};
 use crate::rollout::cameras::{CameraConfig, Cameras, client_image};
 use crate::rollout::{ActError, Actor, Decision, EpisodeConfig, ScriptedExpert, run_episode};
@@ -19,17 +23,62 @@ pub struct Frame {
     pub privileged_objects: [f32; PRIVILEGED_DIM],
 }
 
-/// The expert, rendering and recording what a policy would observe at every step. The applied
-/// action is the expert's rounded to f32: exactly the stored `actions` row, and exactly what a
-/// policy replying those values over the websocket would make the simulator do.
+/// DART noise (Laskey et al., 2017): the applied action is the expert's plus Gaussian noise on
+/// the six motion dimensions, held for [`DART_HOLD_STEPS`] steps like an error a policy plays
+/// open-loop through its chunk; the stored label stays the expert's clean action at the state
+/// the noise led to. The demonstrations then show the expert recovering from small errors.
+#[derive(Debug, Clone)]
+pub struct Dart {
+    sigma: f64,
+    rng: ChaCha8Rng,
+    held: [f64; 6],
+}
+
+/// Steps one DART draw is held for (the rollout's replan interval).
+pub const DART_HOLD_STEPS: usize = 5;
+
+impl Dart {
+    /// Noise of standard deviation `sigma` (action units, where 1 is the largest step), seeded.
+    pub fn new(sigma: f64, seed: u64) -> Option<Self> {
+        (sigma > 0.0).then(|| Self {
+            sigma,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0xDA27_0000_0000_0000),
+            held: [0.0; 6],
+        })
+    }
+
+    fn perturb(&mut self, step: usize, action: [f64; 7]) -> [f64; 7] {
+        if step.is_multiple_of(DART_HOLD_STEPS) {
+            // `sigma` is checked finite and positive by the plan, so this cannot fail.
+            if let Ok(n) = Normal::new(0.0, self.sigma) {
+                for h in &mut self.held {
+                    *h = n.sample(&mut self.rng);
+                }
+            }
+        }
+        let mut out = action;
+        for (a, h) in out.iter_mut().zip(self.held) {
+            *a = (*a + h).clamp(-1.0, 1.0);
+        }
+        out
+    }
+}
+
+/// The expert, rendering and recording what a policy would observe at every step. Without DART
+/// noise the applied action is the expert's rounded to f32: exactly the stored `actions` row,
+/// and exactly what a policy replying those values over the websocket would make the simulator
+/// do. With it, the stored row is the expert's label and the applied action is noisy.
 pub struct RecordingExpert {
     expert: ScriptedExpert,
+    dart: Option<Dart>,
     camera_cfg: CameraConfig,
     preprocess: PreprocessConfig,
     cameras: Option<Cameras>,
     objects: [Option<usize>; 2],
     /// One per `act` call, in step order.
     pub frames: Vec<Frame>,
+    /// The expert's action (the label) of each step, as f32.
+    pub labels: Vec<[f32; ACTION_DIM]>,
 }
 
 impl std::fmt::Debug for RecordingExpert {
@@ -47,17 +96,20 @@ impl RecordingExpert {
         scene: &Scene,
         camera_cfg: CameraConfig,
         preprocess: PreprocessConfig,
+        dart: Option<Dart>,
     ) -> Option<Self> {
         let expert = crate::rollout::expert::for_scene(scene)?;
         let ooi = &scene.problem.obj_of_interest;
         let objects = [0, 1].map(|k| ooi.get(k).and_then(|n| scene.bodies.get(n)));
         Some(Self {
             expert,
+            dart,
             camera_cfg,
             preprocess,
             cameras: None,
             objects,
             frames: Vec::new(),
+            labels: Vec::new(),
         })
     }
 
@@ -79,10 +131,11 @@ impl Actor for RecordingExpert {
     fn begin(&mut self, scene: &Scene) -> Result<(), ActError> {
         self.cameras = Some(Cameras::new(scene, &self.camera_cfg)?);
         self.frames.clear();
+        self.labels.clear();
         Ok(())
     }
 
-    fn act(&mut self, scene: &mut Scene, _step: usize) -> Result<Decision, ActError> {
+    fn act(&mut self, scene: &mut Scene, step: usize) -> Result<Decision, ActError> {
         let privileged_objects = self.privileged(scene);
         let cams = self
             .cameras
@@ -94,8 +147,13 @@ impl Actor for RecordingExpert {
             wrist_image: client_image(&f.eye_in_hand, &self.preprocess),
             privileged_objects,
         });
-        let a = ScriptedExpert::act(&mut self.expert, &scene.sim);
-        Ok(Decision::action(a.map(|x| f64::from(x as f32))))
+        let label = ScriptedExpert::act(&mut self.expert, &scene.sim).map(|x| f64::from(x as f32));
+        self.labels.push(label.map(|x| x as f32));
+        let applied = match &mut self.dart {
+            Some(d) => d.perturb(step, label).map(|x| f64::from(x as f32)),
+            None => label,
+        };
+        Ok(Decision::action(applied))
     }
 }
 
@@ -131,8 +189,7 @@ pub fn record(
     let mut rows = Vec::with_capacity(ep.trace.len());
     let mut noops_dropped = 0;
     let mut prev: Option<[f32; ACTION_DIM]> = None;
-    for (step, frame) in ep.trace.iter().zip(actor.frames) {
-        let actions = step.action.map(|a| a as f32);
+    for ((step, frame), actions) in ep.trace.iter().zip(actor.frames).zip(actor.labels) {
         if skip_noops && is_noop(&actions, prev.as_ref()) {
             noops_dropped += 1;
             continue;

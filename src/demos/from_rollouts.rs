@@ -79,6 +79,7 @@ impl RolloutsPlan {
             rotate_180,
             seed_space: "recorded".to_string(),
             skip_noops,
+            dart_noise: 0.0,
             max_steps: 0,
             rollouts: names,
         };

@@ -44,6 +44,9 @@ pub struct DatasetSpec {
     /// Seed space of the scenes (`demo` unless asked otherwise).
     pub seed_space: String,
     pub skip_noops: bool,
+    /// DART noise of the applied actions (absent when 0, as in datasets made before it).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub dart_noise: f64,
     pub max_steps: usize,
     /// For `--from-rollouts`: the rollout files, in order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -286,4 +289,8 @@ pub fn write_meta(
 /// The parquet path of an episode under `out`.
 pub fn episode_file(out: &Path, episode_index: usize) -> PathBuf {
     out.join(lerobot::episode_path(episode_index))
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }

@@ -81,8 +81,16 @@ pub fn choose_axis(
 const RELEASE_ABOVE_PLATE_M: f64 = 0.008 + 0.035 + 0.012;
 
 /// Gripper orientation with hand z down and the fingers closing along `axis` (xy unit vector).
+///
+/// The two fingers are alike, so `axis` and `-axis` give the same grasp: the hand takes the
+/// one nearer the arm's natural −y yaw and never turns by π. (An expert that flipped the hand
+/// for some inits made its first actions bimodal, which a behaviour-cloned policy averages
+/// into a turn that neither mode makes; docs/learned.md.)
 pub fn grasp_orientation(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
-    let y = Vector3::new(axis.x, axis.y, 0.0).normalize();
+    let mut y = Vector3::new(axis.x, axis.y, 0.0).normalize();
+    if y.y > 0.0 {
+        y = -y;
+    }
     let z = Vector3::new(0.0, 0.0, -1.0);
     let x = y.cross(&z);
     let r = Matrix3::from_columns(&[x, y, z]);

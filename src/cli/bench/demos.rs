@@ -55,6 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             rotate_180: true,
             seed_space: SeedSpace::Demo,
             skip_noops: false,
+            dart_noise: 0.0,
             max_steps: crate::rollout::MAX_STEPS,
             out: tmp.join("dataset"),
         };
