@@ -139,6 +139,8 @@ pub fn python_with(modules: &[&str]) -> Option<PathBuf> {
         Ok(o) if o.status.success() => Some(p),
         _ => missing(format!("the venv cannot `{import}`")),
     }
+}
+
 /// A private CA (`ca.pem`) and a server certificate it signed for localhost / 127.0.0.1
 /// (`cert.pem`, `key.pem`), made with `openssl` (`.ci/setup` installs it when missing).
 pub fn private_ca(dir: &Path) -> Option<(PathBuf, PathBuf)> {
