@@ -104,15 +104,66 @@ enum Gripper {
     Closed,
 }
 
+/// How a segment ends.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Until {
+    /// The TCP is within this distance of the waypoint (or the step budget ran out).
+    Within { tol_m: f64, max_steps: usize },
+    /// The fingers have stopped moving, after at least `min_steps` (at most `max_steps`).
+    FingersStill { min_steps: usize, max_steps: usize },
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Segment {
     to_m: Vector3<f64>,
-    steps: usize,
+    /// Largest commanded step, in action units (1 = [`MAX_DPOS_M`]).
+    speed: f64,
     gripper: Gripper,
+    until: Until,
 }
 
+impl Segment {
+    fn go(to_m: Vector3<f64>, speed: f64, gripper: Gripper, tol_m: f64) -> Self {
+        Self {
+            to_m,
+            speed,
+            gripper,
+            until: Until::Within {
+                tol_m,
+                max_steps: SEGMENT_MAX_STEPS,
+            },
+        }
+    }
+
+    fn hold(at_m: Vector3<f64>, gripper: Gripper) -> Self {
+        Self {
+            to_m: at_m,
+            speed: SLOW,
+            gripper,
+            until: Until::FingersStill {
+                min_steps: 4,
+                max_steps: 16,
+            },
+        }
+    }
+}
+
+/// Step budget of a moving segment (it normally ends well before, on arrival).
+const SEGMENT_MAX_STEPS: usize = 80;
+/// Speeds in action units: moves in free space, and moves near or with the bowl.
+const FAST: f64 = 0.3;
+const SLOW: f64 = 0.2;
+/// Proportional gain of the position servo: the fraction of the remaining error commanded
+/// per step (before the speed limit).
+const SERVO_GAIN: f64 = 0.5;
+/// Arrival tolerances: free-space waypoints and the grasp and release points.
+const TOL_FREE_M: f64 = 0.01;
+const TOL_FINE_M: f64 = 0.004;
+/// Finger travel per step below which the fingers count as still (m).
+const FINGERS_STILL_M: f64 = 2e-4;
+
 /// Phases whose waypoints depend on the state when they start.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     Reach,
     Carry,
@@ -120,6 +171,13 @@ enum Phase {
 }
 
 /// The scripted expert for `(On <bowl> <plate>)` tasks.
+///
+/// It is a state-feedback servo, not a timed trajectory: each step commands a speed-limited
+/// proportional move toward the current waypoint, and a segment ends when the TCP arrives (or,
+/// for the gripper, when the fingers stop moving). Its action is therefore a function of what
+/// can be seen (where the hand is relative to the bowl and plate, how far the fingers are
+/// closed), with no hidden clock, which is what behaviour cloning needs: a timed
+/// minimum-jerk ramp starts every segment from rest, and a policy cloned from it stalls there.
 #[derive(Debug, Clone)]
 pub struct ScriptedExpert {
     bowl: usize,
@@ -131,12 +189,7 @@ pub struct ScriptedExpert {
     plan: Vec<Segment>,
     seg: usize,
     k: usize,
-    from_m: Vector3<f64>,
-}
-
-fn min_jerk(s: f64) -> f64 {
-    let s = s.clamp(0.0, 1.0);
-    s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+    last_fingers: Option<f64>,
 }
 
 impl ScriptedExpert {
@@ -153,7 +206,7 @@ impl ScriptedExpert {
             plan: Vec::new(),
             seg: 0,
             k: 0,
-            from_m: Vector3::zeros(),
+            last_fingers: None,
         }
     }
 
@@ -164,44 +217,15 @@ impl ScriptedExpert {
         let tcp = sim.tool_pos_m();
         let pre = g + Vector3::new(0.0, 0.0, PREGRASP_UP_M);
         let safe_z = tcp.z.max(pre.z);
+        let lift = g + Vector3::new(0.0, 0.0, LIFT_UP_M);
         self.plan = vec![
-            Segment {
-                to_m: Vector3::new(tcp.x, tcp.y, safe_z),
-                steps: if safe_z > tcp.z + 0.01 { 10 } else { 1 },
-                gripper: Gripper::Open,
-            },
-            Segment {
-                to_m: Vector3::new(pre.x, pre.y, safe_z),
-                steps: 30,
-                gripper: Gripper::HalfOpen,
-            },
-            Segment {
-                to_m: pre,
-                steps: 8,
-                gripper: Gripper::HalfOpen,
-            },
-            Segment {
-                to_m: g,
-                steps: 20,
-                gripper: Gripper::HalfOpen,
-            },
-            Segment {
-                to_m: g,
-                steps: 12,
-                gripper: Gripper::Closed,
-            },
-            Segment {
-                to_m: g + Vector3::new(0.0, 0.0, LIFT_UP_M),
-                steps: 24,
-                gripper: Gripper::Closed,
-            },
-            Segment {
-                to_m: g + Vector3::new(0.0, 0.0, LIFT_UP_M),
-                steps: 4,
-                gripper: Gripper::Closed,
-            },
+            Segment::go(Vector3::new(tcp.x, tcp.y, safe_z), FAST, Gripper::Open, TOL_FREE_M),
+            Segment::go(Vector3::new(pre.x, pre.y, safe_z), FAST, Gripper::HalfOpen, TOL_FREE_M),
+            Segment::go(pre, SLOW, Gripper::HalfOpen, TOL_FREE_M),
+            Segment::go(g, SLOW, Gripper::HalfOpen, TOL_FINE_M),
+            Segment::hold(g, Gripper::Closed),
+            Segment::go(lift, SLOW, Gripper::Closed, TOL_FREE_M),
         ];
-        self.from_m = tcp;
     }
 
     fn plan_carry(&mut self, sim: &Sim) {
@@ -213,68 +237,77 @@ impl ScriptedExpert {
         let release_z = plate.z + RELEASE_ABOVE_PLATE_M;
         let down = Vector3::new(over.x, over.y, release_z);
         self.plan = vec![
-            Segment {
-                to_m: Vector3::new(tcp.x, tcp.y, carry_z),
-                steps: if carry_z > tcp.z + 0.01 { 8 } else { 1 },
-                gripper: Gripper::Closed,
-            },
-            Segment {
-                to_m: over,
-                steps: 30,
-                gripper: Gripper::Closed,
-            },
-            Segment {
-                to_m: down,
-                steps: 20,
-                gripper: Gripper::Closed,
-            },
-            Segment {
-                to_m: down,
-                steps: 10,
-                gripper: Gripper::Open,
-            },
-            Segment {
-                to_m: down + Vector3::new(0.0, 0.0, 0.10),
-                steps: 16,
-                gripper: Gripper::Open,
-            },
+            Segment::go(Vector3::new(tcp.x, tcp.y, carry_z), SLOW, Gripper::Closed, TOL_FREE_M),
+            Segment::go(over, FAST, Gripper::Closed, TOL_FREE_M),
+            Segment::go(down, SLOW, Gripper::Closed, TOL_FINE_M),
+            Segment::hold(down, Gripper::Open),
+            Segment::go(down + Vector3::new(0.0, 0.0, 0.10), SLOW, Gripper::Open, TOL_FREE_M),
         ];
-        self.from_m = tcp;
+    }
+
+    /// Whether the current segment is over, given the state after `k` of its steps.
+    fn segment_over(&mut self, seg: &Segment, sim: &Sim) -> bool {
+        let f = sim.finger_qpos();
+        let fingers = (f[0] + f[1]).abs();
+        let moved = self.last_fingers.map_or(f64::INFINITY, |l| (fingers - l).abs());
+        self.last_fingers = Some(fingers);
+        match seg.until {
+            Until::Within { tol_m, max_steps } => {
+                (seg.to_m - sim.tool_pos_m()).norm() < tol_m || self.k >= max_steps
+            }
+            Until::FingersStill {
+                min_steps,
+                max_steps,
+            } => (self.k >= min_steps && moved < FINGERS_STILL_M) || self.k >= max_steps,
+        }
+    }
+
+    /// Advances past finished segments and phases; the segment to act on, if any.
+    fn current(&mut self, sim: &Sim) -> Option<Segment> {
+        loop {
+            if self.phase == Phase::Done {
+                return None;
+            }
+            if self.plan.is_empty() {
+                match self.phase {
+                    Phase::Reach => self.plan_reach(sim),
+                    _ => self.plan_carry(sim),
+                }
+                self.seg = 0;
+                self.k = 0;
+            }
+            let Some(seg) = self.plan.get(self.seg).copied() else {
+                self.phase = match self.phase {
+                    Phase::Reach => Phase::Carry,
+                    _ => Phase::Done,
+                };
+                self.plan.clear();
+                continue;
+            };
+            if self.segment_over(&seg, sim) {
+                self.seg += 1;
+                self.k = 0;
+                continue;
+            }
+            self.k += 1;
+            return Some(seg);
+        }
     }
 
     /// Next action given the current state.
     pub fn act(&mut self, sim: &Sim) -> Action {
-        if self.plan.is_empty() || self.seg >= self.plan.len() {
-            match self.phase {
-                Phase::Reach if self.plan.is_empty() => self.plan_reach(sim),
-                Phase::Reach => {
-                    self.phase = Phase::Carry;
-                    self.plan_carry(sim);
+        let tcp = sim.tool_pos_m();
+        let (dpos, gripper) = match self.current(sim) {
+            Some(seg) => {
+                let mut d = (seg.to_m - tcp) * (SERVO_GAIN / MAX_DPOS_M);
+                let n = d.norm();
+                if n > seg.speed {
+                    d *= seg.speed / n;
                 }
-                Phase::Carry => {
-                    self.phase = Phase::Done;
-                }
-                Phase::Done => {}
+                (d, seg.gripper)
             }
-            self.seg = 0;
-            self.k = 0;
-        }
-        let (target, gripper) = match self.plan.get(self.seg) {
-            Some(seg) if self.phase != Phase::Done => {
-                self.k += 1;
-                let s = min_jerk(self.k as f64 / seg.steps.max(1) as f64);
-                let target = self.from_m + (seg.to_m - self.from_m) * s;
-                let gripper = seg.gripper;
-                if self.k >= seg.steps {
-                    self.from_m = seg.to_m;
-                    self.seg += 1;
-                    self.k = 0;
-                }
-                (target, gripper)
-            }
-            _ => (sim.tool_pos_m(), Gripper::Open),
+            None => (Vector3::zeros(), Gripper::Open),
         };
-        let dpos = (target - sim.tool_pos_m()) / MAX_DPOS_M;
         let drot = rotation_error(&self.orientation, &sim.tool_quat()) / MAX_DROT_RAD;
         let g = match gripper {
             Gripper::Open => -1.0,

@@ -284,6 +284,34 @@ fn checkpoint(out: &Path, net: &Net, opt: &AdamW, state: &TrainState) -> Result<
     write_atomic(&out.join(STATE_FILE), &json)
 }
 
+/// Writes the weights and their card (`samples`: training and held-out frame counts).
+fn export(
+    out: &Path,
+    net: &Net,
+    file: &TrainFile,
+    state: &TrainState,
+    samples: (usize, usize),
+    provenance: &serde_json::Value,
+) -> Result<(), LearnedError> {
+    save_tensors(&out.join(MODEL_FILE), &net_tensors(net))?;
+    let card = Card {
+        format: super::CARD_FORMAT.to_string(),
+        net: file.net,
+        norm: state.norm.clone(),
+        train: file.train.clone(),
+        parameters: net.parameter_count(),
+        hidden_layer: super::HIDDEN_LAYER.to_string(),
+        train_samples: samples.0,
+        val_samples: samples.1,
+        final_train_loss: state.epoch_train_loss.last().copied(),
+        final_val_loss: state.epoch_val_loss.last().copied().flatten(),
+        wall_secs: state.wall_secs,
+        provenance: provenance.clone(),
+        evaluation: serde_json::Value::Null,
+    };
+    card.save(&out.join(CARD_FILE))
+}
+
 /// Loads a checkpoint made by an earlier run with the same config, if there is one.
 fn resume(out: &Path, file: &TrainFile) -> Result<Option<(Net, AdamW, TrainState)>, LearnedError> {
     let state_path = out.join(STATE_FILE);
@@ -427,6 +455,8 @@ pub fn train(
         state.epoch_val_loss.push(val_loss);
         state.wall_secs += started.elapsed().as_secs_f64();
         checkpoint(out, &net, &opt, &state)?;
+        // The weights so far are usable (and evaluable) while the next epoch trains.
+        export(out, &net, file, &state, (train_set.len(), val_set.len()), &provenance)?;
         super::plot::loss_curve(&state, &out.join(LOSS_CURVE_FILE))?;
         progress.epoch_done(epoch, train_loss, val_loss);
         if progress.stop() && state.epochs_done < cfg.epochs {
@@ -435,23 +465,10 @@ pub fn train(
             });
         }
     }
-    save_tensors(&out.join(MODEL_FILE), &net_tensors(&net))?;
-    let card = Card {
-        format: super::CARD_FORMAT.to_string(),
-        net: file.net,
-        norm: state.norm.clone(),
-        train: file.train.clone(),
-        parameters: net.parameter_count(),
-        hidden_layer: super::HIDDEN_LAYER.to_string(),
-        train_samples: train_set.len(),
-        val_samples: val_set.len(),
-        final_train_loss: state.epoch_train_loss.last().copied(),
-        final_val_loss: state.epoch_val_loss.last().copied().flatten(),
-        wall_secs: state.wall_secs,
-        provenance,
-        evaluation: serde_json::Value::Null,
-    };
-    card.save(&out.join(CARD_FILE))?;
+    if state.epochs_done == resumed_from {
+        // Nothing trained in this run (all epochs were done): write the weights anyway.
+        export(out, &net, file, &state, (train_set.len(), val_set.len()), &provenance)?;
+    }
     Ok(TrainReport {
         out: out.to_path_buf(),
         state,
