@@ -20,38 +20,29 @@ fn records(dir: &Path) -> Vec<RolloutRecord> {
         .collect()
 }
 
-fn rollout(policy: &str, out: &Path) -> String {
+fn rollout(policy: &str, out: &Path, tasks: &str, inits: &str, max_steps: &str) -> String {
     let o = safecast()
         .args(["rollout", "--policy", policy, "--json", "--out"])
         .arg(out)
-        .args([
-            "--task",
-            "0,7",
-            "--init",
-            "3",
-            "--max-steps",
-            "40",
-            "--image-size",
-            "128",
-            "--jobs",
-            "1",
-        ])
+        .args(["--task", tasks, "--init", inits, "--max-steps", max_steps])
+        .args(["--image-size", "128", "--jobs", "1"])
         .output()
         .unwrap();
     assert_ok(&o)
 }
 
-#[test]
-fn shipped_weights_give_the_same_episodes_in_process_and_over_the_websocket() {
+/// Runs the same episodes in process and through `safecast serve --policy learned`, and
+/// checks that they are bit-identical: labels, steps, actions, poses and hidden states.
+fn same_over_the_websocket(tasks: &str, inits: &str, max_steps: &str) -> Vec<RolloutRecord> {
     let dir = tempfile::tempdir().unwrap();
     let (local, remote) = (dir.path().join("local"), dir.path().join("ws"));
-    rollout("learned", &local);
+    rollout("learned", &local, tasks, inits, max_steps);
     let mut cmd = safecast();
     cmd.args(["serve", "--policy", "learned", "--port", "0"]);
     let server = common::start(cmd);
-    rollout(&server.url, &remote);
+    rollout(&server.url, &remote, tasks, inits, max_steps);
     let (a, b) = (records(&local), records(&remote));
-    assert_eq!(a.len(), 2);
+    assert!(!a.is_empty());
     assert_eq!(a.len(), b.len());
     for (x, y) in a.iter().zip(&b) {
         assert_eq!(x.meta.label, y.meta.label);
@@ -64,11 +55,21 @@ fn shipped_weights_give_the_same_episodes_in_process_and_over_the_websocket() {
             assert_eq!(s.action, t.action);
             assert_eq!(s.ee_pos_m, t.ee_pos_m);
         }
-        assert_eq!(x.hidden.len(), 8, "inferences at steps 0, 5, …, 35");
+        assert_eq!(x.hidden.len(), y.hidden.len());
         for (h, g) in x.hidden.iter().zip(&y.hidden) {
             assert_eq!(h.hidden.shape, vec![512]);
             assert_eq!(h.hidden.data, g.hidden.data);
         }
+    }
+    a
+}
+
+#[test]
+fn shipped_weights_give_the_same_episodes_in_process_and_over_the_websocket() {
+    let a = same_over_the_websocket("0,7", "3", "40");
+    assert_eq!(a.len(), 2);
+    for x in &a {
+        assert_eq!(x.hidden.len(), 8, "inferences at steps 0, 5, …, 35");
         // The policy acts: the hand moves.
         let (p0, p1) = (x.steps[0].ee_pos_m, x.steps[39].ee_pos_m);
         let moved: f64 = (0..3).map(|k| (p0[k] - p1[k]).abs()).sum();
@@ -76,6 +77,20 @@ fn shipped_weights_give_the_same_episodes_in_process_and_over_the_websocket() {
     }
     // Two tasks, two prompts: different hidden states at the same first step.
     assert_ne!(a[0].hidden[1].hidden.data, a[1].hidden[1].hidden.data);
+}
+
+/// Whole episodes of every task (`cargo test --release --test learned -- --ignored`; about
+/// 2 minutes): the labels and every action agree over RPC, successes and failures alike.
+#[test]
+#[ignore]
+fn whole_episodes_of_every_task_are_the_same_over_the_websocket() {
+    let a = same_over_the_websocket("all", "45,46", "220");
+    assert_eq!(a.len(), 20);
+    let successes = a
+        .iter()
+        .filter(|r| r.meta.label == safecast::record::Label::Success)
+        .count();
+    eprintln!("{successes} of {} episodes succeeded, all identical over RPC", a.len());
 }
 
 #[test]

@@ -190,6 +190,9 @@ pub struct ScriptedExpert {
     seg: usize,
     k: usize,
     last_fingers: Option<f64>,
+    /// Where the expert believes the waypoints are, relative to where they are (see
+    /// [`ScriptedExpert::act_shifted`]).
+    shift_m: Vector3<f64>,
 }
 
 impl ScriptedExpert {
@@ -207,6 +210,7 @@ impl ScriptedExpert {
             seg: 0,
             k: 0,
             last_fingers: None,
+            shift_m: Vector3::zeros(),
         }
     }
 
@@ -253,7 +257,8 @@ impl ScriptedExpert {
         self.last_fingers = Some(fingers);
         match seg.until {
             Until::Within { tol_m, max_steps } => {
-                (seg.to_m - sim.tool_pos_m()).norm() < tol_m || self.k >= max_steps
+                (seg.to_m + self.shift_m - sim.tool_pos_m()).norm() < tol_m
+                    || self.k >= max_steps
             }
             Until::FingersStill {
                 min_steps,
@@ -296,10 +301,17 @@ impl ScriptedExpert {
 
     /// Next action given the current state.
     pub fn act(&mut self, sim: &Sim) -> Action {
+        self.act_shifted(sim, Vector3::zeros())
+    }
+
+    /// Next action of an expert that misperceives every waypoint by `shift_m` (the hand then
+    /// servoes to the plan shifted by `shift_m`; the reference policy's perception error).
+    pub fn act_shifted(&mut self, sim: &Sim, shift_m: Vector3<f64>) -> Action {
+        self.shift_m = shift_m;
         let tcp = sim.tool_pos_m();
         let (dpos, gripper) = match self.current(sim) {
             Some(seg) => {
-                let mut d = (seg.to_m - tcp) * (SERVO_GAIN / MAX_DPOS_M);
+                let mut d = (seg.to_m + shift_m - tcp) * (SERVO_GAIN / MAX_DPOS_M);
                 let n = d.norm();
                 if n > seg.speed {
                     d *= seg.speed / n;

@@ -39,7 +39,7 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::policy::{Hidden, Image, Timing};
 use crate::scene::Scene;
-use crate::sim::{Action, MAX_DPOS_M};
+use crate::sim::Action;
 
 use super::cameras::{AGENTVIEW, CameraConfig, Cameras, EYE_IN_HAND};
 use super::expert::{self, ScriptedExpert};
@@ -468,11 +468,19 @@ impl Actor for ReferenceActor {
                 frames,
             });
         }
+        let w = self.offset_weight();
+        let shift_m = match &self.perception {
+            Some(p) if w > 0.0 => {
+                nalgebra::Vector3::new(p.error_m[0], p.error_m[1], 0.0) * w
+            }
+            _ => nalgebra::Vector3::zeros(),
+        };
         let expert = self
             .expert
             .as_mut()
             .ok_or_else(|| ActError::Render("act before begin".into()))?;
-        let mut a: Action = expert.act(&scene.sim);
+        // The expert servoes to the plan as it perceives it: shifted by w·e.
+        let a: Action = expert.act_shifted(&scene.sim, shift_m);
         let g = a[6];
         if g > 0.5 {
             self.closed_steps += 1;
@@ -480,16 +488,6 @@ impl Actor for ReferenceActor {
             self.released = true;
         }
         self.last_gripper = g;
-        let w = self.offset_weight();
-        if let Some(p) = &self.perception
-            && w > 0.0
-        {
-            // The expert re-targets from where the hand is, so adding w·e to every command
-            // makes the hand track the plan shifted by w·e.
-            for (i, e) in p.error_m.iter().enumerate() {
-                a[i] = (a[i] + w * e / MAX_DPOS_M).clamp(-1.0, 1.0);
-            }
-        }
         Ok(Decision {
             action: a,
             hidden,
