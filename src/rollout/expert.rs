@@ -120,6 +120,8 @@ struct Segment {
     speed: f64,
     gripper: Gripper,
     until: Until,
+    /// Within this distance of the waypoint the gripper already takes its next setting.
+    switch_within_m: Option<(f64, Gripper)>,
 }
 
 impl Segment {
@@ -132,7 +134,17 @@ impl Segment {
                 tol_m,
                 max_steps: SEGMENT_MAX_STEPS,
             },
+            switch_within_m: None,
         }
+    }
+
+    /// The same move, with the gripper switching to `next` for the last `within_m` of it: the
+    /// decision to grasp or release is then made where the hand is, over several steps, and
+    /// not only at the single step of arrival (a cloned policy averages a lone switch away and
+    /// waits at the waypoint forever).
+    fn switching(mut self, within_m: f64, next: Gripper) -> Self {
+        self.switch_within_m = Some((within_m, next));
+        self
     }
 
     fn hold(at_m: Vector3<f64>, gripper: Gripper) -> Self {
@@ -144,6 +156,7 @@ impl Segment {
                 min_steps: 4,
                 max_steps: 16,
             },
+            switch_within_m: None,
         }
     }
 }
@@ -159,6 +172,8 @@ const SERVO_GAIN: f64 = 0.5;
 /// Arrival tolerances: free-space waypoints and the grasp and release points.
 const TOL_FREE_M: f64 = 0.01;
 const TOL_FINE_M: f64 = 0.004;
+/// Distance before the grasp and release points at which the gripper switches.
+const SWITCH_AHEAD_M: f64 = 0.012;
 /// Finger travel per step below which the fingers count as still (m).
 const FINGERS_STILL_M: f64 = 2e-4;
 
@@ -226,7 +241,7 @@ impl ScriptedExpert {
             Segment::go(Vector3::new(tcp.x, tcp.y, safe_z), FAST, Gripper::Open, TOL_FREE_M),
             Segment::go(Vector3::new(pre.x, pre.y, safe_z), FAST, Gripper::HalfOpen, TOL_FREE_M),
             Segment::go(pre, SLOW, Gripper::HalfOpen, TOL_FREE_M),
-            Segment::go(g, SLOW, Gripper::HalfOpen, TOL_FINE_M),
+            Segment::go(g, SLOW, Gripper::HalfOpen, TOL_FINE_M).switching(SWITCH_AHEAD_M, Gripper::Closed),
             Segment::hold(g, Gripper::Closed),
             Segment::go(lift, SLOW, Gripper::Closed, TOL_FREE_M),
         ];
@@ -243,7 +258,7 @@ impl ScriptedExpert {
         self.plan = vec![
             Segment::go(Vector3::new(tcp.x, tcp.y, carry_z), SLOW, Gripper::Closed, TOL_FREE_M),
             Segment::go(over, FAST, Gripper::Closed, TOL_FREE_M),
-            Segment::go(down, SLOW, Gripper::Closed, TOL_FINE_M),
+            Segment::go(down, SLOW, Gripper::Closed, TOL_FINE_M).switching(SWITCH_AHEAD_M, Gripper::Open),
             Segment::hold(down, Gripper::Open),
             Segment::go(down + Vector3::new(0.0, 0.0, 0.10), SLOW, Gripper::Open, TOL_FREE_M),
         ];
@@ -311,12 +326,17 @@ impl ScriptedExpert {
         let tcp = sim.tool_pos_m();
         let (dpos, gripper) = match self.current(sim) {
             Some(seg) => {
-                let mut d = (seg.to_m + shift_m - tcp) * (SERVO_GAIN / MAX_DPOS_M);
+                let err = seg.to_m + shift_m - tcp;
+                let mut d = err * (SERVO_GAIN / MAX_DPOS_M);
                 let n = d.norm();
                 if n > seg.speed {
                     d *= seg.speed / n;
                 }
-                (d, seg.gripper)
+                let gripper = match seg.switch_within_m {
+                    Some((within_m, next)) if err.norm() < within_m => next,
+                    _ => seg.gripper,
+                };
+                (d, gripper)
             }
             None => (Vector3::zeros(), Gripper::Open),
         };
