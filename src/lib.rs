@@ -16,6 +16,7 @@ pub mod demos;
 pub mod detector;
 pub mod dtw;
 pub mod eval;
+pub mod hash;
 pub mod monitor;
 pub mod perturb;
 pub mod policy;

@@ -449,13 +449,6 @@ fn repo_path(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
 }
 
-/// Stable 64-bit FNV-1a hash (the default seed of a perturbation is the hash of its id).
-pub fn fnv1a(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
-        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-    })
-}
-
 /// Mixes a perturbation seed with the task and init (SplitMix64 finaliser).
 pub fn episode_seed(seed: u64, task_index: usize, init: usize) -> u64 {
     let mut z = seed

@@ -128,7 +128,8 @@ impl SynthSpec {
             let shift_dir = if g.condition == "source" {
                 None
             } else {
-                let mut crng = ChaCha8Rng::seed_from_u64(self.seed ^ fnv1a(&g.condition));
+                let mut crng =
+                    ChaCha8Rng::seed_from_u64(self.seed ^ crate::hash::fnv1a64_str(&g.condition));
                 let v = unit(&random_vec(&mut crng, d_n));
                 Some(unit(
                     &u_fail
@@ -188,13 +189,6 @@ fn random_vec(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
 fn unit(v: &[f32]) -> Vec<f32> {
     let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt().max(1e-12);
     v.iter().map(|x| x / norm).collect()
-}
-
-/// FNV-1a hash, used to derive a per-condition seed.
-fn fnv1a(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    })
 }
 
 #[cfg(test)]

@@ -488,7 +488,7 @@ pub fn run(
             // Same seed and pool → same subsample and A/B split across configurations.
             let pool_tag = match &c.cal {
                 None => 0,
-                Some(f) => 1 + (fnv(&format!("{f:?}")) & 0xffff),
+                Some(f) => 1 + (crate::hash::fnv1a64_str(&format!("{f:?}")) & 0xffff),
             };
             let mut rng = ChaCha8Rng::seed_from_u64(mix(seed, 1000 + pool_tag));
             let mut pick = |rows: &[usize], n: usize| -> Vec<usize> {
@@ -558,12 +558,6 @@ pub fn run(
         eval_rollouts: eval_set.n,
         probes,
         timings,
-    })
-}
-
-fn fnv(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
     })
 }
 

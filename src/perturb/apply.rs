@@ -21,8 +21,9 @@ use super::resolve::{
 };
 use super::{PerturbError, Plan, ResolvedPerturbation, shifts, texture};
 use crate::bddl::Problem;
+use crate::hash::fnv1a64_str;
 use crate::rollout::{self, EpisodeConfig, Label, expert};
-use crate::scene::build::{Extent, TABLE_TOP_Z_M, measure_cached, stable_hash};
+use crate::scene::build::{Extent, TABLE_TOP_Z_M, measure_cached};
 use crate::scene::place::{Footprint, hull_from_points};
 use crate::scene::{self, AssetLibrary, ModelEdit, Placed, Scene, SceneError, SceneOptions};
 use crate::sim::PANDA_INIT_QPOS;
@@ -205,7 +206,7 @@ impl NominalCache {
         problem: &Problem,
         options: &SceneOptions,
     ) -> Result<Arc<NominalPath>, ApplyError> {
-        let robot_hash = stable_hash(&format!(
+        let robot_hash = fnv1a64_str(&format!(
             "{:?}{}",
             options.robot_init_qpos,
             options.seed_space.as_str()
@@ -213,7 +214,7 @@ impl NominalCache {
         let key = (
             task.name.clone(),
             init,
-            stable_hash(&problem.to_bddl()),
+            fnv1a64_str(&problem.to_bddl()),
             robot_hash,
         );
         if let Some(p) = self.paths.lock().ok().and_then(|m| m.get(&key).cloned()) {
@@ -528,7 +529,7 @@ fn place_distractor(
     let hull = hull_from_points(&extent.hull_points);
     let clearance = plan.clearance_m.max(MIN_CLEARANCE_M);
     // Each object draws from its own stream so adding one does not move the others.
-    let mut rng = ChaCha8Rng::seed_from_u64(plan.seed ^ stable_hash(&obj.name));
+    let mut rng = ChaCha8Rng::seed_from_u64(plan.seed ^ fnv1a64_str(&obj.name));
     let r = extent.radius_m;
     let inside = |b: [f64; 4]| {
         [

@@ -18,8 +18,9 @@ use super::camera::{CameraPose, TABLE_CENTER_M, ViewShift};
 use super::language::{self, DEFAULT_PREFIX, DEFAULT_SUFFIX};
 use super::spec::{self, AntiGoalInit, Family, NoiseKind, Placement};
 use super::texture::Marble;
-use super::{PerturbError, Perturbation, episode_seed, fnv1a, shifts};
+use super::{PerturbError, Perturbation, episode_seed, shifts};
 use crate::bddl::{Predicate, Problem};
+use crate::hash::fnv1a64_str;
 use crate::task::{Task, TaskRef, TaskRegistry};
 
 /// Names the scene provides, to check perturbation targets against.
@@ -272,7 +273,7 @@ impl Resolver<'_> {
         prefix: &str,
     ) -> Result<ResolvedPerturbation, PerturbError> {
         let spec = &p.spec;
-        let seed = spec.seed.unwrap_or_else(|| fnv1a(p.id()));
+        let seed = spec.seed.unwrap_or_else(|| fnv1a64_str(p.id()));
         let ep_seed = episode_seed(seed, self.task.index, self.ctx.init);
         let mut rng = ChaCha8Rng::seed_from_u64(ep_seed);
         let f = |name: &str| format!("{prefix}{name}");

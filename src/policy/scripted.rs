@@ -54,15 +54,8 @@ impl SplitMix64 {
     }
 }
 
-/// FNV-1a, 64 bit.
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xCBF2_9CE4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01B3);
-    }
-    h
-}
+/// FNV-1a, 64 bit (the crate's one stable hash; the prompt embedding uses it from here).
+pub use crate::hash::fnv1a64;
 
 /// Target point of the scripted motion (world frame, metres).
 pub const TARGET_M: [f64; 3] = [-0.05, 0.10, 1.00];

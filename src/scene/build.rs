@@ -10,6 +10,7 @@ use super::goal::{self, Bodies};
 use super::place::{self, Footprint, RegionRequest};
 use super::{AssetLibrary, ExtraAssets, ModelEdit, Placed, SceneError, VisualQuality};
 use crate::bddl::{Predicate, Problem};
+use crate::hash::fnv1a64_str;
 use crate::sim::{PANDA_INIT_QPOS, SETTLE_ACTION, Sim};
 
 /// World z of the table top.
@@ -107,26 +108,16 @@ pub struct Scene {
     pub sensor_noise: Option<crate::perturb::resolve::SensorNoisePlan>,
 }
 
-/// Stable 64-bit FNV-1a hash, for seeds derived from names.
-pub fn stable_hash(text: &str) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in text.as_bytes() {
-        h ^= *b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    h
-}
-
 /// The seed of init `index` of task `task_name`.
 pub fn init_seed(task_name: &str, index: usize) -> u64 {
-    stable_hash(task_name) ^ (index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+    fnv1a64_str(task_name) ^ (index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
 }
 
 /// The seed of demonstration scene `index` of task `task_name` ([`SeedSpace::Demo`]): hashed
 /// from `demo/<task>` so that it shares no seed with the evaluation inits (checked by a test
 /// over every resample of both spaces).
 pub fn demo_seed(task_name: &str, index: usize) -> u64 {
-    stable_hash(&format!("demo/{task_name}")) ^ (index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+    fnv1a64_str(&format!("demo/{task_name}")) ^ (index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
 }
 
 /// Placement seeds [`build`] may try for one init, in order (the base seed, then resamples).
