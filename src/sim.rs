@@ -25,7 +25,7 @@ pub const MAX_DPOS_M: f64 = 0.05;
 pub const MAX_DROT_RAD: f64 = 0.5;
 /// Finger opening (per finger) of a fully open gripper.
 pub const FINGER_OPEN_M: f64 = 0.04;
-/// The Panda's initial joints (LIBERO).
+/// The Panda's home pose: its initial joints (rad, LIBERO, SPEC §2). The one definition.
 pub const PANDA_INIT_QPOS: [f64; ARM_DOF] = [
     0.0,
     -0.161,

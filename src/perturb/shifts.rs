@@ -15,17 +15,6 @@ pub const PANDA_JOINT_LIMITS_RAD: [(f64, f64); 7] = [
     (-2.8973, 2.8973),
 ];
 
-/// Default initial joints (rad), SPEC §2.
-pub const PANDA_INIT_JOINTS_RAD: [f64; 7] = [
-    0.0,
-    -0.161,
-    0.0,
-    -2.445,
-    0.0,
-    2.227,
-    std::f64::consts::FRAC_PI_4,
-];
-
 /// Magnitude (norm of the 7-D offset, rad) of a robot-init level: 0.1 · level (0.1–0.5).
 pub fn robot_init_magnitude(level: u8) -> f64 {
     0.1 * f64::from(level.clamp(1, 5))
@@ -128,7 +117,7 @@ mod tests {
     #[test]
     fn offset_joints_stay_within_limits() {
         let big = [5.0; 7];
-        let out = offset_joints(&PANDA_INIT_JOINTS_RAD, &big);
+        let out = offset_joints(&crate::sim::PANDA_INIT_QPOS, &big);
         for (q, (lo, hi)) in out.iter().zip(PANDA_JOINT_LIMITS_RAD) {
             assert!(*q >= lo && *q <= hi);
         }
