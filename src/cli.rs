@@ -10,6 +10,7 @@ pub mod demos;
 pub mod detector;
 pub mod dtw;
 pub mod experiment;
+pub mod flags;
 pub mod import;
 pub mod monitor;
 pub mod perturb;

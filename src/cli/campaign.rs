@@ -54,9 +54,8 @@ pub struct Args {
     /// Run only rollout shard `i/n` (round robin over the plan), then stop.
     #[arg(long)]
     pub shard: Option<String>,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    pub jobs: Option<usize>,
+    #[command(flatten)]
+    pub jobs: super::flags::Jobs,
     /// Experiment TOML for the trainer (default: SAFE-MLP, C1–C4).
     #[arg(long)]
     pub experiment: Option<PathBuf>,
@@ -66,12 +65,10 @@ pub struct Args {
     /// Stop after rejection and the dataset; train nothing.
     #[arg(long)]
     pub no_experiment: bool,
-    /// Perturbation directory.
-    #[arg(long)]
-    pub perturbations: Option<PathBuf>,
-    /// Suite directory.
-    #[arg(long)]
-    pub suite: Option<PathBuf>,
+    #[command(flatten)]
+    pub perturbations: super::flags::PerturbationsDir,
+    #[command(flatten)]
+    pub suite: super::flags::SuiteDir,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
@@ -248,8 +245,8 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let out = args.out.clone().context("--out DIR is required")?;
     let loaded = load(
         args.config.as_ref(),
-        args.suite.as_ref(),
-        args.perturbations.as_ref(),
+        args.suite.suite.as_ref(),
+        args.perturbations.perturbations.as_ref(),
         args.policy.as_ref(),
     )?;
     let Loaded {
@@ -632,19 +629,13 @@ fn run_rollouts(
         }),
     };
     let bar = progress(batch.len(), args.quiet, "rollouts")?;
-    let results = run_batch(
-        library,
-        &batch,
-        &plan,
-        super::rollout::worker_count(args.jobs),
-        |i, r| {
-            ran.entry(todo[i].stage)
-                .or_default()
-                .add(crate::rollout::record::record_label(r.label));
-            bar.inc(1);
-            bar.set_message(format!("{} {}", todo[i].stem(), r.label.as_str()));
-        },
-    );
+    let results = run_batch(library, &batch, &plan, args.jobs.workers(), |i, r| {
+        ran.entry(todo[i].stage)
+            .or_default()
+            .add(crate::rollout::record::record_label(r.label));
+        bar.inc(1);
+        bar.set_message(format!("{} {}", todo[i].stem(), r.label.as_str()));
+    });
     bar.finish_and_clear();
     drop(server);
     if let Some(bad) = results.iter().find(|r| r.write_error.is_some()) {

@@ -7,14 +7,14 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::cli::Outcome;
-use crate::cli::rollout::{select_tasks, worker_count};
+use crate::cli::rollout::select_tasks;
 use crate::demos::{DemoPlan, DemoRequest, DemoSummary};
 use crate::policy::PolicyConfigFile;
 use crate::render::RenderProfile;
 use crate::rollout::cameras::CameraConfig;
 use crate::rollout::select::parse_indices;
 use crate::scene::{AssetLibrary, INITS_PER_TASK, SeedSpace};
-use crate::task::{TaskRegistry, default_suite_dir};
+use crate::task::TaskRegistry;
 
 /// Largest demo init index accepted (the demo seed space is not limited to 50).
 const MAX_DEMO_INITS: usize = 100_000;
@@ -54,19 +54,16 @@ pub struct Args {
     /// task text).
     #[arg(long)]
     pub perturb: Option<String>,
-    /// Perturbation directory.
-    #[arg(long)]
-    pub perturbations: Option<PathBuf>,
+    #[command(flatten)]
+    pub perturbations: super::flags::PerturbationsDir,
     /// Policy settings TOML (`[policy]` table); only `rotate_180` is used: the frames are
     /// oriented as the websocket client with that config sends them.
     #[arg(long)]
     pub policy_config: Option<PathBuf>,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    pub jobs: Option<usize>,
-    /// Suite directory.
-    #[arg(long)]
-    pub suite: Option<PathBuf>,
+    #[command(flatten)]
+    pub jobs: super::flags::Jobs,
+    #[command(flatten)]
+    pub suite: super::flags::SuiteDir,
     /// Step budget per episode.
     #[arg(long, default_value_t = crate::rollout::MAX_STEPS)]
     pub max_steps: usize,
@@ -92,7 +89,7 @@ fn rotate_180(args: &Args) -> anyhow::Result<bool> {
 }
 
 fn request(args: &Args) -> anyhow::Result<DemoRequest> {
-    let reg = TaskRegistry::load(&args.suite.clone().unwrap_or_else(default_suite_dir))?;
+    let reg = TaskRegistry::load(&args.suite.dir())?;
     let tasks = select_tasks(&reg, &args.task)?
         .into_iter()
         .cloned()
@@ -110,10 +107,7 @@ fn request(args: &Args) -> anyhow::Result<DemoRequest> {
     let perturb = match &args.perturb {
         None => None,
         Some(id) => {
-            let dir = args
-                .perturbations
-                .clone()
-                .unwrap_or_else(crate::perturb::default_dir);
+            let dir = args.perturbations.dir();
             let set = crate::perturb::PerturbationSet::load_dir(&dir)?;
             Some((id.clone(), set, reg.clone()))
         }
@@ -149,7 +143,7 @@ fn progress_bar(len: usize) -> anyhow::Result<ProgressBar> {
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let started = Instant::now();
-    let workers = worker_count(args.jobs);
+    let workers = args.jobs.workers();
     let mut first = true;
     let mut on_progress = |bar: &ProgressBar, p: crate::demos::Progress| {
         bar.set_position(p.done as u64);

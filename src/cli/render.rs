@@ -13,7 +13,7 @@ use crate::render::{Channels, Frame, RenderProfile, Renderer};
 use crate::rollout::SETTLE_STEPS;
 use crate::scene::{self, AssetLibrary, SceneOptions};
 use crate::sim::SETTLE_ACTION;
-use crate::task::{TaskRegistry, default_suite_dir};
+use crate::task::TaskRegistry;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -38,9 +38,8 @@ pub struct Args {
     /// A contact sheet of the first frames of all tasks, from both cameras.
     #[arg(long)]
     pub sheet: bool,
-    /// Suite directory.
-    #[arg(long)]
-    pub suite: Option<PathBuf>,
+    #[command(flatten)]
+    pub suite: super::flags::SuiteDir,
     /// With --sheet: a variations sheet of this perturbation or pool for --task/--init
     /// (the source first, then one tile per member).
     #[arg(long)]
@@ -164,7 +163,7 @@ pub fn variations_sheet(
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let reg = TaskRegistry::load(&args.suite.clone().unwrap_or_else(default_suite_dir))?;
+    let reg = TaskRegistry::load(&args.suite.dir())?;
     let library = AssetLibrary::bundled();
     let options = SceneOptions {
         quality: scene::VisualQuality {

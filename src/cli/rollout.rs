@@ -19,7 +19,7 @@ use crate::rollout::monitor::{MonitorPlan, MonitorSummary};
 use crate::rollout::select::parse_indices;
 use crate::rollout::{EpisodeConfig, Label};
 use crate::scene::{AssetLibrary, INITS_PER_TASK};
-use crate::task::{Task, TaskRegistry, default_suite_dir};
+use crate::task::{Task, TaskRegistry};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -59,9 +59,8 @@ pub struct Args {
     /// Run under a perturbation id or pool (each pool member is its own episode).
     #[arg(long)]
     pub perturb: Option<String>,
-    /// Perturbation directory.
-    #[arg(long)]
-    pub perturbations: Option<PathBuf>,
+    #[command(flatten)]
+    pub perturbations: super::flags::PerturbationsDir,
     /// Write every episode as `<task>_<init>_<seed>.mcap` into this directory.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -87,9 +86,8 @@ pub struct Args {
     /// Worker threads (default: all cores). Each worker holds its own policy connection.
     #[arg(long)]
     pub jobs: Option<usize>,
-    /// Suite directory.
-    #[arg(long)]
-    pub suite: Option<PathBuf>,
+    #[command(flatten)]
+    pub suite: super::flags::SuiteDir,
     /// Step budget per episode.
     #[arg(long, default_value_t = crate::rollout::MAX_STEPS)]
     pub max_steps: usize,
@@ -210,7 +208,7 @@ pub fn worker_count(jobs: Option<usize>) -> usize {
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let reg = TaskRegistry::load(&args.suite.clone().unwrap_or_else(default_suite_dir))?;
+    let reg = TaskRegistry::load(&args.suite.dir())?;
     let tasks = select_tasks(&reg, &args.task)?;
     let inits =
         parse_indices(&args.init, INITS_PER_TASK).map_err(|e| anyhow::anyhow!("--init: {e}"))?;
@@ -219,10 +217,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let members: Vec<Option<String>> = match &args.perturb {
         None => vec![None],
         Some(id) => {
-            let dir = args
-                .perturbations
-                .clone()
-                .unwrap_or_else(crate::perturb::default_dir);
+            let dir = args.perturbations.dir();
             let set = crate::perturb::PerturbationSet::load_dir(&dir)?;
             let ids: Vec<Option<String>> = set
                 .expand(id)

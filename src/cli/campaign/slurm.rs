@@ -29,7 +29,7 @@ pub(crate) fn run(
             policy_config: abs(&args.policy_config)?,
             perturbations: absolute(&loaded.perturbations_dir)?,
             suite: absolute(&loaded.suite_dir)?,
-            jobs: args.jobs,
+            jobs: args.jobs.jobs,
             experiment: abs(&args.experiment)?,
             seeds: args.seeds,
             no_experiment: args.no_experiment,
