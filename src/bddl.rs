@@ -5,6 +5,7 @@
 //! ([`validate`]) that every name used in `:regions`, `:obj_of_interest`, `:init` and `:goal` is
 //! declared. [`Problem::to_bddl`] writes a problem back in the same dialect.
 
+mod region;
 mod sexpr;
 mod validate;
 mod writer;
@@ -534,90 +535,9 @@ impl Builder {
                     }
                     _ => return Err(expected(prop, "`(:target NAME)`")),
                 },
-                ":ranges" => {
-                    let [list] = rest else {
-                        return Err(expected(
-                            prop,
-                            "`(:ranges ((x_min y_min x_max y_max) ...))`",
-                        ));
-                    };
-                    for range in expect_list(list, "a list of ranges")? {
-                        let v = numbers(range)?;
-                        let arr: [f64; 4] = v
-                            .as_slice()
-                            .try_into()
-                            .map_err(|_| (range.pos(), ErrorKind::RangeArity(v.len())))?;
-                        check_range(range.pos(), &arr)?;
-                        ranges.push(arr);
-                    }
-                }
-                ":yaw_rotation" => {
-                    let [list] = rest else {
-                        return Err(expected(prop, "`(:yaw_rotation ((lo hi)))`"));
-                    };
-                    let pairs = expect_list(list, "a list of `(lo hi)` pairs")?;
-                    let [pair] = pairs else {
-                        return Err(expected(list, "exactly one `(lo hi)` pair"));
-                    };
-                    let v = numbers(pair)?;
-                    let [lo, hi] = v.as_slice() else {
-                        return Err((
-                            pair.pos(),
-                            ErrorKind::Arity {
-                                field: ":yaw_rotation".into(),
-                                expected: 2,
-                                found: v.len(),
-                            },
-                        ));
-                    };
-                    for v in [*lo, *hi] {
-                        within(pair.pos(), ":yaw_rotation", v, MAX_YAW_RAD, " rad")?;
-                    }
-                    if lo > hi {
-                        return Err((
-                            pair.pos(),
-                            ErrorKind::Inverted {
-                                field: ":yaw_rotation".into(),
-                                lo_name: "lo",
-                                lo: *lo,
-                                hi_name: "hi",
-                                hi: *hi,
-                            },
-                        ));
-                    }
-                    yaw_rotation = Some((*lo, *hi));
-                }
-                ":rgba" => {
-                    let [list] = rest else {
-                        return Err(expected(prop, "`(:rgba (r g b a))`"));
-                    };
-                    let v = numbers(list)?;
-                    let arr: [f64; 4] = v.as_slice().try_into().map_err(|_| {
-                        (
-                            list.pos(),
-                            ErrorKind::Arity {
-                                field: ":rgba".into(),
-                                expected: 4,
-                                found: v.len(),
-                            },
-                        )
-                    })?;
-                    for v in arr {
-                        if !(0.0..=1.0).contains(&v) {
-                            return Err((
-                                list.pos(),
-                                ErrorKind::OutOfRange {
-                                    field: ":rgba".into(),
-                                    value: v,
-                                    lo: 0.0,
-                                    hi: 1.0,
-                                    unit: "",
-                                },
-                            ));
-                        }
-                    }
-                    rgba = Some(arr);
-                }
+                ":ranges" => ranges.extend(region::ranges(prop, rest)?),
+                ":yaw_rotation" => yaw_rotation = Some(region::yaw_rotation(prop, rest)?),
+                ":rgba" => rgba = Some(region::rgba(prop, rest)?),
                 _ => {
                     return Err((
                         key_node.pos(),

@@ -222,7 +222,35 @@ pub fn write_report(
         written.push(p);
         Ok(())
     };
-    // metrics.csv
+    emit("metrics.csv", metrics_csv(res))?;
+
+    let cmp = comparisons(res);
+    let base = baseline(res).to_string();
+    let (md, csv, tex) = summary_tables(res, &cmp, &base);
+    emit("summary.md", md)?;
+    emit("summary.csv", csv)?;
+    if latex {
+        emit("summary.tex", tex)?;
+    }
+
+    let (md, csv) = alpha_sweep_tables(res, &base, "F1", &|c| f1_bands(res, c));
+    emit("f1_by_alpha.md", md)?;
+    emit("f1_by_alpha.csv", csv)?;
+    let (md, csv) = alpha_sweep_tables(res, &base, "Cumulative ROC-AUC", &|c| roc_bands(res, c));
+    emit("roc_by_alpha.md", md)?;
+    emit("roc_by_alpha.csv", csv)?;
+
+    let (md, csv) = stats_tables(&cmp, &base);
+    emit("stats.md", md)?;
+    emit("stats.csv", csv)?;
+    emit("probes.csv", probes_csv(res))?;
+
+    written.extend(plots::write_plots(res, dir)?);
+    Ok(written)
+}
+
+/// `metrics.csv`: one row per config, seed and α.
+fn metrics_csv(res: &ExperimentResult) -> String {
     let mut s =
         String::from("config,seed,alpha,tp,fp,tn,fn,tpr,fpr,precision,f1,bal_acc,det_time\n");
     for r in &res.rows {
@@ -245,12 +273,16 @@ pub fn write_report(
             m.det_time
         );
     }
-    emit("metrics.csv", s)?;
+    s
+}
 
-    let cmp = comparisons(res);
-    let base = baseline(res).to_string();
-    let t1 = table1(res, &cmp);
-    // summary.md / .csv / .tex
+/// Table 1 as `summary.md`, `summary.csv` and `summary.tex`.
+fn summary_tables(
+    res: &ExperimentResult,
+    cmp: &[Comparison],
+    base: &str,
+) -> (String, String, String) {
+    let t1 = table1(res, cmp);
     let mut md = format!(
         "Averaged over α ∈ {{0.1, …, 0.9}} and {} seeds; {} evaluation rollouts, failure rate {:.4}. \
          `*`: seed-paired t-test of ROC-AUC against {base}, Bonferroni-significant at {SIGNIFICANCE}.\n\n\
@@ -301,71 +333,68 @@ pub fn write_report(
         );
     }
     tex.push_str("\\bottomrule\n\\end{tabular}\n");
-    emit("summary.md", md)?;
-    emit("summary.csv", csv)?;
-    if latex {
-        emit("summary.tex", tex)?;
-    }
+    (md, csv, tex)
+}
 
-    // α-sweep tables.
+/// A metric against α (`*_by_alpha.md` and `.csv`), with each config's difference to `base`.
+fn alpha_sweep_tables(
+    res: &ExperimentResult,
+    base: &str,
+    name: &str,
+    bands: &dyn Fn(&str) -> Vec<Band>,
+) -> (String, String) {
     let others: Vec<&String> = res.configs.iter().filter(|c| **c != base).collect();
-    let sweep = |name: &str, bands: &dyn Fn(&str) -> Vec<Band>| -> (String, String) {
-        let by: Vec<Vec<Band>> = res.configs.iter().map(|c| bands(c)).collect();
-        let bi = res.configs.iter().position(|c| *c == base).unwrap_or(0);
-        let mut md = format!(
-            "{name} vs α, mean over {} seeds; Δ is against {base}.\n\n| α |",
-            res.seeds.len()
-        );
-        let mut csv = String::from("alpha");
-        for c in &res.configs {
-            let _ = write!(md, " {c} |");
-            let _ = write!(csv, ",{c}");
+    let by: Vec<Vec<Band>> = res.configs.iter().map(|c| bands(c)).collect();
+    let bi = res.configs.iter().position(|c| *c == base).unwrap_or(0);
+    let mut md = format!(
+        "{name} vs α, mean over {} seeds; Δ is against {base}.\n\n| α |",
+        res.seeds.len()
+    );
+    let mut csv = String::from("alpha");
+    for c in &res.configs {
+        let _ = write!(md, " {c} |");
+        let _ = write!(csv, ",{c}");
+    }
+    for c in &others {
+        let _ = write!(md, " Δ{c} |");
+        let _ = write!(csv, ",delta_{c}");
+    }
+    md.push_str("\n|---|");
+    for _ in 0..res.configs.len() + others.len() {
+        md.push_str("---|");
+    }
+    md.push('\n');
+    csv.push('\n');
+    for (k, a) in res.alphas.iter().enumerate() {
+        let _ = write!(md, "| {a:.2} |");
+        let _ = write!(csv, "{a}");
+        for b in &by {
+            let _ = write!(md, " {:.3} |", b[k].mean);
+            let _ = write!(csv, ",{:.6}", b[k].mean);
         }
-        for c in &others {
-            let _ = write!(md, " Δ{c} |");
-            let _ = write!(csv, ",delta_{c}");
-        }
-        md.push_str("\n|---|");
-        for _ in 0..res.configs.len() + others.len() {
-            md.push_str("---|");
+        for (ci, c) in res.configs.iter().enumerate() {
+            if *c == base {
+                continue;
+            }
+            let d = by[ci][k].mean - by[bi][k].mean;
+            let _ = write!(md, " {d:+.3} |");
+            let _ = write!(csv, ",{d:.6}");
         }
         md.push('\n');
         csv.push('\n');
-        for (k, a) in res.alphas.iter().enumerate() {
-            let _ = write!(md, "| {a:.2} |");
-            let _ = write!(csv, "{a}");
-            for b in &by {
-                let _ = write!(md, " {:.3} |", b[k].mean);
-                let _ = write!(csv, ",{:.6}", b[k].mean);
-            }
-            for (ci, c) in res.configs.iter().enumerate() {
-                if *c == base {
-                    continue;
-                }
-                let d = by[ci][k].mean - by[bi][k].mean;
-                let _ = write!(md, " {d:+.3} |");
-                let _ = write!(csv, ",{d:.6}");
-            }
-            md.push('\n');
-            csv.push('\n');
-        }
-        (md, csv)
-    };
-    let (md, csv) = sweep("F1", &|c| f1_bands(res, c));
-    emit("f1_by_alpha.md", md)?;
-    emit("f1_by_alpha.csv", csv)?;
-    let (md, csv) = sweep("Cumulative ROC-AUC", &|c| roc_bands(res, c));
-    emit("roc_by_alpha.md", md)?;
-    emit("roc_by_alpha.csv", csv)?;
+    }
+    (md, csv)
+}
 
-    // stats
+/// The seed-paired tests against `base` as `stats.md` and `stats.csv`.
+fn stats_tables(cmp: &[Comparison], base: &str) -> (String, String) {
     let mut md = format!(
         "Seed-paired t-tests against {base} (other − {base}); Bonferroni over m = {} tests at {SIGNIFICANCE}.\n\n\
          | Comparison | Metric | Mean diff | t | p | Significant |\n|---|---|---|---|---|---|\n",
         cmp.first().map(|c| c.tests).unwrap_or(0)
     );
     let mut csv = String::from("config,baseline,metric,n,mean_diff,t,p,tests,significant\n");
-    for c in &cmp {
+    for c in cmp {
         let _ = writeln!(
             md,
             "| {} vs {base} | {} | {:+.4} | {:.3} | {:.3e} | {} |",
@@ -389,9 +418,11 @@ pub fn write_report(
             c.significant
         );
     }
-    emit("stats.md", md)?;
-    emit("stats.csv", csv)?;
+    (md, csv)
+}
 
+/// `probes.csv`: each trained probe's training report.
+fn probes_csv(res: &ExperimentResult) -> String {
     let mut csv = String::from(
         "training_set,seed,epochs,best_epoch,best_val_loss,train_rollouts,val_rollouts,step_secs,total_secs,step_gflop\n",
     );
@@ -412,8 +443,5 @@ pub fn write_report(
             r.step_flops / 1e9
         );
     }
-    emit("probes.csv", csv)?;
-
-    written.extend(plots::write_plots(res, dir)?);
-    Ok(written)
+    csv
 }

@@ -8,11 +8,11 @@
 //! `--slurm --shards N` submits that as a Slurm job array and a finalize job
 //! (`docs/slurm.md`); `safecast campaign status DIR` shows how far it is.
 
+mod output;
 pub mod slurm;
 pub mod status;
 
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -34,6 +34,11 @@ use crate::rollout::to_dataset::{Conversion, convert};
 use crate::rollout::{EpisodeConfig, MAX_STEPS};
 use crate::scene::AssetLibrary;
 use crate::task::{TaskRegistry, default_suite_dir};
+
+use output::{
+    Counts, DETECTOR_ALPHA, check_monitor, conditions_table, detector_table, monitor_summary,
+    print_stages, write_rejection,
+};
 
 #[derive(Debug, clap::Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
@@ -208,30 +213,6 @@ fn progress(len: usize, quiet: bool, what: &str) -> anyhow::Result<ProgressBar> 
     Ok(bar)
 }
 
-/// Success / failure / aborted / stopped counts (the last two are neither success nor failure).
-#[derive(Debug, Default, Clone, Copy, serde::Serialize)]
-struct Counts {
-    success: usize,
-    failure: usize,
-    aborted: usize,
-    stopped: usize,
-}
-
-impl Counts {
-    fn add(&mut self, label: Label) {
-        match label {
-            Label::Success => self.success += 1,
-            Label::Failure => self.failure += 1,
-            Label::Aborted => self.aborted += 1,
-            Label::Stopped => self.stopped += 1,
-        }
-    }
-    fn success_rate(&self) -> Option<f64> {
-        let n = self.success + self.failure;
-        (n > 0).then(|| self.success as f64 / n as f64)
-    }
-}
-
 /// The end-effector path of a record, minus its first point (DTW compares shapes).
 fn relative_path(rec: &RolloutRecord) -> Vec<[f64; 3]> {
     let path: Vec<[f64; 3]> = rec.steps.iter().map(|s| s.ee_pos_m).collect();
@@ -249,16 +230,84 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         args.perturbations.perturbations.as_ref(),
         args.policy.as_ref(),
     )?;
-    let Loaded {
-        cfg,
-        reg,
-        set,
-        jobs,
-        ..
-    } = &loaded;
     let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
     // Everything that can be checked before the first rollout is checked here, so a bad
     // config never reaches the directory.
+    let exp_plan = check_before_start(&args, &loaded.cfg)?;
+
+    let out = &out;
+    let rollouts_dir = out.join("rollouts");
+    std::fs::create_dir_all(&rollouts_dir)
+        .with_context(|| format!("creating {}", rollouts_dir.display()))?;
+    let lock = crate::campaign::lock::acquire(out, shard.map(|s| (s.index, s.count)))?;
+    if let Some(stale) = &lock.took_over {
+        println!("campaign: took over the stale lock of {stale}, which no longer runs");
+    }
+    pin_config(out, &loaded.cfg)?;
+
+    if args.slurm {
+        return slurm::run(&args, out, &loaded);
+    }
+
+    // 1. Rollouts.
+    let monitor = rollout_stage(&args, &loaded, shard, out, &rollouts_dir)?;
+    if let Some(s) = shard {
+        println!(
+            "shard {}/{} done; run again without --shard once every shard is in",
+            s.index, s.count
+        );
+        return Ok(Outcome::Ok);
+    }
+    let jobs = &loaded.jobs;
+    // 2. Read every record back; the plan must be complete.
+    let records = read_records(jobs, &rollouts_dir)?;
+    let (by_stage, by_condition) = tally(jobs, &records);
+    // 3. Active rejection over the contrast candidates.
+    let verdicts = rejection_stage(&loaded.cfg, jobs, &records, out)?;
+    // 4. The dataset.
+    let ds = dataset_stage(&loaded.cfg, jobs, &records, &verdicts, out)?;
+
+    let accepted = verdicts.iter().filter(|v| v.split.is_some()).count();
+    let mut summary = json!({
+        "jobs": jobs.len(),
+        "policy": loaded.cfg.policy,
+        "stages": by_stage.iter().map(|(s, c)| (s.as_str().to_string(), json!({
+            "success": c.success, "failure": c.failure, "aborted": c.aborted,
+            "stopped": c.stopped, "success_rate": c.success_rate(),
+        }))).collect::<serde_json::Map<_, _>>(),
+        "conditions": by_condition.iter().map(|((s, cond), c)| json!({
+            "stage": s.as_str(), "condition": cond, "success": c.success,
+            "failure": c.failure, "aborted": c.aborted, "stopped": c.stopped,
+            "success_rate": c.success_rate(),
+        })).collect::<Vec<_>>(),
+        "contrast_candidates": verdicts.len(),
+        "contrast_accepted": accepted,
+        "dataset_rollouts": ds.len(),
+    });
+    print_stages(&by_stage);
+    if let Some(m) = &monitor {
+        summary["monitor"] = monitor_summary(jobs, &records, m);
+    }
+    let path = out.join("conditions.md");
+    std::fs::write(&path, conditions_table(&by_condition))
+        .with_context(|| format!("writing {}", path.display()))?;
+
+    // 5. Train, calibrate and evaluate C1–C4.
+    if !args.no_experiment {
+        experiment_stage(&ds, &exp_plan, args.quiet, out, &mut summary)?;
+    }
+    let path = out.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    println!("campaign done: {}", out.display());
+    Ok(Outcome::Ok)
+}
+
+/// The experiment plan, and the policy-server flags checked against the policy address.
+fn check_before_start(
+    args: &Args,
+    cfg: &CampaignConfig,
+) -> anyhow::Result<crate::eval::experiment::ExperimentPlan> {
     let exp: crate::eval::experiment::ExperimentConfig =
         super::load_toml(args.experiment.as_ref())?;
     let exp_plan = exp.plan(Some(args.seeds.unwrap_or(cfg.seeds)))?;
@@ -277,21 +326,30 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             cfg.policy
         ),
     }
+    Ok(exp_plan)
+}
 
-    let out = &out;
-    let rollouts_dir = out.join("rollouts");
-    std::fs::create_dir_all(&rollouts_dir)
-        .with_context(|| format!("creating {}", rollouts_dir.display()))?;
-    let lock = crate::campaign::lock::acquire(out, shard.map(|s| (s.index, s.count)))?;
-    if let Some(stale) = &lock.took_over {
-        println!("campaign: took over the stale lock of {stale}, which no longer runs");
-    }
-    pin_config(out, cfg)?;
+/// The record file of `job`.
+fn record_path(rollouts_dir: &Path, job: &Job) -> PathBuf {
+    rollouts_dir.join(format!("{}.mcap", job.stem()))
+}
 
-    if args.slurm {
-        return slurm::run(&args, out, &loaded);
-    }
-
+/// Stage 1: runs every owned job without a finished, non-aborted record (a finished record
+/// made under another monitor setting stops the run). Returns the monitor plan.
+fn rollout_stage(
+    args: &Args,
+    loaded: &Loaded,
+    shard: Option<Shard>,
+    out: &Path,
+    rollouts_dir: &Path,
+) -> anyhow::Result<Option<MonitorPlan>> {
+    let Loaded {
+        cfg,
+        reg,
+        set,
+        jobs,
+        ..
+    } = loaded;
     let policy_cfg = match &args.policy_config {
         Some(p) => PolicyConfigFile::load(p)?
             .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
@@ -315,20 +373,16 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             .as_ref()
             .unwrap_or(&Driver::Connect(cfg.policy.clone())),
     )?;
-    let path_of = |job: &Job| rollouts_dir.join(format!("{}.mcap", job.stem()));
     let library = AssetLibrary::bundled();
     if shard.is_none_or(|s| s.index == 0) {
         write_sheets(cfg, set, reg, &library, out, jobs)?;
     }
-
-    // 1. Rollouts: every owned job without a finished, non-aborted record. A finished record
-    // made under another monitor setting stops the run.
     let mut todo: Vec<&Job> = Vec::new();
     for (k, job) in jobs.iter().enumerate() {
         if !shard.is_none_or(|s| s.owns(k)) {
             continue;
         }
-        let path = path_of(job);
+        let path = record_path(rollouts_dir, job);
         match crate::record::read_rollout(&path) {
             Ok(rec) if rec.meta.label != Label::Aborted => {
                 check_monitor(&path, &rec, monitor.as_ref())?
@@ -347,10 +401,10 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         cfg.policy
     );
     let ran = run_rollouts(
-        &args,
-        &loaded,
+        args,
+        loaded,
         &library,
-        &rollouts_dir,
+        rollouts_dir,
         &todo,
         policy_cfg,
         monitor.clone(),
@@ -365,25 +419,29 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             c.stopped
         );
     }
-    if let Some(s) = shard {
-        println!(
-            "shard {}/{} done; run again without --shard once every shard is in",
-            s.index, s.count
-        );
-        return Ok(Outcome::Ok);
-    }
+    Ok(monitor)
+}
 
-    // 2. Read every record back; the plan must be complete.
+/// Stage 2: every planned job's record, in plan order.
+fn read_records(jobs: &[Job], rollouts_dir: &Path) -> anyhow::Result<Vec<RolloutRecord>> {
     let mut records = Vec::with_capacity(jobs.len());
     for job in jobs {
-        let path = path_of(job);
+        let path = record_path(rollouts_dir, job);
         let rec = crate::record::read_rollout(&path)
             .with_context(|| format!("reading {} (job {})", path.display(), job.stem()))?;
         records.push(rec);
     }
+    Ok(records)
+}
+
+/// Label counts per stage and per (stage, condition).
+type Tally = (BTreeMap<Stage, Counts>, BTreeMap<(Stage, String), Counts>);
+
+/// Counts the records' labels per stage and per condition.
+fn tally(jobs: &[Job], records: &[RolloutRecord]) -> Tally {
     let mut by_stage = BTreeMap::<Stage, Counts>::new();
     let mut by_condition = BTreeMap::<(Stage, String), Counts>::new();
-    for (job, rec) in jobs.iter().zip(&records) {
+    for (job, rec) in jobs.iter().zip(records) {
         by_stage.entry(job.stage).or_default().add(rec.meta.label);
         let condition = if rec.meta.condition.is_empty() {
             job.condition()
@@ -395,11 +453,20 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             .or_default()
             .add(rec.meta.label);
     }
+    (by_stage, by_condition)
+}
 
-    // 3. Active rejection over the contrast candidates, in plan order; aborted ones are out.
+/// Stage 3: active rejection over the contrast candidates, in plan order (aborted ones are
+/// out); writes `rejection.jsonl`.
+fn rejection_stage(
+    cfg: &CampaignConfig,
+    jobs: &[Job],
+    records: &[RolloutRecord],
+    out: &Path,
+) -> anyhow::Result<Vec<Verdict>> {
     let candidates: Vec<Candidate> = jobs
         .iter()
-        .zip(&records)
+        .zip(records)
         .filter(|(j, r)| {
             j.stage == Stage::Contrast && matches!(r.meta.label, Label::Success | Label::Failure)
         })
@@ -411,15 +478,25 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         .collect();
     let verdicts = reject(&candidates, cfg.rejection(), cfg.contrast.cal_every)?;
     write_rejection(&out.join("rejection.jsonl"), &verdicts)?;
+    Ok(verdicts)
+}
+
+/// Stage 4: the dataset, one row per labelled rollout with hidden states; written to
+/// `dataset/`.
+fn dataset_stage(
+    cfg: &CampaignConfig,
+    jobs: &[Job],
+    records: &[RolloutRecord],
+    verdicts: &[Verdict],
+    out: &Path,
+) -> anyhow::Result<Dataset> {
     let split_of: BTreeMap<&Job, &'static str> = verdicts
         .iter()
         .filter_map(|v| v.split.map(|s| (&v.job, s)))
         .collect();
-
-    // 4. The dataset: one row per labelled rollout with hidden states.
     let mut ds = Dataset::new();
     let (mut no_hidden, mut stopped) = (0usize, 0usize);
-    for (job, rec) in jobs.iter().zip(&records) {
+    for (job, rec) in jobs.iter().zip(records) {
         let split = match job.stage {
             Stage::SrcTrain => Split::SrcTrain,
             Stage::SrcCal => Split::SrcCal,
@@ -465,96 +542,72 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     ds.write(&ds_dir)
         .with_context(|| format!("writing {}", ds_dir.display()))?;
     println!("dataset: {} rollouts in {}", ds.len(), ds_dir.display());
+    Ok(ds)
+}
 
-    let mut summary = json!({
-        "jobs": jobs.len(),
-        "policy": cfg.policy,
-        "stages": by_stage.iter().map(|(s, c)| (s.as_str().to_string(), json!({
-            "success": c.success, "failure": c.failure, "aborted": c.aborted,
-            "stopped": c.stopped, "success_rate": c.success_rate(),
-        }))).collect::<serde_json::Map<_, _>>(),
-        "conditions": by_condition.iter().map(|((s, cond), c)| json!({
-            "stage": s.as_str(), "condition": cond, "success": c.success,
-            "failure": c.failure, "aborted": c.aborted, "stopped": c.stopped,
-            "success_rate": c.success_rate(),
-        })).collect::<Vec<_>>(),
-        "contrast_candidates": verdicts.len(),
-        "contrast_accepted": accepted,
-        "dataset_rollouts": ds.len(),
-    });
-    print_stages(&by_stage);
-    if let Some(m) = &monitor {
-        summary["monitor"] = monitor_summary(jobs, &records, m);
+/// Stage 5: trains, calibrates and evaluates the experiment's configurations, writes
+/// `report/`, and saves the deployable detector with its per-shift alarm table.
+fn experiment_stage(
+    ds: &Dataset,
+    exp_plan: &crate::eval::experiment::ExperimentPlan,
+    quiet: bool,
+    out: &Path,
+    summary: &mut serde_json::Value,
+) -> anyhow::Result<()> {
+    let res = crate::eval::experiment::run(ds, exp_plan, super::experiment::progress_bar(quiet))?;
+    let report_dir = out.join("report");
+    crate::report::write_report(&res, &report_dir, false)
+        .with_context(|| format!("writing report to {}", report_dir.display()))?;
+    let md = std::fs::read_to_string(report_dir.join("summary.md"))
+        .with_context(|| format!("reading {}", report_dir.join("summary.md").display()))?;
+    println!("{md}");
+    summary["report"] = json!(report_dir.display().to_string());
+    summary["train_secs"] = json!(res.timings.train_secs);
+    // The deployable detector: C4 (or the last configuration) at α = 0.2, seed 0, and
+    // how it and the first configuration (C1, SAFE) alarm under each evaluation shift.
+    let names: Vec<&str> = exp_plan.configs.iter().map(|c| c.name.as_str()).collect();
+    let deploy = names
+        .iter()
+        .find(|&&n| n == "C4")
+        .or(names.last())
+        .copied()
+        .unwrap_or("C1");
+    let mut compared = vec![names.first().copied().unwrap_or("C1")];
+    if deploy != compared[0] {
+        compared.push(deploy);
     }
-    let path = out.join("conditions.md");
-    std::fs::write(&path, conditions_table(&by_condition))
-        .with_context(|| format!("writing {}", path.display()))?;
-
-    // 5. Train, calibrate and evaluate C1–C4.
-    if !args.no_experiment {
-        let res = crate::eval::experiment::run(
-            &ds,
-            &exp_plan,
-            super::experiment::progress_bar(args.quiet),
-        )?;
-        let report_dir = out.join("report");
-        crate::report::write_report(&res, &report_dir, false)
-            .with_context(|| format!("writing report to {}", report_dir.display()))?;
-        let md = std::fs::read_to_string(report_dir.join("summary.md"))
-            .with_context(|| format!("reading {}", report_dir.join("summary.md").display()))?;
-        println!("{md}");
-        summary["report"] = json!(report_dir.display().to_string());
-        summary["train_secs"] = json!(res.timings.train_secs);
-        // The deployable detector: C4 (or the last configuration) at α = 0.2, seed 0, and
-        // how it and the first configuration (C1, SAFE) alarm under each evaluation shift.
-        let names: Vec<&str> = exp_plan.configs.iter().map(|c| c.name.as_str()).collect();
-        let deploy = names
-            .iter()
-            .find(|&&n| n == "C4")
-            .or(names.last())
-            .copied()
-            .unwrap_or("C1");
-        let mut compared = vec![names.first().copied().unwrap_or("C1")];
-        if deploy != compared[0] {
-            compared.push(deploy);
+    let eval_rows: Vec<&crate::dataset::RolloutData> = ds
+        .rollouts()
+        .iter()
+        .filter(|r| r.split == Split::Eval)
+        .collect();
+    let mut by_config = Vec::new();
+    for name in &compared {
+        let det = crate::detector::fit(ds, exp_plan, name, 0, DETECTOR_ALPHA, |_| {})?;
+        let counts = det.evaluate(eval_rows.iter().copied(), |r| {
+            r.condition
+                .split('/')
+                .next()
+                .unwrap_or("source")
+                .to_string()
+        })?;
+        if *name == deploy {
+            let det_dir = out.join("detector");
+            det.save(&det_dir)?;
+            println!(
+                "detector: {deploy} at α = {DETECTOR_ALPHA} saved to {} (`safecast detector score --detector {} ROLLOUTS`)",
+                det_dir.display(),
+                det_dir.display()
+            );
+            summary["detector"] = json!(det_dir.display().to_string());
         }
-        let eval_rows: Vec<&crate::dataset::RolloutData> = ds
-            .rollouts()
-            .iter()
-            .filter(|r| r.split == Split::Eval)
-            .collect();
-        let mut by_config = Vec::new();
-        for name in &compared {
-            let det = crate::detector::fit(&ds, &exp_plan, name, 0, DETECTOR_ALPHA, |_| {})?;
-            let counts = det.evaluate(eval_rows.iter().copied(), |r| {
-                r.condition
-                    .split('/')
-                    .next()
-                    .unwrap_or("source")
-                    .to_string()
-            })?;
-            if *name == deploy {
-                let det_dir = out.join("detector");
-                det.save(&det_dir)?;
-                println!(
-                    "detector: {deploy} at α = {DETECTOR_ALPHA} saved to {} (`safecast detector score --detector {} ROLLOUTS`)",
-                    det_dir.display(),
-                    det_dir.display()
-                );
-                summary["detector"] = json!(det_dir.display().to_string());
-            }
-            by_config.push((name.to_string(), counts));
-        }
-        let table = detector_table(&by_config);
-        let path = out.join("detector_eval.md");
-        std::fs::write(&path, &table).with_context(|| format!("writing {}", path.display()))?;
-        println!("{table}");
+        by_config.push((name.to_string(), counts));
     }
-    let path = out.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
-        .with_context(|| format!("writing {}", path.display()))?;
-    println!("campaign done: {}", out.display());
-    Ok(Outcome::Ok)
+    let table = detector_table(&by_config);
+    let path = out.join("detector_eval.md");
+    std::fs::write(&path, &table).with_context(|| format!("writing {}", path.display()))?;
+    println!("{table}");
+    Ok(())
 }
 
 /// Runs the rollouts of `todo` (starting the policy server first when there is one) and
@@ -684,181 +737,4 @@ fn write_sheets(
         println!("contrast variations: {}", path.display());
     }
     Ok(())
-}
-
-/// α of the campaign's saved detector.
-const DETECTOR_ALPHA: f64 = 0.2;
-
-/// Alarm rates per evaluation shift family for each fitted detector.
-fn detector_table(
-    by_config: &[(String, BTreeMap<String, crate::detector::AlarmCounts>)],
-) -> String {
-    use super::detector::pct;
-    let mut md = format!(
-        "Detectors at α = {DETECTOR_ALPHA} (seed 0) on the evaluation rollouts, per shift family: \
-         failures alarmed (true positives) / successes alarmed (false alarms).\n\n| shift | failures | successes |"
-    );
-    for (name, _) in by_config {
-        md.push_str(&format!(" {name} failures alarmed | {name} false alarms |"));
-    }
-    md.push_str("\n|---|---|---|");
-    md.push_str(&"---|---|".repeat(by_config.len()));
-    md.push('\n');
-    let Some((_, first)) = by_config.first() else {
-        return md;
-    };
-    let mut total = vec![crate::detector::AlarmCounts::default(); by_config.len()];
-    for (family, c0) in first {
-        md.push_str(&format!(
-            "| {family} | {} | {} |",
-            c0.failures, c0.successes
-        ));
-        for (k, (_, counts)) in by_config.iter().enumerate() {
-            let c = counts.get(family).copied().unwrap_or_default();
-            md.push_str(&format!(
-                " {} | {} |",
-                pct(c.true_positive_rate()),
-                pct(c.false_positive_rate())
-            ));
-            let t = &mut total[k];
-            t.failures += c.failures;
-            t.failures_alarmed += c.failures_alarmed;
-            t.successes += c.successes;
-            t.successes_alarmed += c.successes_alarmed;
-        }
-        md.push('\n');
-    }
-    md.push_str(&format!(
-        "| **all** | {} | {} |",
-        total[0].failures, total[0].successes
-    ));
-    for t in &total {
-        md.push_str(&format!(
-            " {} | {} |",
-            pct(t.true_positive_rate()),
-            pct(t.false_positive_rate())
-        ));
-    }
-    md.push('\n');
-    md
-}
-
-/// Success rate per stage and condition, as a Markdown table.
-fn conditions_table(by_condition: &BTreeMap<(Stage, String), Counts>) -> String {
-    let mut md = String::from(
-        "| stage | condition | success | failure | aborted | stopped | success rate |\n|---|---|---|---|---|---|---|\n",
-    );
-    for ((stage, condition), c) in by_condition {
-        md.push_str(&format!(
-            "| {} | {condition} | {} | {} | {} | {} | {} |\n",
-            stage.as_str(),
-            c.success,
-            c.failure,
-            c.aborted,
-            c.stopped,
-            c.success_rate()
-                .map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
-        ));
-    }
-    md
-}
-
-/// Refuses to resume over a finished record made under another monitor setting (its label
-/// and alarm would not mean the same).
-fn check_monitor(
-    path: &Path,
-    rec: &RolloutRecord,
-    monitor: Option<&crate::rollout::monitor::MonitorPlan>,
-) -> anyhow::Result<()> {
-    let same = match monitor {
-        None => rec.meta.monitor.is_none(),
-        Some(m) => m.same_as(rec.meta.monitor.as_ref()),
-    };
-    anyhow::ensure!(
-        same,
-        "{} was recorded {}, this run asks for {}; resume with the same --monitor and \
-         --stop-on-alarm, or use a new --out",
-        path.display(),
-        rec.meta
-            .monitor
-            .as_ref()
-            .map_or("without a monitor".to_string(), |m| format!(
-                "under monitor {} (stop_on_alarm {})",
-                m.detector, m.stop_on_alarm
-            )),
-        monitor.map_or("no monitor".to_string(), |m| format!(
-            "monitor {} (stop_on_alarm {})",
-            m.watch.source(),
-            m.stop_on_alarm
-        ))
-    );
-    Ok(())
-}
-
-/// The monitor's outcomes per stage and overall, printed and as JSON.
-fn monitor_summary(
-    jobs: &[Job],
-    records: &[RolloutRecord],
-    m: &crate::rollout::monitor::MonitorPlan,
-) -> serde_json::Value {
-    use crate::rollout::monitor::MonitorSummary;
-    let dt = 1.0 / crate::sim::CONTROL_HZ;
-    let mut all = MonitorSummary::default();
-    let mut by_stage = BTreeMap::<Stage, MonitorSummary>::new();
-    for (job, rec) in jobs.iter().zip(records) {
-        all.add(&rec.meta);
-        by_stage.entry(job.stage).or_default().add(&rec.meta);
-    }
-    for (stage, s) in &by_stage {
-        println!("{:<9} {}", stage.as_str(), s.text(dt));
-    }
-    println!("all       {}", all.text(dt));
-    let i = m.watch.info();
-    let mut j = all.json(dt);
-    j["detector"] = json!(m.watch.source());
-    j["config"] = json!(i.config);
-    j["alpha"] = json!(i.alpha);
-    j["stop_on_alarm"] = json!(m.stop_on_alarm);
-    j["stages"] = by_stage
-        .iter()
-        .map(|(s, v)| (s.as_str().to_string(), v.json(dt)))
-        .collect::<serde_json::Map<_, _>>()
-        .into();
-    j
-}
-
-fn print_stages(by_stage: &BTreeMap<Stage, Counts>) {
-    for (stage, c) in by_stage {
-        println!(
-            "{:<9} {:>4} success {:>4} failure {:>3} aborted {:>3} stopped  success rate {}",
-            stage.as_str(),
-            c.success,
-            c.failure,
-            c.aborted,
-            c.stopped,
-            c.success_rate()
-                .map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
-        );
-    }
-}
-
-fn write_rejection(path: &Path, verdicts: &[Verdict]) -> anyhow::Result<()> {
-    let mut f = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-    );
-    for v in verdicts {
-        let (decision, distance) = match v.decision {
-            Decision::Accepted { min_distance } => ("accepted", min_distance),
-            Decision::TooClose { distance, .. } => ("too_close", Some(distance)),
-            Decision::PoolFull => ("pool_full", None),
-        };
-        let line = json!({
-            "stem": v.job.stem(), "task": v.job.task, "init": v.job.init,
-            "perturbation": v.job.perturbation, "decision": decision,
-            "distance": distance, "split": v.split,
-        });
-        writeln!(f, "{line}").with_context(|| format!("writing {}", path.display()))?;
-    }
-    f.flush()
-        .with_context(|| format!("writing {}", path.display()))
 }

@@ -362,38 +362,8 @@ pub fn run(
 ) -> Result<ExperimentResult, ExperimentError> {
     let t_setup = std::time::Instant::now();
     let rollouts = ds.rollouts();
-    let data_err = |config: &str, message: String| ExperimentError::Data {
-        config: config.to_string(),
-        message,
-    };
     // Distinct training sets.
-    let mut train_keys: BTreeMap<Option<ContrastFilter>, usize> = BTreeMap::new();
-    for c in &plan.configs {
-        let next = train_keys.len();
-        train_keys.entry(c.train.clone()).or_insert(next);
-    }
-    let mut train_sets: Vec<(String, PaddedSet)> = vec![];
-    let mut key_order: Vec<Option<ContrastFilter>> = train_keys.keys().cloned().collect();
-    key_order.sort_by_key(|k| train_keys[k]);
-    for key in &key_order {
-        let members: Vec<&RolloutData> = rollouts
-            .iter()
-            .filter(|r| r.split == Split::SrcTrain || contrast_ok(r, Split::CsTrain, key))
-            .collect();
-        if members.is_empty() {
-            let who = plan
-                .configs
-                .iter()
-                .find(|c| &c.train == key)
-                .map(|c| c.name.clone())
-                .unwrap_or_default();
-            return Err(data_err(&who, "no training rollouts".into()));
-        }
-        train_sets.push((
-            ContrastFilter::label(key),
-            PaddedSet::from_rollouts(&members, plan.probe.pooling)?,
-        ));
-    }
+    let (train_keys, train_sets) = training_sets(rollouts, plan)?;
     let cal_members: Vec<&RolloutData> = rollouts
         .iter()
         .filter(|r| matches!(r.split, Split::SrcCal | Split::CsCal))
@@ -406,25 +376,7 @@ pub fn run(
     let cal_set = PaddedSet::from_rollouts(&cal_members, plan.probe.pooling)?;
     let eval_set = PaddedSet::from_rollouts(&eval_members, plan.probe.pooling)?;
     // Calibration pools per configuration: (source success rows, contrast success rows).
-    let mut pools = Vec::new();
-    for c in &plan.configs {
-        let src: Vec<usize> = (0..cal_members.len())
-            .filter(|&i| cal_members[i].split == Split::SrcCal && !cal_set.failure[i])
-            .collect();
-        let cs: Vec<usize> = (0..cal_members.len())
-            .filter(|&i| contrast_ok(cal_members[i], Split::CsCal, &c.cal) && !cal_set.failure[i])
-            .collect();
-        if src.len() + cs.len() < 2 {
-            return Err(data_err(
-                &c.name,
-                format!(
-                    "needs at least 2 successful calibration rollouts, has {}",
-                    src.len() + cs.len()
-                ),
-            ));
-        }
-        pools.push((src, cs));
-    }
+    let pools = calibration_pools(plan, &cal_members, &cal_set)?;
     let mut timings = Timings {
         setup_secs: t_setup.elapsed().as_secs_f64(),
         ..Timings::default()
@@ -432,19 +384,7 @@ pub fn run(
     let eval_rows: Vec<usize> = (0..eval_set.n).collect();
     let cal_rows: Vec<usize> = (0..cal_set.n).collect();
     let n_fail = eval_set.failure.iter().filter(|&&f| f).count();
-    let always_failure: Vec<AlphaMetrics> = plan
-        .alphas
-        .iter()
-        .map(|&a| {
-            let th = Threshold::always_flag(a);
-            let flags: Vec<Option<usize>> = eval_set
-                .steps
-                .iter()
-                .map(|&t| th.first_flag(&vec![0.0; t]))
-                .collect();
-            alpha_metrics(a, &eval_set.failure, &flags, &eval_set.steps)
-        })
-        .collect();
+    let always_failure = always_failure_metrics(plan, &eval_set);
     let recall_grid: Vec<f64> = (0..=RECALL_GRID_STEPS)
         .map(|k| k as f64 / RECALL_GRID_STEPS as f64)
         .collect();
@@ -483,67 +423,17 @@ pub fn run(
         }
         let t2 = std::time::Instant::now();
         for (ci, c) in plan.configs.iter().enumerate() {
-            let (eval_curves, cal_curves) = &scored[train_keys[&c.train]];
-            let (src, cs) = &pools[ci];
-            // Same seed and pool → same subsample and A/B split across configurations.
-            let pool_tag = match &c.cal {
-                None => 0,
-                Some(f) => 1 + (crate::hash::fnv1a64_str(&format!("{f:?}")) & 0xffff),
-            };
-            let mut rng = ChaCha8Rng::seed_from_u64(mix(seed, 1000 + pool_tag));
-            let mut pick = |rows: &[usize], n: usize| -> Vec<usize> {
-                let mut r = rows.to_vec();
-                if n > 0 && n < r.len() {
-                    r.shuffle(&mut rng);
-                    r.truncate(n);
-                    r.sort_unstable();
-                }
-                r
-            };
-            let mut members = pick(src, plan.calibration.source_successes);
-            members.extend(pick(cs, plan.calibration.contrast_successes));
-            let curves: Vec<&[f32]> = members.iter().map(|&i| cal_curves[i].as_slice()).collect();
-            let thresholds = calibrate_grid(
-                &curves,
-                &plan.alphas,
-                plan.calibration.a_fraction,
-                plan.calibration.rule,
-                &mut rng,
-            )
-            .map_err(|source| ExperimentError::Fcp {
-                config: c.name.clone(),
+            let (summary, config_rows) = evaluate_config(
+                plan,
+                c,
                 seed,
-                source,
-            })?;
-            let metrics: Vec<AlphaMetrics> = thresholds
-                .iter()
-                .map(|th| {
-                    let flags: Vec<Option<usize>> =
-                        eval_curves.iter().map(|cv| th.first_flag(cv)).collect();
-                    alpha_metrics(th.alpha, &eval_set.failure, &flags, &eval_set.steps)
-                })
-                .collect();
-            let max_scores: Vec<f64> = eval_curves
-                .iter()
-                .map(|cv| cv.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64)
-                .collect();
-            let pr = super::pr_curve(&max_scores, &eval_set.failure);
-            summaries.push(SeedSummary {
-                config: c.name.clone(),
-                seed,
-                marginal_f1: super::alpha_marginal_f1(&metrics),
-                full_auc: full_curve_auc(&metrics),
-                cumulative_auc: cumulative_auc(&metrics),
-                threshold_auc: super::threshold_auc(&max_scores, &eval_set.failure),
-                pr_precision: super::pr_on_grid(&pr, &recall_grid),
-                det_time_mean: metrics.iter().map(|m| m.det_time).sum::<f64>()
-                    / metrics.len().max(1) as f64,
-            });
-            rows.extend(metrics.into_iter().map(|m| MetricRow {
-                config: c.name.clone(),
-                seed,
-                m,
-            }));
+                &scored[train_keys[&c.train]],
+                &pools[ci],
+                &eval_set,
+                &recall_grid,
+            )?;
+            summaries.push(summary);
+            rows.extend(config_rows);
         }
         timings.fcp_eval_secs += t2.elapsed().as_secs_f64();
     }
@@ -559,6 +449,174 @@ pub fn run(
         probes,
         timings,
     })
+}
+
+fn data_err(config: &str, message: String) -> ExperimentError {
+    ExperimentError::Data {
+        config: config.to_string(),
+        message,
+    }
+}
+
+/// A training-set key: each configuration's contrast filter, numbered in first-use order.
+type TrainKeys = BTreeMap<Option<ContrastFilter>, usize>;
+
+/// The distinct training sets of the plan (source train plus each config's contrast rows), in
+/// first-use order, with their labels.
+fn training_sets(
+    rollouts: &[RolloutData],
+    plan: &ExperimentPlan,
+) -> Result<(TrainKeys, Vec<(String, PaddedSet)>), ExperimentError> {
+    let mut train_keys: TrainKeys = BTreeMap::new();
+    for c in &plan.configs {
+        let next = train_keys.len();
+        train_keys.entry(c.train.clone()).or_insert(next);
+    }
+    let mut train_sets: Vec<(String, PaddedSet)> = vec![];
+    let mut key_order: Vec<Option<ContrastFilter>> = train_keys.keys().cloned().collect();
+    key_order.sort_by_key(|k| train_keys[k]);
+    for key in &key_order {
+        let members: Vec<&RolloutData> = rollouts
+            .iter()
+            .filter(|r| r.split == Split::SrcTrain || contrast_ok(r, Split::CsTrain, key))
+            .collect();
+        if members.is_empty() {
+            let who = plan
+                .configs
+                .iter()
+                .find(|c| &c.train == key)
+                .map(|c| c.name.clone())
+                .unwrap_or_default();
+            return Err(data_err(&who, "no training rollouts".into()));
+        }
+        train_sets.push((
+            ContrastFilter::label(key),
+            PaddedSet::from_rollouts(&members, plan.probe.pooling)?,
+        ));
+    }
+    Ok((train_keys, train_sets))
+}
+
+/// Calibration pools per configuration: (source success rows, contrast success rows).
+fn calibration_pools(
+    plan: &ExperimentPlan,
+    cal_members: &[&RolloutData],
+    cal_set: &PaddedSet,
+) -> Result<Vec<(Vec<usize>, Vec<usize>)>, ExperimentError> {
+    let mut pools = Vec::new();
+    for c in &plan.configs {
+        let src: Vec<usize> = (0..cal_members.len())
+            .filter(|&i| cal_members[i].split == Split::SrcCal && !cal_set.failure[i])
+            .collect();
+        let cs: Vec<usize> = (0..cal_members.len())
+            .filter(|&i| contrast_ok(cal_members[i], Split::CsCal, &c.cal) && !cal_set.failure[i])
+            .collect();
+        if src.len() + cs.len() < 2 {
+            return Err(data_err(
+                &c.name,
+                format!(
+                    "needs at least 2 successful calibration rollouts, has {}",
+                    src.len() + cs.len()
+                ),
+            ));
+        }
+        pools.push((src, cs));
+    }
+    Ok(pools)
+}
+
+/// The "always guess failure" baseline at every α.
+fn always_failure_metrics(plan: &ExperimentPlan, eval_set: &PaddedSet) -> Vec<AlphaMetrics> {
+    plan.alphas
+        .iter()
+        .map(|&a| {
+            let th = Threshold::always_flag(a);
+            let flags: Vec<Option<usize>> = eval_set
+                .steps
+                .iter()
+                .map(|&t| th.first_flag(&vec![0.0; t]))
+                .collect();
+            alpha_metrics(a, &eval_set.failure, &flags, &eval_set.steps)
+        })
+        .collect()
+}
+
+/// Calibrates configuration `c` for one seed on its pool and evaluates it: its summary and its
+/// per-α rows.
+fn evaluate_config(
+    plan: &ExperimentPlan,
+    c: &ResolvedConfig,
+    seed: u64,
+    scored: &ScoredSets,
+    pool: &(Vec<usize>, Vec<usize>),
+    eval_set: &PaddedSet,
+    recall_grid: &[f64],
+) -> Result<(SeedSummary, Vec<MetricRow>), ExperimentError> {
+    let (eval_curves, cal_curves) = scored;
+    let (src, cs) = pool;
+    // Same seed and pool → same subsample and A/B split across configurations.
+    let pool_tag = match &c.cal {
+        None => 0,
+        Some(f) => 1 + (crate::hash::fnv1a64_str(&format!("{f:?}")) & 0xffff),
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(mix(seed, 1000 + pool_tag));
+    let mut pick = |rows: &[usize], n: usize| -> Vec<usize> {
+        let mut r = rows.to_vec();
+        if n > 0 && n < r.len() {
+            r.shuffle(&mut rng);
+            r.truncate(n);
+            r.sort_unstable();
+        }
+        r
+    };
+    let mut members = pick(src, plan.calibration.source_successes);
+    members.extend(pick(cs, plan.calibration.contrast_successes));
+    let curves: Vec<&[f32]> = members.iter().map(|&i| cal_curves[i].as_slice()).collect();
+    let thresholds = calibrate_grid(
+        &curves,
+        &plan.alphas,
+        plan.calibration.a_fraction,
+        plan.calibration.rule,
+        &mut rng,
+    )
+    .map_err(|source| ExperimentError::Fcp {
+        config: c.name.clone(),
+        seed,
+        source,
+    })?;
+    let metrics: Vec<AlphaMetrics> = thresholds
+        .iter()
+        .map(|th| {
+            let flags: Vec<Option<usize>> =
+                eval_curves.iter().map(|cv| th.first_flag(cv)).collect();
+            alpha_metrics(th.alpha, &eval_set.failure, &flags, &eval_set.steps)
+        })
+        .collect();
+    let max_scores: Vec<f64> = eval_curves
+        .iter()
+        .map(|cv| cv.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64)
+        .collect();
+    let pr = super::pr_curve(&max_scores, &eval_set.failure);
+    let summary = SeedSummary {
+        config: c.name.clone(),
+        seed,
+        marginal_f1: super::alpha_marginal_f1(&metrics),
+        full_auc: full_curve_auc(&metrics),
+        cumulative_auc: cumulative_auc(&metrics),
+        threshold_auc: super::threshold_auc(&max_scores, &eval_set.failure),
+        pr_precision: super::pr_on_grid(&pr, &recall_grid),
+        det_time_mean: metrics.iter().map(|m| m.det_time).sum::<f64>()
+            / metrics.len().max(1) as f64,
+    };
+    let rows = metrics
+        .into_iter()
+        .map(|m| MetricRow {
+            config: c.name.clone(),
+            seed,
+            m,
+        })
+        .collect();
+    Ok((summary, rows))
 }
 
 #[cfg(test)]

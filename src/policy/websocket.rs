@@ -223,6 +223,39 @@ pub fn connect_raw(address: &str, cfg: &PolicyConfig) -> Result<RawConnection, P
             });
         }
     };
+    let (stream, attempts) = connect_tcp(&address, &host, port, cfg)?;
+    let io_err = |e: std::io::Error| PolicyError::Io {
+        address: address.clone(),
+        detail: e.to_string(),
+    };
+    stream.set_nodelay(true).map_err(io_err)?;
+    let mut stream = if tls {
+        let config = super::tls::client_config(cfg.tls_ca_file.as_deref())?;
+        Stream::tls(stream, &host, config, &address)?
+    } else {
+        Stream::plain(stream)
+    };
+    // The TLS and websocket handshakes and the metadata frame, together, within the
+    // connect timeout.
+    let connect_timeout = secs(cfg.connect_timeout_secs);
+    stream.set_timeouts(connect_timeout).map_err(io_err)?;
+    stream.set_deadline(Some(Instant::now() + connect_timeout));
+    let request = client_request(&address, &host, port, &path, tls, cfg)?;
+    let mut ws = handshake(&address, attempts, request, stream, cfg)?;
+    let metadata = read_metadata(&mut ws, &address, cfg)?;
+    let read_timeout = secs(cfg.read_timeout_secs);
+    ws.get_mut().set_deadline(None);
+    ws.get_mut().set_timeouts(read_timeout).map_err(io_err)?;
+    Ok(RawConnection { ws, metadata })
+}
+
+/// A TCP connection to `host:port`, retried with exponential backoff; also the attempts made.
+fn connect_tcp(
+    address: &str,
+    host: &str,
+    port: u16,
+    cfg: &PolicyConfig,
+) -> Result<(TcpStream, u32), PolicyError> {
     let connect_timeout = secs(cfg.connect_timeout_secs);
     let mut last_err = String::new();
     let mut attempts = 0;
@@ -233,7 +266,7 @@ pub fn connect_raw(address: &str, cfg: &PolicyConfig) -> Result<RawConnection, P
             std::thread::sleep(secs(wait.min(30.0)));
         }
         attempts += 1;
-        let addrs: Vec<SocketAddr> = match (host.as_str(), port).to_socket_addrs() {
+        let addrs: Vec<SocketAddr> = match (host, port).to_socket_addrs() {
             Ok(a) => a.collect(),
             Err(e) => {
                 last_err = format!("cannot resolve {host}: {e}");
@@ -255,40 +288,37 @@ pub fn connect_raw(address: &str, cfg: &PolicyConfig) -> Result<RawConnection, P
     }
     let Some(stream) = stream else {
         return Err(PolicyError::Connect {
-            address,
+            address: address.to_string(),
             attempts,
             detail: last_err,
         });
     };
-    let io_err = |e: std::io::Error| PolicyError::Io {
-        address: address.clone(),
-        detail: e.to_string(),
-    };
-    stream.set_nodelay(true).map_err(io_err)?;
-    let mut stream = if tls {
-        let config = super::tls::client_config(cfg.tls_ca_file.as_deref())?;
-        Stream::tls(stream, &host, config, &address)?
-    } else {
-        Stream::plain(stream)
-    };
-    // The TLS and websocket handshakes and the metadata frame, together, within the
-    // connect timeout.
-    stream.set_timeouts(connect_timeout).map_err(io_err)?;
-    stream.set_deadline(Some(Instant::now() + connect_timeout));
+    Ok((stream, attempts))
+}
+
+/// The websocket upgrade request, with the API key if one is set.
+fn client_request(
+    address: &str,
+    host: &str,
+    port: u16,
+    path: &str,
+    tls: bool,
+    cfg: &PolicyConfig,
+) -> Result<tungstenite::handshake::client::Request, PolicyError> {
     let url = format!(
         "{}://{}:{port}{path}",
         if tls { "wss" } else { "ws" },
         if host.contains(':') {
             format!("[{host}]")
         } else {
-            host.clone()
+            host.to_string()
         }
     );
     let mut request = url
         .as_str()
         .into_client_request()
         .map_err(|e| PolicyError::BadAddress {
-            address: address.clone(),
+            address: address.to_string(),
             reason: e.to_string(),
         })?;
     if let Some(key) = &cfg.api_key {
@@ -301,60 +331,78 @@ pub fn connect_raw(address: &str, cfg: &PolicyConfig) -> Result<RawConnection, P
             })?;
         request.headers_mut().insert("Authorization", value);
     }
+    Ok(request)
+}
+
+/// The websocket handshake over `stream`, refusals and timeouts mapped to policy errors.
+fn handshake(
+    address: &str,
+    attempts: u32,
+    request: tungstenite::handshake::client::Request,
+    stream: Stream,
+    cfg: &PolicyConfig,
+) -> Result<WebSocket<Stream>, PolicyError> {
     let ws_cfg = WebSocketConfig::default()
         .max_message_size(Some(cfg.max_frame_bytes))
         .max_frame_size(Some(cfg.max_frame_bytes));
-    let (mut ws, _resp) =
-        match tungstenite::client::client_with_config(request, stream, Some(ws_cfg)) {
-            Ok(ok) => ok,
-            Err(HandshakeError::Failure(tungstenite::Error::Http(resp))) => {
-                let body = resp
-                    .body()
-                    .as_ref()
-                    .map(|b| String::from_utf8_lossy(b).into_owned())
-                    .unwrap_or_default();
-                return Err(PolicyError::Connect {
-                    address,
-                    attempts,
-                    detail: format!("handshake refused with HTTP {}: {body}", resp.status()),
-                });
-            }
-            Err(HandshakeError::Failure(e)) => {
-                return Err(map_ws_error(
-                    &address,
-                    "in the websocket handshake",
-                    cfg.connect_timeout_secs,
-                    e,
-                ));
-            }
-            Err(HandshakeError::Interrupted(_)) => {
-                return Err(PolicyError::Timeout {
-                    address,
-                    phase: "in the websocket handshake",
-                    timeout_secs: cfg.connect_timeout_secs,
-                });
-            }
-        };
-    // The metadata frame.
-    let metadata = loop {
+    let (ws, _resp) = match tungstenite::client::client_with_config(request, stream, Some(ws_cfg)) {
+        Ok(ok) => ok,
+        Err(HandshakeError::Failure(tungstenite::Error::Http(resp))) => {
+            let body = resp
+                .body()
+                .as_ref()
+                .map(|b| String::from_utf8_lossy(b).into_owned())
+                .unwrap_or_default();
+            return Err(PolicyError::Connect {
+                address: address.to_string(),
+                attempts,
+                detail: format!("handshake refused with HTTP {}: {body}", resp.status()),
+            });
+        }
+        Err(HandshakeError::Failure(e)) => {
+            return Err(map_ws_error(
+                address,
+                "in the websocket handshake",
+                cfg.connect_timeout_secs,
+                e,
+            ));
+        }
+        Err(HandshakeError::Interrupted(_)) => {
+            return Err(PolicyError::Timeout {
+                address: address.to_string(),
+                phase: "in the websocket handshake",
+                timeout_secs: cfg.connect_timeout_secs,
+            });
+        }
+    };
+    Ok(ws)
+}
+
+/// Reads frames until the server's metadata frame (msgpack), skipping pings.
+fn read_metadata(
+    ws: &mut WebSocket<Stream>,
+    address: &str,
+    cfg: &PolicyConfig,
+) -> Result<rmpv::Value, PolicyError> {
+    loop {
         match ws.read() {
             Ok(Message::Binary(b)) => {
                 let v = mn::unpack(&b).map_err(|e| PolicyError::Malformed {
-                    address: address.clone(),
+                    address: address.to_string(),
                     detail: format!("metadata frame: {e}"),
                 })?;
-                break v;
+                return Ok(v);
             }
             Ok(Message::Text(t)) => {
                 return Err(PolicyError::ServerError {
-                    address,
+                    address: address.to_string(),
                     message: t.to_string(),
                     close_code: None,
                 });
             }
             Ok(Message::Close(frame)) => {
                 return Err(PolicyError::Closed {
-                    address,
+                    address: address.to_string(),
                     code: frame.as_ref().map(|f| u16::from(f.code)),
                     reason: frame.map(|f| f.reason.to_string()).unwrap_or_default(),
                 });
@@ -362,18 +410,14 @@ pub fn connect_raw(address: &str, cfg: &PolicyConfig) -> Result<RawConnection, P
             Ok(_) => continue,
             Err(e) => {
                 return Err(map_ws_error(
-                    &address,
+                    address,
                     "waiting for the metadata frame",
                     cfg.connect_timeout_secs,
                     e,
                 ));
             }
         }
-    };
-    let read_timeout = secs(cfg.read_timeout_secs);
-    ws.get_mut().set_deadline(None);
-    ws.get_mut().set_timeouts(read_timeout).map_err(io_err)?;
-    Ok(RawConnection { ws, metadata })
+    }
 }
 
 impl Policy for WebSocketPolicy {

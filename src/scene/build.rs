@@ -331,30 +331,90 @@ pub fn build_with_seed(
     options: &SceneOptions,
 ) -> Result<Scene, SceneError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let support = supports(problem)?;
-    let mut extents: BTreeMap<String, Extent> = BTreeMap::new();
-    let mut fragments: BTreeMap<String, String> = BTreeMap::new();
-    // Fixtures first, then objects, in declaration order.
-    let things: Vec<(&str, &str)> = problem
-        .fixtures
-        .iter()
-        .chain(&problem.objects)
-        .filter(|d| d.type_name != "table")
-        .map(|d| (d.name.as_str(), d.type_name.as_str()))
-        .collect();
-    for (name, type_name) in &things {
-        let fragment = fragment_of(library, type_name).ok_or_else(|| SceneError::Placement {
-            object: name.to_string(),
-            what: format!(
-                "no asset for type `{type_name}` under {}",
-                library.root().display()
-            ),
-        })?;
-        if !extents.contains_key(&fragment) {
-            extents.insert(fragment.clone(), measure_cached(library, &fragment)?);
+    let parts = Parts::measure(library, problem)?;
+    let mut footprints = extra_footprints(library, options)?;
+    let placed = place_on_table(problem, &parts, options, &mut footprints, &mut rng)?;
+    let mut all = placed.clone();
+    all.extend(options.extra_objects.iter().cloned());
+    let base = Vector3::new(ROBOT_BASE_M[0], ROBOT_BASE_M[1], ROBOT_BASE_M[2]);
+    let xml = library.compose(&base, &all, &options.quality, &options.extra_assets)?;
+    let mut model = mujoco_rs::prelude::MjModel::from_xml_string(&xml)
+        .map_err(|e| SceneError::Sim(format!("cannot compile the scene: {e}")))?;
+    super::edit::apply_edits(&mut model, &options.model_edits)?;
+    let mut sim =
+        Sim::from_model(std::sync::Arc::new(model)).map_err(|e| SceneError::Sim(e.to_string()))?;
+    sim.set_arm_qpos(&options.robot_init_qpos.unwrap_or(PANDA_INIT_QPOS));
+    let bodies = Bodies::resolve(&sim, problem)?;
+    set_init_joints(&mut sim, &bodies, problem)?;
+    sim.forward();
+    place_supported(&mut sim, &bodies, &parts, &mut rng)?;
+    settle_and_check(&mut sim, &bodies, problem, seed)?;
+    let extents = extents_by_name(library, &all, &parts.extents)?;
+    Ok(Scene {
+        sim,
+        problem: problem.clone(),
+        bodies,
+        xml,
+        seed,
+        placed: all,
+        extents,
+        sensor_noise: None,
+    })
+}
+
+/// The things a problem places (fixtures first, then objects, in declaration order, the table
+/// excepted), their supports, asset fragments and measured extents.
+struct Parts<'p> {
+    /// `(name, type)` of each thing.
+    things: Vec<(&'p str, &'p str)>,
+    support: BTreeMap<String, Support>,
+    /// Extent of each fragment.
+    extents: BTreeMap<String, Extent>,
+    /// Fragment of each thing.
+    fragments: BTreeMap<String, String>,
+}
+
+impl<'p> Parts<'p> {
+    fn measure(library: &AssetLibrary, problem: &'p Problem) -> Result<Self, SceneError> {
+        let support = supports(problem)?;
+        let mut extents: BTreeMap<String, Extent> = BTreeMap::new();
+        let mut fragments: BTreeMap<String, String> = BTreeMap::new();
+        // Fixtures first, then objects, in declaration order.
+        let things: Vec<(&str, &str)> = problem
+            .fixtures
+            .iter()
+            .chain(&problem.objects)
+            .filter(|d| d.type_name != "table")
+            .map(|d| (d.name.as_str(), d.type_name.as_str()))
+            .collect();
+        for (name, type_name) in &things {
+            let fragment =
+                fragment_of(library, type_name).ok_or_else(|| SceneError::Placement {
+                    object: name.to_string(),
+                    what: format!(
+                        "no asset for type `{type_name}` under {}",
+                        library.root().display()
+                    ),
+                })?;
+            if !extents.contains_key(&fragment) {
+                extents.insert(fragment.clone(), measure_cached(library, &fragment)?);
+            }
+            fragments.insert(name.to_string(), fragment);
         }
-        fragments.insert(name.to_string(), fragment);
+        Ok(Parts {
+            things,
+            support,
+            extents,
+            fragments,
+        })
     }
+}
+
+/// Footprints of the extra objects (distractors), which table placement must avoid.
+fn extra_footprints(
+    library: &AssetLibrary,
+    options: &SceneOptions,
+) -> Result<Vec<Footprint>, SceneError> {
     let mut footprints: Vec<Footprint> = Vec::new();
     for p in &options.extra_objects {
         let e = measure_cached(library, &p.fragment)?;
@@ -368,12 +428,24 @@ pub fn build_with_seed(
             hull: place::hull_from_points(&e.hull_points),
         });
     }
+    Ok(footprints)
+}
+
+/// Samples every table-region thing into its (shifted) region, away from `footprints`; parks
+/// the things with another support on the floor until that support exists.
+fn place_on_table(
+    problem: &Problem,
+    parts: &Parts<'_>,
+    options: &SceneOptions,
+    footprints: &mut Vec<Footprint>,
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<Placed>, SceneError> {
     let mut placed = Vec::new();
     let mut parked = 0usize;
-    for (name, _) in &things {
-        let fragment = &fragments[*name];
-        let extent = &extents[fragment];
-        match support.get(*name) {
+    for (name, _) in &parts.things {
+        let fragment = &parts.fragments[*name];
+        let extent = &parts.extents[fragment];
+        match parts.support.get(*name) {
             Some(Support::TableRegion(region_name)) => {
                 let region = problem
                     .region(region_name)
@@ -405,7 +477,7 @@ pub fn build_with_seed(
                     height_m: extent.height_m,
                     hull: place::hull_from_points(&extent.hull_points),
                 };
-                let fp = place::sample(&req, &footprints, &mut rng)?;
+                let fp = place::sample(&req, footprints, rng)?;
                 footprints.push(fp.clone());
                 // Fixtures are welded to the world: set them on the surface, do not drop them.
                 let drop = if problem.fixtures.iter().any(|d| d.name == *name) {
@@ -441,18 +513,11 @@ pub fn build_with_seed(
             }
         }
     }
-    let mut all = placed.clone();
-    all.extend(options.extra_objects.iter().cloned());
-    let base = Vector3::new(ROBOT_BASE_M[0], ROBOT_BASE_M[1], ROBOT_BASE_M[2]);
-    let xml = library.compose(&base, &all, &options.quality, &options.extra_assets)?;
-    let mut model = mujoco_rs::prelude::MjModel::from_xml_string(&xml)
-        .map_err(|e| SceneError::Sim(format!("cannot compile the scene: {e}")))?;
-    super::edit::apply_edits(&mut model, &options.model_edits)?;
-    let mut sim =
-        Sim::from_model(std::sync::Arc::new(model)).map_err(|e| SceneError::Sim(e.to_string()))?;
-    sim.set_arm_qpos(&options.robot_init_qpos.unwrap_or(PANDA_INIT_QPOS));
-    let bodies = Bodies::resolve(&sim, problem)?;
-    // Joint states from :init.
+    Ok(placed)
+}
+
+/// Sets the drawer joints `(Open …)`/`(Close …)` of `:init` name.
+fn set_init_joints(sim: &mut Sim, bodies: &Bodies, problem: &Problem) -> Result<(), SceneError> {
     for p in &problem.init {
         if let Predicate::Open(region) | Predicate::Close(region) = p {
             let joint = bodies
@@ -469,18 +534,27 @@ pub fn build_with_seed(
             sim.set_joint_qpos(joint, value);
         }
     }
-    sim.forward();
-    // Supported objects, in an order where supports come first.
-    let mut unplaced: std::collections::BTreeSet<&str> = things
+    Ok(())
+}
+
+/// Places the things supported by a site or another object, supports first.
+fn place_supported(
+    sim: &mut Sim,
+    bodies: &Bodies,
+    parts: &Parts<'_>,
+    rng: &mut ChaCha8Rng,
+) -> Result<(), SceneError> {
+    let mut unplaced: std::collections::BTreeSet<&str> = parts
+        .things
         .iter()
         .map(|(n, _)| *n)
-        .filter(|n| !matches!(support.get(*n), Some(Support::TableRegion(_))))
+        .filter(|n| !matches!(parts.support.get(*n), Some(Support::TableRegion(_))))
         .collect();
     while !unplaced.is_empty() {
         let ready: Vec<&str> = unplaced
             .iter()
             .copied()
-            .filter(|n| match &support[*n] {
+            .filter(|n| match &parts.support[*n] {
                 Support::Object(under) => !unplaced.contains(under.as_str()),
                 _ => true,
             })
@@ -494,9 +568,9 @@ pub fn build_with_seed(
         }
         for name in ready {
             unplaced.remove(name);
-            let extent = &extents[&fragments[name]];
+            let extent = &parts.extents[&parts.fragments[name]];
             let body = bodies.body(name)?;
-            let pos = match &support[name] {
+            let pos = match &parts.support[name] {
                 Support::Site(site_name) => {
                     let site = sim
                         .site_id(site_name)
@@ -531,7 +605,7 @@ pub fn build_with_seed(
                 Support::Object(under) => {
                     let ub = bodies.body(under)?;
                     let p = sim.body_pos_m(ub);
-                    let under_extent = &extents[&fragments[under.as_str()]];
+                    let under_extent = &parts.extents[&parts.fragments[under.as_str()]];
                     Vector3::new(p.x, p.y, p.z + under_extent.height_m + DROP_M)
                 }
                 Support::TableRegion(_) => continue,
@@ -543,6 +617,16 @@ pub fn build_with_seed(
             sim.forward();
         }
     }
+    Ok(())
+}
+
+/// Lets the objects settle, then checks the placement predicates of `:init` hold.
+fn settle_and_check(
+    sim: &mut Sim,
+    bodies: &Bodies,
+    problem: &Problem,
+    seed: u64,
+) -> Result<(), SceneError> {
     for _ in 0..INIT_SETTLE_STEPS {
         sim.step_action(&SETTLE_ACTION)
             .map_err(|e| SceneError::Sim(e.to_string()))?;
@@ -552,7 +636,7 @@ pub fn build_with_seed(
     for p in &problem.init {
         let placed_fixture = matches!(p, Predicate::On(a, _) | Predicate::In(a, _) if fixtures.contains(&a.as_str()));
         if matches!(p, Predicate::On(..) | Predicate::In(..)) && !placed_fixture {
-            let holds = goal::eval(&sim, &bodies, p).map_err(|e| SceneError::Sim(e.to_string()))?;
+            let holds = goal::eval(sim, bodies, p).map_err(|e| SceneError::Sim(e.to_string()))?;
             if !holds {
                 return Err(SceneError::InitViolated {
                     predicate: p.to_string(),
@@ -561,22 +645,22 @@ pub fn build_with_seed(
             }
         }
     }
+    Ok(())
+}
+
+/// The extent of every placed object, by name.
+fn extents_by_name(
+    library: &AssetLibrary,
+    all: &[Placed],
+    extents: &BTreeMap<String, Extent>,
+) -> Result<BTreeMap<String, Extent>, SceneError> {
     let mut by_name = BTreeMap::new();
-    for p in &all {
+    for p in all {
         let e = match extents.get(&p.fragment) {
             Some(e) => e.clone(),
             None => measure_cached(library, &p.fragment)?,
         };
         by_name.insert(p.name.clone(), e);
     }
-    Ok(Scene {
-        sim,
-        problem: problem.clone(),
-        bodies,
-        xml,
-        seed,
-        placed: all,
-        extents: by_name,
-        sensor_noise: None,
-    })
+    Ok(by_name)
 }

@@ -80,142 +80,180 @@ pub fn apply_edits(model: &mut MjModel, edits: &[ModelEdit]) -> Result<(), Scene
 
 fn apply_one(model: &mut MjModel, edit: &ModelEdit) -> Result<(), SceneError> {
     match edit {
-        ModelEdit::Light { name, edit } => {
-            let id = id_of(model, MjtObjBase::mjOBJ_LIGHT, "light", name)?;
-            if let Some(v) = edit.diffuse {
-                model.light_diffuse_mut()[id] = f32x3(v);
-            }
-            if let Some(v) = edit.specular {
-                model.light_specular_mut()[id] = f32x3(v);
-            }
-            if let Some(v) = edit.ambient {
-                model.light_ambient_mut()[id] = f32x3(v);
-            }
-            if let Some(v) = edit.pos_m {
-                model.light_pos_mut()[id] = v;
-                model.light_pos0_mut()[id] = v;
-            }
-            if let Some(v) = edit.dir {
-                let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-                if n < 1e-12 {
-                    return Err(SceneError::Edit {
-                        what: format!("light `{name}`: zero direction"),
-                    });
-                }
-                let d = [v[0] / n, v[1] / n, v[2] / n];
-                model.light_dir_mut()[id] = d;
-                model.light_dir0_mut()[id] = d;
-            }
-            if let Some(b) = edit.castshadow {
-                model.light_castshadow_mut()[id] = b;
-            }
-            if let Some(b) = edit.active {
-                model.light_active_mut()[id] = b;
-            }
-            if let Some(s) = edit.scale {
-                let d = model.light_diffuse()[id];
-                let sp = model.light_specular()[id];
-                model.light_diffuse_mut()[id] = scaled(d, s);
-                model.light_specular_mut()[id] = scaled(sp, s);
-            }
-        }
-        ModelEdit::Headlight(edit) => {
-            let h = &mut model.vis_mut().headlight;
-            if let Some(v) = edit.diffuse {
-                h.diffuse = f32x3(v);
-            }
-            if let Some(v) = edit.specular {
-                h.specular = f32x3(v);
-            }
-            if let Some(v) = edit.ambient {
-                h.ambient = f32x3(v);
-            }
-            if let Some(b) = edit.active {
-                h.active = i32::from(b);
-            }
-            if let Some(s) = edit.scale {
-                h.diffuse = scaled(h.diffuse, s);
-                h.specular = scaled(h.specular, s);
-                h.ambient = scaled(h.ambient, s);
-            }
-        }
+        ModelEdit::Light { name, edit } => edit_light(model, name, edit),
+        ModelEdit::Headlight(edit) => edit_headlight(model, edit),
         ModelEdit::MaterialRgb {
             material,
             rgb,
             texrepeat,
-        } => {
-            let id = id_of(model, MjtObjBase::mjOBJ_MATERIAL, "material", material)?;
-            let alpha = model.mat_rgba()[id][3];
-            let c = f32x3(*rgb);
-            model.mat_rgba_mut()[id] = [c[0], c[1], c[2], alpha];
-            if let Some(r) = texrepeat {
-                model.mat_texrepeat_mut()[id] = [r[0] as f32, r[1] as f32];
-            }
-        }
+        } => edit_material_rgb(model, material, *rgb, *texrepeat),
         ModelEdit::MaterialTexture {
             material,
             texture,
             tint_rgb,
             texrepeat,
             pixels,
-        } => {
-            let mat = id_of(model, MjtObjBase::mjOBJ_MATERIAL, "material", material)?;
-            let tex = id_of(model, MjtObjBase::mjOBJ_TEXTURE, "texture", texture)?;
-            if let Some(px) = pixels {
-                let adr = model.tex_adr()[tex];
-                let len = model.tex_width()[tex] as usize
-                    * model.tex_height()[tex] as usize
-                    * model.tex_nchannel()[tex] as usize;
-                if adr < 0 || model.tex_nchannel()[tex] != 3 || px.len() != len {
-                    return Err(SceneError::Edit {
-                        what: format!(
-                            "texture `{texture}`: cannot take {} bytes (needs an embedded RGB \
-                             texture of {len} bytes)",
-                            px.len()
-                        ),
-                    });
-                }
-                let adr = adr as usize;
-                model.tex_data_mut()[adr..adr + len].copy_from_slice(px);
-            }
-            let alpha = model.mat_rgba()[mat][3];
-            let t = f32x3(*tint_rgb);
-            model.mat_rgba_mut()[mat] = [t[0], t[1], t[2], alpha];
-            if let Some(r) = texrepeat {
-                model.mat_texrepeat_mut()[mat] = [r[0] as f32, r[1] as f32];
-                // Repeats per metre, so the pattern keeps its scale on every face.
-                model.mat_texuniform_mut()[mat] = true;
-            }
-            let tex_id = i32::try_from(tex).map_err(|_| SceneError::Edit {
-                what: format!("texture `{texture}`: id {tex} out of range"),
-            })?;
-            // SAFETY: `tex` is a valid texture id of this model (looked up by name above), so
-            // MuJoCo's renderer indexes a texture that exists; `mat` is a valid material row.
-            unsafe {
-                model.mat_texid_mut()[mat][MjtTextureRoleBase::mjTEXROLE_RGB as usize] = tex_id;
-            }
-        }
-        ModelEdit::Camera { camera, shift } => {
-            let id = id_of(model, MjtObjBase::mjOBJ_CAMERA, "camera", camera)?;
-            if model.cam_bodyid()[id] != 0 {
-                return Err(SceneError::Edit {
-                    what: format!("camera `{camera}` is not fixed to the world"),
-                });
-            }
-            let p = model.cam_pos()[id];
-            let q = model.cam_quat()[id];
-            let base = CameraPose {
-                pos_m: Point3::new(p[0], p[1], p[2]),
-                world_from_camera: UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                    q[0], q[1], q[2], q[3],
-                )),
-            };
-            let moved = shift.apply(&base, Point3::from(TABLE_CENTER_M));
-            let pos = [moved.pos_m.x, moved.pos_m.y, moved.pos_m.z];
-            model.cam_pos_mut()[id] = pos;
-            model.cam_pos0_mut()[id] = pos;
-            model.cam_quat_mut()[id] = moved.quat_wxyz();
-        }
+        } => edit_material_texture(
+            model,
+            material,
+            texture,
+            *tint_rgb,
+            *texrepeat,
+            pixels.as_deref(),
+        ),
+        ModelEdit::Camera { camera, shift } => edit_camera(model, camera, shift),
     }
+}
+
+/// A named light's colours, pose, shadow, activity and scale.
+fn edit_light(model: &mut MjModel, name: &str, edit: &LightEdit) -> Result<(), SceneError> {
+    let id = id_of(model, MjtObjBase::mjOBJ_LIGHT, "light", name)?;
+    if let Some(v) = edit.diffuse {
+        model.light_diffuse_mut()[id] = f32x3(v);
+    }
+    if let Some(v) = edit.specular {
+        model.light_specular_mut()[id] = f32x3(v);
+    }
+    if let Some(v) = edit.ambient {
+        model.light_ambient_mut()[id] = f32x3(v);
+    }
+    if let Some(v) = edit.pos_m {
+        model.light_pos_mut()[id] = v;
+        model.light_pos0_mut()[id] = v;
+    }
+    if let Some(v) = edit.dir {
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        if n < 1e-12 {
+            return Err(SceneError::Edit {
+                what: format!("light `{name}`: zero direction"),
+            });
+        }
+        let d = [v[0] / n, v[1] / n, v[2] / n];
+        model.light_dir_mut()[id] = d;
+        model.light_dir0_mut()[id] = d;
+    }
+    if let Some(b) = edit.castshadow {
+        model.light_castshadow_mut()[id] = b;
+    }
+    if let Some(b) = edit.active {
+        model.light_active_mut()[id] = b;
+    }
+    if let Some(s) = edit.scale {
+        let d = model.light_diffuse()[id];
+        let sp = model.light_specular()[id];
+        model.light_diffuse_mut()[id] = scaled(d, s);
+        model.light_specular_mut()[id] = scaled(sp, s);
+    }
+    Ok(())
+}
+
+/// The headlight's colours, activity and scale.
+fn edit_headlight(model: &mut MjModel, edit: &LightEdit) -> Result<(), SceneError> {
+    let h = &mut model.vis_mut().headlight;
+    if let Some(v) = edit.diffuse {
+        h.diffuse = f32x3(v);
+    }
+    if let Some(v) = edit.specular {
+        h.specular = f32x3(v);
+    }
+    if let Some(v) = edit.ambient {
+        h.ambient = f32x3(v);
+    }
+    if let Some(b) = edit.active {
+        h.active = i32::from(b);
+    }
+    if let Some(s) = edit.scale {
+        h.diffuse = scaled(h.diffuse, s);
+        h.specular = scaled(h.specular, s);
+        h.ambient = scaled(h.ambient, s);
+    }
+    Ok(())
+}
+
+/// A material's flat colour (keeping its alpha) and texture repeat.
+fn edit_material_rgb(
+    model: &mut MjModel,
+    material: &str,
+    rgb: [f64; 3],
+    texrepeat: Option<[f64; 2]>,
+) -> Result<(), SceneError> {
+    let id = id_of(model, MjtObjBase::mjOBJ_MATERIAL, "material", material)?;
+    let alpha = model.mat_rgba()[id][3];
+    let c = f32x3(rgb);
+    model.mat_rgba_mut()[id] = [c[0], c[1], c[2], alpha];
+    if let Some(r) = texrepeat {
+        model.mat_texrepeat_mut()[id] = [r[0] as f32, r[1] as f32];
+    }
+    Ok(())
+}
+
+/// A material's texture (pixels replaced in place), tint and repeat.
+fn edit_material_texture(
+    model: &mut MjModel,
+    material: &str,
+    texture: &str,
+    tint_rgb: [f64; 3],
+    texrepeat: Option<[f64; 2]>,
+    pixels: Option<&[u8]>,
+) -> Result<(), SceneError> {
+    let mat = id_of(model, MjtObjBase::mjOBJ_MATERIAL, "material", material)?;
+    let tex = id_of(model, MjtObjBase::mjOBJ_TEXTURE, "texture", texture)?;
+    if let Some(px) = pixels {
+        let adr = model.tex_adr()[tex];
+        let len = model.tex_width()[tex] as usize
+            * model.tex_height()[tex] as usize
+            * model.tex_nchannel()[tex] as usize;
+        if adr < 0 || model.tex_nchannel()[tex] != 3 || px.len() != len {
+            return Err(SceneError::Edit {
+                what: format!(
+                    "texture `{texture}`: cannot take {} bytes (needs an embedded RGB \
+                     texture of {len} bytes)",
+                    px.len()
+                ),
+            });
+        }
+        let adr = adr as usize;
+        model.tex_data_mut()[adr..adr + len].copy_from_slice(px);
+    }
+    let alpha = model.mat_rgba()[mat][3];
+    let t = f32x3(tint_rgb);
+    model.mat_rgba_mut()[mat] = [t[0], t[1], t[2], alpha];
+    if let Some(r) = texrepeat {
+        model.mat_texrepeat_mut()[mat] = [r[0] as f32, r[1] as f32];
+        // Repeats per metre, so the pattern keeps its scale on every face.
+        model.mat_texuniform_mut()[mat] = true;
+    }
+    let tex_id = i32::try_from(tex).map_err(|_| SceneError::Edit {
+        what: format!("texture `{texture}`: id {tex} out of range"),
+    })?;
+    // SAFETY: `tex` is a valid texture id of this model (looked up by name above), so
+    // MuJoCo's renderer indexes a texture that exists; `mat` is a valid material row.
+    unsafe {
+        model.mat_texid_mut()[mat][MjtTextureRoleBase::mjTEXROLE_RGB as usize] = tex_id;
+    }
+    Ok(())
+}
+
+/// A world-fixed camera moved by a view shift about the table centre.
+fn edit_camera(model: &mut MjModel, camera: &str, shift: &ViewShift) -> Result<(), SceneError> {
+    let id = id_of(model, MjtObjBase::mjOBJ_CAMERA, "camera", camera)?;
+    if model.cam_bodyid()[id] != 0 {
+        return Err(SceneError::Edit {
+            what: format!("camera `{camera}` is not fixed to the world"),
+        });
+    }
+    let p = model.cam_pos()[id];
+    let q = model.cam_quat()[id];
+    let base = CameraPose {
+        pos_m: Point3::new(p[0], p[1], p[2]),
+        world_from_camera: UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            q[0], q[1], q[2], q[3],
+        )),
+    };
+    let moved = shift.apply(&base, Point3::from(TABLE_CENTER_M));
+    let pos = [moved.pos_m.x, moved.pos_m.y, moved.pos_m.z];
+    model.cam_pos_mut()[id] = pos;
+    model.cam_pos0_mut()[id] = pos;
+    model.cam_quat_mut()[id] = moved.quat_wxyz();
     Ok(())
 }

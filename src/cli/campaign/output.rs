@@ -1,0 +1,214 @@
+//! What a campaign writes and prints besides its records: label counts, `rejection.jsonl`,
+//! `conditions.md`, `detector_eval.md` and the monitor summary.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+
+use anyhow::Context;
+use serde_json::json;
+
+use crate::campaign::{Job, Stage, Verdict};
+use crate::dtw::Decision;
+use crate::record::{Label, RolloutRecord};
+
+/// Success / failure / aborted / stopped counts (the last two are neither success nor failure).
+#[derive(Debug, Default, Clone, Copy, serde::Serialize)]
+pub(super) struct Counts {
+    pub(super) success: usize,
+    pub(super) failure: usize,
+    pub(super) aborted: usize,
+    pub(super) stopped: usize,
+}
+
+impl Counts {
+    pub(super) fn add(&mut self, label: Label) {
+        match label {
+            Label::Success => self.success += 1,
+            Label::Failure => self.failure += 1,
+            Label::Aborted => self.aborted += 1,
+            Label::Stopped => self.stopped += 1,
+        }
+    }
+    pub(super) fn success_rate(&self) -> Option<f64> {
+        let n = self.success + self.failure;
+        (n > 0).then(|| self.success as f64 / n as f64)
+    }
+}
+
+/// α of the campaign's saved detector.
+pub(super) const DETECTOR_ALPHA: f64 = 0.2;
+
+/// Alarm rates per evaluation shift family for each fitted detector.
+pub(super) fn detector_table(
+    by_config: &[(String, BTreeMap<String, crate::detector::AlarmCounts>)],
+) -> String {
+    use crate::cli::detector::pct;
+    let mut md = format!(
+        "Detectors at α = {DETECTOR_ALPHA} (seed 0) on the evaluation rollouts, per shift family: \
+         failures alarmed (true positives) / successes alarmed (false alarms).\n\n| shift | failures | successes |"
+    );
+    for (name, _) in by_config {
+        md.push_str(&format!(" {name} failures alarmed | {name} false alarms |"));
+    }
+    md.push_str("\n|---|---|---|");
+    md.push_str(&"---|---|".repeat(by_config.len()));
+    md.push('\n');
+    let Some((_, first)) = by_config.first() else {
+        return md;
+    };
+    let mut total = vec![crate::detector::AlarmCounts::default(); by_config.len()];
+    for (family, c0) in first {
+        md.push_str(&format!(
+            "| {family} | {} | {} |",
+            c0.failures, c0.successes
+        ));
+        for (k, (_, counts)) in by_config.iter().enumerate() {
+            let c = counts.get(family).copied().unwrap_or_default();
+            md.push_str(&format!(
+                " {} | {} |",
+                pct(c.true_positive_rate()),
+                pct(c.false_positive_rate())
+            ));
+            let t = &mut total[k];
+            t.failures += c.failures;
+            t.failures_alarmed += c.failures_alarmed;
+            t.successes += c.successes;
+            t.successes_alarmed += c.successes_alarmed;
+        }
+        md.push('\n');
+    }
+    md.push_str(&format!(
+        "| **all** | {} | {} |",
+        total[0].failures, total[0].successes
+    ));
+    for t in &total {
+        md.push_str(&format!(
+            " {} | {} |",
+            pct(t.true_positive_rate()),
+            pct(t.false_positive_rate())
+        ));
+    }
+    md.push('\n');
+    md
+}
+
+/// Success rate per stage and condition, as a Markdown table.
+pub(super) fn conditions_table(by_condition: &BTreeMap<(Stage, String), Counts>) -> String {
+    let mut md = String::from(
+        "| stage | condition | success | failure | aborted | stopped | success rate |\n|---|---|---|---|---|---|---|\n",
+    );
+    for ((stage, condition), c) in by_condition {
+        md.push_str(&format!(
+            "| {} | {condition} | {} | {} | {} | {} | {} |\n",
+            stage.as_str(),
+            c.success,
+            c.failure,
+            c.aborted,
+            c.stopped,
+            c.success_rate()
+                .map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
+        ));
+    }
+    md
+}
+
+/// Refuses to resume over a finished record made under another monitor setting (its label
+/// and alarm would not mean the same).
+pub(super) fn check_monitor(
+    path: &Path,
+    rec: &RolloutRecord,
+    monitor: Option<&crate::rollout::monitor::MonitorPlan>,
+) -> anyhow::Result<()> {
+    let same = match monitor {
+        None => rec.meta.monitor.is_none(),
+        Some(m) => m.same_as(rec.meta.monitor.as_ref()),
+    };
+    anyhow::ensure!(
+        same,
+        "{} was recorded {}, this run asks for {}; resume with the same --monitor and \
+         --stop-on-alarm, or use a new --out",
+        path.display(),
+        rec.meta
+            .monitor
+            .as_ref()
+            .map_or("without a monitor".to_string(), |m| format!(
+                "under monitor {} (stop_on_alarm {})",
+                m.detector, m.stop_on_alarm
+            )),
+        monitor.map_or("no monitor".to_string(), |m| format!(
+            "monitor {} (stop_on_alarm {})",
+            m.watch.source(),
+            m.stop_on_alarm
+        ))
+    );
+    Ok(())
+}
+
+/// The monitor's outcomes per stage and overall, printed and as JSON.
+pub(super) fn monitor_summary(
+    jobs: &[Job],
+    records: &[RolloutRecord],
+    m: &crate::rollout::monitor::MonitorPlan,
+) -> serde_json::Value {
+    use crate::rollout::monitor::MonitorSummary;
+    let dt = 1.0 / crate::sim::CONTROL_HZ;
+    let mut all = MonitorSummary::default();
+    let mut by_stage = BTreeMap::<Stage, MonitorSummary>::new();
+    for (job, rec) in jobs.iter().zip(records) {
+        all.add(&rec.meta);
+        by_stage.entry(job.stage).or_default().add(&rec.meta);
+    }
+    for (stage, s) in &by_stage {
+        println!("{:<9} {}", stage.as_str(), s.text(dt));
+    }
+    println!("all       {}", all.text(dt));
+    let i = m.watch.info();
+    let mut j = all.json(dt);
+    j["detector"] = json!(m.watch.source());
+    j["config"] = json!(i.config);
+    j["alpha"] = json!(i.alpha);
+    j["stop_on_alarm"] = json!(m.stop_on_alarm);
+    j["stages"] = by_stage
+        .iter()
+        .map(|(s, v)| (s.as_str().to_string(), v.json(dt)))
+        .collect::<serde_json::Map<_, _>>()
+        .into();
+    j
+}
+
+pub(super) fn print_stages(by_stage: &BTreeMap<Stage, Counts>) {
+    for (stage, c) in by_stage {
+        println!(
+            "{:<9} {:>4} success {:>4} failure {:>3} aborted {:>3} stopped  success rate {}",
+            stage.as_str(),
+            c.success,
+            c.failure,
+            c.aborted,
+            c.stopped,
+            c.success_rate()
+                .map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
+        );
+    }
+}
+
+pub(super) fn write_rejection(path: &Path, verdicts: &[Verdict]) -> anyhow::Result<()> {
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+    );
+    for v in verdicts {
+        let (decision, distance) = match v.decision {
+            Decision::Accepted { min_distance } => ("accepted", min_distance),
+            Decision::TooClose { distance, .. } => ("too_close", Some(distance)),
+            Decision::PoolFull => ("pool_full", None),
+        };
+        let line = json!({
+            "stem": v.job.stem(), "task": v.job.task, "init": v.job.init,
+            "perturbation": v.job.perturbation, "decision": decision,
+            "distance": distance, "split": v.split,
+        });
+        writeln!(f, "{line}").with_context(|| format!("writing {}", path.display()))?;
+    }
+    f.flush()
+        .with_context(|| format!("writing {}", path.display()))
+}
