@@ -13,6 +13,7 @@
 //! `safecast import npz` writes this layout; the MCAP rollout recorder can build one with
 //! [`Dataset::push`] and [`Dataset::write`].
 
+pub mod from_record;
 pub mod npz;
 pub mod synth;
 

@@ -464,9 +464,8 @@ fn build_scene(
                 job.init,
             )
             .map_err(|e| format!("perturbation {id}: {e}"))?;
-            let prepared =
-                crate::perturb::apply::prepare(&resolved, &job.task, job.init, library, &base)
-                    .map_err(|e| format!("perturbation {id}: {e}"))?;
+            let prepared = crate::rollout::prepare(&resolved, &job.task, job.init, library, &base)
+                .map_err(|e| format!("perturbation {id}: {e}"))?;
             let scene = prepared
                 .build(library, &job.task, job.init)
                 .map_err(|e| format!("perturbation {id}: {e}"))?;

@@ -1,4 +1,4 @@
-//! The one stable hash of the crate: 64-bit FNV-1a.
+//! The one stable hash of the crate (64-bit FNV-1a) and the seed mixer built on SplitMix64.
 //!
 //! Seeds derived from names (perturbation ids, task names, conditions) and the learned policy's
 //! prompt embedding depend on these exact bits: never change the constants.
@@ -16,6 +16,18 @@ pub fn fnv1a64(bytes: &[u8]) -> u64 {
 /// FNV-1a, 64 bit, of the UTF-8 bytes of `text`.
 pub fn fnv1a64_str(text: &str) -> u64 {
     fnv1a64(text.as_bytes())
+}
+
+/// Mixes a perturbation seed with the task and init (SplitMix64 finaliser).
+pub fn episode_seed(seed: u64, task_index: usize, init: usize) -> u64 {
+    let mut z = seed
+        ^ (task_index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+        ^ (init as u64)
+            .wrapping_mul(0xbf58_476d_1ce4_e5b9)
+            .rotate_left(17);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
 }
 
 #[cfg(test)]

@@ -1,8 +1,11 @@
 //! safecast: contrast sets for VLA failure detectors.
 //!
-//! The modules follow the pipeline (see README):
-//! `bddl` → `scene` → `sim` → `render` → `perturb` → `policy` → `rollout` → `record`
-//! → `dtw` → `campaign` → `dataset` → `probe` → `conformal` → `eval` → `report`.
+//! The modules are layered along the pipeline ([`LAYERS`], leaves first): shared types and the
+//! stable hash, then the building blocks (`bddl`, `sim`, `render`, `dtw`, `conformal`), then the
+//! stages that compose them (`task` → `scene` → `perturb` → `policy` → `record` → `rollout` →
+//! `dataset` → `probe` → `eval` → `detector` → `report` → `campaign`), then `monitor`, `demos`
+//! and the CLI. A module uses only modules before it; `tests/layers.rs` checks that on the
+//! sources.
 //!
 //! The pure core (`bddl`, `dtw`, `conformal`, `eval`, …) does no I/O; MuJoCo, sockets and
 //! files stay at the edges.
@@ -28,6 +31,34 @@ pub mod rollout;
 pub mod scene;
 pub mod sim;
 pub mod task;
+pub mod types;
+
+/// The layer order of the top-level modules, leaves first: a module's non-test code may name
+/// (`crate::X`) only modules listed before it, so the module graph has no cycle.
+pub const LAYERS: &[&str] = &[
+    "types",
+    "hash",
+    "bddl",
+    "sim",
+    "render",
+    "dtw",
+    "conformal",
+    "task",
+    "scene",
+    "perturb",
+    "policy",
+    "record",
+    "rollout",
+    "dataset",
+    "probe",
+    "eval",
+    "detector",
+    "report",
+    "campaign",
+    "monitor",
+    "demos",
+    "cli",
+];
 
 #[cfg(test)]
 mod properties;

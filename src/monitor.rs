@@ -88,6 +88,47 @@ pub struct EpisodeWatch {
     pooled: Vec<f32>,
 }
 
+impl crate::rollout::monitor::RuntimeWatch for Watch {
+    fn identity(&self) -> crate::rollout::monitor::WatchIdentity {
+        let i = self.info();
+        crate::rollout::monitor::WatchIdentity {
+            source: self.source.clone(),
+            config: i.config.clone(),
+            alpha: i.alpha,
+            seed: i.seed,
+        }
+    }
+
+    fn start_episode(&self) -> Box<dyn crate::rollout::monitor::EpisodeScorer + '_> {
+        Box::new(WatchedEpisode {
+            watch: self,
+            episode: self.episode(),
+        })
+    }
+}
+
+/// An [`EpisodeWatch`] with its [`Watch`], as the rollouts' monitor hook.
+struct WatchedEpisode<'w> {
+    watch: &'w Watch,
+    episode: EpisodeWatch,
+}
+
+impl crate::rollout::monitor::EpisodeScorer for WatchedEpisode<'_> {
+    fn observe(&mut self, hidden: &Hidden) -> Result<crate::rollout::monitor::WatchStep, String> {
+        let s = self
+            .episode
+            .observe(self.watch, hidden)
+            .map_err(|e| e.to_string())?;
+        Ok(crate::rollout::monitor::WatchStep {
+            step: s.step,
+            score: s.score,
+            threshold: s.threshold,
+            alarm: s.alarm,
+            raised: s.raised,
+        })
+    }
+}
+
 impl Watch {
     /// Loads the detector saved in `dir` (`safecast detector fit`).
     pub fn load(dir: &Path) -> Result<Watch, MonitorError> {

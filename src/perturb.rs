@@ -8,9 +8,11 @@
 //! `docs/perturbations.md`.
 
 pub mod apply;
-pub mod camera;
+/// Camera poses and viewpoint shifts (they live in [`crate::scene::camera`]).
+pub use crate::scene::camera;
 pub mod language;
-pub mod noise;
+/// Sensor-noise corruptions (they live in [`crate::render::noise`]).
+pub use crate::render::noise;
 pub mod resolve;
 pub mod shifts;
 pub mod spec;
@@ -20,6 +22,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
+pub use crate::hash::episode_seed;
 pub use resolve::{Plan, ResolveContext, ResolvedPerturbation, SceneNames, resolve};
 pub use spec::{Family, NoiseKind, PerturbationSpec};
 
@@ -447,18 +450,6 @@ fn repo_path(rel: &str) -> PathBuf {
         return local;
     }
     Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
-}
-
-/// Mixes a perturbation seed with the task and init (SplitMix64 finaliser).
-pub fn episode_seed(seed: u64, task_index: usize, init: usize) -> u64 {
-    let mut z = seed
-        ^ (task_index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
-        ^ (init as u64)
-            .wrapping_mul(0xbf58_476d_1ce4_e5b9)
-            .rotate_left(17);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
 }
 
 #[cfg(test)]

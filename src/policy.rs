@@ -15,31 +15,8 @@ pub mod server;
 pub mod tls;
 pub mod websocket;
 
+pub use crate::types::{Hidden, Image, Timing};
 pub use config::{PolicyAddress, PolicyConfig, PolicyConfigFile};
-
-/// An RGB image, row-major H×W×3 u8.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Image {
-    pub width: u32,
-    pub height: u32,
-    pub rgb: Vec<u8>,
-}
-
-impl Image {
-    /// A black image.
-    pub fn black(width: u32, height: u32) -> Self {
-        Self {
-            width,
-            height,
-            rgb: vec![0; width as usize * height as usize * 3],
-        }
-    }
-
-    /// True when the buffer length matches width × height × 3.
-    pub fn is_consistent(&self) -> bool {
-        self.rgb.len() == self.width as usize * self.height as usize * 3
-    }
-}
 
 /// One observation sent to the policy (openpi LIBERO keys, SPEC §6).
 #[derive(Debug, Clone, PartialEq)]
@@ -52,22 +29,6 @@ pub struct Observation {
     pub state: [f32; 8],
     /// `prompt`.
     pub prompt: String,
-}
-
-/// A hidden state: a vector `[D]` or per-token states `[K, D]`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Hidden {
-    pub shape: Vec<usize>,
-    pub data: Vec<f32>,
-}
-
-/// Timing of one inference.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Timing {
-    /// Wall time of the call as the client saw it (ms).
-    pub infer_ms: f64,
-    /// The server's own figure (`policy_timing.infer_ms`), when it sends one.
-    pub server_ms: Option<f64>,
 }
 
 /// The reply to one observation.

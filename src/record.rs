@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 use base64::Engine as _;
 use serde::{Deserialize, Serialize};
 
-use crate::policy::{Hidden, Image};
+use crate::types::{Hidden, Image};
 
 pub use hidden::{HiddenDtype, decode_hidden, encode_hidden};
 pub use monitor::{MonitorMeta, MonitorScore, TOPIC_MONITOR};
@@ -69,16 +69,8 @@ pub enum RecordError {
     },
 }
 
-/// Episode label. `Aborted` is never counted as a failure; `Stopped` (ended by the runtime
-/// monitor's alarm) is never counted as a success or a failure.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Label {
-    Success,
-    Failure,
-    Aborted,
-    Stopped,
-}
+/// Episode label (the one label type, [`crate::types::Label`]).
+pub use crate::types::Label;
 
 /// Timing summary of an episode.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -97,7 +89,7 @@ pub struct RolloutTimings {
 
 impl RolloutTimings {
     /// Adds one inference's timing.
-    pub fn add_inference(&mut self, t: &crate::policy::Timing) {
+    pub fn add_inference(&mut self, t: &crate::types::Timing) {
         self.inferences += 1;
         self.infer_ms_total += t.infer_ms;
         self.infer_ms_max = self.infer_ms_max.max(t.infer_ms);
@@ -500,7 +492,7 @@ impl RolloutWriter {
         fields.insert("json".into(), json);
         fields.insert("id".into(), meta.id.clone());
         fields.insert("task".into(), meta.task.clone());
-        fields.insert("label".into(), serde_plain_label(meta.label).into());
+        fields.insert("label".into(), meta.label.as_str().into());
         fields.insert("termination".into(), meta.termination.clone());
         fields.insert("steps".into(), meta.steps.to_string());
         fields.insert("split".into(), meta.split.clone());
@@ -566,15 +558,6 @@ impl Drop for RolloutWriter {
             drop(self.writer.take());
             let _ = std::fs::remove_file(&self.partial);
         }
-    }
-}
-
-fn serde_plain_label(l: Label) -> &'static str {
-    match l {
-        Label::Success => "success",
-        Label::Failure => "failure",
-        Label::Aborted => "aborted",
-        Label::Stopped => "stopped",
     }
 }
 

@@ -14,8 +14,8 @@ pub mod policy_actor;
 pub mod record;
 pub mod reference;
 pub mod select;
+pub mod sweep;
 pub mod tally;
-pub mod to_dataset;
 
 use std::time::Instant;
 
@@ -34,26 +34,30 @@ pub const MAX_STEPS: usize = 220;
 /// Warm-up steps with the dummy action before the first decision.
 pub const SETTLE_STEPS: usize = 10;
 
-/// How an episode is labelled.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Label {
-    Success,
-    Failure,
-    Aborted,
-    /// Ended by the runtime monitor's alarm: never counted as success or failure.
-    Stopped,
+/// How an episode is labelled (the one label type, [`crate::types::Label`]).
+pub use crate::types::Label;
+
+/// Runs the scripted expert in `scene` ([`crate::perturb::apply::ExpertRunner`]): the path
+/// perturbations keep their distractors off. `None` when the task has no expert.
+pub fn expert_path(scene: &mut Scene) -> Option<crate::perturb::apply::ExpertPath> {
+    let mut actor = expert::for_scene(scene)?;
+    let ep = run_episode(scene, &mut actor, &EpisodeConfig::default());
+    Some(crate::perturb::apply::ExpertPath {
+        tcp_m: ep.trace.iter().map(|s| s.ee_pos_m).collect(),
+        succeeded: ep.label() == Label::Success,
+        target_m: ep.target_pos_m,
+    })
 }
 
-impl Label {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Label::Success => "success",
-            Label::Failure => "failure",
-            Label::Aborted => "aborted",
-            Label::Stopped => "stopped",
-        }
-    }
+/// [`crate::perturb::apply::prepare`] with the scripted expert's nominal path.
+pub fn prepare(
+    resolved: &[crate::perturb::ResolvedPerturbation],
+    task: &crate::task::Task,
+    init: usize,
+    library: &crate::scene::AssetLibrary,
+    base: &crate::scene::SceneOptions,
+) -> Result<crate::perturb::apply::Prepared, crate::perturb::apply::ApplyError> {
+    crate::perturb::apply::prepare(resolved, task, init, library, base, expert_path)
 }
 
 /// Why an episode ended.

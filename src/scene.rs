@@ -1,12 +1,16 @@
 //! Scenes: MJCF composed from the asset library, with objects placed from a task and a seed.
 
 pub mod build;
+pub mod camera;
 pub mod compose;
 pub mod edit;
 pub mod goal;
 pub mod place;
 
 use std::path::PathBuf;
+
+/// World z of the table top.
+pub const TABLE_TOP_Z_M: f64 = 0.90;
 
 pub use build::{INITS_PER_TASK, Scene, SceneOptions, SeedSpace, build, demo_seed, init_seed};
 pub use compose::{AssetLibrary, ExtraAssets, Placed, VisualQuality};

@@ -22,6 +22,7 @@ use serde_json::json;
 use crate::campaign::server::{PORT_PLACEHOLDER, PolicyServerProcess};
 use crate::campaign::{CampaignConfig, Candidate, Job, Shard, Stage, Verdict, reject};
 use crate::cli::Outcome;
+use crate::dataset::from_record::{Conversion, convert};
 use crate::dataset::{Dataset, Split};
 use crate::dtw::Decision;
 use crate::policy::{PolicyConfig, PolicyConfigFile};
@@ -30,7 +31,6 @@ use crate::render::RenderProfile;
 use crate::rollout::batch::{BatchJob, BatchPlan, Driver, PerturbContext, run_batch};
 use crate::rollout::cameras::CameraConfig;
 use crate::rollout::monitor::MonitorPlan;
-use crate::rollout::to_dataset::{Conversion, convert};
 use crate::rollout::{EpisodeConfig, MAX_STEPS};
 use crate::scene::AssetLibrary;
 use crate::task::{TaskRegistry, default_suite_dir};
@@ -683,9 +683,7 @@ fn run_rollouts(
     };
     let bar = progress(batch.len(), args.quiet, "rollouts")?;
     let results = run_batch(library, &batch, &plan, args.jobs.workers(), |i, r| {
-        ran.entry(todo[i].stage)
-            .or_default()
-            .add(crate::rollout::record::record_label(r.label));
+        ran.entry(todo[i].stage).or_default().add(r.label);
         bar.inc(1);
         bar.set_message(format!("{} {}", todo[i].stem(), r.label.as_str()));
     });

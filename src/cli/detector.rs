@@ -8,12 +8,12 @@ use anyhow::Context;
 use serde_json::json;
 
 use crate::cli::Outcome;
+use crate::dataset::from_record::{Conversion, convert};
 use crate::dataset::{Dataset, RolloutData, Split};
 use crate::detector::{AlarmCounts, Detector, fit};
 use crate::eval::experiment::ExperimentConfig;
 use crate::report::Band;
 use crate::report::plots::{LinePlot, Series, write_line_plot};
-use crate::rollout::to_dataset::{Conversion, convert};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

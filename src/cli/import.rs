@@ -6,9 +6,9 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use crate::cli::Outcome;
+use crate::dataset::from_record::{Conversion, convert};
 use crate::dataset::synth::SynthSpec;
 use crate::dataset::{Dataset, Split};
-use crate::rollout::to_dataset::{Conversion, convert};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

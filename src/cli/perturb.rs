@@ -279,7 +279,7 @@ fn sweep(
     threads: usize,
     dirs: &Dirs,
 ) -> anyhow::Result<Outcome> {
-    use crate::perturb::apply::sweep;
+    use crate::rollout::sweep;
     let (set, tasks, assets) = load(dirs)?;
     let task_ids: Vec<usize> = match task {
         Some(t) => vec![tasks.find(t)?.index],

@@ -135,7 +135,7 @@ pub fn variations_sheet(
     let bar = ProgressBar::new(members.len() as u64 + 1);
     let mut sheet = ContactSheet::new(columns, size);
     sheet.caption_lines = 3;
-    let source = apply::prepare(&[], task, init, &library, &base)?;
+    let source = crate::rollout::prepare(&[], task, init, &library, &base)?;
     let frame = perturbed_first_frame(&library, task, init, &source, camera, size, profile)?;
     sheet.push(Tile {
         image: frame.to_image(),
@@ -144,7 +144,7 @@ pub fn variations_sheet(
     bar.inc(1);
     for m in members {
         let resolved = apply::resolve_id(set, m.id(), task, reg, assets_root, init)?;
-        let prepared = apply::prepare(&resolved, task, init, &library, &base)
+        let prepared = crate::rollout::prepare(&resolved, task, init, &library, &base)
             .with_context(|| format!("applying `{}`", m.id()))?;
         let frame = perturbed_first_frame(&library, task, init, &prepared, camera, size, profile)?;
         let caption = if prepared.prompt != task.prompt() {

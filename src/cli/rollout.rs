@@ -305,11 +305,7 @@ fn print_summary(lines: &[EpisodeResult], json: bool) {
     };
     let mut monitor = MonitorSummary::default();
     for l in lines {
-        monitor.add_episode(
-            crate::rollout::record::record_label(l.label),
-            l.steps as u32,
-            l.monitor.as_ref(),
-        );
+        monitor.add_episode(l.label, l.steps as u32, l.monitor.as_ref());
     }
     let dt = 1.0 / crate::sim::CONTROL_HZ;
     if json {

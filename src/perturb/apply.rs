@@ -22,7 +22,6 @@ use super::resolve::{
 use super::{PerturbError, Plan, ResolvedPerturbation, shifts, texture};
 use crate::bddl::Problem;
 use crate::hash::fnv1a64_str;
-use crate::rollout::{self, EpisodeConfig, Label, expert};
 use crate::scene::build::{Extent, TABLE_TOP_Z_M, measure_cached};
 use crate::scene::place::{Footprint, hull_from_points};
 use crate::scene::{self, AssetLibrary, ModelEdit, Placed, Scene, SceneError, SceneOptions};
@@ -205,6 +204,7 @@ impl NominalCache {
         init: usize,
         problem: &Problem,
         options: &SceneOptions,
+        run_expert: ExpertRunner,
     ) -> Result<Arc<NominalPath>, ApplyError> {
         let robot_hash = fnv1a64_str(&format!(
             "{:?}{}",
@@ -220,7 +220,9 @@ impl NominalCache {
         if let Some(p) = self.paths.lock().ok().and_then(|m| m.get(&key).cloned()) {
             return Ok(p);
         }
-        let path = Arc::new(nominal_path(library, task, init, problem, options)?);
+        let path = Arc::new(nominal_path(
+            library, task, init, problem, options, run_expert,
+        )?);
         if let Ok(mut m) = self.paths.lock() {
             m.insert(key, path.clone());
         }
@@ -260,6 +262,21 @@ fn footprint_at(sim: &crate::sim::Sim, body: usize, extent: &Extent) -> Footprin
     }
 }
 
+/// What the scripted expert did in a scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExpertPath {
+    /// Tool-centre position at every control step (world frame).
+    pub tcp_m: Vec<[f64; 3]>,
+    /// Target object position at every control step (world frame).
+    pub target_m: Vec<[f64; 3]>,
+    /// The expert's episode reached the goal.
+    pub succeeded: bool,
+}
+
+/// Runs the scripted expert in a scene (`None`: the task has no expert). The rollout layer
+/// provides it (`crate::rollout::expert_path`): perturbation stays below the rollouts.
+pub type ExpertRunner = fn(&mut Scene) -> Option<ExpertPath>;
+
 /// Runs the scripted expert on a scene built without extra objects and sweeps its path.
 pub fn nominal_path(
     library: &AssetLibrary,
@@ -267,6 +284,7 @@ pub fn nominal_path(
     init: usize,
     problem: &Problem,
     options: &SceneOptions,
+    run_expert: ExpertRunner,
 ) -> Result<NominalPath, ApplyError> {
     let opts = SceneOptions {
         extra_objects: Vec::new(),
@@ -295,19 +313,17 @@ pub fn nominal_path(
             height_m: 0.05,
             hull_points: Vec::new(),
         });
-    let mut actor = expert::for_scene(&scene).ok_or_else(|| ApplyError::NoExpert {
+    let ep = run_expert(&mut scene).ok_or_else(|| ApplyError::NoExpert {
         task: task.name.clone(),
         init,
     })?;
-    let ep = rollout::run_episode(&mut scene, &mut actor, &EpisodeConfig::default());
-    let tcp: Vec<[f64; 3]> = ep.trace.iter().map(|s| s.ee_pos_m).collect();
-    let mut capsules = sweep(&tcp, GRIPPER_RADIUS_M, GRIPPER_HEIGHT_M, 0.0);
-    capsules.extend(sweep(&ep.target_pos_m, bowl.radius_m, bowl.height_m, 0.0));
+    let mut capsules = sweep(&ep.tcp_m, GRIPPER_RADIUS_M, GRIPPER_HEIGHT_M, 0.0);
+    capsules.extend(sweep(&ep.target_m, bowl.radius_m, bowl.height_m, 0.0));
     Ok(NominalPath {
         capsules,
         objects,
         target_pos_m,
-        expert_succeeded: ep.label() == Label::Success,
+        expert_succeeded: ep.succeeded,
     })
 }
 
@@ -419,15 +435,26 @@ fn apply_texture(plan: &TexturePlan, options: &mut SceneOptions) {
 }
 
 /// Applies resolved perturbations (joints included) to a task and init, with the
-/// process-wide nominal-path cache. `base` carries settings such as the visual quality.
+/// process-wide nominal-path cache. `base` carries settings such as the visual quality;
+/// `run_expert` gives the nominal path distractors avoid (`crate::rollout::prepare` passes the
+/// scripted expert).
 pub fn prepare(
     resolved: &[ResolvedPerturbation],
     task: &Task,
     init: usize,
     library: &AssetLibrary,
     base: &SceneOptions,
+    run_expert: ExpertRunner,
 ) -> Result<Prepared, ApplyError> {
-    prepare_with(resolved, task, init, library, base, NominalCache::global())
+    prepare_with(
+        resolved,
+        task,
+        init,
+        library,
+        base,
+        NominalCache::global(),
+        run_expert,
+    )
 }
 
 /// [`prepare`] with an explicit cache.
@@ -438,6 +465,7 @@ pub fn prepare_with(
     library: &AssetLibrary,
     base: &SceneOptions,
     cache: &NominalCache,
+    run_expert: ExpertRunner,
 ) -> Result<Prepared, ApplyError> {
     let mut flat = Vec::new();
     leaves(resolved, &mut flat);
@@ -472,7 +500,7 @@ pub fn prepare_with(
     let mut distractors = Vec::new();
     let mut nominal = None;
     if distractor_plans.iter().any(|(_, d)| !d.objects.is_empty()) {
-        let path = cache.get(library, task, init, &problem, &options)?;
+        let path = cache.get(library, task, init, &problem, &options, run_expert)?;
         let mut placed_fps: Vec<(String, Footprint)> = Vec::new();
         for (id, plan) in &distractor_plans {
             for obj in &plan.objects {
@@ -679,8 +707,6 @@ pub fn resolve_id(
         .map(|p| super::resolve(p, task, &ctx))
         .collect()
 }
-
-pub mod sweep;
 
 #[cfg(test)]
 mod tests;

@@ -16,7 +16,7 @@ use toml::Spanned;
 
 use super::camera::{CameraPose, TABLE_CENTER_M, ViewShift};
 use super::language::{self, DEFAULT_PREFIX, DEFAULT_SUFFIX};
-use super::spec::{self, AntiGoalInit, Family, NoiseKind, Placement};
+use super::spec::{self, AntiGoalInit, Family, Placement};
 use super::texture::Marble;
 use super::{PerturbError, Perturbation, episode_seed, shifts};
 use crate::bddl::{Predicate, Problem};
@@ -194,22 +194,8 @@ impl CameraPlan {
     }
 }
 
-/// Image corruption of one camera's frames.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SensorNoisePlan {
-    pub camera: String,
-    pub kind: NoiseKind,
-    pub level: u8,
-    pub seed: u64,
-}
-
-impl SensorNoisePlan {
-    /// Corrupts frame number `frame` (its own seeded rng, so frames differ but replay).
-    pub fn apply_frame(&self, rgb: &mut [u8], w: usize, h: usize, frame: u64) {
-        let mut rng = ChaCha8Rng::seed_from_u64(episode_seed(self.seed, 0, frame as usize));
-        super::noise::apply_noise(rgb, w, h, self.kind, self.level, &mut rng);
-    }
-}
+/// Image corruption of one camera's frames (in [`crate::render::noise`]).
+pub use crate::render::noise::SensorNoisePlan;
 
 /// Layout shift: regions moved and objects added.
 #[derive(Debug, Clone, PartialEq)]

@@ -691,36 +691,8 @@ pub struct RobotInitParams {
     pub magnitude: Option<Magnitude>,
 }
 
-/// Image corruptions of LIBERO-Plus' sensor-noise dimension.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum NoiseKind {
-    MotionBlur,
-    Gaussian,
-    Zoom,
-    Fog,
-    GlassBlur,
-}
-
-impl NoiseKind {
-    pub const ALL: [NoiseKind; 5] = [
-        NoiseKind::MotionBlur,
-        NoiseKind::Gaussian,
-        NoiseKind::Zoom,
-        NoiseKind::Fog,
-        NoiseKind::GlassBlur,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            NoiseKind::MotionBlur => "motion_blur",
-            NoiseKind::Gaussian => "gaussian",
-            NoiseKind::Zoom => "zoom",
-            NoiseKind::Fog => "fog",
-            NoiseKind::GlassBlur => "glass_blur",
-        }
-    }
-}
+/// Image corruptions of LIBERO-Plus' sensor-noise dimension (in [`crate::render::noise`]).
+pub use crate::render::noise::NoiseKind;
 
 /// `sensor_noise`: corrupt one camera's images.
 #[derive(Debug, Clone, PartialEq, Deserialize)]

@@ -10,7 +10,7 @@
 //! | 12 | ndim × u32 | dims |
 //! | 12 + 4·ndim | values | C order |
 
-use crate::policy::Hidden;
+use crate::types::Hidden;
 
 /// Element type of stored hidden states.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -220,7 +220,7 @@ fn prepare_job(
         job.init,
     );
     let prepared = resolved.map_err(|e| e.to_string()).and_then(|r| {
-        crate::perturb::apply::prepare(&r, job.task, job.init, library, &SceneOptions::default())
+        super::prepare(&r, job.task, job.init, library, &SceneOptions::default())
             .map_err(|e| e.to_string())
     });
     Some(prepared.map_err(|e| format!("perturbation {id}: {e}")))

@@ -16,25 +16,66 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::monitor::{EpisodeWatch, Watch};
 use crate::record::{self, MonitorMeta, MonitorScore, RolloutMeta};
 use crate::scene::Scene;
+use crate::types::Hidden;
 
 use super::{ActError, Actor, Decision, Episode, Termination};
+
+/// Which detector watches: what a record keeps of it (and a resumed campaign compares).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WatchIdentity {
+    /// Where the detector was loaded from, as given.
+    pub source: String,
+    /// Configuration it was fitted as (`C1`…`C4` or an ablation).
+    pub config: String,
+    pub alpha: f64,
+    pub seed: u64,
+}
+
+/// What one inference gave under a runtime watch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WatchStep {
+    /// Inference index in the episode.
+    pub step: usize,
+    pub score: f32,
+    /// The band at this inference (`inf` when it never alarms).
+    pub threshold: f64,
+    /// The episode has alarmed (now or earlier).
+    pub alarm: bool,
+    /// This inference raised the episode's first alarm.
+    pub raised: bool,
+}
+
+/// A runtime failure detector rollouts can run under. The rollout layer defines the hook and
+/// [`crate::monitor::Watch`] (a saved detector) implements it, so rollouts do not depend on
+/// the detector stack.
+pub trait RuntimeWatch: Send + Sync + std::fmt::Debug {
+    /// Which detector this is.
+    fn identity(&self) -> WatchIdentity;
+    /// A fresh episode's scorer.
+    fn start_episode(&self) -> Box<dyn EpisodeScorer + '_>;
+}
+
+/// One episode's state under a [`RuntimeWatch`].
+pub trait EpisodeScorer {
+    /// Scores one inference's hidden state.
+    fn observe(&mut self, hidden: &Hidden) -> Result<WatchStep, String>;
+}
 
 /// The monitor of a batch of episodes.
 #[derive(Debug, Clone)]
 pub struct MonitorPlan {
-    pub watch: Arc<Watch>,
+    pub watch: Arc<dyn RuntimeWatch>,
     pub stop_on_alarm: bool,
 }
 
 impl MonitorPlan {
     /// The parts of [`MonitorMeta`] that identify this monitor (for resuming campaigns).
     pub fn same_as(&self, m: Option<&MonitorMeta>) -> bool {
-        let i = self.watch.info();
+        let i = self.watch.identity();
         m.is_some_and(|m| {
-            m.detector == self.watch.source()
+            m.detector == i.source
                 && m.config == i.config
                 && m.alpha == i.alpha
                 && m.seed == i.seed
@@ -63,7 +104,7 @@ struct AlarmPoint {
 pub struct MonitoredActor<'a> {
     inner: &'a mut dyn Actor,
     plan: &'a MonitorPlan,
-    episode: EpisodeWatch,
+    episode: Box<dyn EpisodeScorer + 'a>,
     scores: Vec<MonitorScore>,
     alarm: Option<AlarmPoint>,
 }
@@ -72,7 +113,7 @@ impl<'a> MonitoredActor<'a> {
     pub fn new(inner: &'a mut dyn Actor, plan: &'a MonitorPlan) -> Self {
         Self {
             inner,
-            episode: plan.watch.episode(),
+            episode: plan.watch.start_episode(),
             plan,
             scores: Vec::new(),
             alarm: None,
@@ -81,11 +122,10 @@ impl<'a> MonitoredActor<'a> {
 
     /// Attaches the monitor's account to `ep` and, under `stop_on_alarm`, cuts it at the alarm.
     pub fn finish(self, mut ep: Episode) -> Episode {
-        let watch = &self.plan.watch;
-        let i = watch.info();
+        let i = self.plan.watch.identity();
         let mut meta = MonitorMeta {
-            detector: watch.source().to_string(),
-            config: i.config.clone(),
+            detector: i.source,
+            config: i.config,
             alpha: i.alpha,
             seed: i.seed,
             stop_on_alarm: self.plan.stop_on_alarm,
@@ -98,7 +138,7 @@ impl<'a> MonitoredActor<'a> {
         };
         let mut scores = self.scores;
         if let (true, Some(a)) = (self.plan.stop_on_alarm, self.alarm) {
-            meta.unstopped_label = Some(super::record::record_label(ep.label()));
+            meta.unstopped_label = Some(ep.label());
             meta.unstopped_steps = Some(ep.steps as u32);
             let played_on = a.at.elapsed().as_secs_f64();
             cut(&mut ep, a.step);
@@ -129,7 +169,7 @@ fn cut(ep: &mut Episode, step: usize) {
 
 impl Actor for MonitoredActor<'_> {
     fn begin(&mut self, scene: &Scene) -> Result<(), ActError> {
-        self.episode = self.plan.watch.episode();
+        self.episode = self.plan.watch.start_episode();
         self.scores.clear();
         self.alarm = None;
         self.inner.begin(scene)
@@ -146,10 +186,7 @@ impl Actor for MonitoredActor<'_> {
                  states (check hidden_key)"
             ))
         })?;
-        let s = self
-            .episode
-            .observe(&self.plan.watch, hidden)
-            .map_err(|e| ActError::Monitor(e.to_string()))?;
+        let s = self.episode.observe(hidden).map_err(ActError::Monitor)?;
         self.scores.push(MonitorScore {
             step: step as u32,
             inference: s.step as u32,

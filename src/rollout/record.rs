@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use crate::record::{self, RecordError, RecordOptions, RolloutMeta, RolloutTimings, RolloutWriter};
 
-use super::{Episode, Label};
+use super::Episode;
 
 /// What the episode was, besides what happened in it.
 #[derive(Debug, Clone, PartialEq)]
@@ -22,16 +22,6 @@ pub struct EpisodeInfo {
     pub split: String,
     pub policy_address: String,
     pub policy_metadata: serde_json::Value,
-}
-
-/// The record layer's label of an episode label.
-pub fn record_label(l: Label) -> record::Label {
-    match l {
-        Label::Success => record::Label::Success,
-        Label::Failure => record::Label::Failure,
-        Label::Aborted => record::Label::Aborted,
-        Label::Stopped => record::Label::Stopped,
-    }
 }
 
 /// `<task>_<init>_<seed>.mcap`, with the init zero-padded and the seed in hex.
@@ -59,7 +49,7 @@ pub fn rollout_meta(info: &EpisodeInfo, ep: &Episode) -> RolloutMeta {
         split: info.split.clone(),
         policy_address: info.policy_address.clone(),
         policy_metadata: info.policy_metadata.clone(),
-        label: record_label(ep.label()),
+        label: ep.label(),
         termination: ep.termination.reason(),
         steps: ep.steps as u32,
         timings,

@@ -13,8 +13,7 @@ use crate::bddl::{Predicate, Problem};
 use crate::hash::fnv1a64_str;
 use crate::sim::{PANDA_INIT_QPOS, SETTLE_ACTION, Sim};
 
-/// World z of the table top.
-pub const TABLE_TOP_Z_M: f64 = 0.90;
+pub use super::TABLE_TOP_Z_M;
 /// Default robot base position.
 pub const ROBOT_BASE_M: [f64; 3] = [-0.66, 0.0, 0.912];
 /// Fixed initial states per task.
@@ -105,7 +104,7 @@ pub struct Scene {
     /// Measured extent of each placed instance, by name.
     pub extents: BTreeMap<String, Extent>,
     /// Image corruption the cameras apply (a sensor-noise evaluation shift).
-    pub sensor_noise: Option<crate::perturb::resolve::SensorNoisePlan>,
+    pub sensor_noise: Option<crate::render::noise::SensorNoisePlan>,
 }
 
 /// The seed of init `index` of task `task_name`.

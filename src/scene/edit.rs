@@ -7,7 +7,7 @@ use mujoco_rs::wrappers::mj_model::MjtTextureRoleBase;
 use nalgebra::{Point3, UnitQuaternion};
 
 use super::SceneError;
-use crate::perturb::camera::{CameraPose, TABLE_CENTER_M, ViewShift};
+use super::camera::{CameraPose, TABLE_CENTER_M, ViewShift};
 
 /// One change to a light (absent fields keep the compiled value). `scale` multiplies diffuse
 /// and specular after the absolute values are set.

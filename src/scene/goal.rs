@@ -19,7 +19,7 @@ use std::collections::BTreeMap;
 use nalgebra::Vector3;
 
 use super::SceneError;
-use super::build::TABLE_TOP_Z_M;
+use super::TABLE_TOP_Z_M;
 use crate::bddl::{Predicate, Problem};
 use crate::sim::Sim;
 

@@ -138,7 +138,7 @@ pub(super) fn check_monitor(
             )),
         monitor.map_or("no monitor".to_string(), |m| format!(
             "monitor {} (stop_on_alarm {})",
-            m.watch.source(),
+            m.watch.identity().source,
             m.stop_on_alarm
         ))
     );
@@ -163,9 +163,9 @@ pub(super) fn monitor_summary(
         println!("{:<9} {}", stage.as_str(), s.text(dt));
     }
     println!("all       {}", all.text(dt));
-    let i = m.watch.info();
+    let i = m.watch.identity();
     let mut j = all.json(dt);
-    j["detector"] = json!(m.watch.source());
+    j["detector"] = json!(i.source);
     j["config"] = json!(i.config);
     j["alpha"] = json!(i.alpha);
     j["stop_on_alarm"] = json!(m.stop_on_alarm);

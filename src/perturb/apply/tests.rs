@@ -3,7 +3,9 @@ use std::path::{Path, PathBuf};
 use super::*;
 use crate::perturb::{DEFAULT_DIR, PerturbationSet};
 use crate::render::{Channels, Frame, RenderProfile, Renderer};
-use crate::rollout::SETTLE_STEPS;
+use crate::rollout::{
+    self, EpisodeConfig, Label, SETTLE_STEPS, expert, expert_path, prepare, sweep,
+};
 use crate::sim::SETTLE_ACTION;
 use crate::task::{DEFAULT_SUITE_DIR, TaskRegistry};
 
@@ -231,8 +233,26 @@ fn same_perturbation_task_init_seed_give_the_same_scene() {
         let t = &reg.tasks[3];
         let r = resolve_id(&set, id, t, &reg, &assets(), 7).unwrap();
         let lib = AssetLibrary::bundled();
-        let a = prepare_with(&r, t, 7, &lib, &options(), &NominalCache::default()).unwrap();
-        let b = prepare_with(&r, t, 7, &lib, &options(), &NominalCache::default()).unwrap();
+        let a = prepare_with(
+            &r,
+            t,
+            7,
+            &lib,
+            &options(),
+            &NominalCache::default(),
+            expert_path,
+        )
+        .unwrap();
+        let b = prepare_with(
+            &r,
+            t,
+            7,
+            &lib,
+            &options(),
+            &NominalCache::default(),
+            expert_path,
+        )
+        .unwrap();
         let (sa, sb) = (a.build(&lib, t, 7).unwrap(), b.build(&lib, t, 7).unwrap());
         assert_eq!(sa.xml, sb.xml, "{id}: composed XML differs");
         let (xa, xb) = (sa.sim.state(), sb.sim.state());

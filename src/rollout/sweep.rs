@@ -4,10 +4,10 @@
 
 use std::path::Path;
 
-use super::{
-    ApplyError, EpisodeConfig, Label, Violation, check_clear, expert, prepare, resolve_id, rollout,
-};
+use super::{EpisodeConfig, Label, expert, prepare};
 use crate::perturb::PerturbationSet;
+use crate::perturb::apply::{ApplyError, Violation, check_clear, resolve_id};
+use crate::rollout;
 use crate::scene::{AssetLibrary, SceneOptions};
 use crate::task::TaskRegistry;
 

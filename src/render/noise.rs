@@ -3,7 +3,58 @@
 
 use rand::Rng;
 
-use super::spec::NoiseKind;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
+
+/// Image corruptions of LIBERO-Plus' sensor-noise dimension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NoiseKind {
+    MotionBlur,
+    Gaussian,
+    Zoom,
+    Fog,
+    GlassBlur,
+}
+
+impl NoiseKind {
+    pub const ALL: [NoiseKind; 5] = [
+        NoiseKind::MotionBlur,
+        NoiseKind::Gaussian,
+        NoiseKind::Zoom,
+        NoiseKind::Fog,
+        NoiseKind::GlassBlur,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            NoiseKind::MotionBlur => "motion_blur",
+            NoiseKind::Gaussian => "gaussian",
+            NoiseKind::Zoom => "zoom",
+            NoiseKind::Fog => "fog",
+            NoiseKind::GlassBlur => "glass_blur",
+        }
+    }
+}
+
+/// Image corruption of one camera's frames.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorNoisePlan {
+    pub camera: String,
+    pub kind: NoiseKind,
+    pub level: u8,
+    pub seed: u64,
+}
+
+impl SensorNoisePlan {
+    /// Corrupts frame number `frame` (its own seeded rng, so frames differ but replay).
+    pub fn apply_frame(&self, rgb: &mut [u8], w: usize, h: usize, frame: u64) {
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(crate::hash::episode_seed(self.seed, 0, frame as usize));
+        apply_noise(rgb, w, h, self.kind, self.level, &mut rng);
+    }
+}
 
 /// Corrupts `rgb` (row-major, 3 bytes per pixel, `w × h`) in place. `level` is clamped to 1–5.
 /// All randomness comes from `rng`, so a seeded rng gives the same image every time.
