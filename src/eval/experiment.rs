@@ -497,12 +497,15 @@ fn training_sets(
     Ok((train_keys, train_sets))
 }
 
-/// Calibration pools per configuration: (source success rows, contrast success rows).
+/// Calibration rows of one configuration: (source success rows, contrast success rows).
+type CalibrationPool = (Vec<usize>, Vec<usize>);
+
+/// Calibration pools per configuration.
 fn calibration_pools(
     plan: &ExperimentPlan,
     cal_members: &[&RolloutData],
     cal_set: &PaddedSet,
-) -> Result<Vec<(Vec<usize>, Vec<usize>)>, ExperimentError> {
+) -> Result<Vec<CalibrationPool>, ExperimentError> {
     let mut pools = Vec::new();
     for c in &plan.configs {
         let src: Vec<usize> = (0..cal_members.len())
@@ -548,7 +551,7 @@ fn evaluate_config(
     c: &ResolvedConfig,
     seed: u64,
     scored: &ScoredSets,
-    pool: &(Vec<usize>, Vec<usize>),
+    pool: &CalibrationPool,
     eval_set: &PaddedSet,
     recall_grid: &[f64],
 ) -> Result<(SeedSummary, Vec<MetricRow>), ExperimentError> {
@@ -604,7 +607,7 @@ fn evaluate_config(
         full_auc: full_curve_auc(&metrics),
         cumulative_auc: cumulative_auc(&metrics),
         threshold_auc: super::threshold_auc(&max_scores, &eval_set.failure),
-        pr_precision: super::pr_on_grid(&pr, &recall_grid),
+        pr_precision: super::pr_on_grid(&pr, recall_grid),
         det_time_mean: metrics.iter().map(|m| m.det_time).sum::<f64>()
             / metrics.len().max(1) as f64,
     };
