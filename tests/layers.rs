@@ -186,6 +186,16 @@ fn group_heads(s: &str) -> Vec<String> {
 /// `["perturb", "apply"]`), with the line of each mention.
 fn references(code: &str, module: &[String]) -> BTreeSet<Ref> {
     let mut refs = BTreeSet::new();
+    // The modules a path (or a `{…}` group of paths) right after `crate::` names.
+    let add = |refs: &mut BTreeSet<Ref>, rest: &str, line: usize| {
+        let targets = match rest.strip_prefix('{') {
+            Some(group) => group_heads(group),
+            None => ident_at(rest).map(str::to_string).into_iter().collect(),
+        };
+        for target in targets {
+            refs.insert(Ref { target, line });
+        }
+    };
     let line_of = |pos: usize| code[..pos].matches('\n').count() + 1;
     let word_start = |pos: usize| {
         pos == 0 || {
@@ -198,16 +208,7 @@ fn references(code: &str, module: &[String]) -> BTreeSet<Ref> {
             continue;
         }
         let rest = &code[pos + "crate::".len()..];
-        let targets = match rest.strip_prefix('{') {
-            Some(group) => group_heads(group),
-            None => ident_at(rest).map(str::to_string).into_iter().collect(),
-        };
-        for target in targets {
-            refs.insert(Ref {
-                target,
-                line: line_of(pos),
-            });
-        }
+        add(&mut refs, rest, line_of(pos));
     }
     for (pos, _) in code.match_indices("super::") {
         if !word_start(pos) {
@@ -222,16 +223,7 @@ fn references(code: &str, module: &[String]) -> BTreeSet<Ref> {
         if ups < module.len() {
             continue; // stays inside the top-level module
         }
-        let targets = match rest.strip_prefix('{') {
-            Some(group) => group_heads(group),
-            None => ident_at(rest).map(str::to_string).into_iter().collect(),
-        };
-        for target in targets {
-            refs.insert(Ref {
-                target,
-                line: line_of(pos),
-            });
-        }
+        add(&mut refs, rest, line_of(pos));
     }
     refs
 }
