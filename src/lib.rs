@@ -10,6 +10,11 @@
 //! The pure core (`bddl`, `dtw`, `conformal`, `eval`, …) does no I/O; MuJoCo, sockets and
 //! files stay at the edges.
 
+// The habits, made mechanical: no unwrap/expect in library code (tests may), and a
+// `// SAFETY:` comment on every unsafe block.
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
+#![deny(clippy::undocumented_unsafe_blocks)]
+
 pub mod bddl;
 pub mod campaign;
 pub mod cli;
