@@ -13,7 +13,7 @@ use crate::render::{Channels, Frame, RenderProfile, Renderer};
 use crate::rollout::SETTLE_STEPS;
 use crate::scene::{self, AssetLibrary, SceneOptions};
 use crate::sim::SETTLE_ACTION;
-use crate::task::{TaskRegistry, default_suite_dir};
+use crate::task::TaskRegistry;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -38,9 +38,8 @@ pub struct Args {
     /// A contact sheet of the first frames of all tasks, from both cameras.
     #[arg(long)]
     pub sheet: bool,
-    /// Suite directory.
-    #[arg(long)]
-    pub suite: Option<PathBuf>,
+    #[command(flatten)]
+    pub suite: super::flags::SuiteDir,
     /// With --sheet: a variations sheet of this perturbation or pool for --task/--init
     /// (the source first, then one tile per member).
     #[arg(long)]
@@ -136,7 +135,7 @@ pub fn variations_sheet(
     let bar = ProgressBar::new(members.len() as u64 + 1);
     let mut sheet = ContactSheet::new(columns, size);
     sheet.caption_lines = 3;
-    let source = apply::prepare(&[], task, init, &library, &base)?;
+    let source = crate::rollout::prepare(&[], task, init, &library, &base)?;
     let frame = perturbed_first_frame(&library, task, init, &source, camera, size, profile)?;
     sheet.push(Tile {
         image: frame.to_image(),
@@ -145,7 +144,7 @@ pub fn variations_sheet(
     bar.inc(1);
     for m in members {
         let resolved = apply::resolve_id(set, m.id(), task, reg, assets_root, init)?;
-        let prepared = apply::prepare(&resolved, task, init, &library, &base)
+        let prepared = crate::rollout::prepare(&resolved, task, init, &library, &base)
             .with_context(|| format!("applying `{}`", m.id()))?;
         let frame = perturbed_first_frame(&library, task, init, &prepared, camera, size, profile)?;
         let caption = if prepared.prompt != task.prompt() {
@@ -164,7 +163,7 @@ pub fn variations_sheet(
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let reg = TaskRegistry::load(&args.suite.clone().unwrap_or_else(default_suite_dir))?;
+    let reg = TaskRegistry::load(&args.suite.dir())?;
     let library = AssetLibrary::bundled();
     let options = SceneOptions {
         quality: scene::VisualQuality {
