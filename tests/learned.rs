@@ -90,7 +90,10 @@ fn whole_episodes_of_every_task_are_the_same_over_the_websocket() {
         .iter()
         .filter(|r| r.meta.label == safecast::record::Label::Success)
         .count();
-    eprintln!("{successes} of {} episodes succeeded, all identical over RPC", a.len());
+    eprintln!(
+        "{successes} of {} episodes succeeded, all identical over RPC",
+        a.len()
+    );
 }
 
 #[test]

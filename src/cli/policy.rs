@@ -125,10 +125,15 @@ fn train_cmd(args: TrainArgs) -> anyhow::Result<Outcome> {
     let started = std::time::Instant::now();
     let mut episodes = Vec::new();
     for dir in &args.demos {
-        episodes.extend(lerobot::load(dir, file.net.image_px, args.jobs, &|d, t| {
-            bar.set_length(t as u64);
-            bar.set_position(d as u64);
-        })?);
+        episodes.extend(lerobot::load(
+            dir,
+            file.net.image_px,
+            args.jobs,
+            &|d, t| {
+                bar.set_length(t as u64);
+                bar.set_position(d as u64);
+            },
+        )?);
     }
     bar.finish_and_clear();
     let demos: Vec<String> = args.demos.iter().map(|d| d.display().to_string()).collect();

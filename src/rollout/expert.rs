@@ -238,10 +238,21 @@ impl ScriptedExpert {
         let safe_z = tcp.z.max(pre.z);
         let lift = g + Vector3::new(0.0, 0.0, LIFT_UP_M);
         self.plan = vec![
-            Segment::go(Vector3::new(tcp.x, tcp.y, safe_z), FAST, Gripper::Open, TOL_FREE_M),
-            Segment::go(Vector3::new(pre.x, pre.y, safe_z), FAST, Gripper::HalfOpen, TOL_FREE_M),
+            Segment::go(
+                Vector3::new(tcp.x, tcp.y, safe_z),
+                FAST,
+                Gripper::Open,
+                TOL_FREE_M,
+            ),
+            Segment::go(
+                Vector3::new(pre.x, pre.y, safe_z),
+                FAST,
+                Gripper::HalfOpen,
+                TOL_FREE_M,
+            ),
             Segment::go(pre, SLOW, Gripper::HalfOpen, TOL_FREE_M),
-            Segment::go(g, SLOW, Gripper::HalfOpen, TOL_FINE_M).switching(SWITCH_AHEAD_M, Gripper::Closed),
+            Segment::go(g, SLOW, Gripper::HalfOpen, TOL_FINE_M)
+                .switching(SWITCH_AHEAD_M, Gripper::Closed),
             Segment::hold(g, Gripper::Closed),
             Segment::go(lift, SLOW, Gripper::Closed, TOL_FREE_M),
         ];
@@ -256,11 +267,22 @@ impl ScriptedExpert {
         let release_z = plate.z + RELEASE_ABOVE_PLATE_M;
         let down = Vector3::new(over.x, over.y, release_z);
         self.plan = vec![
-            Segment::go(Vector3::new(tcp.x, tcp.y, carry_z), SLOW, Gripper::Closed, TOL_FREE_M),
+            Segment::go(
+                Vector3::new(tcp.x, tcp.y, carry_z),
+                SLOW,
+                Gripper::Closed,
+                TOL_FREE_M,
+            ),
             Segment::go(over, FAST, Gripper::Closed, TOL_FREE_M),
-            Segment::go(down, SLOW, Gripper::Closed, TOL_FINE_M).switching(SWITCH_AHEAD_M, Gripper::Open),
+            Segment::go(down, SLOW, Gripper::Closed, TOL_FINE_M)
+                .switching(SWITCH_AHEAD_M, Gripper::Open),
             Segment::hold(down, Gripper::Open),
-            Segment::go(down + Vector3::new(0.0, 0.0, 0.10), SLOW, Gripper::Open, TOL_FREE_M),
+            Segment::go(
+                down + Vector3::new(0.0, 0.0, 0.10),
+                SLOW,
+                Gripper::Open,
+                TOL_FREE_M,
+            ),
         ];
     }
 
@@ -268,12 +290,13 @@ impl ScriptedExpert {
     fn segment_over(&mut self, seg: &Segment, sim: &Sim) -> bool {
         let f = sim.finger_qpos();
         let fingers = (f[0] + f[1]).abs();
-        let moved = self.last_fingers.map_or(f64::INFINITY, |l| (fingers - l).abs());
+        let moved = self
+            .last_fingers
+            .map_or(f64::INFINITY, |l| (fingers - l).abs());
         self.last_fingers = Some(fingers);
         match seg.until {
             Until::Within { tol_m, max_steps } => {
-                (seg.to_m + self.shift_m - sim.tool_pos_m()).norm() < tol_m
-                    || self.k >= max_steps
+                (seg.to_m + self.shift_m - sim.tool_pos_m()).norm() < tol_m || self.k >= max_steps
             }
             Until::FingersStill {
                 min_steps,

@@ -470,9 +470,7 @@ impl Actor for ReferenceActor {
         }
         let w = self.offset_weight();
         let shift_m = match &self.perception {
-            Some(p) if w > 0.0 => {
-                nalgebra::Vector3::new(p.error_m[0], p.error_m[1], 0.0) * w
-            }
+            Some(p) if w > 0.0 => nalgebra::Vector3::new(p.error_m[0], p.error_m[1], 0.0) * w,
             _ => nalgebra::Vector3::zeros(),
         };
         let expert = self

@@ -456,7 +456,14 @@ pub fn train(
         state.wall_secs += started.elapsed().as_secs_f64();
         checkpoint(out, &net, &opt, &state)?;
         // The weights so far are usable (and evaluable) while the next epoch trains.
-        export(out, &net, file, &state, (train_set.len(), val_set.len()), &provenance)?;
+        export(
+            out,
+            &net,
+            file,
+            &state,
+            (train_set.len(), val_set.len()),
+            &provenance,
+        )?;
         super::plot::loss_curve(&state, &out.join(LOSS_CURVE_FILE))?;
         progress.epoch_done(epoch, train_loss, val_loss);
         if progress.stop() && state.epochs_done < cfg.epochs {
@@ -467,7 +474,14 @@ pub fn train(
     }
     if state.epochs_done == resumed_from {
         // Nothing trained in this run (all epochs were done): write the weights anyway.
-        export(out, &net, file, &state, (train_set.len(), val_set.len()), &provenance)?;
+        export(
+            out,
+            &net,
+            file,
+            &state,
+            (train_set.len(), val_set.len()),
+            &provenance,
+        )?;
     }
     Ok(TrainReport {
         out: out.to_path_buf(),
