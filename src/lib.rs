@@ -24,6 +24,7 @@ pub mod demos;
 pub mod detector;
 pub mod dtw;
 pub mod eval;
+pub mod font;
 pub mod hash;
 pub mod monitor;
 pub mod perturb;
@@ -43,6 +44,7 @@ pub mod types;
 pub const LAYERS: &[&str] = &[
     "types",
     "hash",
+    "font",
     "bddl",
     "sim",
     "render",

@@ -6,7 +6,6 @@
 //! preprocessing in [`crate::policy`] reproduces what such a client sends.
 
 pub mod camera;
-pub mod font;
 pub mod gl;
 pub mod noise;
 pub mod sheet;

@@ -328,12 +328,20 @@ mod tests {
         assert!(matches!(err, ServerError::Timeout { .. }), "{err}");
         assert!(t0.elapsed() < Duration::from_secs(8));
         let pid = std::fs::read_to_string(&pidfile).unwrap();
-        // Gone, or a zombie nobody has reaped yet (no init reaps in some containers).
-        let stat = std::fs::read_to_string(format!("/proc/{}/stat", pid.trim()));
-        let running = stat.is_ok_and(|s| {
-            s.rsplit_once(')')
-                .is_some_and(|(_, rest)| !rest.trim_start().starts_with('Z'))
-        });
+        // Gone, or a zombie nobody has reaped yet (no init reaps in some containers). The
+        // kill is asynchronous: on a loaded machine the child may take a moment to die.
+        let running = || {
+            let stat = std::fs::read_to_string(format!("/proc/{}/stat", pid.trim()));
+            stat.is_ok_and(|s| {
+                s.rsplit_once(')')
+                    .is_some_and(|(_, rest)| !rest.trim_start().starts_with('Z'))
+            })
+        };
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while running() && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let running = running();
         assert!(
             !running,
             "the server's child {pid} outlived the failed start"

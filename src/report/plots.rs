@@ -12,7 +12,7 @@ use plotters::prelude::*;
 use super::{Band, ReportError, f1_bands, pr_bands, roc_bands};
 use crate::eval::experiment::{ExperimentResult, RECALL_GRID_STEPS};
 
-pub use crate::render::font::font_available;
+pub use crate::font::font_available;
 
 const COLORS: [RGBColor; 8] = [
     RGBColor(31, 119, 180),

@@ -17,7 +17,7 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> LearnedError {
 
 /// Draws the loss curve of `state` to `path` (PNG, 800×480).
 pub fn loss_curve(state: &TrainState, path: &Path) -> Result<(), LearnedError> {
-    let text = crate::render::font::font_available();
+    let text = crate::font::font_available();
     let steps = &state.step_loss;
     let per_epoch = if state.epochs_done > 0 {
         state.optimiser_steps as f64 / state.epochs_done as f64
