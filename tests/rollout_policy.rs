@@ -418,8 +418,8 @@ fn reference_policy_succeeds_often_and_fails_sometimes() {
     let (_, lines, summary) = rollout(
         "reference",
         dir.path(),
-        // Task 0 tolerates the perception error well, task 1 (bowl by the ramekin) poorly.
-        &["--task", "0,1", "--init", "0..2", "--image-size", "128"],
+        // Task 0 tolerates the perception error well, task 9 (the bowl on the cabinet) poorly.
+        &["--task", "0,9", "--init", "3..5", "--image-size", "128"],
     );
     let (s, f) = (
         summary["success"].as_u64().unwrap(),
