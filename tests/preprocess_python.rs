@@ -21,6 +21,7 @@ sys.stdout.buffer.write(np.ascontiguousarray(out, dtype=np.uint8).tobytes())
 
 #[test]
 fn matches_openpi_client_resize_with_pad() {
+    // `common::python()` fails the test under CI=true and prints a SKIP line locally.
     let Some(py) = common::python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);

@@ -65,6 +65,7 @@ fn write(path: &Path, steps: u32, dir: [f64; 3], opts: RecordOptions) -> PathBuf
 }
 
 fn check_with_python(path: &Path, opts: RecordOptions) {
+    // `python()` fails the test under CI=true and prints a SKIP line locally.
     let Some(py) = python() else { return };
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/mcap_check.py");
     let out = Command::new(py).arg(script).arg(path).output().unwrap();
@@ -184,6 +185,7 @@ fn python_mcap_reader_sees_our_channels_jpeg_lz4() {
 /// A file Python's `mcap` writer made with its defaults (zstd chunks) is read by ours.
 #[test]
 fn python_written_zstd_file_is_readable() {
+    // `python()` fails the test under CI=true and prints a SKIP line locally.
     let Some(py) = python() else { return };
     let dir = tempfile::tempdir().unwrap();
     let ours = write(

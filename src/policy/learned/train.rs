@@ -403,6 +403,9 @@ pub fn train(
     let prompts = episode_prompts(episodes, &file.net);
     let steps_per_epoch = train_set.len().div_ceil(cfg.batch_size) as u64;
     let total_steps = steps_per_epoch * cfg.epochs as u64;
+    let samples = (train_set.len(), val_set.len());
+    let export_now =
+        |net: &Net, state: &TrainState| export(out, net, file, state, samples, &provenance);
     for epoch in state.epochs_done..cfg.epochs {
         let started = Instant::now();
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (0x5EED_0000 + epoch as u64));
@@ -456,14 +459,7 @@ pub fn train(
         state.wall_secs += started.elapsed().as_secs_f64();
         checkpoint(out, &net, &opt, &state)?;
         // The weights so far are usable (and evaluable) while the next epoch trains.
-        export(
-            out,
-            &net,
-            file,
-            &state,
-            (train_set.len(), val_set.len()),
-            &provenance,
-        )?;
+        export_now(&net, &state)?;
         super::plot::loss_curve(&state, &out.join(LOSS_CURVE_FILE))?;
         progress.epoch_done(epoch, train_loss, val_loss);
         if progress.stop() && state.epochs_done < cfg.epochs {
@@ -474,14 +470,7 @@ pub fn train(
     }
     if state.epochs_done == resumed_from {
         // Nothing trained in this run (all epochs were done): write the weights anyway.
-        export(
-            out,
-            &net,
-            file,
-            &state,
-            (train_set.len(), val_set.len()),
-            &provenance,
-        )?;
+        export_now(&net, &state)?;
     }
     Ok(TrainReport {
         out: out.to_path_buf(),
