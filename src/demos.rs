@@ -75,6 +75,8 @@ pub struct DemoRequest {
     pub skip_noops: bool,
     /// DART noise on the applied actions (0 = none; see [`capture::Dart`]).
     pub dart_noise: f64,
+    /// DAgger: a learner drives, the expert labels (see [`capture::Dagger`]).
+    pub dagger: Option<store::DaggerSpec>,
     pub max_steps: usize,
     pub out: PathBuf,
 }
@@ -109,6 +111,7 @@ pub struct DemoPlan {
     pub episode: EpisodeConfig,
     pub skip_noops: bool,
     pub dart_noise: f64,
+    pub dagger: Option<store::DaggerSpec>,
     pub perturb: Option<(PerturbationSet, TaskRegistry)>,
 }
 
@@ -126,6 +129,26 @@ impl DemoPlan {
                 "--dart-noise must be in [0, 1] (action units), not {}",
                 req.dart_noise
             )));
+        }
+        if let Some(d) = &req.dagger {
+            if !(0.0..=1.0).contains(&d.beta) {
+                return Err(DemoError::Empty(format!(
+                    "--dagger-beta must be in [0, 1], not {}",
+                    d.beta
+                )));
+            }
+            if req.dart_noise > 0.0 {
+                return Err(DemoError::Empty(
+                    "--dart-noise and --dagger are exclusive: the learner makes the errors".into(),
+                ));
+            }
+            if !(1..=crate::policy::MAX_CHUNK_ROWS).contains(&d.replan_every) {
+                return Err(DemoError::Empty(format!(
+                    "--replan must be in 1..={}, not {}",
+                    crate::policy::MAX_CHUNK_ROWS,
+                    d.replan_every
+                )));
+            }
         }
         let (perturb_id, members, perturb) = match req.perturb {
             None => (None, vec![None], None),
@@ -167,6 +190,7 @@ impl DemoPlan {
             seed_space: req.seed_space.as_str().to_string(),
             skip_noops: req.skip_noops,
             dart_noise: req.dart_noise,
+            dagger: req.dagger.clone(),
             max_steps: req.max_steps,
             rollouts: Vec::new(),
         };
@@ -186,6 +210,7 @@ impl DemoPlan {
             },
             skip_noops: req.skip_noops,
             dart_noise: req.dart_noise,
+            dagger: req.dagger,
             perturb,
         })
     }
@@ -497,8 +522,23 @@ fn run_job(library: &AssetLibrary, plan: &DemoPlan, job: &DemoJob) -> Finished {
         Err(e) => return aborted(record, e),
     };
     record.seed = scene.seed;
-    let dart = capture::Dart::new(plan.dart_noise, scene.seed);
-    let Some(actor) = RecordingExpert::for_scene(&scene, plan.cameras, plan.preprocess, dart)
+    let driver = match &plan.dagger {
+        None => capture::Driver::dart(plan.dart_noise, scene.seed),
+        Some(d) => {
+            let cfg = crate::policy::PolicyConfig::default();
+            match crate::policy::connect(&d.policy, &cfg) {
+                Ok(learner) => capture::Driver::Dagger(Box::new(capture::Dagger::new(
+                    learner,
+                    d.beta,
+                    d.replan_every,
+                    (&job.task.name, &task_text),
+                    scene.seed,
+                ))),
+                Err(e) => return aborted(record, format!("dagger learner {}: {e}", d.policy)),
+            }
+        }
+    };
+    let Some(actor) = RecordingExpert::for_scene(&scene, plan.cameras, plan.preprocess, driver)
     else {
         return aborted(
             record,
@@ -510,7 +550,13 @@ fn run_job(library: &AssetLibrary, plan: &DemoPlan, job: &DemoJob) -> Finished {
     record.reason = demo.termination.reason();
     record.steps = demo.steps;
     record.wall_secs = demo.wall_secs;
-    if demo.termination.label() != crate::rollout::Label::Success {
+    // The expert's own episodes are kept when they succeed; DAgger keeps every finished one
+    // (its labels are the expert's whatever the learner did), never an aborted one.
+    let keep = match plan.dagger {
+        None => demo.termination.label() == crate::rollout::Label::Success,
+        Some(_) => demo.termination.label() != crate::rollout::Label::Aborted,
+    };
+    if !keep {
         return Finished { record, kept: None };
     }
     let stats = capture::stats(&demo.rows);
@@ -634,7 +680,7 @@ mod tests {
             rotate_180: true,
             size: None,
         };
-        let actor = RecordingExpert::for_scene(&scene, cams, pre, None).unwrap();
+        let actor = RecordingExpert::for_scene(&scene, cams, pre, capture::Driver::Expert).unwrap();
         let demo = capture::record(&mut scene, actor, &EpisodeConfig::default(), false);
         assert_eq!(demo.termination.label(), crate::rollout::Label::Success);
         assert_eq!(demo.rows.len(), demo.steps);

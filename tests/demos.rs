@@ -332,3 +332,68 @@ fn successful_rollouts_with_frames_at_every_step_convert() {
         read_with_python(&py, &data);
     }
 }
+
+/// DAgger: with the expert playing every chunk (β = 1) the episode is the expert's own, byte
+/// for byte; with the learner playing every chunk (β = 0) a failed episode is kept, with the
+/// expert's labels, and the ledger says how it ended.
+#[test]
+fn dagger_keeps_the_learners_episodes_with_the_experts_labels() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = ["--task", "0", "--inits", "3", "--image-size", "32"];
+    let episode =
+        |d: &Path| std::fs::read(d.join("data/chunk-000/episode_000000.parquet")).unwrap();
+    let plain = dir.path().join("plain");
+    assert_ok(&demos(&base, &plain));
+    let expert_only = dir.path().join("beta1");
+    let args: Vec<&str> = base
+        .iter()
+        .copied()
+        .chain(["--dagger", "learned", "--dagger-beta", "1"])
+        .collect();
+    assert_ok(&demos(&args, &expert_only));
+    assert!(
+        episode(&plain) == episode(&expert_only),
+        "β = 1 is not the expert's episode"
+    );
+    let spec: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(expert_only.join("meta/safecast.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(spec["dagger"]["policy"], "learned");
+
+    let learner = dir.path().join("beta0");
+    let args: Vec<&str> = base
+        .iter()
+        .copied()
+        .chain([
+            "--dagger",
+            "learned",
+            "--dagger-beta",
+            "0",
+            "--max-steps",
+            "30",
+        ])
+        .collect();
+    assert_ok(&demos(&args, &learner));
+    let jobs = jsonl(&learner.join("meta/safecast_jobs.jsonl"));
+    assert_eq!(jobs.len(), 1);
+    assert_eq!(jobs[0]["label"], "failure", "{:?}", jobs[0]);
+    assert_eq!(jobs[0]["reason"], "step_limit");
+    assert_eq!(jobs[0]["kept"]["length"], 30, "{:?}", jobs[0]);
+    // The learner moved the robot, so the frames differ from the expert's own episode.
+    assert!(episode(&learner) != episode(&plain));
+
+    // DART and DAgger exclude each other; β outside [0, 1] is refused.
+    let out = demos(
+        &[&base[..], &["--dagger", "learned", "--dart-noise", "0.1"]].concat(),
+        &dir.path().join("both"),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("exclusive"));
+    let out = demos(
+        &[&base[..], &["--dagger", "learned", "--dagger-beta", "1.5"]].concat(),
+        &dir.path().join("beta"),
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--dagger-beta"));
+}

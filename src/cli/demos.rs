@@ -50,6 +50,16 @@ pub struct Args {
     /// motion, held for 5 steps; the stored actions stay the expert's labels.
     #[arg(long, default_value_t = 0.0)]
     pub dart_noise: f64,
+    /// DAgger: this policy (`learned:DIR`, `ws://…`) drives and the expert labels every state it
+    /// visits; finished episodes are kept whether or not they succeed (docs/demos.md).
+    #[arg(long)]
+    pub dagger: Option<String>,
+    /// DAgger: probability that the expert plays a chunk instead of the learner.
+    #[arg(long, default_value_t = 0.5, requires = "dagger")]
+    pub dagger_beta: f64,
+    /// DAgger: steps of the learner's chunk played before it is asked again.
+    #[arg(long, default_value_t = crate::policy::DEFAULT_REPLAN_EVERY, requires = "dagger")]
+    pub replan: usize,
     /// Run under a perturbation id or pool (each member is its own episode; its prompt is the
     /// task text).
     #[arg(long)]
@@ -125,6 +135,14 @@ fn request(args: &Args) -> anyhow::Result<DemoRequest> {
         seed_space,
         skip_noops: args.skip_noops,
         dart_noise: args.dart_noise,
+        dagger: args
+            .dagger
+            .as_ref()
+            .map(|p| crate::demos::store::DaggerSpec {
+                policy: p.clone(),
+                beta: args.dagger_beta,
+                replan_every: args.replan,
+            }),
         max_steps: args.max_steps,
         out: args.out.clone(),
     })

@@ -1,11 +1,11 @@
 //! One demonstration: the scripted expert in the episode loop, with both cameras rendered and
 //! converted as the websocket client would send them at every control step.
 
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::policy::{Image, PreprocessConfig};
+use crate::policy::{Image, Observation, Policy, PolicyError, PreprocessConfig};
 use crate::rollout::cameras::{CameraConfig, Cameras, client_image};
 use crate::rollout::{ActError, Actor, Decision, EpisodeConfig, ScriptedExpert, run_episode};
 use crate::scene::Scene;
@@ -64,13 +64,115 @@ impl Dart {
     }
 }
 
+/// DAgger (Ross et al., 2011): a learner drives the episode, the expert labels every state it
+/// leads to. At each chunk boundary one draw decides who plays the next `replan_every` steps:
+/// the expert with probability `beta`, else the learner's chunk (inferred on exactly the frames
+/// stored for training). The stored label is always the expert's action at the visited state,
+/// so the data show the expert recovering from the learner's own mistakes.
+pub struct Dagger {
+    learner: Box<dyn Policy>,
+    beta: f64,
+    replan_every: usize,
+    rng: ChaCha8Rng,
+    plan: Vec<[f32; 7]>,
+    task: String,
+    prompt: String,
+}
+
+impl std::fmt::Debug for Dagger {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Dagger")
+            .field("beta", &self.beta)
+            .field("replan_every", &self.replan_every)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Dagger {
+    /// A learner sharing control with the expert (`beta` in [0, 1] is the expert's share),
+    /// seeded; the learner is reset with `task` and `prompt` (what it is told).
+    pub fn new(
+        learner: Box<dyn Policy>,
+        beta: f64,
+        replan_every: usize,
+        (task, prompt): (&str, &str),
+        seed: u64,
+    ) -> Self {
+        Self {
+            learner,
+            beta: beta.clamp(0.0, 1.0),
+            replan_every: replan_every.max(1),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0xDA66_E200_0000_0000),
+            plan: Vec::new(),
+            task: task.to_string(),
+            prompt: prompt.to_string(),
+        }
+    }
+
+    fn begin(&mut self) -> Result<(), PolicyError> {
+        self.plan.clear();
+        self.learner.reset(&self.task, &self.prompt)
+    }
+
+    fn applied(
+        &mut self,
+        step: usize,
+        frame: &Frame,
+        state: [f32; 8],
+        label: [f64; 7],
+    ) -> Result<[f64; 7], ActError> {
+        if step.is_multiple_of(self.replan_every) {
+            self.plan.clear();
+            if !self.rng.gen_bool(self.beta) {
+                let obs = Observation {
+                    agentview: Some(frame.image.clone()),
+                    wrist: Some(frame.wrist_image.clone()),
+                    state,
+                    prompt: self.prompt.clone(),
+                };
+                let inf = self.learner.infer(&obs)?;
+                self.plan = inf.actions.into_iter().take(self.replan_every).collect();
+                self.plan.reverse();
+            }
+        }
+        match self.plan.pop() {
+            Some(a) if a.iter().all(|v| v.is_finite()) => {
+                Ok(a.map(|v| f64::from(v).clamp(-1.0, 1.0)))
+            }
+            Some(a) => Err(ActError::Policy(PolicyError::InProcess {
+                name: "dagger learner".into(),
+                detail: format!("action {a:?} is not finite"),
+            })),
+            None => Ok(label),
+        }
+    }
+}
+
+/// Who moves the robot while the expert labels.
+#[derive(Debug)]
+pub enum Driver {
+    /// The expert itself.
+    Expert,
+    /// The expert with DART noise.
+    Dart(Dart),
+    /// A learner, with the expert taking some chunks (DAgger).
+    Dagger(Box<Dagger>),
+}
+
+impl Driver {
+    /// DART noise when `sigma` > 0, else the plain expert.
+    pub fn dart(sigma: f64, seed: u64) -> Self {
+        Dart::new(sigma, seed).map_or(Driver::Expert, Driver::Dart)
+    }
+}
+
 /// The expert, rendering and recording what a policy would observe at every step. Without DART
 /// noise the applied action is the expert's rounded to f32: exactly the stored `actions` row,
 /// and exactly what a policy replying those values over the websocket would make the simulator
 /// do. With it, the stored row is the expert's label and the applied action is noisy.
 pub struct RecordingExpert {
     expert: ScriptedExpert,
-    dart: Option<Dart>,
+    driver: Driver,
     camera_cfg: CameraConfig,
     preprocess: PreprocessConfig,
     cameras: Option<Cameras>,
@@ -96,14 +198,17 @@ impl RecordingExpert {
         scene: &Scene,
         camera_cfg: CameraConfig,
         preprocess: PreprocessConfig,
-        dart: Option<Dart>,
+        driver: Driver,
     ) -> Option<Self> {
-        let expert = crate::rollout::expert::for_scene(scene)?;
+        let mut expert = crate::rollout::expert::for_scene(scene)?;
+        if matches!(driver, Driver::Dagger(_)) {
+            expert = expert.recovering();
+        }
         let ooi = &scene.problem.obj_of_interest;
         let objects = [0, 1].map(|k| ooi.get(k).and_then(|n| scene.bodies.get(n)));
         Some(Self {
             expert,
-            dart,
+            driver,
             camera_cfg,
             preprocess,
             cameras: None,
@@ -130,6 +235,9 @@ impl RecordingExpert {
 impl Actor for RecordingExpert {
     fn begin(&mut self, scene: &Scene) -> Result<(), ActError> {
         self.cameras = Some(Cameras::new(scene, &self.camera_cfg)?);
+        if let Driver::Dagger(d) = &mut self.driver {
+            d.begin()?;
+        }
         self.frames.clear();
         self.labels.clear();
         Ok(())
@@ -142,17 +250,19 @@ impl Actor for RecordingExpert {
             .as_mut()
             .ok_or_else(|| ActError::Render("cameras used before begin".into()))?;
         let f = cams.render(scene)?;
-        self.frames.push(Frame {
+        let frame = Frame {
             image: client_image(&f.agentview, &self.preprocess),
             wrist_image: client_image(&f.eye_in_hand, &self.preprocess),
             privileged_objects,
-        });
-        let label = ScriptedExpert::act(&mut self.expert, &scene.sim).map(|x| f64::from(x as f32));
-        self.labels.push(label.map(|x| x as f32));
-        let applied = match &mut self.dart {
-            Some(d) => d.perturb(step, label).map(|x| f64::from(x as f32)),
-            None => label,
         };
+        let label = ScriptedExpert::act(&mut self.expert, &scene.sim).map(|x| f64::from(x as f32));
+        let applied = match &mut self.driver {
+            Driver::Expert => label,
+            Driver::Dart(d) => d.perturb(step, label).map(|x| f64::from(x as f32)),
+            Driver::Dagger(d) => d.applied(step, &frame, scene.sim.proprio(), label)?,
+        };
+        self.frames.push(frame);
+        self.labels.push(label.map(|x| x as f32));
         Ok(Decision::action(applied))
     }
 }

@@ -80,6 +80,7 @@ impl RolloutsPlan {
             seed_space: "recorded".to_string(),
             skip_noops,
             dart_noise: 0.0,
+            dagger: None,
             max_steps: 0,
             rollouts: names,
         };

@@ -47,10 +47,25 @@ pub struct DatasetSpec {
     /// DART noise of the applied actions (absent when 0, as in datasets made before it).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub dart_noise: f64,
+    /// DAgger's learner (absent for the expert's own demonstrations).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dagger: Option<DaggerSpec>,
     pub max_steps: usize,
     /// For `--from-rollouts`: the rollout files, in order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub rollouts: Vec<String>,
+}
+
+/// DAgger's settings: who drives, and how often the expert takes over.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaggerSpec {
+    /// The learner's address (`learned:DIR`, `ws://…`).
+    pub policy: String,
+    /// Probability that the expert plays a chunk.
+    pub beta: f64,
+    /// Steps per chunk.
+    pub replan_every: usize,
 }
 
 /// A kept episode, as the ledger records it.

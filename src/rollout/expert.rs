@@ -208,7 +208,18 @@ pub struct ScriptedExpert {
     /// Where the expert believes the waypoints are, relative to where they are (see
     /// [`ScriptedExpert::act_shifted`]).
     shift_m: Vector3<f64>,
+    /// Whether it re-plans when someone else moved things (see [`ScriptedExpert::recovering`]).
+    recovering: bool,
+    /// The bowl's position when the reach was planned.
+    planned_bowl_m: Vector3<f64>,
 }
+
+/// Bowl displacement (m) after which a recovering expert re-plans its reach.
+const REPLAN_MOVED_M: f64 = 0.01;
+/// Height (m) the bowl must have risen by at the end of the lift to count as grasped.
+const HELD_RISE_M: f64 = 0.03;
+/// Bowl-to-TCP distance (m) beyond which a carried bowl counts as dropped.
+const DROPPED_M: f64 = 0.12;
 
 impl ScriptedExpert {
     /// An expert that moves body `bowl` onto body `plate`, grasping the wall on the side
@@ -226,10 +237,44 @@ impl ScriptedExpert {
             k: 0,
             last_fingers: None,
             shift_m: Vector3::zeros(),
+            recovering: false,
+            planned_bowl_m: Vector3::zeros(),
         }
     }
 
+    /// The expert as a DAgger labeller: when another controller drives, the scene may not be
+    /// where the plan expects it, so the reach follows the bowl when it has been pushed, and a
+    /// missed or dropped grasp sends the expert back to reach for it. On its own episodes it acts
+    /// as the plain expert until a grasp fails.
+    pub fn recovering(mut self) -> Self {
+        self.recovering = true;
+        self
+    }
+
+    /// For a recovering expert: whether the scene has left the current plan behind.
+    fn plan_stale(&self, sim: &Sim) -> bool {
+        if !self.recovering || self.plan.is_empty() {
+            return false;
+        }
+        let bowl = sim.body_pos_m(self.bowl);
+        match self.phase {
+            Phase::Reach => {
+                // Before the grasp closes (segments 0..=3), follow a pushed bowl.
+                self.seg <= 3 && (bowl - self.planned_bowl_m).norm() > REPLAN_MOVED_M
+            }
+            // Before the release (segments 0..=2), a bowl far from the hand was dropped.
+            Phase::Carry => self.seg <= 2 && (bowl - sim.tool_pos_m()).norm() > DROPPED_M,
+            Phase::Done => false,
+        }
+    }
+
+    /// For a recovering expert, at the end of the reach: whether the lift left the bowl behind.
+    fn grasp_missed(&self, sim: &Sim) -> bool {
+        self.recovering && sim.body_pos_m(self.bowl).z < self.planned_bowl_m.z + HELD_RISE_M
+    }
+
     fn plan_reach(&mut self, sim: &Sim) {
+        self.planned_bowl_m = sim.body_pos_m(self.bowl);
         let g = sim.body_pos_m(self.bowl)
             + self.axis * GRASP_RADIUS_M
             + Vector3::new(0.0, 0.0, GRASP_HEIGHT_M);
@@ -311,6 +356,17 @@ impl ScriptedExpert {
             if self.phase == Phase::Done {
                 return None;
             }
+            if self.plan_stale(sim) {
+                if self.phase == Phase::Reach {
+                    // Same segment, waypoints moved with the bowl.
+                    let (seg, k) = (self.seg, self.k);
+                    self.plan_reach(sim);
+                    (self.seg, self.k) = (seg, k);
+                } else {
+                    self.phase = Phase::Reach;
+                    self.plan.clear();
+                }
+            }
             if self.plan.is_empty() {
                 match self.phase {
                     Phase::Reach => self.plan_reach(sim),
@@ -321,6 +377,7 @@ impl ScriptedExpert {
             }
             let Some(seg) = self.plan.get(self.seg).copied() else {
                 self.phase = match self.phase {
+                    Phase::Reach if self.grasp_missed(sim) => Phase::Reach,
                     Phase::Reach => Phase::Carry,
                     _ => Phase::Done,
                 };

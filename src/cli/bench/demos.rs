@@ -56,6 +56,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             seed_space: SeedSpace::Demo,
             skip_noops: false,
             dart_noise: 0.0,
+            dagger: None,
             max_steps: crate::rollout::MAX_STEPS,
             out: tmp.join("dataset"),
         };

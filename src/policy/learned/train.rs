@@ -44,6 +44,11 @@ pub struct TrainConfig {
     /// [-1, 1], and a dimension whose spread comes from rare large moves (the expert's yaw
     /// flips) would otherwise make its small everyday errors cheap.
     pub normalise_actions: bool,
+    /// Start from these weights (a model directory: `model.safetensors` and `card.json` of the
+    /// same `[net]` shape) and their normalisation, instead of a seeded initialisation: how a
+    /// DAgger round fine-tunes the policy that collected its data.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<PathBuf>,
 }
 
 impl Default for TrainConfig {
@@ -61,6 +66,7 @@ impl Default for TrainConfig {
             val_every: 25,
             frame_stride: 1,
             normalise_actions: false,
+            init_from: None,
         }
     }
 }
@@ -348,6 +354,29 @@ fn resume(out: &Path, file: &TrainFile) -> Result<Option<(Net, AdamW, TrainState
     Ok(Some((net, opt, state)))
 }
 
+/// The weights and normalisation a fresh run starts from: `init_from`'s, or seeded ones.
+fn initial(episodes: &[DemoEpisode], file: &TrainFile) -> Result<(Net, Normaliser), LearnedError> {
+    let cfg = &file.train;
+    let Some(dir) = &cfg.init_from else {
+        let net = Net::init(file.net, cfg.seed).map_err(ctx("initialising"))?;
+        return Ok((net, Normaliser::fit(episodes, cfg.normalise_actions)));
+    };
+    let model = super::Model::load(dir)?;
+    if model.card.net != file.net {
+        return Err(LearnedError::Config {
+            path: dir.join(CARD_FILE).display().to_string(),
+            field: "train.init_from".into(),
+            detail: format!(
+                "{} has the net shape {:?}, but [net] asks for {:?}",
+                dir.display(),
+                model.card.net,
+                file.net
+            ),
+        });
+    }
+    Ok((model.net, model.card.norm))
+}
+
 fn adam_params(cfg: &TrainConfig) -> AdamWParams {
     AdamWParams {
         weight_decay: cfg.weight_decay,
@@ -380,13 +409,13 @@ pub fn train(
             (n, o, s, e)
         }
         None => {
-            let net = Net::init(file.net, cfg.seed).map_err(ctx("initialising"))?;
+            let (net, norm) = initial(episodes, file)?;
             let opt = AdamW::new(&net.params, adam_params(cfg)).map_err(ctx("optimiser"))?;
             let state = TrainState {
                 config: file.clone(),
                 epochs_done: 0,
                 optimiser_steps: 0,
-                norm: Normaliser::fit(episodes, cfg.normalise_actions),
+                norm,
                 epoch_train_loss: Vec::new(),
                 epoch_val_loss: Vec::new(),
                 step_loss: Vec::new(),
