@@ -142,11 +142,12 @@ impl DemoPlan {
                     "--dart-noise and --dagger are exclusive: the learner makes the errors".into(),
                 ));
             }
-            if !(1..=crate::policy::MAX_CHUNK_ROWS).contains(&d.replan_every) {
+            if let Some(k) = d.replan_every
+                && !(1..=crate::policy::MAX_CHUNK_ROWS).contains(&k)
+            {
                 return Err(DemoError::Empty(format!(
-                    "--replan must be in 1..={}, not {}",
+                    "--replan must be in 1..={}, not {k}",
                     crate::policy::MAX_CHUNK_ROWS,
-                    d.replan_every
                 )));
             }
         }
@@ -525,12 +526,15 @@ fn run_job(library: &AssetLibrary, plan: &DemoPlan, job: &DemoJob) -> Finished {
     let driver = match &plan.dagger {
         None => capture::Driver::dart(plan.dart_noise, scene.seed),
         Some(d) => {
-            let cfg = crate::policy::PolicyConfig::default();
+            let cfg = crate::policy::PolicyConfig {
+                replan_every: d.replan_every,
+                ..crate::policy::PolicyConfig::default()
+            };
             match crate::policy::connect(&d.policy, &cfg) {
                 Ok(learner) => capture::Driver::Dagger(Box::new(capture::Dagger::new(
-                    learner,
                     d.beta,
-                    d.replan_every,
+                    cfg.replan_for(&learner.metadata()),
+                    learner,
                     (&job.task.name, &task_text),
                     scene.seed,
                 ))),

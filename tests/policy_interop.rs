@@ -34,7 +34,9 @@ fn episode(
     cfg: &PolicyConfig,
     steps: usize,
 ) -> (Vec<[f32; 7]>, Vec<(usize, Hidden)>) {
-    let mut policy = ChunkedPolicy::new(connect(address, cfg).unwrap(), cfg.replan_every);
+    let policy = connect(address, cfg).unwrap();
+    let replan_every = cfg.replan_for(&policy.metadata());
+    let mut policy = ChunkedPolicy::new(policy, replan_every);
     policy.reset("task0", "pick up the black bowl").unwrap();
     let mut state = [-0.25f32, 0.05, 1.15, 3.1, 0.0, 0.0, 0.04, -0.04];
     let mut actions = Vec::new();

@@ -57,9 +57,10 @@ pub struct Args {
     /// DAgger: probability that the expert plays a chunk instead of the learner.
     #[arg(long, default_value_t = 0.5, requires = "dagger")]
     pub dagger_beta: f64,
-    /// DAgger: steps of the learner's chunk played before it is asked again.
-    #[arg(long, default_value_t = crate::policy::DEFAULT_REPLAN_EVERY, requires = "dagger")]
-    pub replan: usize,
+    /// DAgger: steps of the learner's chunk played before it is asked again (default: the
+    /// learner's own `replan_every`, else 5).
+    #[arg(long, requires = "dagger")]
+    pub replan: Option<usize>,
     /// Run under a perturbation id or pool (each member is its own episode; its prompt is the
     /// task text).
     #[arg(long)]

@@ -156,7 +156,7 @@ fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
     };
     if let Some(k) = args.replan {
         anyhow::ensure!(k >= 1, "--replan must be at least 1");
-        policy_cfg.replan_every = k;
+        policy_cfg.replan_every = Some(k);
     }
     if let Some(s) = args.seed {
         policy_cfg.seed = s;

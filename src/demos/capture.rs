@@ -92,9 +92,9 @@ impl Dagger {
     /// A learner sharing control with the expert (`beta` in [0, 1] is the expert's share),
     /// seeded; the learner is reset with `task` and `prompt` (what it is told).
     pub fn new(
-        learner: Box<dyn Policy>,
         beta: f64,
         replan_every: usize,
+        learner: Box<dyn Policy>,
         (task, prompt): (&str, &str),
         seed: u64,
     ) -> Self {

@@ -64,8 +64,9 @@ pub struct DaggerSpec {
     pub policy: String,
     /// Probability that the expert plays a chunk.
     pub beta: f64,
-    /// Steps per chunk.
-    pub replan_every: usize,
+    /// Steps per chunk (`None`: the learner's own `replan_every`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub replan_every: Option<usize>,
 }
 
 /// A kept episode, as the ledger records it.

@@ -138,8 +138,8 @@ impl PolicyConfigFile {
         if let Some(a) = &self.address {
             PolicyAddress::parse(a)?;
         }
-        let replan_every = self.replan_every.unwrap_or(d.replan_every);
-        if replan_every == 0 {
+        let replan_every = self.replan_every;
+        if replan_every == Some(0) {
             return Err(err("replan_every must be at least 1".into()));
         }
         let hidden_dim = self.hidden_dim.unwrap_or(d.hidden_dim);
@@ -217,7 +217,9 @@ pub struct PolicyConfig {
     pub max_frame_bytes: usize,
     /// Response key holding the hidden state.
     pub hidden_key: String,
-    pub replan_every: usize,
+    /// Steps played per chunk; `None` takes the policy's own preference (its metadata's
+    /// `replan_every`, see [`PolicyConfig::replan_for`]).
+    pub replan_every: Option<usize>,
     pub preprocess: PreprocessConfig,
     /// OpenVLA `unnorm_key`.
     pub unnorm_key: Option<String>,
@@ -227,6 +229,22 @@ pub struct PolicyConfig {
     pub hidden_dim: usize,
     /// Chunk length H of in-process policies.
     pub horizon: usize,
+}
+
+impl PolicyConfig {
+    /// Steps played per chunk: the configured value, else the policy's metadata
+    /// `replan_every` (the learned policy asks for 1), else [`super::DEFAULT_REPLAN_EVERY`].
+    pub fn replan_for(&self, metadata: &serde_json::Value) -> usize {
+        self.replan_every
+            .or_else(|| {
+                metadata
+                    .get("replan_every")
+                    .and_then(serde_json::Value::as_u64)
+                    .and_then(|k| usize::try_from(k).ok())
+                    .filter(|k| (1..=super::MAX_CHUNK_ROWS).contains(k))
+            })
+            .unwrap_or(super::DEFAULT_REPLAN_EVERY)
+    }
 }
 
 impl Default for PolicyConfig {
@@ -241,7 +259,7 @@ impl Default for PolicyConfig {
             retry_backoff_secs: 0.5,
             max_frame_bytes: 64 << 20,
             hidden_key: "hidden_state".into(),
-            replan_every: super::DEFAULT_REPLAN_EVERY,
+            replan_every: None,
             preprocess: PreprocessConfig::default(),
             unnorm_key: Some("libero_spatial".into()),
             seed: 0,
@@ -467,7 +485,7 @@ mod tests {
             .resolve("p.toml", |k| (k == "K").then(|| "secret".to_string()))
             .unwrap();
         assert_eq!(c.api_key.as_deref(), Some("secret"));
-        assert_eq!(c.replan_every, 8);
+        assert_eq!(c.replan_every, Some(8));
         assert_eq!(c.preprocess.size, None);
         assert_eq!(c.hidden_key, "hidden_state");
         assert!(f.resolve("p.toml", |_| None).is_err());

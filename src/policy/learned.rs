@@ -253,6 +253,11 @@ pub fn cached_model(dir: &Path) -> Result<Arc<Model>, LearnedError> {
     Ok(m)
 }
 
+/// Steps of each chunk the learned policy asks to be played (its metadata's `replan_every`,
+/// which clients use unless configured otherwise). It is trained on closed-loop DAgger states
+/// and replans at every step: played 5 steps open-loop, its chunks drift (docs/learned.md).
+pub const REPLAN_EVERY: usize = 1;
+
 /// The learned policy behind the [`Policy`] trait.
 #[derive(Debug, Clone)]
 pub struct LearnedPolicy {
@@ -294,6 +299,7 @@ impl Policy for LearnedPolicy {
             "hidden_layer": c.hidden_layer,
             "hidden_dim": c.net.hidden_dim,
             "action_horizon": c.net.horizon,
+            "replan_every": REPLAN_EVERY,
             "image_px": c.net.image_px,
         })
     }

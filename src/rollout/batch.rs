@@ -278,7 +278,10 @@ fn play(
         Driver::Reference => {
             let cfg = ReferenceConfig {
                 seed: plan.policy_cfg.seed,
-                replan_every: plan.policy_cfg.replan_every,
+                replan_every: plan
+                    .policy_cfg
+                    .replan_every
+                    .unwrap_or(crate::policy::DEFAULT_REPLAN_EVERY),
                 cameras: plan.cameras.unwrap_or_default(),
                 record_images: plan.record_images,
                 ..ReferenceConfig::default()

@@ -39,7 +39,7 @@ impl std::fmt::Debug for PolicyActor {
 }
 
 impl PolicyActor {
-    /// Wraps `policy`, replanning every `cfg.replan_every` steps and preprocessing images with
+    /// Wraps `policy`, replanning every [`PolicyConfig::replan_for`] steps and preprocessing images with
     /// `cfg.preprocess`. `cameras: None` sends no images. `record_images` returns the upright
     /// frames of each inference in [`InferenceStamp::frames`].
     pub fn new(
@@ -48,9 +48,10 @@ impl PolicyActor {
         cameras: Option<CameraConfig>,
         record_images: bool,
     ) -> Self {
+        let replan_every = cfg.replan_for(&policy.metadata());
         Self {
-            policy: ChunkedPolicy::new(policy, cfg.replan_every),
-            replan_every: cfg.replan_every.max(1),
+            policy: ChunkedPolicy::new(policy, replan_every),
+            replan_every,
             preprocess: cfg.preprocess,
             camera_cfg: cameras,
             cameras: None,

@@ -30,8 +30,10 @@
 //! episode and seed). The F = [`FEATURES`] features are, in order:
 //! agentview 4×4 mean-luminance grid (16) and mean RGB (3), the same for `eye_in_hand`
 //! (16 + 3), all centred (`v/255 − 0.5`), the 8-D proprio (positions relative to the table
-//! centre at z 0.9), phase one-hot (reach, grasp, carry, release/done: 4), the gripper command,
-//! the finger opening ×25, σ ×20, the wrong-object flag, the visual shift `v`, and 1.
+//! centre at z 0.9), the gripper command, the finger opening ×25, and 1. It carries none of the
+//! generator's failure causes (σ, the wrong-object flag, the visual shift, the expert's phase):
+//! the reference policy is a cheap test fixture, and no README figure comes from it — the
+//! default campaign runs the learned policy (`policy::learned`).
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -50,7 +52,7 @@ pub const DARK_LUMA: f64 = 40.0;
 /// Seed of the fixed hidden projection.
 pub const PROJECTION_SEED: u64 = 0x5AFE_CA57_0000_0001;
 /// Number of input features of the hidden projection.
-pub const FEATURES: usize = 16 + 3 + 16 + 3 + 8 + 4 + 1 + 1 + 1 + 1 + 1 + 1;
+pub const FEATURES: usize = 16 + 3 + 16 + 3 + 8 + 1 + 1 + 1;
 /// Gripper-closed steps after which the perception offset is gone (ramped over the lift).
 const OFFSET_RAMP_START: usize = 12;
 const OFFSET_RAMP_END: usize = 32;
@@ -312,18 +314,6 @@ impl ReferenceActor {
         }
     }
 
-    fn phase(&self) -> usize {
-        if self.released {
-            3
-        } else if self.closed_steps == 0 {
-            0
-        } else if self.closed_steps <= OFFSET_RAMP_START {
-            1
-        } else {
-            2
-        }
-    }
-
     fn hidden(&self, scene: &Scene, agentview: &Image, wrist: &Image) -> Hidden {
         let mut x = Vec::with_capacity(FEATURES);
         pooled(agentview, &mut x);
@@ -332,16 +322,11 @@ impl ReferenceActor {
         let rel = [f64::from(s[0]), f64::from(s[1]), f64::from(s[2]) - 0.9];
         x.extend(rel);
         x.extend(s[3..].iter().map(|&v| f64::from(v)));
-        let mut phase = [0.0; 4];
-        phase[self.phase()] = 1.0;
-        x.extend(phase);
-        let p = self.perception.as_ref();
+        // Only what a policy could observe or has just commanded: no phase, noise level,
+        // wrong-object flag or visual shift (the generator's own failure causes).
         let f = scene.sim.finger_qpos();
         x.push(self.last_gripper);
         x.push((f[0] + f[1]).abs() * 25.0);
-        x.push(p.map_or(0.0, |p| p.sigma_m * 20.0));
-        x.push(p.map_or(0.0, |p| f64::from(u8::from(p.wrong_object))));
-        x.push(p.map_or(0.0, |p| p.visual_shift));
         x.push(1.0);
         let data = self
             .projection

@@ -638,4 +638,37 @@ pub(crate) mod training_tests {
             Err(LearnedError::ResumeMismatch { .. })
         ));
     }
+
+    #[test]
+    fn init_from_continues_from_the_given_weights_and_checks_their_shape() {
+        let eps = synthetic(8, 40, 16);
+        let base = tempfile::tempdir().unwrap();
+        let file = tiny();
+        let r = train(&eps, &file, base.path(), serde_json::json!({}), &mut Quiet).unwrap();
+        let mut ft = file.clone();
+        ft.train.epochs = 1;
+        ft.train.init_from = Some(base.path().to_path_buf());
+        let dir = tempfile::tempdir().unwrap();
+        let f = train(&eps, &ft, dir.path(), serde_json::json!({}), &mut Quiet).unwrap();
+        // Its first epoch starts where the base run ended, far below a fresh first epoch.
+        let (fresh_first, base_last) = (r.state.epoch_train_loss[0], r.state.epoch_train_loss[5]);
+        let ft_first = f.state.epoch_train_loss[0];
+        assert!(
+            ft_first < 0.5 * (fresh_first + base_last),
+            "{ft_first} vs {fresh_first}/{base_last}"
+        );
+        assert_eq!(f.state.norm, r.state.norm);
+        // Another net shape is refused, naming the field.
+        let mut wrong = ft.clone();
+        wrong.net.hidden_dim += 8;
+        let e = train(
+            &eps,
+            &wrong,
+            tempfile::tempdir().unwrap().path(),
+            serde_json::json!({}),
+            &mut Quiet,
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("train.init_from"), "{e}");
+    }
 }
