@@ -101,7 +101,7 @@ impl Default for CampaignConfig {
     /// A small campaign that runs end to end on a 2-core CPU machine in minutes.
     fn default() -> Self {
         Self {
-            policy: "reference".to_string(),
+            policy: "learned".to_string(),
             tasks: "all".to_string(),
             source: SourceConfig {
                 train_inits: "0..9".to_string(),

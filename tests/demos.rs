@@ -333,9 +333,9 @@ fn successful_rollouts_with_frames_at_every_step_convert() {
     }
 }
 
-/// DAgger: with the expert playing every chunk (β = 1) the episode is the expert's own, byte
-/// for byte; with the learner playing every chunk (β = 0) a failed episode is kept, with the
-/// expert's labels, and the ledger says how it ended.
+/// DAgger: with the expert playing every chunk (β = 1) the episode is the (recovering) expert's
+/// own: it succeeds and starts as the plain expert's; with the learner playing every chunk
+/// (β = 0) a failed episode is kept, with the expert's labels, and the ledger says how it ended.
 #[test]
 fn dagger_keeps_the_learners_episodes_with_the_experts_labels() {
     let dir = tempfile::tempdir().unwrap();
@@ -351,10 +351,18 @@ fn dagger_keeps_the_learners_episodes_with_the_experts_labels() {
         .chain(["--dagger", "learned", "--dagger-beta", "1"])
         .collect();
     assert_ok(&demos(&args, &expert_only));
-    assert!(
-        episode(&plain) == episode(&expert_only),
-        "β = 1 is not the expert's episode"
+    let actions = |d: &Path| -> Vec<[f32; 7]> {
+        let eps = safecast::policy::learned::lerobot::load(d, 16, 1, &|_, _| {}).unwrap();
+        eps[0].frames.iter().map(|f| f.action).collect()
+    };
+    let (a, b) = (actions(&plain), actions(&expert_only));
+    assert_eq!(
+        a[..40],
+        b[..40],
+        "β = 1 does not start as the expert's episode"
     );
+    let ledger = jsonl(&expert_only.join("meta/safecast_jobs.jsonl"));
+    assert_eq!(ledger[0]["label"], "success");
     let spec: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(expert_only.join("meta/safecast.json")).unwrap(),
     )

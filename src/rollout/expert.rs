@@ -242,10 +242,13 @@ impl ScriptedExpert {
         }
     }
 
-    /// The expert as a DAgger labeller: when another controller drives, the scene may not be
-    /// where the plan expects it, so the reach follows the bowl when it has been pushed, and a
-    /// missed or dropped grasp sends the expert back to reach for it. On its own episodes it acts
-    /// as the plain expert until a grasp fails.
+    /// The expert as a DAgger labeller. When another controller drives, the scene and the hand
+    /// may not be where the plan expects them, and a label that depends on how far the plan has
+    /// got (rather than on what can be seen) teaches the learner to hesitate. So the reach
+    /// follows the bowl when it has been pushed; a hand already on the path of a later move is
+    /// told to go on (see [`Self::skip_ahead`]); and a missed or dropped grasp sends the expert
+    /// back to reach for it. On its own episodes it is the plain expert, except that it may
+    /// take a later move a few steps early.
     pub fn recovering(mut self) -> Self {
         self.recovering = true;
         self
@@ -266,6 +269,28 @@ impl ScriptedExpert {
             Phase::Carry => self.seg <= 2 && (bowl - sim.tool_pos_m()).norm() > DROPPED_M,
             Phase::Done => false,
         }
+    }
+
+    /// For a recovering expert: a later moving segment of this phase whose path the TCP is
+    /// already on (within the free-space tolerance), so that a learner ahead of the plan is told
+    /// to go on, not to go back to a waypoint it has passed. Only segments up to the grasp
+    /// (reach) or the release (carry) are skipped to; a gripper hold never is.
+    fn skip_ahead(&self, sim: &Sim) -> Option<usize> {
+        if !self.recovering {
+            return None;
+        }
+        let last = match self.phase {
+            Phase::Reach => 3,
+            Phase::Carry => 2,
+            Phase::Done => return None,
+        };
+        let tcp = sim.tool_pos_m() - self.shift_m;
+        ((self.seg + 1)..=last.min(self.plan.len().saturating_sub(1)))
+            .rev()
+            .find(|&j| {
+                let (a, b) = (self.plan[j - 1].to_m, self.plan[j].to_m);
+                distance_to_segment_m(&tcp, &a, &b) < TOL_FREE_M
+            })
     }
 
     /// For a recovering expert, at the end of the reach: whether the lift left the bowl behind.
@@ -389,6 +414,11 @@ impl ScriptedExpert {
                 self.k = 0;
                 continue;
             }
+            if let Some(j) = self.skip_ahead(sim) {
+                self.seg = j;
+                self.k = 0;
+                continue;
+            }
             self.k += 1;
             return Some(seg);
         }
@@ -443,6 +473,18 @@ impl ScriptedExpert {
     }
 }
 
+/// Distance from `p` to the segment from `a` to `b`.
+fn distance_to_segment_m(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p - (a + ab * t)).norm()
+}
+
 /// Builds the expert for a scene whose first two objects of interest are the bowl and
 /// the plate; `None` when the task has no such pair.
 pub fn for_scene(scene: &crate::scene::Scene) -> Option<ScriptedExpert> {
@@ -490,4 +532,22 @@ pub fn for_scene(scene: &crate::scene::Scene) -> Option<ScriptedExpert> {
     });
     let axis = choose_axis([bowl_pos.x, bowl_pos.y], &obstacles, drawer_axis);
     Some(ScriptedExpert::new(bowl, plate, axis))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distance_to_a_segment_is_to_its_nearest_point() {
+        let (a, b) = (Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.0, 0.0, 0.0));
+        let d = |x: f64, y: f64, z: f64| distance_to_segment_m(&Vector3::new(x, y, z), &a, &b);
+        assert!((d(0.003, 0.004, 0.5) - 0.005).abs() < 1e-12);
+        assert!((d(0.0, 0.0, 1.5) - 0.5).abs() < 1e-12);
+        assert!((d(0.0, 0.0, -0.2) - 0.2).abs() < 1e-12);
+        assert!(
+            (distance_to_segment_m(&Vector3::new(1.0, 0.0, 0.0), &a, &a) - 2f64.sqrt()).abs()
+                < 1e-12
+        );
+    }
 }
