@@ -301,17 +301,19 @@ fn run_jobs(
     let (tx, rx) = std::sync::mpsc::channel::<(usize, Finished)>();
     let mut failure: Option<DemoError> = None;
     std::thread::scope(|s| {
-        for _ in 0..workers {
-            let tx = tx.clone();
-            let (next, todo, work) = (&next, &todo, &work);
-            s.spawn(move || {
-                while let Some(&j) = todo.get(next.fetch_add(1, Ordering::SeqCst)) {
-                    if tx.send((j, work(j))).is_err() {
-                        break;
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                let tx = tx.clone();
+                let (next, todo, work) = (&next, &todo, &work);
+                s.spawn(move || {
+                    while let Some(&j) = todo.get(next.fetch_add(1, Ordering::SeqCst)) {
+                        if tx.send((j, work(j))).is_err() {
+                            break;
+                        }
                     }
-                }
-            });
-        }
+                })
+            })
+            .collect();
         drop(tx);
         // Commit in job order; later jobs wait in `pending` for the earlier ones.
         let mut pending: BTreeMap<usize, Finished> = BTreeMap::new();
@@ -333,6 +335,8 @@ fn run_jobs(
                 on_progress(committer.progress(ledger.len(), keys.len(), resumed));
             }
         }
+        // The workers rendered: wait for their exit, not just their closures' end.
+        crate::render::threads::join_all(handles);
     });
     if let Some(e) = failure {
         return Err(e);

@@ -9,6 +9,7 @@ pub mod camera;
 pub mod gl;
 pub mod noise;
 pub mod sheet;
+pub mod threads;
 
 use mujoco_rs::mujoco_c::mjtRndFlag;
 use mujoco_rs::prelude::{

@@ -58,34 +58,38 @@ fn bare_rollouts(library: &AssetLibrary, plan: &DemoPlan, workers: usize) -> f64
     let t = Instant::now();
     let next = AtomicUsize::new(0);
     std::thread::scope(|s| {
-        for _ in 0..workers.max(1) {
-            s.spawn(|| {
-                while let Some(job) = plan.jobs.get(next.fetch_add(1, Ordering::SeqCst)) {
-                    let opts = SceneOptions {
-                        seed_space: plan.seed_space,
-                        ..SceneOptions::default()
-                    };
-                    let Ok(mut scene) = crate::scene::build(
-                        library,
-                        &job.task.name,
-                        &job.task.problem,
-                        job.init,
-                        &opts,
-                    ) else {
-                        continue;
-                    };
-                    let Some(expert) = crate::rollout::expert::for_scene(&scene) else {
-                        continue;
-                    };
-                    let mut actor = RenderOnly {
-                        expert,
-                        cfg: plan.cameras,
-                        cameras: None,
-                    };
-                    std::hint::black_box(run_episode(&mut scene, &mut actor, &plan.episode));
-                }
-            });
-        }
+        let handles: Vec<_> = (0..workers.max(1))
+            .map(|_| {
+                s.spawn(|| {
+                    while let Some(job) = plan.jobs.get(next.fetch_add(1, Ordering::SeqCst)) {
+                        let opts = SceneOptions {
+                            seed_space: plan.seed_space,
+                            ..SceneOptions::default()
+                        };
+                        let Ok(mut scene) = crate::scene::build(
+                            library,
+                            &job.task.name,
+                            &job.task.problem,
+                            job.init,
+                            &opts,
+                        ) else {
+                            continue;
+                        };
+                        let Some(expert) = crate::rollout::expert::for_scene(&scene) else {
+                            continue;
+                        };
+                        let mut actor = RenderOnly {
+                            expert,
+                            cfg: plan.cameras,
+                            cameras: None,
+                        };
+                        std::hint::black_box(run_episode(&mut scene, &mut actor, &plan.episode));
+                    }
+                })
+            })
+            .collect();
+        // The workers rendered: wait for their exit, not just their closures' end.
+        crate::render::threads::join_all(handles);
     });
     t.elapsed().as_secs_f64()
 }

@@ -176,25 +176,29 @@ pub fn run_batch(
     let (tx, rx) = std::sync::mpsc::channel();
     let mut results: Vec<Option<EpisodeResult>> = vec![None; jobs.len()];
     std::thread::scope(|s| {
-        for _ in 0..workers {
-            let tx = tx.clone();
-            let next = &next;
-            s.spawn(move || {
-                loop {
-                    let i = next.fetch_add(1, Ordering::SeqCst);
-                    let Some(job) = jobs.get(i) else { break };
-                    let result = run_job(library, job, plan);
-                    if tx.send((i, result)).is_err() {
-                        break;
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                let tx = tx.clone();
+                let next = &next;
+                s.spawn(move || {
+                    loop {
+                        let i = next.fetch_add(1, Ordering::SeqCst);
+                        let Some(job) = jobs.get(i) else { break };
+                        let result = run_job(library, job, plan);
+                        if tx.send((i, result)).is_err() {
+                            break;
+                        }
                     }
-                }
-            });
-        }
+                })
+            })
+            .collect();
         drop(tx);
         for (i, result) in rx {
             on_result(i, &result);
             results[i] = Some(result);
         }
+        // The workers rendered: wait for their exit, not just their closures' end.
+        crate::render::threads::join_all(handles);
     });
     results.into_iter().flatten().collect()
 }
