@@ -3,14 +3,18 @@
 //!
 //! Two stages, as everywhere: [`CampaignConfig`] only parses (`deny_unknown_fields`), and
 //! [`CampaignConfig::plan`] resolves it against the suite and the perturbation set into an
-//! ordered list of [`Job`]s. Planning and rejection are pure; running episodes is the CLI's.
+//! ordered list of [`Job`]s. Planning and rejection are pure; [`run::run`] runs a planned campaign
+//! stage by stage, telling a [`Reporter`] how far it is.
 
+pub mod output;
+pub mod run;
 pub mod scaling;
 pub mod server;
 pub mod slurm;
 pub mod status;
 
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
@@ -19,6 +23,10 @@ pub mod lock;
 use crate::dtw::{ActiveRejection, Decision, OutcomePool, Point, RejectionParams};
 use crate::rollout::select::parse_indices;
 use crate::scene::INITS_PER_TASK;
+
+pub use run::{
+    Phase, PolicyServerSpec, Reporter, Resolved, RunContext, RunOutcome, RunPlan, Silent, run,
+};
 
 /// Errors of campaign planning.
 #[derive(Debug, thiserror::Error)]
@@ -34,6 +42,120 @@ pub enum CampaignError {
     Perturb(#[from] crate::perturb::PerturbError),
     #[error(transparent)]
     Dtw(#[from] crate::dtw::DtwError),
+    #[error(transparent)]
+    Task(#[from] crate::task::TaskError),
+    #[error(transparent)]
+    Lock(#[from] lock::LockError),
+    #[error(transparent)]
+    Server(#[from] server::ServerError),
+    #[error(transparent)]
+    Policy(#[from] crate::policy::PolicyError),
+    #[error(transparent)]
+    Experiment(#[from] crate::eval::experiment::ExperimentError),
+    #[error(transparent)]
+    Detector(#[from] crate::detector::DetectorError),
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    #[error("{what} {}", path.display())]
+    Io {
+        what: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("serialising the campaign")]
+    TomlWrite(#[source] toml::ser::Error),
+    #[error("parsing {}", path.display())]
+    TomlRead {
+        path: PathBuf,
+        source: toml::de::Error,
+    },
+    #[error(
+        "{} was written by a different campaign (it differs in {fields}); resume with the same \
+         rollouts or use a new --out",
+        path.display()
+    )]
+    Changed { path: PathBuf, fields: String },
+    #[error(
+        "{} was recorded {recorded}, this run asks for {asked}; resume with the same --monitor \
+         and --stop-on-alarm, or use a new --out",
+        path.display()
+    )]
+    MonitorMismatch {
+        path: PathBuf,
+        recorded: String,
+        asked: String,
+    },
+    #[error("reading {} (job {stem})", path.display())]
+    Record {
+        path: PathBuf,
+        stem: String,
+        source: crate::record::RecordError,
+    },
+    #[error("converting {stem}")]
+    Convert {
+        stem: String,
+        source: crate::dataset::from_record::ConvertError,
+    },
+    #[error("adding {stem}")]
+    AddRow {
+        stem: String,
+        source: crate::dataset::DatasetError,
+    },
+    #[error("writing {}", dir.display())]
+    WriteDataset {
+        dir: PathBuf,
+        source: crate::dataset::DatasetError,
+    },
+    #[error("writing report to {}", dir.display())]
+    Report {
+        dir: PathBuf,
+        source: crate::report::ReportError,
+    },
+    #[error("contact sheet of contrast `{id}`")]
+    Sheet {
+        id: String,
+        source: crate::rollout::sheet::FrameError,
+    },
+    #[error(transparent)]
+    SaveSheet(#[from] crate::render::sheet::SheetError),
+    #[error("writing rollout files failed: {0}")]
+    WriteRollouts(String),
+    #[error(
+        "no labelled rollout with hidden states for the dataset ({no_hidden} without them, \
+         {stopped} stopped by the monitor): policy `{policy}` must send hidden states \
+         (`reference` or a server that sends them), and a monitor must not stop every episode"
+    )]
+    NoDataset {
+        no_hidden: usize,
+        stopped: usize,
+        policy: String,
+    },
+    #[error(
+        "policy `scripted` (the privileged expert) records no hidden states, which a \
+         campaign's dataset needs; use `learned`, `reference` or a server that sends them"
+    )]
+    ScriptedPolicy,
+    #[error(
+        "with --policy-server-cmd both the command (`{command}`) and the policy address \
+         (`{policy}`) need a `{{port}}` placeholder, e.g. `ws://127.0.0.1:{{port}}`"
+    )]
+    ServerPlaceholder { command: String, policy: String },
+    #[error(
+        "policy address `{policy}` has a `{{port}}` placeholder, which only --policy-server-cmd \
+         fills in"
+    )]
+    StrayPlaceholder { policy: String },
+}
+
+impl CampaignError {
+    /// An I/O error while `what`-ing (`creating`, `writing`, …) `path`.
+    pub fn io(what: &'static str, path: &std::path::Path, source: std::io::Error) -> Self {
+        CampaignError::Io {
+            what,
+            path: path.to_path_buf(),
+            source,
+        }
+    }
 }
 
 /// The source (unperturbed) rollouts.

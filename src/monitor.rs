@@ -54,6 +54,26 @@ pub enum MonitorError {
     HiddenShape { shape: Vec<usize>, dim: usize },
     #[error(transparent)]
     Probe(#[from] ProbeError),
+    #[error("--monitor: the scripted expert has no hidden states to score")]
+    NoHiddenStates,
+}
+
+/// The rollouts' monitor of `--monitor DIR [--stop-on-alarm]` (none without a `dir`), refused
+/// for drivers without hidden states.
+pub fn rollout_plan(
+    dir: Option<&Path>,
+    stop_on_alarm: bool,
+    driver: &crate::rollout::batch::Driver,
+) -> Result<Option<crate::rollout::monitor::MonitorPlan>, MonitorError> {
+    let Some(dir) = dir else { return Ok(None) };
+    if *driver == crate::rollout::batch::Driver::Scripted {
+        return Err(MonitorError::NoHiddenStates);
+    }
+    let watch = Watch::load(dir)?;
+    Ok(Some(crate::rollout::monitor::MonitorPlan {
+        watch: std::sync::Arc::new(watch),
+        stop_on_alarm,
+    }))
 }
 
 /// A loaded detector, ready to watch any number of episodes (shared between connections).

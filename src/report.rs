@@ -24,6 +24,11 @@ use crate::eval::stats::{
 };
 use crate::eval::{alpha_marginal_f1, full_curve_auc, same_alpha};
 
+/// A rate as a percentage with one decimal, `-` when undefined.
+pub fn pct(r: Option<f64>) -> String {
+    r.map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
+}
+
 /// Report errors.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {

@@ -14,6 +14,7 @@ pub mod policy_actor;
 pub mod record;
 pub mod reference;
 pub mod select;
+pub mod sheet;
 pub mod sweep;
 pub mod tally;
 

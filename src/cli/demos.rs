@@ -7,7 +7,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::cli::Outcome;
-use crate::cli::rollout::select_tasks;
+use crate::rollout::select::select_tasks;
 use crate::demos::{DemoPlan, DemoRequest, DemoSummary};
 use crate::policy::PolicyConfigFile;
 use crate::render::RenderProfile;

@@ -109,10 +109,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     Ok(Outcome::Ok)
 }
 
-/// A rate as a percentage, `-` when undefined.
-pub fn pct(r: Option<f64>) -> String {
-    r.map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
-}
+use crate::report::pct;
 
 /// Labelled rollouts of a dataset or an `.mcap` directory, and how many aborted or stopped
 /// ones were skipped.

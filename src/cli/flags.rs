@@ -50,6 +50,6 @@ pub struct Jobs {
 impl Jobs {
     /// The given number, or all cores (at least 1).
     pub fn workers(self) -> usize {
-        super::rollout::worker_count(self.jobs)
+        crate::rollout::batch::worker_count(self.jobs)
     }
 }

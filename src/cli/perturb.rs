@@ -251,18 +251,16 @@ fn show(
     let (set, tasks, assets) = load(dirs)?;
     let task = tasks.find(task)?;
     let n = set.expand(id)?.len();
-    let sheet = crate::cli::render::variations_sheet(
-        &set,
-        &tasks,
-        &assets,
-        id,
+    let spec = crate::rollout::sheet::SheetSpec {
+        pool: id,
         task,
         init,
         camera,
         size,
-        crate::render::RenderProfile::Quality,
-        (n as u32 + 1).min(4),
-    )?;
+        profile: crate::render::RenderProfile::Quality,
+        columns: (n as u32 + 1).min(4),
+    };
+    let sheet = crate::cli::render::sheet_with_bar(&set, &tasks, &assets, &spec)?;
     sheet.save(out)?;
     println!(
         "{}: `{id}` on task {} init {init} ({n} variation(s))",

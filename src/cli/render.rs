@@ -6,13 +6,12 @@ use anyhow::Context;
 use indicatif::ProgressBar;
 
 use crate::cli::Outcome;
-use crate::cli::rollout::select_tasks;
-use crate::perturb::{self, apply, apply::Prepared};
+use crate::perturb;
+use crate::render::RenderProfile;
 use crate::render::sheet::{ContactSheet, Tile};
-use crate::render::{Channels, Frame, RenderProfile, Renderer};
-use crate::rollout::SETTLE_STEPS;
+use crate::rollout::select::select_tasks;
+use crate::rollout::sheet::{SheetSpec, first_frame, variations_sheet};
 use crate::scene::{self, AssetLibrary, SceneOptions};
-use crate::sim::SETTLE_ACTION;
 use crate::task::TaskRegistry;
 
 #[derive(Debug, clap::Args)]
@@ -52,112 +51,18 @@ pub struct Args {
     pub columns: u32,
 }
 
-/// Renders the first frame (after the settle steps) of a task and init.
-pub fn first_frame(
-    library: &AssetLibrary,
-    task: &crate::task::Task,
-    init: usize,
-    options: &SceneOptions,
-    cameras: &[&str],
-    size: u32,
-    profile: RenderProfile,
-) -> anyhow::Result<Vec<Frame>> {
-    let mut scene = scene::build(library, &task.name, &task.problem, init, options)
-        .with_context(|| format!("building task {} init {init}", task.index))?;
-    for _ in 0..SETTLE_STEPS {
-        scene.sim.step_action(&SETTLE_ACTION)?;
-    }
-    let model = scene.sim.model_arc();
-    let mut renderer = Renderer::new(&model, size, profile)?;
-    let mut frames = Vec::new();
-    for cam in cameras {
-        let id = Renderer::camera_id(&model, cam)?;
-        frames.push(renderer.render(scene.sim.data_mut(), id, Channels::default())?);
-    }
-    Ok(frames)
-}
-
-/// The first agentview-style frame (after the settle steps) of a perturbed task and init,
-/// with the perturbation's sensor noise applied to `camera`'s frame.
-pub fn perturbed_first_frame(
-    library: &AssetLibrary,
-    task: &crate::task::Task,
-    init: usize,
-    prepared: &Prepared,
-    camera: &str,
-    size: u32,
-    profile: RenderProfile,
-) -> anyhow::Result<Frame> {
-    let mut scene = prepared
-        .build(library, task, init)
-        .with_context(|| format!("building task {} init {init}", task.index))?;
-    for _ in 0..SETTLE_STEPS {
-        scene.sim.step_action(&SETTLE_ACTION)?;
-    }
-    let model = scene.sim.model_arc();
-    let mut renderer = Renderer::new(&model, size, profile)?;
-    let id = Renderer::camera_id(&model, camera)?;
-    let mut frame = renderer.render(scene.sim.data_mut(), id, Channels::default())?;
-    let (w, h) = (frame.width as usize, frame.height as usize);
-    prepared.corrupt_frame(camera, &mut frame.rgb, w, h, 0);
-    Ok(frame)
-}
-
-/// Options for perturbed renders of `size` pixels.
-pub fn render_options(size: u32) -> SceneOptions {
-    SceneOptions {
-        quality: scene::VisualQuality {
-            offscreen_px: size.max(256),
-            ..scene::VisualQuality::default()
-        },
-        ..SceneOptions::default()
-    }
-}
-
-/// A variations sheet: the source frame, then one tile per member of `pool`, captioned with
-/// the id (and the prompt when it changes).
-#[allow(clippy::too_many_arguments)]
-pub fn variations_sheet(
+/// [`variations_sheet`] with a progress bar over its tiles.
+pub fn sheet_with_bar(
     set: &perturb::PerturbationSet,
     reg: &TaskRegistry,
     assets_root: &std::path::Path,
-    pool: &str,
-    task: &crate::task::Task,
-    init: usize,
-    camera: &str,
-    size: u32,
-    profile: RenderProfile,
-    columns: u32,
+    spec: &SheetSpec<'_>,
 ) -> anyhow::Result<ContactSheet> {
-    let library = AssetLibrary::new(assets_root);
-    let base = render_options(size);
-    let members = set.expand(pool)?;
-    let bar = ProgressBar::new(members.len() as u64 + 1);
-    let mut sheet = ContactSheet::new(columns, size);
-    sheet.caption_lines = 3;
-    let source = crate::rollout::prepare(&[], task, init, &library, &base)?;
-    let frame = perturbed_first_frame(&library, task, init, &source, camera, size, profile)?;
-    sheet.push(Tile {
-        image: frame.to_image(),
-        caption: format!("source: {}", task.prompt()),
-    });
-    bar.inc(1);
-    for m in members {
-        let resolved = apply::resolve_id(set, m.id(), task, reg, assets_root, init)?;
-        let prepared = crate::rollout::prepare(&resolved, task, init, &library, &base)
-            .with_context(|| format!("applying `{}`", m.id()))?;
-        let frame = perturbed_first_frame(&library, task, init, &prepared, camera, size, profile)?;
-        let caption = if prepared.prompt != task.prompt() {
-            format!("{}: {}", m.id(), prepared.prompt)
-        } else {
-            m.id().to_string()
-        };
-        sheet.push(Tile {
-            image: frame.to_image(),
-            caption,
-        });
-        bar.inc(1);
-    }
+    let bar = ProgressBar::new(0);
+    let sheet = variations_sheet(set, reg, assets_root, spec, |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
     bar.finish_and_clear();
     Ok(sheet)
 }
@@ -183,18 +88,16 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             .into_iter()
             .next()
             .context("no task selected")?;
-        let sheet = variations_sheet(
-            &set,
-            &reg,
-            library.root(),
+        let spec = SheetSpec {
             pool,
             task,
-            args.init,
-            &args.camera,
-            args.size,
-            args.profile,
-            args.columns,
-        )?;
+            init: args.init,
+            camera: &args.camera,
+            size: args.size,
+            profile: args.profile,
+            columns: args.columns,
+        };
+        let sheet = sheet_with_bar(&set, &reg, library.root(), &spec)?;
         sheet.save(&args.out)?;
     } else if args.sheet {
         let bar = ProgressBar::new(reg.len() as u64);

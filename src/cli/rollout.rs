@@ -15,11 +15,11 @@ use crate::rollout::batch::{
     BatchJob, BatchPlan, Driver, EpisodeResult, PerturbContext, run_batch,
 };
 use crate::rollout::cameras::CameraConfig;
-use crate::rollout::monitor::{MonitorPlan, MonitorSummary};
-use crate::rollout::select::parse_indices;
+use crate::rollout::monitor::MonitorSummary;
+use crate::rollout::select::{parse_indices, select_tasks};
 use crate::rollout::{EpisodeConfig, Label};
 use crate::scene::{AssetLibrary, INITS_PER_TASK};
-use crate::task::{Task, TaskRegistry};
+use crate::task::TaskRegistry;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -104,24 +104,6 @@ pub struct Args {
     pub stop_on_alarm: bool,
 }
 
-/// The monitor of `--monitor DIR [--stop-on-alarm]`, refused for drivers without hidden states.
-pub fn monitor_plan(
-    dir: Option<&std::path::Path>,
-    stop_on_alarm: bool,
-    driver: &Driver,
-) -> anyhow::Result<Option<MonitorPlan>> {
-    let Some(dir) = dir else { return Ok(None) };
-    anyhow::ensure!(
-        *driver != Driver::Scripted,
-        "--monitor: the scripted expert has no hidden states to score"
-    );
-    let watch = crate::monitor::Watch::load(dir)?;
-    Ok(Some(MonitorPlan {
-        watch: std::sync::Arc::new(watch),
-        stop_on_alarm,
-    }))
-}
-
 /// How recorded frames are encoded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum FrameFormat {
@@ -140,14 +122,6 @@ impl FrameFormat {
     }
 }
 
-/// Selects tasks by index list, name or `all`.
-pub fn select_tasks<'a>(reg: &'a TaskRegistry, text: &str) -> anyhow::Result<Vec<&'a Task>> {
-    if let Ok(idx) = parse_indices(text, reg.len()) {
-        return Ok(idx.into_iter().map(|i| &reg.tasks[i]).collect());
-    }
-    Ok(vec![reg.find(text)?])
-}
-
 fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
     let mut policy_cfg = match &args.policy_config {
         Some(p) => PolicyConfigFile::load(p)?
@@ -162,7 +136,8 @@ fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
         policy_cfg.seed = s;
     }
     let driver = Driver::parse(&args.policy, &policy_cfg)?;
-    let monitor = monitor_plan(args.monitor.as_deref(), args.stop_on_alarm, &driver)?;
+    let monitor =
+        crate::monitor::rollout_plan(args.monitor.as_deref(), args.stop_on_alarm, &driver)?;
     anyhow::ensure!(args.image_size >= 1, "--image-size must be at least 1");
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -195,16 +170,6 @@ fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
         },
         policy_cfg,
     })
-}
-
-/// Worker threads: `--jobs`, else all cores.
-pub fn worker_count(jobs: Option<usize>) -> usize {
-    jobs.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    })
-    .max(1)
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
@@ -258,7 +223,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     // Lines are printed in job order as soon as every earlier job is done.
     let mut done: Vec<Option<String>> = vec![None; jobs.len()];
     let mut printed = 0;
-    let lines = run_batch(&library, &jobs, &plan, worker_count(args.jobs), |i, r| {
+    let lines = run_batch(&library, &jobs, &plan, crate::rollout::batch::worker_count(args.jobs), |i, r| {
         bar.inc(1);
         done[i] = Some(if args.json {
             r.json().to_string()

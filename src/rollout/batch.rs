@@ -161,6 +161,16 @@ impl EpisodeResult {
     }
 }
 
+/// Worker threads: `jobs` when given, else all cores (at least 1).
+pub fn worker_count(jobs: Option<usize>) -> usize {
+    jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    })
+    .max(1)
+}
+
 /// Runs `jobs` on `workers` threads (each with its own renderer and policy connection).
 /// `on_result` sees each result on the calling thread as soon as it is in, with its job index;
 /// the returned results are in job order.

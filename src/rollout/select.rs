@@ -1,5 +1,16 @@
 //! Task and init selections from the command line: `all`, `3`, `0..9` (inclusive), `1,4,7`.
 
+/// Selects tasks by index list, name or `all`.
+pub fn select_tasks<'a>(
+    reg: &'a crate::task::TaskRegistry,
+    text: &str,
+) -> Result<Vec<&'a crate::task::Task>, crate::task::TaskError> {
+    if let Ok(idx) = parse_indices(text, reg.len()) {
+        return Ok(idx.into_iter().map(|i| &reg.tasks[i]).collect());
+    }
+    Ok(vec![reg.find(text)?])
+}
+
 /// Parses a selection of indices below `count`.
 pub fn parse_indices(text: &str, count: usize) -> Result<Vec<usize>, String> {
     let text = text.trim();

@@ -3,7 +3,8 @@
 //! written) on the same workers.
 
 use crate::cli::Outcome;
-use crate::cli::rollout::{select_tasks, worker_count};
+use crate::rollout::batch::worker_count;
+use crate::rollout::select::select_tasks;
 use crate::demos::DemoRequest;
 use crate::render::RenderProfile;
 use crate::rollout::cameras::CameraConfig;

@@ -16,7 +16,7 @@ fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
 pub(crate) fn run(
     args: &super::Args,
     out: &Path,
-    loaded: &super::Loaded,
+    loaded: &crate::campaign::Resolved,
 ) -> anyhow::Result<Outcome> {
     let jobs = &loaded.jobs;
     let abs = |p: &Option<PathBuf>| p.as_deref().map(absolute).transpose();

@@ -1,28 +1,29 @@
-//! What a campaign writes and prints besides its records: label counts, `rejection.jsonl`,
+//! What a campaign writes and reports besides its records: label counts, `rejection.jsonl`,
 //! `conditions.md`, `detector_eval.md` and the monitor summary.
 
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
 
-use anyhow::Context;
 use serde_json::json;
 
-use crate::campaign::{Job, Stage, Verdict};
+use super::{CampaignError, Job, Stage, Verdict};
 use crate::dtw::Decision;
 use crate::record::{Label, RolloutRecord};
+use crate::report::pct;
 
 /// Success / failure / aborted / stopped counts (the last two are neither success nor failure).
 #[derive(Debug, Default, Clone, Copy, serde::Serialize)]
-pub(super) struct Counts {
-    pub(super) success: usize,
-    pub(super) failure: usize,
-    pub(super) aborted: usize,
-    pub(super) stopped: usize,
+pub struct Counts {
+    pub success: usize,
+    pub failure: usize,
+    pub aborted: usize,
+    pub stopped: usize,
 }
 
 impl Counts {
-    pub(super) fn add(&mut self, label: Label) {
+    /// Counts one more rollout labelled `label`.
+    pub fn add(&mut self, label: Label) {
         match label {
             Label::Success => self.success += 1,
             Label::Failure => self.failure += 1,
@@ -30,20 +31,21 @@ impl Counts {
             Label::Stopped => self.stopped += 1,
         }
     }
-    pub(super) fn success_rate(&self) -> Option<f64> {
+
+    /// Successes over successes and failures, `None` when there are neither.
+    pub fn success_rate(&self) -> Option<f64> {
         let n = self.success + self.failure;
         (n > 0).then(|| self.success as f64 / n as f64)
     }
 }
 
 /// α of the campaign's saved detector.
-pub(super) const DETECTOR_ALPHA: f64 = 0.2;
+pub const DETECTOR_ALPHA: f64 = 0.2;
 
 /// Alarm rates per evaluation shift family for each fitted detector.
-pub(super) fn detector_table(
+pub fn detector_table(
     by_config: &[(String, BTreeMap<String, crate::detector::AlarmCounts>)],
 ) -> String {
-    use crate::cli::detector::pct;
     let mut md = format!(
         "Detectors at α = {DETECTOR_ALPHA} (seed 0) on the evaluation rollouts, per shift family: \
          failures alarmed (true positives) / successes alarmed (false alarms).\n\n| shift | failures | successes |"
@@ -94,7 +96,7 @@ pub(super) fn detector_table(
 }
 
 /// Success rate per stage and condition, as a Markdown table.
-pub(super) fn conditions_table(by_condition: &BTreeMap<(Stage, String), Counts>) -> String {
+pub fn conditions_table(by_condition: &BTreeMap<(Stage, String), Counts>) -> String {
     let mut md = String::from(
         "| stage | condition | success | failure | aborted | stopped | success rate |\n|---|---|---|---|---|---|---|\n",
     );
@@ -115,42 +117,46 @@ pub(super) fn conditions_table(by_condition: &BTreeMap<(Stage, String), Counts>)
 
 /// Refuses to resume over a finished record made under another monitor setting (its label
 /// and alarm would not mean the same).
-pub(super) fn check_monitor(
+pub fn check_monitor(
     path: &Path,
     rec: &RolloutRecord,
     monitor: Option<&crate::rollout::monitor::MonitorPlan>,
-) -> anyhow::Result<()> {
+) -> Result<(), CampaignError> {
     let same = match monitor {
         None => rec.meta.monitor.is_none(),
         Some(m) => m.same_as(rec.meta.monitor.as_ref()),
     };
-    anyhow::ensure!(
-        same,
-        "{} was recorded {}, this run asks for {}; resume with the same --monitor and \
-         --stop-on-alarm, or use a new --out",
-        path.display(),
-        rec.meta
+    if same {
+        return Ok(());
+    }
+    Err(CampaignError::MonitorMismatch {
+        path: path.to_path_buf(),
+        recorded: rec
+            .meta
             .monitor
             .as_ref()
-            .map_or("without a monitor".to_string(), |m| format!(
-                "under monitor {} (stop_on_alarm {})",
-                m.detector, m.stop_on_alarm
-            )),
-        monitor.map_or("no monitor".to_string(), |m| format!(
-            "monitor {} (stop_on_alarm {})",
-            m.watch.identity().source,
-            m.stop_on_alarm
-        ))
-    );
-    Ok(())
+            .map_or("without a monitor".to_string(), |m| {
+                format!(
+                    "under monitor {} (stop_on_alarm {})",
+                    m.detector, m.stop_on_alarm
+                )
+            }),
+        asked: monitor.map_or("no monitor".to_string(), |m| {
+            format!(
+                "monitor {} (stop_on_alarm {})",
+                m.watch.identity().source,
+                m.stop_on_alarm
+            )
+        }),
+    })
 }
 
-/// The monitor's outcomes per stage and overall, printed and as JSON.
-pub(super) fn monitor_summary(
+/// The monitor's outcomes per stage and overall, as text lines and as JSON.
+pub fn monitor_summary(
     jobs: &[Job],
     records: &[RolloutRecord],
     m: &crate::rollout::monitor::MonitorPlan,
-) -> serde_json::Value {
+) -> (String, serde_json::Value) {
     use crate::rollout::monitor::MonitorSummary;
     let dt = 1.0 / crate::sim::CONTROL_HZ;
     let mut all = MonitorSummary::default();
@@ -159,10 +165,11 @@ pub(super) fn monitor_summary(
         all.add(&rec.meta);
         by_stage.entry(job.stage).or_default().add(&rec.meta);
     }
+    let mut text = String::new();
     for (stage, s) in &by_stage {
-        println!("{:<9} {}", stage.as_str(), s.text(dt));
+        text.push_str(&format!("{:<9} {}\n", stage.as_str(), s.text(dt)));
     }
-    println!("all       {}", all.text(dt));
+    text.push_str(&format!("all       {}", all.text(dt)));
     let i = m.watch.identity();
     let mut j = all.json(dt);
     j["detector"] = json!(i.source);
@@ -174,12 +181,14 @@ pub(super) fn monitor_summary(
         .map(|(s, v)| (s.as_str().to_string(), v.json(dt)))
         .collect::<serde_json::Map<_, _>>()
         .into();
-    j
+    (text, j)
 }
 
-pub(super) fn print_stages(by_stage: &BTreeMap<Stage, Counts>) {
+/// One line per stage: its label counts and success rate.
+pub fn stages_text(by_stage: &BTreeMap<Stage, Counts>) -> String {
+    let mut lines = Vec::new();
     for (stage, c) in by_stage {
-        println!(
+        lines.push(format!(
             "{:<9} {:>4} success {:>4} failure {:>3} aborted {:>3} stopped  success rate {}",
             stage.as_str(),
             c.success,
@@ -188,14 +197,15 @@ pub(super) fn print_stages(by_stage: &BTreeMap<Stage, Counts>) {
             c.stopped,
             c.success_rate()
                 .map_or("-".to_string(), |r| format!("{:.1}%", 100.0 * r))
-        );
+        ));
     }
+    lines.join("\n")
 }
 
-pub(super) fn write_rejection(path: &Path, verdicts: &[Verdict]) -> anyhow::Result<()> {
-    let mut f = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-    );
+/// Writes one JSON line per contrast candidate: its job, decision, DTW distance and split.
+pub fn write_rejection(path: &Path, verdicts: &[Verdict]) -> Result<(), CampaignError> {
+    let io = |what| move |source| CampaignError::io(what, path, source);
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(io("creating"))?);
     for v in verdicts {
         let (decision, distance) = match v.decision {
             Decision::Accepted { min_distance } => ("accepted", min_distance),
@@ -207,8 +217,7 @@ pub(super) fn write_rejection(path: &Path, verdicts: &[Verdict]) -> anyhow::Resu
             "perturbation": v.job.perturbation, "decision": decision,
             "distance": distance, "split": v.split,
         });
-        writeln!(f, "{line}").with_context(|| format!("writing {}", path.display()))?;
+        writeln!(f, "{line}").map_err(io("writing"))?;
     }
-    f.flush()
-        .with_context(|| format!("writing {}", path.display()))
+    f.flush().map_err(io("writing"))
 }

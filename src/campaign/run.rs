@@ -1,0 +1,813 @@
+//! Running a planned campaign in a directory, one function per stage: rollouts, reading the
+//! records back, active rejection, the dataset, and the C1–C4 experiment with the deployable
+//! detector.
+//!
+//! `DIR` holds `campaign.toml` (the config used), `rollouts/<stem>.mcap` (one per planned job),
+//! `rejection.jsonl`, `dataset/`, `report/` and `summary.json`. A rerun skips every job whose
+//! finished record is already there and reruns aborted ones; a shard run (`RunPlan::shard`)
+//! runs one share of the rollouts and stops, and a final run without a shard finishes the rest.
+//!
+//! How far it is goes to a [`Reporter`] (stage start, per-item progress, stage done, status
+//! lines); the caller decides how to show it.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde_json::json;
+
+use super::lock::CampaignLock;
+use super::output::{
+    Counts, DETECTOR_ALPHA, check_monitor, conditions_table, detector_table, monitor_summary,
+    stages_text, write_rejection,
+};
+use super::server::{PORT_PLACEHOLDER, PolicyServerProcess};
+use super::{CampaignConfig, CampaignError, Candidate, Job, Shard, Stage, Verdict, reject};
+use crate::dataset::from_record::{Conversion, convert};
+use crate::dataset::{Dataset, Split};
+use crate::dtw::Decision;
+use crate::eval::experiment::{ExperimentPlan, Progress};
+use crate::perturb::PerturbationSet;
+use crate::policy::PolicyConfig;
+use crate::record::{ImageMode, Label, RecordOptions, RolloutRecord};
+use crate::render::RenderProfile;
+use crate::rollout::batch::{BatchJob, BatchPlan, Driver, PerturbContext, run_batch};
+use crate::rollout::cameras::CameraConfig;
+use crate::rollout::monitor::MonitorPlan;
+use crate::rollout::sheet::{SheetSpec, variations_sheet};
+use crate::rollout::{EpisodeConfig, MAX_STEPS};
+use crate::scene::AssetLibrary;
+use crate::task::TaskRegistry;
+
+/// The parts of a run, as a [`Reporter`] sees them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// One contact sheet of a contrast entry's variations (items: tiles).
+    Sheet,
+    /// The rollouts still to run (items: rollouts).
+    Rollouts,
+    /// Training and evaluating the experiment's probes (items: probes).
+    Experiment,
+}
+
+/// Where a run tells how far it is. Every method but [`Reporter::message`] does nothing by
+/// default.
+pub trait Reporter {
+    /// `phase` starts with `items` units of work.
+    fn stage_start(&mut self, phase: Phase, items: usize) {
+        let _ = (phase, items);
+    }
+    /// `done` of `total` units of `phase` are finished; `label` says what happened last
+    /// (empty when nothing new).
+    fn progress(&mut self, phase: Phase, done: usize, total: usize, label: &str) {
+        let _ = (phase, done, total, label);
+    }
+    /// `phase` is over.
+    fn stage_done(&mut self, phase: Phase) {
+        let _ = phase;
+    }
+    /// A status line (or several, separated by newlines) for the user.
+    fn message(&mut self, text: &str);
+}
+
+/// A reporter that shows nothing.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Silent;
+
+impl Reporter for Silent {
+    fn message(&mut self, _text: &str) {}
+}
+
+/// A campaign's config and plan, resolved against the suite and the perturbations.
+#[derive(Debug, Clone)]
+pub struct Resolved {
+    pub cfg: CampaignConfig,
+    pub reg: TaskRegistry,
+    pub set: PerturbationSet,
+    /// The planned rollouts, in plan order.
+    pub jobs: Vec<Job>,
+    pub suite_dir: PathBuf,
+    pub perturbations_dir: PathBuf,
+}
+
+impl Resolved {
+    /// Loads the suite and the perturbations and plans `cfg`'s rollouts.
+    pub fn new(
+        cfg: CampaignConfig,
+        suite_dir: PathBuf,
+        perturbations_dir: PathBuf,
+    ) -> Result<Resolved, CampaignError> {
+        let reg = TaskRegistry::load(&suite_dir)?;
+        let set = PerturbationSet::load_dir(&perturbations_dir)?;
+        let expand = |id: &str| {
+            Ok(set
+                .expand(id)?
+                .into_iter()
+                .map(|p| p.id().to_string())
+                .collect())
+        };
+        let jobs = cfg.plan(reg.len(), &expand)?;
+        Ok(Resolved {
+            cfg,
+            reg,
+            set,
+            jobs,
+            suite_dir,
+            perturbations_dir,
+        })
+    }
+}
+
+/// A policy server started for the run (`sh -c COMMAND`, `{port}` replaced by a free port).
+#[derive(Debug, Clone)]
+pub struct PolicyServerSpec {
+    pub command: String,
+    /// How long to wait for its port to answer.
+    pub timeout: Duration,
+}
+
+/// Everything one run does, checked before the first rollout.
+#[derive(Debug)]
+pub struct RunPlan {
+    pub campaign: Resolved,
+    /// Run only this share of the rollouts, then stop.
+    pub shard: Option<Shard>,
+    pub policy_cfg: PolicyConfig,
+    /// Watch every rollout with this detector.
+    pub monitor: Option<MonitorPlan>,
+    /// The trainer experiment; `None` stops after rejection and the dataset.
+    pub experiment: Option<ExperimentPlan>,
+    pub policy_server: Option<PolicyServerSpec>,
+    /// Rollout worker threads.
+    pub workers: usize,
+}
+
+/// Where a run happens.
+#[derive(Debug, Clone, Copy)]
+pub struct RunContext<'a> {
+    /// The campaign directory (created; reused to resume).
+    pub out: &'a Path,
+    pub library: &'a AssetLibrary,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RunOutcome {
+    /// The shard's rollouts are in; a run without a shard finishes the campaign.
+    ShardDone(Shard),
+    /// Everything is done; `summary` is what `summary.json` holds.
+    Done { summary: serde_json::Value },
+}
+
+/// Checks the `{port}` placeholders: the policy address has one exactly when a policy server
+/// command (which must have one too) is given.
+pub fn check_policy_server(policy: &str, command: Option<&str>) -> Result<(), CampaignError> {
+    let uses_port = policy.contains(PORT_PLACEHOLDER);
+    match command {
+        Some(cmd) if !(cmd.contains(PORT_PLACEHOLDER) && uses_port) => {
+            Err(CampaignError::ServerPlaceholder {
+                command: cmd.to_string(),
+                policy: policy.to_string(),
+            })
+        }
+        None if uses_port => Err(CampaignError::StrayPlaceholder {
+            policy: policy.to_string(),
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// The driver of the campaign's policy, parsed before any episode runs (a policy server's
+/// address is only known once it runs: then the address as given), refusing the scripted
+/// expert, which records no hidden states.
+pub fn policy_driver(
+    cfg: &CampaignConfig,
+    policy_cfg: &PolicyConfig,
+    with_server: bool,
+) -> Result<Driver, CampaignError> {
+    if with_server {
+        return Ok(Driver::Connect(cfg.policy.clone()));
+    }
+    let driver = Driver::parse(&cfg.policy, policy_cfg)?;
+    if driver == Driver::Scripted {
+        return Err(CampaignError::ScriptedPolicy);
+    }
+    Ok(driver)
+}
+
+/// The rollout directory of a campaign directory.
+pub fn rollouts_dir(out: &Path) -> PathBuf {
+    out.join("rollouts")
+}
+
+/// The record file of `job`.
+pub fn record_path(rollouts_dir: &Path, job: &Job) -> PathBuf {
+    rollouts_dir.join(format!("{}.mcap", job.stem()))
+}
+
+/// Makes `out/rollouts/`, takes the directory's lock (a shard's lock for a shard run) and pins
+/// the config ([`pin_config`]). The lock is held until the returned value is dropped.
+pub fn open_dir(
+    out: &Path,
+    cfg: &CampaignConfig,
+    shard: Option<Shard>,
+    reporter: &mut dyn Reporter,
+) -> Result<CampaignLock, CampaignError> {
+    let rollouts = rollouts_dir(out);
+    std::fs::create_dir_all(&rollouts)
+        .map_err(|source| CampaignError::io("creating", &rollouts, source))?;
+    let lock = super::lock::acquire(out, shard.map(|s| (s.index, s.count)))?;
+    if let Some(stale) = &lock.took_over {
+        reporter.message(&format!(
+            "campaign: took over the stale lock of {stale}, which no longer runs"
+        ));
+    }
+    pin_config(out, cfg, reporter)?;
+    Ok(lock)
+}
+
+/// Writes `campaign.toml`, or checks that the directory was made by a campaign with the same
+/// rollouts. Fields that only steer rejection and training (budgets, τ, seeds, …) may change:
+/// every run recomputes those from the records, so a corrected config can always finish a
+/// directory. The file is replaced atomically, so a kill never leaves it half-written.
+pub fn pin_config(
+    dir: &Path,
+    cfg: &CampaignConfig,
+    reporter: &mut dyn Reporter,
+) -> Result<(), CampaignError> {
+    let path = dir.join("campaign.toml");
+    let text = toml::to_string(cfg).map_err(CampaignError::TomlWrite)?;
+    if path.exists() {
+        let old = std::fs::read_to_string(&path)
+            .map_err(|source| CampaignError::io("reading", &path, source))?;
+        let old: CampaignConfig =
+            toml::from_str(&old).map_err(|source| CampaignError::TomlRead {
+                path: path.clone(),
+                source,
+            })?;
+        let differ = old.rollout_fields_differing(cfg);
+        if !differ.is_empty() {
+            return Err(CampaignError::Changed {
+                path,
+                fields: differ.join(", "),
+            });
+        }
+        if &old == cfg {
+            return Ok(());
+        }
+        reporter.message(&format!(
+            "campaign: {} updated (rejection or training settings changed; records are reused)",
+            path.display()
+        ));
+    }
+    let tmp = dir.join(".campaign.toml.tmp");
+    std::fs::write(&tmp, text)
+        .and_then(|()| std::fs::rename(&tmp, &path))
+        .map_err(|source| CampaignError::io("writing", &path, source))
+}
+
+/// Runs the campaign of `plan` in `ctx.out`: opens the directory ([`open_dir`]), runs the
+/// rollouts still missing, and, unless this is a shard run, reads every record back, rejects,
+/// writes the dataset, trains and evaluates, and writes `summary.json`.
+pub fn run(
+    plan: &RunPlan,
+    ctx: &RunContext<'_>,
+    reporter: &mut dyn Reporter,
+) -> Result<RunOutcome, CampaignError> {
+    let cfg = &plan.campaign.cfg;
+    let _lock = open_dir(ctx.out, cfg, plan.shard, reporter)?;
+    rollout_stage(plan, ctx, reporter)?;
+    if let Some(s) = plan.shard {
+        return Ok(RunOutcome::ShardDone(s));
+    }
+    let jobs = &plan.campaign.jobs;
+    let records = read_records(jobs, &rollouts_dir(ctx.out))?;
+    let (by_stage, by_condition) = tally(jobs, &records);
+    let verdicts = rejection_stage(cfg, jobs, &records, ctx.out)?;
+    let ds = dataset_stage(cfg, jobs, &records, &verdicts, ctx.out, reporter)?;
+
+    let accepted = verdicts.iter().filter(|v| v.split.is_some()).count();
+    let mut summary = json!({
+        "jobs": jobs.len(),
+        "policy": cfg.policy,
+        "stages": by_stage.iter().map(|(s, c)| (s.as_str().to_string(), json!({
+            "success": c.success, "failure": c.failure, "aborted": c.aborted,
+            "stopped": c.stopped, "success_rate": c.success_rate(),
+        }))).collect::<serde_json::Map<_, _>>(),
+        "conditions": by_condition.iter().map(|((s, cond), c)| json!({
+            "stage": s.as_str(), "condition": cond, "success": c.success,
+            "failure": c.failure, "aborted": c.aborted, "stopped": c.stopped,
+            "success_rate": c.success_rate(),
+        })).collect::<Vec<_>>(),
+        "contrast_candidates": verdicts.len(),
+        "contrast_accepted": accepted,
+        "dataset_rollouts": ds.len(),
+    });
+    reporter.message(&stages_text(&by_stage));
+    if let Some(m) = &plan.monitor {
+        let (text, value) = monitor_summary(jobs, &records, m);
+        reporter.message(&text);
+        summary["monitor"] = value;
+    }
+    write_file(&ctx.out.join("conditions.md"), &conditions_table(&by_condition))?;
+    if let Some(exp) = &plan.experiment {
+        experiment_stage(&ds, exp, ctx.out, &mut summary, reporter)?;
+    }
+    write_file(
+        &ctx.out.join("summary.json"),
+        &serde_json::to_string_pretty(&summary)?,
+    )?;
+    Ok(RunOutcome::Done { summary })
+}
+
+fn write_file(path: &Path, text: &str) -> Result<(), CampaignError> {
+    std::fs::write(path, text).map_err(|source| CampaignError::io("writing", path, source))
+}
+
+/// The end-effector path of a record, minus its first point (DTW compares shapes).
+fn relative_path(rec: &RolloutRecord) -> Vec<[f64; 3]> {
+    let path: Vec<[f64; 3]> = rec.steps.iter().map(|s| s.ee_pos_m).collect();
+    crate::dtw::relative_trajectory(&path)
+}
+
+/// Stage 1: runs every owned job without a finished, non-aborted record (a finished record
+/// made under another monitor setting stops the run). Shard 0 (or a whole run) first draws
+/// the contrast sheets.
+fn rollout_stage(
+    plan: &RunPlan,
+    ctx: &RunContext<'_>,
+    reporter: &mut dyn Reporter,
+) -> Result<(), CampaignError> {
+    let Resolved { cfg, jobs, .. } = &plan.campaign;
+    let shard = plan.shard;
+    if shard.is_none_or(|s| s.index == 0) {
+        write_sheets(&plan.campaign, ctx, reporter)?;
+    }
+    let rollouts = rollouts_dir(ctx.out);
+    let mut todo: Vec<&Job> = Vec::new();
+    for (k, job) in jobs.iter().enumerate() {
+        if !shard.is_none_or(|s| s.owns(k)) {
+            continue;
+        }
+        let path = record_path(&rollouts, job);
+        match crate::record::read_rollout(&path) {
+            Ok(rec) if rec.meta.label != Label::Aborted => {
+                check_monitor(&path, &rec, plan.monitor.as_ref())?
+            }
+            _ => todo.push(job),
+        }
+    }
+    reporter.message(&format!(
+        "campaign: {} jobs planned ({} to run now{}), policy {}",
+        jobs.len(),
+        todo.len(),
+        shard.map_or(String::new(), |s| format!(
+            ", shard {}/{}",
+            s.index, s.count
+        )),
+        cfg.policy
+    ));
+    let ran = run_rollouts(plan, ctx, &todo, reporter)?;
+    for (stage, c) in &ran {
+        reporter.message(&format!(
+            "ran {:<9} {} success, {} failure, {} aborted, {} stopped",
+            stage.as_str(),
+            c.success,
+            c.failure,
+            c.aborted,
+            c.stopped
+        ));
+    }
+    Ok(())
+}
+
+/// The batch settings of a campaign's rollouts against the policy at `address`.
+fn batch_plan(
+    plan: &RunPlan,
+    address: String,
+    rollouts_dir: &Path,
+) -> Result<BatchPlan, CampaignError> {
+    let Resolved { cfg, reg, set, .. } = &plan.campaign;
+    Ok(BatchPlan {
+        monitor: plan.monitor.clone(),
+        driver: Driver::parse(&address, &plan.policy_cfg)?,
+        address,
+        policy_cfg: plan.policy_cfg.clone(),
+        cameras: Some(CameraConfig {
+            size_px: cfg.image_size,
+            profile: RenderProfile::Fast,
+        }),
+        record_images: false,
+        prompt: None,
+        out: Some(rollouts_dir.to_path_buf()),
+        record_opts: RecordOptions {
+            hidden_f16: false,
+            images: ImageMode::None,
+            control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
+            compression: crate::record::Compression::Zstd,
+        },
+        episode: EpisodeConfig {
+            max_steps: MAX_STEPS,
+            ..EpisodeConfig::default()
+        },
+        perturb: Some(PerturbContext {
+            set: set.clone(),
+            tasks: reg.clone(),
+        }),
+    })
+}
+
+/// Runs the rollouts of `todo` (starting the policy server first when there is one) and
+/// counts their labels per stage.
+fn run_rollouts(
+    plan: &RunPlan,
+    ctx: &RunContext<'_>,
+    todo: &[&Job],
+    reporter: &mut dyn Reporter,
+) -> Result<BTreeMap<Stage, Counts>, CampaignError> {
+    let Resolved { cfg, reg, .. } = &plan.campaign;
+    let mut ran = BTreeMap::<Stage, Counts>::new();
+    if todo.is_empty() {
+        return Ok(ran);
+    }
+    let batch: Vec<BatchJob> = todo
+        .iter()
+        .map(|j| BatchJob {
+            task: &reg.tasks[j.task],
+            init: j.init,
+            perturbation: j.perturbation.clone(),
+            split: j.stage.as_str().to_string(),
+            file_stem: Some(j.stem()),
+        })
+        .collect();
+    // The policy server of this run (there is something to run); stopped on drop.
+    let server = match &plan.policy_server {
+        Some(spec) => {
+            let server = PolicyServerProcess::start(&spec.command, &cfg.policy, spec.timeout)?;
+            reporter.message(&format!(
+                "policy server: pid {} answered on {} after {:.1} s",
+                server.pid(),
+                server.address,
+                server.startup_secs
+            ));
+            Some(server)
+        }
+        None => None,
+    };
+    let address = server
+        .as_ref()
+        .map_or_else(|| cfg.policy.clone(), |s| s.address.clone());
+    let batch_plan = batch_plan(plan, address, &rollouts_dir(ctx.out))?;
+    reporter.stage_start(Phase::Rollouts, batch.len());
+    let mut done = 0;
+    let results = run_batch(ctx.library, &batch, &batch_plan, plan.workers, |i, r| {
+        ran.entry(todo[i].stage).or_default().add(r.label);
+        done += 1;
+        let label = format!("{} {}", todo[i].stem(), r.label.as_str());
+        reporter.progress(Phase::Rollouts, done, batch.len(), &label);
+    });
+    reporter.stage_done(Phase::Rollouts);
+    drop(server);
+    if let Some(bad) = results.iter().find(|r| r.write_error.is_some()) {
+        return Err(CampaignError::WriteRollouts(
+            bad.write_error.clone().unwrap_or_default(),
+        ));
+    }
+    Ok(ran)
+}
+
+/// Stage 2: every planned job's record, in plan order; the plan must be complete.
+fn read_records(jobs: &[Job], rollouts_dir: &Path) -> Result<Vec<RolloutRecord>, CampaignError> {
+    let mut records = Vec::with_capacity(jobs.len());
+    for job in jobs {
+        let path = record_path(rollouts_dir, job);
+        let rec = crate::record::read_rollout(&path).map_err(|source| CampaignError::Record {
+            path: path.clone(),
+            stem: job.stem(),
+            source,
+        })?;
+        records.push(rec);
+    }
+    Ok(records)
+}
+
+/// Label counts per stage and per (stage, condition).
+type Tally = (BTreeMap<Stage, Counts>, BTreeMap<(Stage, String), Counts>);
+
+/// Counts the records' labels per stage and per condition.
+fn tally(jobs: &[Job], records: &[RolloutRecord]) -> Tally {
+    let mut by_stage = BTreeMap::<Stage, Counts>::new();
+    let mut by_condition = BTreeMap::<(Stage, String), Counts>::new();
+    for (job, rec) in jobs.iter().zip(records) {
+        by_stage.entry(job.stage).or_default().add(rec.meta.label);
+        let condition = if rec.meta.condition.is_empty() {
+            job.condition()
+        } else {
+            rec.meta.condition.clone()
+        };
+        by_condition
+            .entry((job.stage, condition))
+            .or_default()
+            .add(rec.meta.label);
+    }
+    (by_stage, by_condition)
+}
+
+/// Stage 3: active rejection over the contrast candidates, in plan order (aborted and
+/// stopped ones are out); writes `rejection.jsonl`.
+fn rejection_stage(
+    cfg: &CampaignConfig,
+    jobs: &[Job],
+    records: &[RolloutRecord],
+    out: &Path,
+) -> Result<Vec<Verdict>, CampaignError> {
+    let candidates: Vec<Candidate> = jobs
+        .iter()
+        .zip(records)
+        .filter(|(j, r)| {
+            j.stage == Stage::Contrast && matches!(r.meta.label, Label::Success | Label::Failure)
+        })
+        .map(|(j, r)| Candidate {
+            job: j.clone(),
+            success: r.meta.label == Label::Success,
+            trajectory: relative_path(r),
+        })
+        .collect();
+    let verdicts = reject(&candidates, cfg.rejection(), cfg.contrast.cal_every)?;
+    write_rejection(&out.join("rejection.jsonl"), &verdicts)?;
+    Ok(verdicts)
+}
+
+/// Stage 4: the dataset, one row per labelled rollout with hidden states; written to
+/// `dataset/`.
+fn dataset_stage(
+    cfg: &CampaignConfig,
+    jobs: &[Job],
+    records: &[RolloutRecord],
+    verdicts: &[Verdict],
+    out: &Path,
+    reporter: &mut dyn Reporter,
+) -> Result<Dataset, CampaignError> {
+    let split_of: BTreeMap<&Job, &'static str> = verdicts
+        .iter()
+        .filter_map(|v| v.split.map(|s| (&v.job, s)))
+        .collect();
+    let mut ds = Dataset::new();
+    let (mut no_hidden, mut stopped) = (0usize, 0usize);
+    for (job, rec) in jobs.iter().zip(records) {
+        let split = match job.stage {
+            Stage::SrcTrain => Split::SrcTrain,
+            Stage::SrcCal => Split::SrcCal,
+            Stage::Eval => Split::Eval,
+            Stage::Contrast => match split_of.get(job) {
+                Some(&"cs_cal") => Split::CsCal,
+                Some(_) => Split::CsTrain,
+                None => continue,
+            },
+        };
+        let converted =
+            convert(rec, Some(split), None).map_err(|source| CampaignError::Convert {
+                stem: job.stem(),
+                source,
+            })?;
+        match converted {
+            Conversion::Row(row) => ds.push(*row).map_err(|source| CampaignError::AddRow {
+                stem: job.stem(),
+                source,
+            })?,
+            Conversion::Aborted => {}
+            Conversion::Stopped => stopped += 1,
+            Conversion::NoHidden => no_hidden += 1,
+        }
+    }
+    let count = |f: fn(&Verdict) -> bool| verdicts.iter().filter(|v| f(v)).count();
+    reporter.message(&format!(
+        "contrast: {} candidates, {} accepted ({} too close, {} over budget)",
+        verdicts.len(),
+        count(|v| v.split.is_some()),
+        count(|v| matches!(v.decision, Decision::TooClose { .. })),
+        count(|v| v.decision == Decision::PoolFull),
+    ));
+    if ds.is_empty() {
+        return Err(CampaignError::NoDataset {
+            no_hidden,
+            stopped,
+            policy: cfg.policy.clone(),
+        });
+    }
+    let ds_dir = out.join("dataset");
+    ds.write(&ds_dir)
+        .map_err(|source| CampaignError::WriteDataset {
+            dir: ds_dir.clone(),
+            source,
+        })?;
+    reporter.message(&format!(
+        "dataset: {} rollouts in {}",
+        ds.len(),
+        ds_dir.display()
+    ));
+    Ok(ds)
+}
+
+/// Stage 5: trains, calibrates and evaluates the experiment's configurations, writes
+/// `report/`, and saves the deployable detector with its per-shift alarm table.
+fn experiment_stage(
+    ds: &Dataset,
+    exp_plan: &ExperimentPlan,
+    out: &Path,
+    summary: &mut serde_json::Value,
+    reporter: &mut dyn Reporter,
+) -> Result<(), CampaignError> {
+    let (mut done, mut total) = (0, 0);
+    let res = crate::eval::experiment::run(ds, exp_plan, |p| match p {
+        Progress::Start { probes } => {
+            total = probes;
+            reporter.stage_start(Phase::Experiment, probes);
+        }
+        Progress::Epoch { probe, epoch } => reporter.progress(
+            Phase::Experiment,
+            done,
+            total,
+            &format!("probe {probe} epoch {epoch}"),
+        ),
+        Progress::ProbeDone { .. } => {
+            done += 1;
+            reporter.progress(Phase::Experiment, done, total, "");
+        }
+    })?;
+    reporter.stage_done(Phase::Experiment);
+    let report_dir = out.join("report");
+    crate::report::write_report(&res, &report_dir, false).map_err(|source| {
+        CampaignError::Report {
+            dir: report_dir.clone(),
+            source,
+        }
+    })?;
+    let md_path = report_dir.join("summary.md");
+    let md = std::fs::read_to_string(&md_path)
+        .map_err(|source| CampaignError::io("reading", &md_path, source))?;
+    reporter.message(&md);
+    summary["report"] = json!(report_dir.display().to_string());
+    summary["train_secs"] = json!(res.timings.train_secs);
+    deploy_detector(ds, exp_plan, out, summary, reporter)
+}
+
+/// The deployable detector: C4 (or the last configuration) at α = 0.2, seed 0, saved to
+/// `detector/`, and how it and the first configuration (C1, SAFE) alarm under each evaluation
+/// shift (`detector_eval.md`).
+fn deploy_detector(
+    ds: &Dataset,
+    exp_plan: &ExperimentPlan,
+    out: &Path,
+    summary: &mut serde_json::Value,
+    reporter: &mut dyn Reporter,
+) -> Result<(), CampaignError> {
+    let names: Vec<&str> = exp_plan.configs.iter().map(|c| c.name.as_str()).collect();
+    let deploy = names
+        .iter()
+        .find(|&&n| n == "C4")
+        .or(names.last())
+        .copied()
+        .unwrap_or("C1");
+    let mut compared = vec![names.first().copied().unwrap_or("C1")];
+    if deploy != compared[0] {
+        compared.push(deploy);
+    }
+    let eval_rows: Vec<&crate::dataset::RolloutData> = ds
+        .rollouts()
+        .iter()
+        .filter(|r| r.split == Split::Eval)
+        .collect();
+    let mut by_config = Vec::new();
+    for name in &compared {
+        let det = crate::detector::fit(ds, exp_plan, name, 0, DETECTOR_ALPHA, |_| {})?;
+        let counts = det.evaluate(eval_rows.iter().copied(), |r| {
+            r.condition
+                .split('/')
+                .next()
+                .unwrap_or("source")
+                .to_string()
+        })?;
+        if *name == deploy {
+            let det_dir = out.join("detector");
+            det.save(&det_dir)?;
+            reporter.message(&format!(
+                "detector: {deploy} at α = {DETECTOR_ALPHA} saved to {} (`safecast detector score --detector {} ROLLOUTS`)",
+                det_dir.display(),
+                det_dir.display()
+            ));
+            summary["detector"] = json!(det_dir.display().to_string());
+        }
+        by_config.push((name.to_string(), counts));
+    }
+    let table = detector_table(&by_config);
+    write_file(&out.join("detector_eval.md"), &table)?;
+    reporter.message(&table);
+    Ok(())
+}
+
+/// `contrast_<id>.png` per contrast entry: the first agentview frame of the first contrast
+/// job's task and init under every member, so one sees what the contrast set shows the policy.
+fn write_sheets(
+    campaign: &Resolved,
+    ctx: &RunContext<'_>,
+    reporter: &mut dyn Reporter,
+) -> Result<(), CampaignError> {
+    let Resolved { cfg, reg, set, .. } = campaign;
+    let Some(first) = campaign.jobs.iter().find(|j| j.stage == Stage::Contrast) else {
+        return Ok(());
+    };
+    for id in &cfg.contrast.perturbations {
+        let path = ctx.out.join(format!("contrast_{id}.png"));
+        if path.exists() {
+            continue;
+        }
+        let spec = SheetSpec {
+            pool: id,
+            task: &reg.tasks[first.task],
+            init: first.init,
+            camera: "agentview",
+            size: 160,
+            profile: RenderProfile::Quality,
+            columns: 5,
+        };
+        let mut started = false;
+        let sheet = variations_sheet(set, reg, ctx.library.root(), &spec, |done, total| {
+            if !started {
+                reporter.stage_start(Phase::Sheet, total);
+                started = true;
+            }
+            reporter.progress(Phase::Sheet, done, total, id);
+        })
+        .map_err(|source| CampaignError::Sheet {
+            id: id.clone(),
+            source,
+        })?;
+        reporter.stage_done(Phase::Sheet);
+        sheet.save(&path)?;
+        reporter.message(&format!("contrast variations: {}", path.display()));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn policy_server_placeholders_must_come_in_pairs() {
+        assert!(check_policy_server("reference", None).is_ok());
+        assert!(check_policy_server("ws://127.0.0.1:{port}", Some("serve --port {port}")).is_ok());
+        let e = check_policy_server("ws://127.0.0.1:{port}", None).unwrap_err();
+        assert!(e.to_string().contains("only --policy-server-cmd"), "{e}");
+        let e = check_policy_server("ws://127.0.0.1:8000", Some("serve --port {port}")).unwrap_err();
+        assert!(e.to_string().contains("`{port}` placeholder"), "{e}");
+        assert!(check_policy_server("ws://127.0.0.1:{port}", Some("serve")).is_err());
+    }
+
+    #[test]
+    fn the_scripted_expert_is_refused_and_a_server_address_is_kept() {
+        let mut cfg = CampaignConfig::default();
+        let pc = PolicyConfig::default();
+        cfg.policy = "scripted".to_string();
+        assert!(matches!(
+            policy_driver(&cfg, &pc, false),
+            Err(CampaignError::ScriptedPolicy)
+        ));
+        cfg.policy = "ws://127.0.0.1:{port}".to_string();
+        assert_eq!(
+            policy_driver(&cfg, &pc, true).unwrap(),
+            Driver::Connect(cfg.policy.clone())
+        );
+    }
+
+    #[test]
+    fn pinning_refuses_another_campaign_and_accepts_new_training_settings() {
+        let dir = std::env::temp_dir().join(format!("safecast_pin_{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut lines = Lines::default();
+        let cfg = CampaignConfig::default();
+        pin_config(&dir, &cfg, &mut lines).unwrap();
+        pin_config(&dir, &cfg, &mut lines).unwrap();
+        assert!(lines.0.is_empty(), "{:?}", lines.0);
+        let mut seeds = cfg.clone();
+        seeds.seeds = 3;
+        pin_config(&dir, &seeds, &mut lines).unwrap();
+        assert_eq!(lines.0.len(), 1, "{:?}", lines.0);
+        let mut tasks = cfg.clone();
+        tasks.tasks = "0".to_string();
+        let e = pin_config(&dir, &tasks, &mut lines).unwrap_err();
+        assert!(e.to_string().contains("differs in tasks"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Collects messages.
+    #[derive(Default)]
+    struct Lines(Vec<String>);
+
+    impl Reporter for Lines {
+        fn message(&mut self, text: &str) {
+            self.0.push(text.to_string());
+        }
+    }
+}
