@@ -50,6 +50,8 @@ pub enum DemoError {
     Rollouts { path: PathBuf, detail: String },
     #[error("nothing to do: {0}")]
     Empty(String),
+    #[error("cannot start a worker thread")]
+    Spawn(#[source] std::io::Error),
 }
 
 impl DemoError {
@@ -298,19 +300,29 @@ fn run_jobs(
     on_progress(committer.progress(ledger.len(), keys.len(), resumed));
     let workers = workers.max(1).min(todo.len().max(1));
     let next = AtomicUsize::new(0);
-    let (tx, rx) = std::sync::mpsc::channel::<(usize, Finished)>();
+    // Bounded: a worker waits while `workers` finished episodes wait to be committed.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<(usize, Finished)>(workers);
     let mut failure: Option<DemoError> = None;
     std::thread::scope(|s| {
-        for _ in 0..workers {
+        let mut started = 0;
+        for k in 0..workers {
             let tx = tx.clone();
             let (next, todo, work) = (&next, &todo, &work);
-            s.spawn(move || {
-                while let Some(&j) = todo.get(next.fetch_add(1, Ordering::SeqCst)) {
-                    if tx.send((j, work(j))).is_err() {
-                        break;
+            let spawned = std::thread::Builder::new()
+                .name(format!("demos-worker-{k}"))
+                .spawn_scoped(s, move || {
+                    while let Some(&j) = todo.get(next.fetch_add(1, Ordering::SeqCst)) {
+                        if tx.send((j, work(j))).is_err() {
+                            break;
+                        }
                     }
-                }
-            });
+                });
+            match spawned {
+                Ok(_) => started += 1,
+                // The started workers share the jobs; with none, nothing would run.
+                Err(e) if started == 0 && k + 1 == workers => failure = Some(DemoError::Spawn(e)),
+                Err(_) => {}
+            }
         }
         drop(tx);
         // Commit in job order; later jobs wait in `pending` for the earlier ones.

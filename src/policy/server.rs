@@ -280,8 +280,9 @@ impl PolicyServer {
         self.listener.local_addr()
     }
 
-    /// Accepts connections until stopped, one thread per connection.
+    /// Accepts connections until stopped, one thread per connection (`policy-conn-N`).
     pub fn serve(self) {
+        let mut id = 0u64;
         for conn in self.listener.incoming() {
             if self.stop.load(Ordering::SeqCst) {
                 break;
@@ -289,15 +290,25 @@ impl PolicyServer {
             let Ok(stream) = conn else { continue };
             let factory = Arc::clone(&self.factory);
             let cfg = self.cfg.clone();
-            std::thread::spawn(move || handle(stream, factory, cfg));
+            let spawned = std::thread::Builder::new()
+                .name(format!("policy-conn-{id}"))
+                .spawn(move || handle(stream, factory, cfg));
+            id += 1;
+            // The stream was moved into the closure: it is dropped (the client sees the
+            // connection close) when the thread cannot start.
+            if let Err(e) = spawned {
+                eprintln!("serve: cannot start a connection thread: {e}");
+            }
         }
     }
 
-    /// Runs [`serve`](Self::serve) on a background thread.
+    /// Runs [`serve`](Self::serve) on a thread named `policy-accept`.
     pub fn spawn(self) -> std::io::Result<ServerHandle> {
         let addr = self.local_addr()?;
         let stop = Arc::clone(&self.stop);
-        let thread = std::thread::spawn(move || self.serve());
+        let thread = std::thread::Builder::new()
+            .name("policy-accept".into())
+            .spawn(move || self.serve())?;
         Ok(ServerHandle {
             addr,
             stop,

@@ -171,9 +171,11 @@ pub fn worker_count(jobs: Option<usize>) -> usize {
     .max(1)
 }
 
-/// Runs `jobs` on `workers` threads (each with its own renderer and policy connection).
-/// `on_result` sees each result on the calling thread as soon as it is in, with its job index;
-/// the returned results are in job order.
+/// Runs `jobs` on `workers` threads named `rollout-worker-K` (each with its own renderer and
+/// policy connection). `on_result` sees each result on the calling thread as soon as it is in,
+/// with its job index; the returned results are in job order. Results come through a channel
+/// of `workers` slots, so a slow `on_result` holds the workers back instead of piling results
+/// up. Should no worker thread start, the calling thread runs the jobs itself.
 pub fn run_batch(
     library: &AssetLibrary,
     jobs: &[BatchJob<'_>],
@@ -183,22 +185,26 @@ pub fn run_batch(
 ) -> Vec<EpisodeResult> {
     let workers = workers.max(1).min(jobs.len().max(1));
     let next = AtomicUsize::new(0);
-    let (tx, rx) = std::sync::mpsc::channel();
+    let (tx, rx) = std::sync::mpsc::sync_channel(workers);
     let mut results: Vec<Option<EpisodeResult>> = vec![None; jobs.len()];
     std::thread::scope(|s| {
-        for _ in 0..workers {
+        for k in 0..workers {
             let tx = tx.clone();
             let next = &next;
-            s.spawn(move || {
-                loop {
-                    let i = next.fetch_add(1, Ordering::SeqCst);
-                    let Some(job) = jobs.get(i) else { break };
-                    let result = run_job(library, job, plan);
-                    if tx.send((i, result)).is_err() {
-                        break;
+            // A worker that cannot start leaves its share to the others (or to the fallback
+            // below).
+            let _ = std::thread::Builder::new()
+                .name(format!("rollout-worker-{k}"))
+                .spawn_scoped(s, move || {
+                    loop {
+                        let i = next.fetch_add(1, Ordering::SeqCst);
+                        let Some(job) = jobs.get(i) else { break };
+                        let result = run_job(library, job, plan);
+                        if tx.send((i, result)).is_err() {
+                            break;
+                        }
                     }
-                }
-            });
+                });
         }
         drop(tx);
         for (i, result) in rx {
@@ -206,6 +212,13 @@ pub fn run_batch(
             results[i] = Some(result);
         }
     });
+    for (i, slot) in results.iter_mut().enumerate() {
+        if slot.is_none() {
+            let result = run_job(library, &jobs[i], plan);
+            on_result(i, &result);
+            *slot = Some(result);
+        }
+    }
     results.into_iter().flatten().collect()
 }
 
