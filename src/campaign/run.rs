@@ -309,7 +309,10 @@ pub fn run(
         reporter.message(&text);
         summary["monitor"] = value;
     }
-    write_file(&ctx.out.join("conditions.md"), &conditions_table(&by_condition))?;
+    write_file(
+        &ctx.out.join("conditions.md"),
+        &conditions_table(&by_condition),
+    )?;
     if let Some(exp) = &plan.experiment {
         experiment_stage(&ds, exp, ctx.out, &mut summary, reporter)?;
     }
@@ -760,7 +763,8 @@ mod tests {
         assert!(check_policy_server("ws://127.0.0.1:{port}", Some("serve --port {port}")).is_ok());
         let e = check_policy_server("ws://127.0.0.1:{port}", None).unwrap_err();
         assert!(e.to_string().contains("only --policy-server-cmd"), "{e}");
-        let e = check_policy_server("ws://127.0.0.1:8000", Some("serve --port {port}")).unwrap_err();
+        let e =
+            check_policy_server("ws://127.0.0.1:8000", Some("serve --port {port}")).unwrap_err();
         assert!(e.to_string().contains("`{port}` placeholder"), "{e}");
         assert!(check_policy_server("ws://127.0.0.1:{port}", Some("serve")).is_err());
     }

@@ -20,7 +20,6 @@ use crate::campaign::{
     Shard,
 };
 use crate::cli::Outcome;
-use crate::policy::{PolicyConfig, PolicyConfigFile};
 use crate::scene::AssetLibrary;
 use crate::task::default_suite_dir;
 
@@ -34,12 +33,11 @@ pub struct Args {
     /// Campaign directory (created; reused to resume).
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
-    /// Policy address, overriding the config's (`reference`, `ws://HOST:PORT`, …).
-    #[arg(long)]
-    pub policy: Option<String>,
-    /// Policy settings (TOML with a `[policy]` table, as for `rollout`).
-    #[arg(long)]
-    pub policy_config: Option<PathBuf>,
+    // Overrides the config's policy address.
+    #[command(flatten)]
+    pub policy: super::flags::PolicyAddr,
+    #[command(flatten)]
+    pub policy_config: super::flags::PolicyConfigArg,
     /// Run only rollout shard `i/n` (round robin over the plan), then stop.
     #[arg(long)]
     pub shard: Option<String>,
@@ -58,9 +56,8 @@ pub struct Args {
     pub perturbations: super::flags::PerturbationsDir,
     #[command(flatten)]
     pub suite: super::flags::SuiteDir,
-    /// No progress bars.
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub quiet: super::flags::Quiet,
     /// Watch every rollout with this saved detector (`docs/monitor.md`); the summary reports
     /// failures caught, successes interrupted and the lead time. Resume with the same flags.
     #[arg(long)]
@@ -186,7 +183,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         args.config.as_ref(),
         args.suite.suite.as_ref(),
         args.perturbations.perturbations.as_ref(),
-        args.policy.as_ref(),
+        args.policy.policy.as_ref(),
     )?;
     let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
     // Everything that can be checked before the first rollout is checked here, so a bad
@@ -196,23 +193,15 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let exp_plan = exp.plan(Some(args.seeds.unwrap_or(campaign.cfg.seeds)))?;
     check_policy_server(&campaign.cfg.policy, args.policy_server_cmd.as_deref())?;
     let mut bars = Bars {
-        quiet: args.quiet,
+        quiet: args.quiet.quiet,
         bar: None,
     };
     if args.slurm {
         let _lock = open_dir(&out, &campaign.cfg, shard, &mut bars)?;
         return slurm::run(&args, &out, &campaign);
     }
-    let policy_cfg = match &args.policy_config {
-        Some(p) => PolicyConfigFile::load(p)?
-            .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
-        None => PolicyConfig::default(),
-    };
-    let driver = policy_driver(
-        &campaign.cfg,
-        &policy_cfg,
-        args.policy_server_cmd.is_some(),
-    )?;
+    let policy_cfg = args.policy_config.load()?;
+    let driver = policy_driver(&campaign.cfg, &policy_cfg, args.policy_server_cmd.is_some())?;
     let monitor =
         crate::monitor::rollout_plan(args.monitor.as_deref(), args.stop_on_alarm, &driver)?;
     let plan = RunPlan {
@@ -221,10 +210,13 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         policy_cfg,
         monitor,
         experiment: (!args.no_experiment).then_some(exp_plan),
-        policy_server: args.policy_server_cmd.clone().map(|command| PolicyServerSpec {
-            command,
-            timeout: std::time::Duration::from_secs_f64(args.policy_server_timeout.max(0.0)),
-        }),
+        policy_server: args
+            .policy_server_cmd
+            .clone()
+            .map(|command| PolicyServerSpec {
+                command,
+                timeout: std::time::Duration::from_secs_f64(args.policy_server_timeout.max(0.0)),
+            }),
         workers: args.jobs.workers(),
     };
     let library = AssetLibrary::bundled();

@@ -7,12 +7,11 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use crate::cli::Outcome;
-use crate::rollout::select::select_tasks;
 use crate::demos::{DemoPlan, DemoRequest, DemoSummary};
-use crate::policy::PolicyConfigFile;
 use crate::render::RenderProfile;
 use crate::rollout::cameras::CameraConfig;
 use crate::rollout::select::parse_indices;
+use crate::rollout::select::select_tasks;
 use crate::scene::{AssetLibrary, INITS_PER_TASK, SeedSpace};
 use crate::task::TaskRegistry;
 
@@ -66,10 +65,10 @@ pub struct Args {
     pub perturb: Option<String>,
     #[command(flatten)]
     pub perturbations: super::flags::PerturbationsDir,
-    /// Policy settings TOML (`[policy]` table); only `rotate_180` is used: the frames are
-    /// oriented as the websocket client with that config sends them.
-    #[arg(long)]
-    pub policy_config: Option<PathBuf>,
+    // Only the settings' `rotate_180` is used: the frames are oriented as the websocket
+    // client with that config sends them.
+    #[command(flatten)]
+    pub policy_config: super::flags::PolicyConfigArg,
     #[command(flatten)]
     pub jobs: super::flags::Jobs,
     #[command(flatten)]
@@ -87,15 +86,7 @@ pub enum SeedSpaceArg {
 }
 
 fn rotate_180(args: &Args) -> anyhow::Result<bool> {
-    Ok(match &args.policy_config {
-        Some(p) => {
-            PolicyConfigFile::load(p)?
-                .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?
-                .preprocess
-                .rotate_180
-        }
-        None => crate::policy::PreprocessConfig::default().rotate_180,
-    })
+    Ok(args.policy_config.load()?.preprocess.rotate_180)
 }
 
 fn request(args: &Args) -> anyhow::Result<DemoRequest> {

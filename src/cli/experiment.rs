@@ -26,9 +26,8 @@ pub struct Args {
     /// Also write `summary.tex`.
     #[arg(long)]
     pub latex: bool,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub quiet: super::flags::Quiet,
 }
 
 /// A progress bar over probes, showing the current epoch.
@@ -59,7 +58,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let plan = cfg.plan(args.seeds)?;
     let ds = Dataset::read(&args.data)
         .with_context(|| format!("reading dataset {}", args.data.display()))?;
-    let res = run_experiment(&ds, &plan, progress_bar(args.quiet))?;
+    let res = run_experiment(&ds, &plan, progress_bar(args.quiet.quiet))?;
     crate::report::write_report(&res, &args.out, args.latex)
         .with_context(|| format!("writing report to {}", args.out.display()))?;
     let used = toml::to_string(&ExperimentConfig {

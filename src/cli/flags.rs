@@ -5,6 +5,8 @@ use std::path::PathBuf;
 
 use clap::Args;
 
+use crate::policy::{PolicyConfig, PolicyConfigFile};
+
 /// `--suite`: the task suite directory.
 #[derive(Debug, Clone, Default, Args)]
 pub struct SuiteDir {
@@ -52,4 +54,57 @@ impl Jobs {
     pub fn workers(self) -> usize {
         crate::rollout::batch::worker_count(self.jobs)
     }
+}
+
+/// `--policy`: the policy address. Each verb has its own default (see [`PolicyAddr::or`]).
+#[derive(Debug, Clone, Default, Args)]
+pub struct PolicyAddr {
+    /// Policy address: `scripted` (the privileged expert, no hidden states), `reference` (the
+    /// embedded reference policy, docs/policy.md), `learned[:DIR]`, `scripted-noise`,
+    /// `ws://HOST:PORT` (openpi websocket) or `http://HOST:PORT/act` (OpenVLA REST). Default:
+    /// `scripted` for `rollout`, `scripted-noise` for `serve`, the config's for `campaign` and
+    /// `ping`.
+    #[arg(long, value_name = "ADDRESS")]
+    pub policy: Option<String>,
+}
+
+impl PolicyAddr {
+    /// The given address, or `default`.
+    pub fn or(&self, default: &str) -> String {
+        self.policy.clone().unwrap_or_else(|| default.to_string())
+    }
+}
+
+/// `--policy-config`: the policy settings file.
+#[derive(Debug, Clone, Default, Args)]
+pub struct PolicyConfigArg {
+    /// Policy settings: TOML with a `[policy]` table (timeouts, API key, `hidden_key`,
+    /// `replan_every`, `image_size` sent after resize-with-pad, `rotate_180`, `seed`, …;
+    /// docs/policy.md).
+    #[arg(long, value_name = "FILE")]
+    pub policy_config: Option<PathBuf>,
+}
+
+impl PolicyConfigArg {
+    /// The settings of the given file (`${VAR}`s from the environment), or `default`.
+    pub fn load_or(&self, default: PolicyConfig) -> anyhow::Result<PolicyConfig> {
+        Ok(match &self.policy_config {
+            Some(p) => PolicyConfigFile::load(p)?
+                .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
+            None => default,
+        })
+    }
+
+    /// The settings of the given file, or the defaults.
+    pub fn load(&self) -> anyhow::Result<PolicyConfig> {
+        self.load_or(PolicyConfig::default())
+    }
+}
+
+/// `--quiet` / `-q`: no progress bars.
+#[derive(Debug, Clone, Copy, Default, Args)]
+pub struct Quiet {
+    /// No progress bars.
+    #[arg(long, short)]
+    pub quiet: bool,
 }

@@ -11,7 +11,7 @@ use crate::cli::Outcome;
 use crate::monitor::Watch;
 use crate::monitor::alarm_log::AlarmLog;
 use crate::monitor::proxy::{MonitorProxy, ProxyConfig};
-use crate::policy::{PolicyAddress, PolicyConfig, PolicyConfigFile};
+use crate::policy::{PolicyAddress, PolicyConfig};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -33,10 +33,9 @@ pub struct Args {
     /// Drop the hidden state from replies before they reach the client.
     #[arg(long)]
     pub strip_hidden: bool,
-    /// Upstream settings (TOML with a `[policy]` table, as for `rollout`): timeouts, API key,
-    /// `tls_ca_file`, `max_frame_bytes`, `hidden_key`.
-    #[arg(long)]
-    pub policy_config: Option<PathBuf>,
+    // Upstream settings: timeouts, API key, `tls_ca_file`, `max_frame_bytes`, `hidden_key`.
+    #[command(flatten)]
+    pub policy_config: super::flags::PolicyConfigArg,
     /// Reply key of the hidden state (overrides the config).
     #[arg(long)]
     pub hidden_key: Option<String>,
@@ -50,15 +49,11 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let mut policy = match &args.policy_config {
-        Some(p) => PolicyConfigFile::load(p)?
-            .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
-        // A client waits on each connection: two quick attempts, not five.
-        None => PolicyConfig {
-            connect_attempts: 2,
-            ..PolicyConfig::default()
-        },
-    };
+    // A client waits on each connection: two quick attempts, not five.
+    let mut policy = args.policy_config.load_or(PolicyConfig {
+        connect_attempts: 2,
+        ..PolicyConfig::default()
+    })?;
     if let Some(k) = args.hidden_key {
         anyhow::ensure!(!k.is_empty(), "--hidden-key must not be empty");
         policy.hidden_key = k;

@@ -7,18 +7,17 @@ use std::path::PathBuf;
 use anyhow::Context as _;
 
 use crate::cli::Outcome;
-use crate::policy::{
-    self, Image, Observation, PolicyConfig, PolicyConfigFile, libero_state, preprocess,
-};
+use crate::policy::{self, Image, Observation, libero_state, preprocess};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// `ws://HOST:PORT`, `http://HOST:PORT/act` or an in-process name; defaults to the
-    /// config file's address.
-    #[arg(long)]
-    pub policy: Option<String>,
-    /// Policy settings (TOML with a `[policy]` table).
-    #[arg(long)]
+    // The policy (default: the settings file's `address`).
+    #[command(flatten)]
+    pub policy: super::flags::PolicyAddr,
+    #[command(flatten)]
+    pub policy_config: super::flags::PolicyConfigArg,
+    /// The former name of `--policy-config`.
+    #[arg(long, hide = true, conflicts_with = "policy_config")]
     pub config: Option<PathBuf>,
     /// Number of inferences.
     #[arg(long, default_value_t = 3)]
@@ -32,12 +31,16 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let cfg = match &args.config {
-        Some(p) => PolicyConfigFile::load(p)?
-            .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
-        None => PolicyConfig::default(),
-    };
+    let cfg = super::flags::PolicyConfigArg {
+        policy_config: args
+            .policy_config
+            .policy_config
+            .clone()
+            .or(args.config.clone()),
+    }
+    .load()?;
     let address = args
+        .policy
         .policy
         .clone()
         .or_else(|| cfg.address.clone())

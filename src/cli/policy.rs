@@ -47,9 +47,8 @@ pub struct TrainArgs {
     /// Override `[train] seed`.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// No progress bars.
-    #[arg(long, short)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub quiet: super::flags::Quiet,
 }
 
 /// A progress bar per epoch.
@@ -112,7 +111,7 @@ fn train_cmd(args: TrainArgs) -> anyhow::Result<Outcome> {
         .as_ref()
         .map_or("defaults".to_string(), |p| p.display().to_string());
     file.check(&name)?;
-    let bar = if args.quiet {
+    let bar = if args.quiet.quiet {
         ProgressBar::hidden()
     } else {
         ProgressBar::new(0)
@@ -153,7 +152,7 @@ fn train_cmd(args: TrainArgs) -> anyhow::Result<Outcome> {
     });
     let mut progress = Bar {
         bar: None,
-        quiet: args.quiet,
+        quiet: args.quiet.quiet,
     };
     let report = train(&episodes, &file, &args.out, provenance, &mut progress)?;
     let mut out = std::io::stdout().lock();

@@ -8,7 +8,6 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use crate::cli::Outcome;
-use crate::policy::{PolicyConfig, PolicyConfigFile};
 use crate::record::{Compression, ImageMode, RecordOptions};
 use crate::render::RenderProfile;
 use crate::rollout::batch::{
@@ -29,15 +28,11 @@ pub struct Args {
     /// Init index, `all`, or a list/range (`0..9`, inclusive).
     #[arg(long, default_value = "0")]
     pub init: String,
-    /// `scripted` (privileged expert, no hidden state), `reference` (the embedded reference
-    /// policy, docs/policy.md), an in-process policy (`scripted-noise`), `ws://HOST:PORT`
-    /// (openpi websocket) or `http://HOST:PORT/act` (OpenVLA REST).
-    #[arg(long, default_value = "scripted")]
-    pub policy: String,
-    /// Policy settings: TOML with a `[policy]` table (timeouts, api key, hidden_key, replan_every,
-    /// image_size = size sent after resize-with-pad, rotate_180, seed, ...).
-    #[arg(long)]
-    pub policy_config: Option<PathBuf>,
+    // The policy (default `scripted`).
+    #[command(flatten)]
+    pub policy: super::flags::PolicyAddr,
+    #[command(flatten)]
+    pub policy_config: super::flags::PolicyConfigArg,
     /// Replan every K steps (overrides the config; default 5).
     #[arg(long)]
     pub replan: Option<usize>,
@@ -102,7 +97,12 @@ pub struct Args {
     /// nor failure).
     #[arg(long, requires = "monitor")]
     pub stop_on_alarm: bool,
+    #[command(flatten)]
+    pub quiet: super::flags::Quiet,
 }
+
+/// `rollout`'s policy when `--policy` is not given.
+const DEFAULT_POLICY: &str = "scripted";
 
 /// How recorded frames are encoded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -123,11 +123,7 @@ impl FrameFormat {
 }
 
 fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
-    let mut policy_cfg = match &args.policy_config {
-        Some(p) => PolicyConfigFile::load(p)?
-            .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
-        None => PolicyConfig::default(),
-    };
+    let mut policy_cfg = args.policy_config.load()?;
     if let Some(k) = args.replan {
         anyhow::ensure!(k >= 1, "--replan must be at least 1");
         policy_cfg.replan_every = k;
@@ -135,7 +131,8 @@ fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
     if let Some(s) = args.seed {
         policy_cfg.seed = s;
     }
-    let driver = Driver::parse(&args.policy, &policy_cfg)?;
+    let address = args.policy.or(DEFAULT_POLICY);
+    let driver = Driver::parse(&address, &policy_cfg)?;
     let monitor =
         crate::monitor::rollout_plan(args.monitor.as_deref(), args.stop_on_alarm, &driver)?;
     anyhow::ensure!(args.image_size >= 1, "--image-size must be at least 1");
@@ -146,7 +143,7 @@ fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
         perturb: None,
         monitor,
         driver,
-        address: args.policy.clone(),
+        address,
         cameras: (!args.no_images).then_some(CameraConfig {
             size_px: args.image_size,
             profile: args.render_profile,
@@ -213,7 +210,11 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         })
         .collect();
     let library = AssetLibrary::bundled();
-    let bar = ProgressBar::new(jobs.len() as u64);
+    let bar = if args.quiet.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(jobs.len() as u64)
+    };
     bar.set_style(
         ProgressStyle::with_template(
             "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} episodes ({eta} left)",
@@ -223,20 +224,26 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     // Lines are printed in job order as soon as every earlier job is done.
     let mut done: Vec<Option<String>> = vec![None; jobs.len()];
     let mut printed = 0;
-    let lines = run_batch(&library, &jobs, &plan, crate::rollout::batch::worker_count(args.jobs), |i, r| {
-        bar.inc(1);
-        done[i] = Some(if args.json {
-            r.json().to_string()
-        } else {
-            r.text()
-        });
-        while let Some(Some(text)) = done.get(printed) {
-            bar.suspend(|| {
-                let _ = writeln!(std::io::stdout().lock(), "{text}");
+    let lines = run_batch(
+        &library,
+        &jobs,
+        &plan,
+        crate::rollout::batch::worker_count(args.jobs),
+        |i, r| {
+            bar.inc(1);
+            done[i] = Some(if args.json {
+                r.json().to_string()
+            } else {
+                r.text()
             });
-            printed += 1;
-        }
-    });
+            while let Some(Some(text)) = done.get(printed) {
+                bar.suspend(|| {
+                    let _ = writeln!(std::io::stdout().lock(), "{text}");
+                });
+                printed += 1;
+            }
+        },
+    );
     bar.finish_and_clear();
     print_summary(&lines, args.json);
     if let Some(path) = &args.table {

@@ -9,22 +9,25 @@ use anyhow::Context as _;
 
 use crate::cli::Outcome;
 use crate::policy::server::{PolicyFactory, PolicyServer, ServerConfig};
-use crate::policy::{self, PolicyAddress, PolicyConfig, PolicyConfigFile};
+use crate::policy::{self, PolicyAddress};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// In-process policy to serve: `learned` (the shipped weights), `learned:DIR`, or
-    /// `scripted-noise`.
-    #[arg(long, default_value = "scripted-noise")]
-    pub policy: String,
+    // The in-process policy to serve: `learned` (the shipped weights), `learned:DIR` or
+    // `scripted-noise` (the default).
+    #[command(flatten)]
+    pub policy: super::flags::PolicyAddr,
     /// Port; 0 picks a free one (the address is printed on stdout).
     #[arg(long, default_value_t = 8000)]
     pub port: u16,
     /// Interface to bind.
     #[arg(long, default_value = "127.0.0.1")]
     pub host: String,
-    /// Policy settings (TOML with a `[policy]` table): seed, hidden_dim, horizon, hidden_key.
-    #[arg(long)]
+    // Settings used: seed, hidden_dim, horizon, hidden_key.
+    #[command(flatten)]
+    pub policy_config: super::flags::PolicyConfigArg,
+    /// The former name of `--policy-config`.
+    #[arg(long, hide = true, conflicts_with = "policy_config")]
     pub config: Option<PathBuf>,
     /// Seed of the in-process policy (overrides the config file).
     #[arg(long)]
@@ -35,23 +38,24 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let mut cfg = match &args.config {
-        Some(p) => PolicyConfigFile::load(p)?
-            .resolve(&p.display().to_string(), |k| std::env::var(k).ok())?,
-        None => PolicyConfig::default(),
-    };
+    let mut cfg = super::flags::PolicyConfigArg {
+        policy_config: args
+            .policy_config
+            .policy_config
+            .clone()
+            .or(args.config.clone()),
+    }
+    .load()?;
+    let policy = args.policy.or("scripted-noise");
     if let Some(s) = args.seed {
         cfg.seed = s;
     }
     if let Some(k) = args.hidden_key {
         cfg.hidden_key = k;
     }
-    let name = match PolicyAddress::parse(&args.policy)? {
+    let name = match PolicyAddress::parse(&policy)? {
         PolicyAddress::InProcess { name } => name,
-        _ => anyhow::bail!(
-            "`safecast serve` serves in-process policies only, not {}",
-            args.policy
-        ),
+        _ => anyhow::bail!("`safecast serve` serves in-process policies only, not {policy}"),
     };
     // Fail early on an unknown name.
     policy::connect(&name, &cfg)?;
@@ -68,8 +72,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let mut out = std::io::stdout().lock();
     writeln!(
         out,
-        "serving {} on ws://{addr} (GET /healthz for liveness)",
-        args.policy
+        "serving {policy} on ws://{addr} (GET /healthz for liveness)"
     )?;
     out.flush()?;
     drop(out);

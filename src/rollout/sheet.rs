@@ -50,13 +50,14 @@ pub fn first_frame(
     size: u32,
     profile: RenderProfile,
 ) -> Result<Vec<Frame>, FrameError> {
-    let mut scene = scene::build(library, &task.name, &task.problem, init, options).map_err(
-        |source| FrameError::Scene {
-            task: task.index,
-            init,
-            source,
-        },
-    )?;
+    let mut scene =
+        scene::build(library, &task.name, &task.problem, init, options).map_err(|source| {
+            FrameError::Scene {
+                task: task.index,
+                init,
+                source,
+            }
+        })?;
     for _ in 0..SETTLE_STEPS {
         scene.sim.step_action(&SETTLE_ACTION)?;
     }
@@ -81,14 +82,13 @@ pub fn perturbed_first_frame(
     size: u32,
     profile: RenderProfile,
 ) -> Result<Frame, FrameError> {
-    let mut scene =
-        prepared
-            .build(library, task, init)
-            .map_err(|source| FrameError::Prepared {
-                task: task.index,
-                init,
-                source,
-            })?;
+    let mut scene = prepared
+        .build(library, task, init)
+        .map_err(|source| FrameError::Prepared {
+            task: task.index,
+            init,
+            source,
+        })?;
     for _ in 0..SETTLE_STEPS {
         scene.sim.step_action(&SETTLE_ACTION)?;
     }

@@ -3,12 +3,12 @@
 //! written) on the same workers.
 
 use crate::cli::Outcome;
-use crate::rollout::batch::worker_count;
-use crate::rollout::select::select_tasks;
 use crate::demos::DemoRequest;
 use crate::render::RenderProfile;
+use crate::rollout::batch::worker_count;
 use crate::rollout::cameras::CameraConfig;
 use crate::rollout::select::parse_indices;
+use crate::rollout::select::select_tasks;
 use crate::scene::{AssetLibrary, SeedSpace};
 use crate::task::TaskRegistry;
 

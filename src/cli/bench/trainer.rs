@@ -30,8 +30,8 @@ pub struct Args {
     /// Data seed.
     #[arg(long, default_value_t = 0)]
     pub data_seed: u64,
-    #[arg(long)]
-    pub quiet: bool,
+    #[command(flatten)]
+    pub quiet: crate::cli::flags::Quiet,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -99,7 +99,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let res = run_experiment(
         &ds,
         &plan,
-        super::super::experiment::progress_bar(args.quiet),
+        super::super::experiment::progress_bar(args.quiet.quiet),
     )?;
     let run_secs = t_run.elapsed().as_secs_f64();
     let out = args.out.unwrap_or_else(|| {

@@ -26,7 +26,7 @@ pub(crate) fn run(
         shards: args.shards.unwrap_or(1),
         sbatch_args: args.sbatch_args.clone(),
         forwarded: Forwarded {
-            policy_config: abs(&args.policy_config)?,
+            policy_config: abs(&args.policy_config.policy_config)?,
             perturbations: absolute(&loaded.perturbations_dir)?,
             suite: absolute(&loaded.suite_dir)?,
             jobs: args.jobs.jobs,
