@@ -29,7 +29,7 @@ pub use spec::{Family, NoiseKind, PerturbationSpec};
 /// The default directory of perturbation files, relative to the repository root.
 pub const DEFAULT_DIR: &str = "perturbations";
 
-/// Errors of both stages. Field errors read `file:line:col: field `a.b[0].c`: message`.
+/// Errors of both stages. Field errors read ``file:line:col: field `a.b[0].c`: message``.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PerturbError {
     #[error("{}:{line}:{col}: field `{field}`: {message}", file.display())]

@@ -1,8 +1,8 @@
 //! The runtime monitor in simulation: `rollout|campaign --monitor DIR [--stop-on-alarm]`.
 //!
 //! [`MonitoredActor`] wraps any actor whose inferences carry hidden states and scores each one
-//! with a [`Watch`], as the websocket proxy does. [`MonitoredActor::finish`] attaches the
-//! scores and the alarm to the episode; with `stop_on_alarm`, the episode is cut at the alarm:
+//! with a [`RuntimeWatch`] (a saved detector, `crate::monitor::Watch`), as the websocket proxy
+//! does. [`MonitoredActor::finish`] attaches the scores and the alarm to the episode; with `stop_on_alarm`, the episode is cut at the alarm:
 //! the inference that alarmed is kept, its action is not applied, and the label is `stopped`.
 //! The simulation plays on past the stop, unrecorded, so that the record can say what the stop
 //! prevented (`unstopped_label`): the monitor never changes what the policy sees, so a stopped
