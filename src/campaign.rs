@@ -89,32 +89,32 @@ pub enum CampaignError {
     Record {
         path: PathBuf,
         stem: String,
-        source: crate::record::RecordError,
+        source: Box<crate::record::RecordError>,
     },
     #[error("converting {stem}")]
     Convert {
         stem: String,
-        source: crate::dataset::from_record::ConvertError,
+        source: Box<crate::dataset::from_record::ConvertError>,
     },
     #[error("adding {stem}")]
     AddRow {
         stem: String,
-        source: crate::dataset::DatasetError,
+        source: Box<crate::dataset::DatasetError>,
     },
     #[error("writing {}", dir.display())]
     WriteDataset {
         dir: PathBuf,
-        source: crate::dataset::DatasetError,
+        source: Box<crate::dataset::DatasetError>,
     },
     #[error("writing report to {}", dir.display())]
     Report {
         dir: PathBuf,
-        source: crate::report::ReportError,
+        source: Box<crate::report::ReportError>,
     },
     #[error("contact sheet of contrast `{id}`")]
     Sheet {
         id: String,
-        source: crate::rollout::sheet::FrameError,
+        source: Box<crate::rollout::sheet::FrameError>,
     },
     #[error(transparent)]
     SaveSheet(#[from] crate::render::sheet::SheetError),

@@ -1,6 +1,8 @@
 //! Functional conformal prediction (SPEC §5): time-varying thresholds δ_t = μ_t + q·σ_t calibrated on
 //! the score curves of successful calibration rollouts. Pure functions over data.
 
+#![warn(missing_docs)]
+
 use rand::Rng;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
@@ -19,26 +21,46 @@ pub enum QuantileRule {
 /// Errors of calibration.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FcpError {
+    /// Fewer than two calibration curves.
     #[error("functional CP needs at least 2 successful calibration curves, got {got}")]
-    TooFewCurves { got: usize },
+    TooFewCurves {
+        /// How many were given.
+        got: usize,
+    },
+    /// α outside (0, 1).
     #[error("alpha {alpha} is outside (0, 1)")]
-    BadAlpha { alpha: f64 },
+    BadAlpha {
+        /// The α given.
+        alpha: f64,
+    },
+    /// The curves differ in length.
     #[error("curve {index} has length {len}, the others {expected}")]
     Ragged {
+        /// The curve's index.
         index: usize,
+        /// Its length.
         len: usize,
+        /// The first curve's length.
         expected: usize,
     },
+    /// A curve has no points.
     #[error("calibration curve {index} is empty")]
-    EmptyCurve { index: usize },
+    EmptyCurve {
+        /// The curve's index.
+        index: usize,
+    },
 }
 
 /// A calibrated one-sided band. Beyond the calibrated length the last value is repeated.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Threshold {
+    /// The miscoverage level α it was calibrated at.
     pub alpha: f64,
+    /// Mean calibration score at each step.
     pub mu: Vec<f64>,
+    /// Modulation (spread) of the calibration scores at each step.
     pub sigma: Vec<f64>,
+    /// The conformal quantile: the band is `mu + q · sigma`.
     pub q: f64,
 }
 

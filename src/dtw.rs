@@ -11,6 +11,8 @@
 //!   diagonal `(i-1, j-1)`;
 //! - the normalised distance is the summed cost divided by the number of path cells.
 
+#![warn(missing_docs)]
+
 use std::collections::BTreeMap;
 
 mod csv;
@@ -24,23 +26,37 @@ pub type Point = [f64; 3];
 pub enum DtwError {
     /// One of the two series has no points.
     #[error("DTW needs non-empty series, but series {which} is empty")]
-    EmptySeries { which: &'static str },
+    EmptySeries {
+        /// `a` or `b`.
+        which: &'static str,
+    },
     /// A point holds NaN or infinity, or a coordinate beyond [`MAX_COORD_M`].
     #[error(
         "series {which} has a non-finite value or one beyond ±{MAX_COORD_M} m at point {index}"
     )]
-    NonFinite { which: &'static str, index: usize },
+    NonFinite {
+        /// `a` or `b`.
+        which: &'static str,
+        /// The point's index.
+        index: usize,
+    },
     /// The radius is over [`MAX_RADIUS`].
     #[error("FastDTW radius {radius} is over the limit of {MAX_RADIUS}")]
-    RadiusTooLarge { radius: usize },
+    RadiusTooLarge {
+        /// The radius asked for.
+        radius: usize,
+    },
     /// The cost matrix (or FastDTW window) would hold more than [`MAX_CELLS`] cells.
     #[error(
         "DTW of {len_a} × {len_b} points needs {cells} cells, over the limit of {MAX_CELLS} \
          (use FastDTW, or shorter series)"
     )]
     TooLarge {
+        /// Points of series `a`.
         len_a: usize,
+        /// Points of series `b`.
         len_b: usize,
+        /// Cells it would need.
         cells: usize,
     },
 }
@@ -385,7 +401,9 @@ pub fn dtw_exact(a: &[Point], b: &[Point]) -> Result<DtwResult, DtwError> {
 )]
 #[serde(rename_all = "snake_case")]
 pub enum OutcomePool {
+    /// Successful rollouts.
     Success,
+    /// Failed rollouts.
     Failure,
 }
 
@@ -428,11 +446,19 @@ impl RejectionParams {
 #[serde(tag = "decision", rename_all = "snake_case")]
 pub enum Decision {
     /// Accepted; `min_distance` is the minimum normalised distance to the pool (None if it was empty).
-    Accepted { min_distance: Option<f64> },
+    Accepted {
+        /// Normalised distance to the nearest pool member.
+        min_distance: Option<f64>,
+    },
     /// Rejected: the pool already holds its budget.
     PoolFull,
     /// Rejected: the accepted rollout `nearest` is closer than τ (the first one found).
-    TooClose { distance: f64, nearest: usize },
+    TooClose {
+        /// Normalised distance to `nearest`.
+        distance: f64,
+        /// Index of that rollout in its pool.
+        nearest: usize,
+    },
 }
 
 impl Decision {
@@ -473,6 +499,7 @@ pub fn decide(
 /// Stateful pools per (task, outcome), fed candidates in order.
 #[derive(Debug, Clone, Default)]
 pub struct ActiveRejection {
+    /// Budgets, τ and the FastDTW radius.
     pub params: RejectionParams,
     pools: BTreeMap<(String, OutcomePool), Vec<Vec<Point>>>,
     dtw: Dtw,
@@ -522,8 +549,11 @@ impl ActiveRejection {
 /// A candidate for [`run_active_rejection`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Candidate {
+    /// The task's pool key.
     pub task: String,
+    /// Success or failure pool.
     pub outcome: OutcomePool,
+    /// End-effector path (relative to its first point).
     pub trajectory: Vec<Point>,
 }
 

@@ -3,6 +3,8 @@
 //! Seeds derived from names (perturbation ids, task names, conditions) and the learned policy's
 //! prompt embedding depend on these exact bits: never change the constants.
 
+#![warn(missing_docs)]
+
 const OFFSET_BASIS: u64 = 0xcbf2_9ce4_8422_2325;
 const PRIME: u64 = 0x0000_0100_0000_01b3;
 

@@ -1,13 +1,18 @@
 //! Small types every layer shares: camera images, hidden states, inference timings and the
 //! episode label. The bottom layer: it depends on no other module of the crate.
 
+#![warn(missing_docs)]
+
 use serde::{Deserialize, Serialize};
 
 /// An RGB image, row-major H×W×3 u8.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Image {
+    /// Width in pixels.
     pub width: u32,
+    /// Height in pixels.
     pub height: u32,
+    /// The pixels, row-major, 3 bytes each.
     pub rgb: Vec<u8>,
 }
 
@@ -30,7 +35,9 @@ impl Image {
 /// A hidden state: a vector `[D]` or per-token states `[K, D]`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Hidden {
+    /// `[D]` or `[K, D]`.
     pub shape: Vec<usize>,
+    /// The values, row-major; as many as the shape's product.
     pub data: Vec<f32>,
 }
 
@@ -49,9 +56,13 @@ pub struct Timing {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Label {
+    /// The goal held within the step budget.
     Success,
+    /// The step budget ran out.
     Failure,
+    /// The policy or the simulator failed.
     Aborted,
+    /// The runtime monitor alarmed and ended the episode.
     Stopped,
 }
 

@@ -1,6 +1,8 @@
 //! What a campaign writes and reports besides its records: label counts, `rejection.jsonl`,
 //! `conditions.md`, `detector_eval.md` and the monitor summary.
 
+#![warn(missing_docs)]
+
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
@@ -15,9 +17,13 @@ use crate::report::pct;
 /// Success / failure / aborted / stopped counts (the last two are neither success nor failure).
 #[derive(Debug, Default, Clone, Copy, serde::Serialize)]
 pub struct Counts {
+    /// Rollouts labelled `success`.
     pub success: usize,
+    /// Rollouts labelled `failure`.
     pub failure: usize,
+    /// Rollouts labelled `aborted`.
     pub aborted: usize,
+    /// Rollouts labelled `stopped`.
     pub stopped: usize,
 }
 

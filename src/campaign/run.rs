@@ -10,6 +10,8 @@
 //! How far it is goes to a [`Reporter`] (stage start, per-item progress, stage done, status
 //! lines); the caller decides how to show it.
 
+#![warn(missing_docs)]
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -81,12 +83,17 @@ impl Reporter for Silent {
 /// A campaign's config and plan, resolved against the suite and the perturbations.
 #[derive(Debug, Clone)]
 pub struct Resolved {
+    /// The config, as parsed (with any command-line override).
     pub cfg: CampaignConfig,
+    /// The task suite.
     pub reg: TaskRegistry,
+    /// The perturbations.
     pub set: PerturbationSet,
     /// The planned rollouts, in plan order.
     pub jobs: Vec<Job>,
+    /// Where the suite was loaded from.
     pub suite_dir: PathBuf,
+    /// Where the perturbations were loaded from.
     pub perturbations_dir: PathBuf,
 }
 
@@ -121,6 +128,7 @@ impl Resolved {
 /// A policy server started for the run (`sh -c COMMAND`, `{port}` replaced by a free port).
 #[derive(Debug, Clone)]
 pub struct PolicyServerSpec {
+    /// The command, with a `{port}` placeholder.
     pub command: String,
     /// How long to wait for its port to answer.
     pub timeout: Duration,
@@ -129,14 +137,17 @@ pub struct PolicyServerSpec {
 /// Everything one run does, checked before the first rollout.
 #[derive(Debug)]
 pub struct RunPlan {
+    /// The campaign and its planned rollouts.
     pub campaign: Resolved,
     /// Run only this share of the rollouts, then stop.
     pub shard: Option<Shard>,
+    /// The policy settings (timeouts, preprocessing, …).
     pub policy_cfg: PolicyConfig,
     /// Watch every rollout with this detector.
     pub monitor: Option<MonitorPlan>,
     /// The trainer experiment; `None` stops after rejection and the dataset.
     pub experiment: Option<ExperimentPlan>,
+    /// A policy server to start for the rollouts and stop after them.
     pub policy_server: Option<PolicyServerSpec>,
     /// Rollout worker threads.
     pub workers: usize,
@@ -147,6 +158,7 @@ pub struct RunPlan {
 pub struct RunContext<'a> {
     /// The campaign directory (created; reused to resume).
     pub out: &'a Path,
+    /// The scene assets.
     pub library: &'a AssetLibrary,
 }
 
@@ -155,8 +167,11 @@ pub struct RunContext<'a> {
 pub enum RunOutcome {
     /// The shard's rollouts are in; a run without a shard finishes the campaign.
     ShardDone(Shard),
-    /// Everything is done; `summary` is what `summary.json` holds.
-    Done { summary: serde_json::Value },
+    /// Everything is done.
+    Done {
+        /// What `summary.json` holds.
+        summary: serde_json::Value,
+    },
 }
 
 /// Checks the `{port}` placeholders: the policy address has one exactly when a policy server
@@ -487,7 +502,7 @@ fn read_records(jobs: &[Job], rollouts_dir: &Path) -> Result<Vec<RolloutRecord>,
         let rec = crate::record::read_rollout(&path).map_err(|source| CampaignError::Record {
             path: path.clone(),
             stem: job.stem(),
-            source,
+            source: Box::new(source),
         })?;
         records.push(rec);
     }
@@ -571,12 +586,12 @@ fn dataset_stage(
         let converted =
             convert(rec, Some(split), None).map_err(|source| CampaignError::Convert {
                 stem: job.stem(),
-                source,
+                source: Box::new(source),
             })?;
         match converted {
             Conversion::Row(row) => ds.push(*row).map_err(|source| CampaignError::AddRow {
                 stem: job.stem(),
-                source,
+                source: Box::new(source),
             })?,
             Conversion::Aborted => {}
             Conversion::Stopped => stopped += 1,
@@ -602,7 +617,7 @@ fn dataset_stage(
     ds.write(&ds_dir)
         .map_err(|source| CampaignError::WriteDataset {
             dir: ds_dir.clone(),
-            source,
+            source: Box::new(source),
         })?;
     reporter.message(&format!(
         "dataset: {} rollouts in {}",
@@ -643,7 +658,7 @@ fn experiment_stage(
     crate::report::write_report(&res, &report_dir, false).map_err(|source| {
         CampaignError::Report {
             dir: report_dir.clone(),
-            source,
+            source: Box::new(source),
         }
     })?;
     let md_path = report_dir.join("summary.md");
@@ -744,7 +759,7 @@ fn write_sheets(
         })
         .map_err(|source| CampaignError::Sheet {
             id: id.clone(),
-            source,
+            source: Box::new(source),
         })?;
         reporter.stage_done(Phase::Sheet);
         sheet.save(&path)?;

@@ -154,7 +154,7 @@ pub enum Driver {
     /// The expert itself.
     Expert,
     /// The expert with DART noise.
-    Dart(Dart),
+    Dart(Box<Dart>),
     /// A learner, with the expert taking some chunks (DAgger).
     Dagger(Box<Dagger>),
 }
@@ -162,7 +162,7 @@ pub enum Driver {
 impl Driver {
     /// DART noise when `sigma` > 0, else the plain expert.
     pub fn dart(sigma: f64, seed: u64) -> Self {
-        Dart::new(sigma, seed).map_or(Driver::Expert, Driver::Dart)
+        Dart::new(sigma, seed).map_or(Driver::Expert, |d| Driver::Dart(Box::new(d)))
     }
 }
 

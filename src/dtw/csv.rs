@@ -9,7 +9,9 @@ pub const MAX_CSV_POINTS: usize = 1 << 20;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("line {line}: {message}")]
 pub struct CsvError {
+    /// 1-based line number.
     pub line: usize,
+    /// What is wrong.
     pub message: String,
 }
 

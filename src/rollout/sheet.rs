@@ -4,6 +4,8 @@
 //! They live here, not in `render`, because a perturbed scene is prepared with the scripted
 //! expert's nominal path ([`crate::rollout::prepare`]).
 
+#![warn(missing_docs)]
+
 use std::path::Path;
 
 use crate::perturb::apply::{self, ApplyError, Prepared};
@@ -18,24 +20,41 @@ use crate::task::{Task, TaskRegistry};
 /// Errors rendering first frames and variations sheets.
 #[derive(Debug, thiserror::Error)]
 pub enum FrameError {
+    /// The scene of a task and init could not be built.
     #[error("building task {task} init {init}")]
     Scene {
+        /// Task index.
         task: usize,
+        /// Init index.
         init: usize,
-        source: SceneError,
+        /// Why.
+        source: Box<SceneError>,
     },
+    /// The perturbed scene of a task and init could not be built.
     #[error("building task {task} init {init}")]
     Prepared {
+        /// Task index.
         task: usize,
+        /// Init index.
         init: usize,
-        source: ApplyError,
+        /// Why.
+        source: Box<ApplyError>,
     },
+    /// A member of the pool could not be applied.
     #[error("applying `{id}`")]
-    Apply { id: String, source: ApplyError },
+    Apply {
+        /// The member's id.
+        id: String,
+        /// Why.
+        source: Box<ApplyError>,
+    },
+    /// The pool does not resolve.
     #[error(transparent)]
     Perturb(#[from] PerturbError),
+    /// A settle step failed.
     #[error(transparent)]
     Sim(#[from] SimError),
+    /// Rendering failed.
     #[error(transparent)]
     Render(#[from] RenderError),
 }
@@ -55,7 +74,7 @@ pub fn first_frame(
             FrameError::Scene {
                 task: task.index,
                 init,
-                source,
+                source: Box::new(source),
             }
         })?;
     for _ in 0..SETTLE_STEPS {
@@ -87,7 +106,7 @@ pub fn perturbed_first_frame(
         .map_err(|source| FrameError::Prepared {
             task: task.index,
             init,
-            source,
+            source: Box::new(source),
         })?;
     for _ in 0..SETTLE_STEPS {
         scene.sim.step_action(&SETTLE_ACTION)?;
@@ -117,11 +136,15 @@ pub fn render_options(size: u32) -> SceneOptions {
 pub struct SheetSpec<'a> {
     /// Perturbation id or pool.
     pub pool: &'a str,
+    /// The task.
     pub task: &'a Task,
+    /// The init.
     pub init: usize,
+    /// Camera name (`agentview`, `eye_in_hand`).
     pub camera: &'a str,
     /// Tile side in pixels.
     pub size: u32,
+    /// Render profile.
     pub profile: RenderProfile,
     /// Tiles per row.
     pub columns: u32,
@@ -155,7 +178,7 @@ pub fn variations_sheet(
         FrameError::Prepared {
             task: task.index,
             init,
-            source,
+            source: Box::new(source),
         }
     })?;
     let frame = perturbed_first_frame(&library, task, init, &source, camera, size, profile)?;
@@ -170,7 +193,7 @@ pub fn variations_sheet(
             crate::rollout::prepare(&resolved, task, init, &library, &base).map_err(|source| {
                 FrameError::Apply {
                     id: m.id().to_string(),
-                    source,
+                    source: Box::new(source),
                 }
             })?;
         let frame = perturbed_first_frame(&library, task, init, &prepared, camera, size, profile)?;
