@@ -8,12 +8,12 @@ use anyhow::Context;
 use serde_json::json;
 
 use crate::cli::Outcome;
-use crate::dataset::from_record::{Conversion, convert};
+use crate::dataset::from_record::{Skipped, labelled_rows};
 use crate::dataset::{Dataset, RolloutData, Split};
 use crate::detector::{AlarmCounts, Detector, fit};
 use crate::eval::experiment::ExperimentConfig;
-use crate::report::Band;
 use crate::report::plots::{LinePlot, Series, write_line_plot};
+use crate::report::{Band, pct};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -102,53 +102,11 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                     Split::parse(&s).ok_or_else(|| anyhow::anyhow!("--split `{s}`: unknown split"))
                 })
                 .transpose()?;
-            let (rollouts, skipped) = read_input(&input, split)?;
+            let (rollouts, skipped) = labelled_rows(&input, split)?;
             score(&det, &rollouts, skipped, json, plot.as_deref())?;
         }
     }
     Ok(Outcome::Ok)
-}
-
-use crate::report::pct;
-
-/// Labelled rollouts of a dataset or an `.mcap` directory, and how many aborted or stopped
-/// ones were skipped.
-fn read_input(input: &Path, split: Option<Split>) -> anyhow::Result<(Vec<RolloutData>, Skipped)> {
-    if input.join("manifest.json").exists() {
-        let ds =
-            Dataset::read(input).with_context(|| format!("reading dataset {}", input.display()))?;
-        let rows = ds
-            .rollouts()
-            .iter()
-            .filter(|r| split.is_none_or(|s| r.split == s))
-            .cloned()
-            .collect();
-        return Ok((rows, Skipped::default()));
-    }
-    let mut rows = Vec::new();
-    let mut skipped = Skipped::default();
-    for f in crate::record::list_rollouts(input)? {
-        let rec = crate::record::read_rollout(&f)?;
-        // The split is irrelevant here; a placeholder keeps campaign candidates readable.
-        match convert(&rec, Some(Split::Eval), None)
-            .with_context(|| format!("converting {}", f.display()))?
-        {
-            Conversion::Row(r) => rows.push(*r),
-            Conversion::Aborted => skipped.aborted += 1,
-            Conversion::Stopped => skipped.stopped += 1,
-            Conversion::NoHidden => {
-                anyhow::bail!("{}: the rollout has no hidden states", f.display())
-            }
-        }
-    }
-    Ok((rows, skipped))
-}
-
-/// Records left out of the scoring: neither is a success or a failure.
-#[derive(Debug, Clone, Copy, Default)]
-struct Skipped {
-    aborted: usize,
-    stopped: usize,
 }
 
 fn score(

@@ -4,8 +4,10 @@
 //! the action of the step of that inference. Aborted rollouts are never labelled: the caller
 //! skips them ([`Conversion::Aborted`]).
 
-use crate::dataset::{self, Hidden, RolloutData, Split};
-use crate::record::{Label, RolloutRecord};
+use std::path::{Path, PathBuf};
+
+use crate::dataset::{self, Dataset, DatasetError, Hidden, RolloutData, Split};
+use crate::record::{Label, RecordError, RolloutRecord};
 
 /// Why a rollout cannot become a dataset row.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -21,6 +23,86 @@ pub enum ConvertError {
         "rollout {id}: split `{split}` is not one of src_train, src_cal, cs_train, cs_cal, eval"
     )]
     BadSplit { id: String, split: String },
+}
+
+/// Why labelled rows could not be read ([`labelled_rows`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ReadRowsError {
+    /// The dataset directory does not read.
+    #[error("reading dataset {}", dir.display())]
+    Dataset {
+        /// The dataset directory.
+        dir: PathBuf,
+        /// Why.
+        source: Box<DatasetError>,
+    },
+    /// A record (or the directory of records) does not read.
+    #[error(transparent)]
+    Record(Box<RecordError>),
+    /// A record does not convert.
+    #[error("converting {}", path.display())]
+    Convert {
+        /// The record file.
+        path: PathBuf,
+        /// Why.
+        source: ConvertError,
+    },
+    /// A labelled record without hidden states: nothing to score.
+    #[error("{}: the rollout has no hidden states", path.display())]
+    NoHidden {
+        /// The record file.
+        path: PathBuf,
+    },
+}
+
+/// Records left out by [`labelled_rows`]: neither is a success or a failure.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Skipped {
+    /// Aborted rollouts.
+    pub aborted: usize,
+    /// Rollouts stopped by the runtime monitor.
+    pub stopped: usize,
+}
+
+/// The labelled rollouts of `input`: a dataset directory (its rows of `split`, or all), or a
+/// directory of `.mcap` records (every success and failure; aborted and stopped ones are
+/// counted in [`Skipped`], and a labelled record without hidden states is an error).
+pub fn labelled_rows(
+    input: &Path,
+    split: Option<Split>,
+) -> Result<(Vec<RolloutData>, Skipped), ReadRowsError> {
+    if input.join("manifest.json").exists() {
+        let ds = Dataset::read(input).map_err(|source| ReadRowsError::Dataset {
+            dir: input.to_path_buf(),
+            source: Box::new(source),
+        })?;
+        let rows = ds
+            .rollouts()
+            .iter()
+            .filter(|r| split.is_none_or(|s| r.split == s))
+            .cloned()
+            .collect();
+        return Ok((rows, Skipped::default()));
+    }
+    let record = |e| ReadRowsError::Record(Box::new(e));
+    let mut rows = Vec::new();
+    let mut skipped = Skipped::default();
+    for f in crate::record::list_rollouts(input).map_err(record)? {
+        let rec = crate::record::read_rollout(&f).map_err(record)?;
+        // The split is irrelevant here; a placeholder keeps campaign candidates readable.
+        let converted =
+            convert(&rec, Some(Split::Eval), None).map_err(|source| ReadRowsError::Convert {
+                path: f.clone(),
+                source,
+            })?;
+        match converted {
+            Conversion::Row(r) => rows.push(*r),
+            Conversion::Aborted => skipped.aborted += 1,
+            Conversion::Stopped => skipped.stopped += 1,
+            Conversion::NoHidden => return Err(ReadRowsError::NoHidden { path: f }),
+        }
+    }
+    Ok((rows, skipped))
 }
 
 /// The result of converting one rollout.
