@@ -50,6 +50,8 @@ pub enum DemoError {
     Rollouts { path: PathBuf, detail: String },
     #[error("nothing to do: {0}")]
     Empty(String),
+    #[error("cannot start a worker thread")]
+    Spawn(#[source] std::io::Error),
 }
 
 impl DemoError {
@@ -299,22 +301,32 @@ fn run_jobs(
     on_progress(committer.progress(ledger.len(), keys.len(), resumed));
     let workers = workers.max(1).min(todo.len().max(1));
     let next = AtomicUsize::new(0);
-    let (tx, rx) = std::sync::mpsc::channel::<(usize, Finished)>();
+    // Bounded: a worker waits while `workers` finished episodes wait to be committed.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<(usize, Finished)>(workers);
     let mut failure: Option<DemoError> = None;
     std::thread::scope(|s| {
-        let handles: Vec<_> = (0..workers)
-            .map(|_| {
-                let tx = tx.clone();
-                let (next, todo, work) = (&next, &todo, &work);
-                s.spawn(move || {
+        let mut handles = Vec::with_capacity(workers);
+        for k in 0..workers {
+            let tx = tx.clone();
+            let (next, todo, work) = (&next, &todo, &work);
+            let spawned = std::thread::Builder::new()
+                .name(format!("demos-worker-{k}"))
+                .spawn_scoped(s, move || {
                     while let Some(&j) = todo.get(next.fetch_add(1, Ordering::SeqCst)) {
                         if tx.send((j, work(j))).is_err() {
                             break;
                         }
                     }
-                })
-            })
-            .collect();
+                });
+            match spawned {
+                Ok(h) => handles.push(h),
+                // The started workers share the jobs; with none, nothing would run.
+                Err(e) if handles.is_empty() && k + 1 == workers => {
+                    failure = Some(DemoError::Spawn(e))
+                }
+                Err(_) => {}
+            }
+        }
         drop(tx);
         // Commit in job order; later jobs wait in `pending` for the earlier ones.
         let mut pending: BTreeMap<usize, Finished> = BTreeMap::new();

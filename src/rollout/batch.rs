@@ -161,9 +161,21 @@ impl EpisodeResult {
     }
 }
 
-/// Runs `jobs` on `workers` threads (each with its own renderer and policy connection).
-/// `on_result` sees each result on the calling thread as soon as it is in, with its job index;
-/// the returned results are in job order.
+/// Worker threads: `jobs` when given, else all cores (at least 1).
+pub fn worker_count(jobs: Option<usize>) -> usize {
+    jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    })
+    .max(1)
+}
+
+/// Runs `jobs` on `workers` threads named `rollout-worker-K` (each with its own renderer and
+/// policy connection). `on_result` sees each result on the calling thread as soon as it is in,
+/// with its job index; the returned results are in job order. Results come through a channel
+/// of `workers` slots, so a slow `on_result` holds the workers back instead of piling results
+/// up. Should no worker thread start, the calling thread runs the jobs itself.
 pub fn run_batch(
     library: &AssetLibrary,
     jobs: &[BatchJob<'_>],
@@ -173,14 +185,18 @@ pub fn run_batch(
 ) -> Vec<EpisodeResult> {
     let workers = workers.max(1).min(jobs.len().max(1));
     let next = AtomicUsize::new(0);
-    let (tx, rx) = std::sync::mpsc::channel();
+    let (tx, rx) = std::sync::mpsc::sync_channel(workers);
     let mut results: Vec<Option<EpisodeResult>> = vec![None; jobs.len()];
     std::thread::scope(|s| {
-        let handles: Vec<_> = (0..workers)
-            .map(|_| {
-                let tx = tx.clone();
-                let next = &next;
-                s.spawn(move || {
+        let mut handles = Vec::with_capacity(workers);
+        for k in 0..workers {
+            let tx = tx.clone();
+            let next = &next;
+            // A worker that cannot start leaves its share to the others (or to the fallback
+            // below).
+            let spawned = std::thread::Builder::new()
+                .name(format!("rollout-worker-{k}"))
+                .spawn_scoped(s, move || {
                     loop {
                         let i = next.fetch_add(1, Ordering::SeqCst);
                         let Some(job) = jobs.get(i) else { break };
@@ -189,9 +205,11 @@ pub fn run_batch(
                             break;
                         }
                     }
-                })
-            })
-            .collect();
+                });
+            if let Ok(h) = spawned {
+                handles.push(h);
+            }
+        }
         drop(tx);
         for (i, result) in rx {
             on_result(i, &result);
@@ -200,6 +218,13 @@ pub fn run_batch(
         // The workers rendered: wait for their exit, not just their closures' end.
         crate::render::threads::join_all(handles);
     });
+    for (i, slot) in results.iter_mut().enumerate() {
+        if slot.is_none() {
+            let result = run_job(library, &jobs[i], plan);
+            on_result(i, &result);
+            *slot = Some(result);
+        }
+    }
     results.into_iter().flatten().collect()
 }
 

@@ -16,7 +16,7 @@ fn absolute(p: &Path) -> anyhow::Result<PathBuf> {
 pub(crate) fn run(
     args: &super::Args,
     out: &Path,
-    loaded: &super::Loaded,
+    loaded: &crate::campaign::Resolved,
 ) -> anyhow::Result<Outcome> {
     let jobs = &loaded.jobs;
     let abs = |p: &Option<PathBuf>| p.as_deref().map(absolute).transpose();
@@ -26,7 +26,7 @@ pub(crate) fn run(
         shards: args.shards.unwrap_or(1),
         sbatch_args: args.sbatch_args.clone(),
         forwarded: Forwarded {
-            policy_config: abs(&args.policy_config)?,
+            policy_config: abs(&args.policy_config.policy_config)?,
             perturbations: absolute(&loaded.perturbations_dir)?,
             suite: absolute(&loaded.suite_dir)?,
             jobs: args.jobs.jobs,
