@@ -356,11 +356,14 @@ fn dagger_keeps_the_learners_episodes_with_the_experts_labels() {
         eps[0].frames.iter().map(|f| f.action).collect()
     };
     let (a, b) = (actions(&plain), actions(&expert_only));
+    // Identical up to the move over the bowl, where the recovering expert starts its descent
+    // as soon as the hand is on the descent's path (step 17 of this init).
     assert_eq!(
-        a[..40],
-        b[..40],
+        a[..16],
+        b[..16],
         "β = 1 does not start as the expert's episode"
     );
+    assert_ne!(a, b, "the recovering expert never skipped ahead here");
     let ledger = jsonl(&expert_only.join("meta/safecast_jobs.jsonl"));
     assert_eq!(ledger[0]["label"], "success");
     let spec: serde_json::Value = serde_json::from_str(

@@ -246,7 +246,7 @@ impl ScriptedExpert {
     /// may not be where the plan expects them, and a label that depends on how far the plan has
     /// got (rather than on what can be seen) teaches the learner to hesitate. So the reach
     /// follows the bowl when it has been pushed; a hand already on the path of a later move is
-    /// told to go on (see [`Self::skip_ahead`]); and a missed or dropped grasp sends the expert
+    /// told to go on (`skip_ahead`); and a missed or dropped grasp sends the expert
     /// back to reach for it. On its own episodes it is the plain expert, except that it may
     /// take a later move a few steps early.
     pub fn recovering(mut self) -> Self {

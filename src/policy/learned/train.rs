@@ -384,26 +384,15 @@ fn adam_params(cfg: &TrainConfig) -> AdamWParams {
     }
 }
 
-/// Trains on `episodes` into `out` (created), resuming from a checkpoint there. `describe`
-/// fills the card's provenance (command, data).
-pub fn train(
+/// The run's starting point: the checkpoint in `out` if there is one (with the epoch it
+/// reached), else fresh (or `init_from`) weights, a new optimiser and an empty state.
+fn start(
     episodes: &[DemoEpisode],
     file: &TrainFile,
     out: &Path,
-    provenance: serde_json::Value,
-    progress: &mut dyn TrainProgress,
-) -> Result<TrainReport, LearnedError> {
-    file.check("config")?;
-    std::fs::create_dir_all(out).map_err(io(out))?;
+) -> Result<(Net, AdamW, TrainState, usize), LearnedError> {
     let cfg = &file.train;
-    let train_set = samples(episodes, cfg, false);
-    let val_set = samples(episodes, cfg, true);
-    if train_set.is_empty() {
-        return Err(LearnedError::NoData {
-            detail: "no training frames (every episode held out, or none given)".into(),
-        });
-    }
-    let (net, mut opt, mut state, resumed_from) = match resume(out, file)? {
+    Ok(match resume(out, file)? {
         Some((n, o, s)) => {
             let e = s.epochs_done;
             (n, o, s, e)
@@ -423,7 +412,29 @@ pub fn train(
             };
             (net, opt, state, 0)
         }
-    };
+    })
+}
+
+/// Trains on `episodes` into `out` (created), resuming from a checkpoint there. `describe`
+/// fills the card's provenance (command, data).
+pub fn train(
+    episodes: &[DemoEpisode],
+    file: &TrainFile,
+    out: &Path,
+    provenance: serde_json::Value,
+    progress: &mut dyn TrainProgress,
+) -> Result<TrainReport, LearnedError> {
+    file.check("config")?;
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    let cfg = &file.train;
+    let train_set = samples(episodes, cfg, false);
+    let val_set = samples(episodes, cfg, true);
+    if train_set.is_empty() {
+        return Err(LearnedError::NoData {
+            detail: "no training frames (every episode held out, or none given)".into(),
+        });
+    }
+    let (net, mut opt, mut state, resumed_from) = start(episodes, file, out)?;
     if !state.norm.is_valid() {
         return Err(LearnedError::NoData {
             detail: "the demonstrations give non-finite normalisation statistics".into(),
