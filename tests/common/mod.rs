@@ -124,10 +124,8 @@ pub fn python_server(py: &Path, extra: &[&str]) -> Server {
 /// The venv's Python when it exists and imports every module of `modules`; otherwise a loud
 /// SKIP line and `None`, or a panic under `CI=true` (CI must run the check).
 pub fn python_with(modules: &[&str]) -> Option<PathBuf> {
-    let ci = std::env::var("CI").is_ok_and(|v| v == "true");
     let missing = |what: String| {
-        assert!(!ci, "CI=true but {what}: .ci/setup must provide it");
-        eprintln!("\n\n!!!!! SKIPPED: {what}; run .ci/setup (CI does) !!!!!\n\n");
+        peer_missing(&what);
         None
     };
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python");
