@@ -179,6 +179,34 @@ pub fn load_average() -> Option<[f64; 3]> {
     Some([it.next()??, it.next()??, it.next()??])
 }
 
+/// The simulated work of a finished campaign: episodes, control steps and policy inferences,
+/// read back from its records.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Workload {
+    pub episodes: usize,
+    pub successes: usize,
+    pub control_steps: usize,
+    pub inferences: usize,
+}
+
+/// Reads every planned rollout of a campaign in `out` back and totals its work (an inference
+/// is counted by its recorded hidden state).
+pub fn campaign_workload(
+    jobs: &[crate::campaign::Job],
+    out: &std::path::Path,
+) -> Result<Workload, crate::record::RecordError> {
+    let dir = crate::campaign::run::rollouts_dir(out);
+    let mut w = Workload::default();
+    for job in jobs {
+        let rec = crate::record::read_rollout(&crate::campaign::run::record_path(&dir, job))?;
+        w.episodes += 1;
+        w.successes += usize::from(rec.meta.label == Label::Success);
+        w.control_steps += rec.meta.steps as usize;
+        w.inferences += rec.hidden.len();
+    }
+    Ok(w)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,5 +1,6 @@
 //! `safecast bench <target>`: speed figures printed to stdout (never asserted in tests).
 
+pub mod campaign;
 pub mod demos;
 pub mod learned;
 pub mod monitor;
@@ -27,6 +28,8 @@ pub enum Target {
     Monitor(monitor::Args),
     /// Campaign rollouts on 1 vs 2 worker threads, with and without cameras.
     Workers(workers::Args),
+    /// One campaign per policy, back to back: wall times and their ratio.
+    Campaign(campaign::Args),
 }
 
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
@@ -36,5 +39,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         Target::Demos(a) => demos::run(a),
         Target::Monitor(a) => monitor::run(a),
         Target::Workers(a) => workers::run(a),
+        Target::Campaign(a) => campaign::run(a),
     }
 }
