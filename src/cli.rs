@@ -12,6 +12,7 @@ pub mod dtw;
 pub mod experiment;
 pub mod flags;
 pub mod import;
+pub mod log;
 pub mod monitor;
 pub mod perturb;
 pub mod ping;
@@ -64,6 +65,8 @@ pub fn load_toml<T: serde::de::DeserializeOwned + Default>(
     about = "Contrast sets for VLA failure detectors"
 )]
 pub struct Cli {
+    #[command(flatten)]
+    pub verbosity: log::Verbosity,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -107,7 +110,9 @@ pub enum Command {
 }
 
 impl Cli {
+    /// Installs the log subscriber (`-v`/`-q`, `RUST_LOG`) and runs the verb.
     pub fn run(self) -> anyhow::Result<Outcome> {
+        log::init(self.verbosity);
         match self.command {
             Command::Bddl(args) => bddl::run(args),
             Command::Perturb(args) => perturb::run(args),

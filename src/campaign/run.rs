@@ -70,6 +70,10 @@ pub trait Reporter {
     }
     /// A status line (or several, separated by newlines) for the user.
     fn message(&mut self, text: &str);
+    /// A result for the reader (a table, the report); by default a [`Reporter::message`].
+    fn table(&mut self, text: &str) {
+        self.message(text);
+    }
 }
 
 /// A reporter that shows nothing.
@@ -291,15 +295,19 @@ pub fn run(
 ) -> Result<RunOutcome, CampaignError> {
     let cfg = &plan.campaign.cfg;
     let _lock = open_dir(ctx.out, cfg, plan.shard, reporter)?;
-    rollout_stage(plan, ctx, reporter)?;
+    timed("rollouts", || rollout_stage(plan, ctx, reporter))?;
     if let Some(s) = plan.shard {
         return Ok(RunOutcome::ShardDone(s));
     }
     let jobs = &plan.campaign.jobs;
-    let records = read_records(jobs, &rollouts_dir(ctx.out))?;
+    let records = timed("records", || read_records(jobs, &rollouts_dir(ctx.out)))?;
     let (by_stage, by_condition) = tally(jobs, &records);
-    let verdicts = rejection_stage(cfg, jobs, &records, ctx.out)?;
-    let ds = dataset_stage(cfg, jobs, &records, &verdicts, ctx.out, reporter)?;
+    let verdicts = timed("rejection", || {
+        rejection_stage(cfg, jobs, &records, ctx.out)
+    })?;
+    let ds = timed("dataset", || {
+        dataset_stage(cfg, jobs, &records, &verdicts, ctx.out, reporter)
+    })?;
 
     let accepted = verdicts.iter().filter(|v| v.split.is_some()).count();
     let mut summary = json!({
@@ -318,10 +326,10 @@ pub fn run(
         "contrast_accepted": accepted,
         "dataset_rollouts": ds.len(),
     });
-    reporter.message(&stages_text(&by_stage));
+    reporter.table(&stages_text(&by_stage));
     if let Some(m) = &plan.monitor {
         let (text, value) = monitor_summary(jobs, &records, m);
-        reporter.message(&text);
+        reporter.table(&text);
         summary["monitor"] = value;
     }
     write_file(
@@ -329,13 +337,28 @@ pub fn run(
         &conditions_table(&by_condition),
     )?;
     if let Some(exp) = &plan.experiment {
-        experiment_stage(&ds, exp, ctx.out, &mut summary, reporter)?;
+        timed("experiment", || {
+            experiment_stage(&ds, exp, ctx.out, &mut summary, reporter)
+        })?;
     }
     write_file(
         &ctx.out.join("summary.json"),
         &serde_json::to_string_pretty(&summary)?,
     )?;
     Ok(RunOutcome::Done { summary })
+}
+
+/// Runs one stage of [`run`], logging its start and end (INFO) with its wall time.
+fn timed<T>(stage: &str, f: impl FnOnce() -> Result<T, CampaignError>) -> Result<T, CampaignError> {
+    tracing::info!(stage, "stage {stage} started");
+    let started = std::time::Instant::now();
+    let out = f();
+    let secs = started.elapsed().as_secs_f64();
+    match &out {
+        Ok(_) => tracing::info!(stage, secs, "stage {stage} finished in {secs:.1} s"),
+        Err(e) => tracing::debug!(stage, secs, error = %e, "stage {stage} failed"),
+    }
+    out
 }
 
 fn write_file(path: &Path, text: &str) -> Result<(), CampaignError> {
@@ -664,7 +687,7 @@ fn experiment_stage(
     let md_path = report_dir.join("summary.md");
     let md = std::fs::read_to_string(&md_path)
         .map_err(|source| CampaignError::io("reading", &md_path, source))?;
-    reporter.message(&md);
+    reporter.table(&md);
     summary["report"] = json!(report_dir.display().to_string());
     summary["train_secs"] = json!(res.timings.train_secs);
     deploy_detector(ds, exp_plan, out, summary, reporter)
@@ -720,7 +743,7 @@ fn deploy_detector(
     }
     let table = detector_table(&by_config);
     write_file(&out.join("detector_eval.md"), &table)?;
-    reporter.message(&table);
+    reporter.table(&table);
     Ok(())
 }
 

@@ -47,7 +47,7 @@ fn check(files: &[PathBuf]) -> anyhow::Result<Outcome> {
         }
     }
     if failed > 0 {
-        eprintln!("{failed} of {} file(s) failed", files.len());
+        tracing::info!("{failed} of {} file(s) failed", files.len());
         Ok(Outcome::ChecksFailed)
     } else {
         Ok(Outcome::Ok)

@@ -56,8 +56,6 @@ pub struct Args {
     pub perturbations: super::flags::PerturbationsDir,
     #[command(flatten)]
     pub suite: super::flags::SuiteDir,
-    #[command(flatten)]
-    pub quiet: super::flags::Quiet,
     /// Watch every rollout with this saved detector (`docs/monitor.md`); the summary reports
     /// failures caught, successes interrupted and the lead time. Resume with the same flags.
     #[arg(long)]
@@ -118,9 +116,9 @@ pub(crate) fn load(
     Ok(Resolved::new(cfg, suite_dir, perturbations_dir)?)
 }
 
-/// Progress bars (stderr) for the stages of a run, status lines on stdout.
+/// Progress bars (stderr) for the stages of a run, status lines as INFO logs (stderr),
+/// tables on stdout.
 struct Bars {
-    quiet: bool,
     bar: Option<ProgressBar>,
 }
 
@@ -139,11 +137,7 @@ impl Bars {
 
 impl Reporter for Bars {
     fn stage_start(&mut self, phase: Phase, items: usize) {
-        let bar = if self.quiet {
-            ProgressBar::hidden()
-        } else {
-            ProgressBar::new(items as u64)
-        };
+        let bar = super::log::bar(items as u64);
         bar.set_style(Self::style(phase));
         if let Some(old) = self.bar.replace(bar) {
             old.finish_and_clear();
@@ -167,10 +161,11 @@ impl Reporter for Bars {
     }
 
     fn message(&mut self, text: &str) {
-        match &self.bar {
-            Some(bar) => bar.suspend(|| println!("{text}")),
-            None => println!("{text}"),
-        }
+        tracing::info!("{text}");
+    }
+
+    fn table(&mut self, text: &str) {
+        super::log::suspend(|| println!("{text}"));
     }
 }
 
@@ -192,10 +187,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         super::load_toml(args.experiment.as_ref())?;
     let exp_plan = exp.plan(Some(args.seeds.unwrap_or(campaign.cfg.seeds)))?;
     check_policy_server(&campaign.cfg.policy, args.policy_server_cmd.as_deref())?;
-    let mut bars = Bars {
-        quiet: args.quiet.quiet,
-        bar: None,
-    };
+    let mut bars = Bars { bar: None };
     if args.slurm {
         let _lock = open_dir(&out, &campaign.cfg, shard, &mut bars)?;
         return slurm::run(&args, &out, &campaign);

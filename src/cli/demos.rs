@@ -141,7 +141,7 @@ fn request(args: &Args) -> anyhow::Result<DemoRequest> {
 }
 
 fn progress_bar(len: usize) -> anyhow::Result<ProgressBar> {
-    let bar = ProgressBar::new(len as u64);
+    let bar = super::log::bar(len as u64);
     bar.set_style(
         ProgressStyle::with_template(
             "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} episodes, {per_sec}, {eta} left, {msg}",

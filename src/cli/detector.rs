@@ -241,7 +241,7 @@ fn write_curves(det: &Detector, curves: &[(bool, Vec<f32>)], base: &Path) -> any
     };
     let files = write_line_plot(&plot, base)?;
     for f in files {
-        eprintln!("wrote {}", f.display());
+        tracing::info!("wrote {}", f.display());
     }
     Ok(())
 }

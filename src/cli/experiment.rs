@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressStyle;
 
 use crate::cli::Outcome;
 use crate::dataset::Dataset;
@@ -26,17 +26,11 @@ pub struct Args {
     /// Also write `summary.tex`.
     #[arg(long)]
     pub latex: bool,
-    #[command(flatten)]
-    pub quiet: super::flags::Quiet,
 }
 
-/// A progress bar over probes, showing the current epoch.
-pub fn progress_bar(quiet: bool) -> impl FnMut(Progress) {
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(0)
-    };
+/// A progress bar over probes, showing the current epoch (hidden under `-q`).
+pub fn progress_bar() -> impl FnMut(Progress) {
+    let bar = super::log::bar(0);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} probes {pos}/{len} {bar:30} {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
@@ -58,7 +52,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let plan = cfg.plan(args.seeds)?;
     let ds = Dataset::read(&args.data)
         .with_context(|| format!("reading dataset {}", args.data.display()))?;
-    let res = run_experiment(&ds, &plan, progress_bar(args.quiet.quiet))?;
+    let res = run_experiment(&ds, &plan, progress_bar())?;
     crate::report::write_report(&res, &args.out, args.latex)
         .with_context(|| format!("writing report to {}", args.out.display()))?;
     let used = toml::to_string(&ExperimentConfig {

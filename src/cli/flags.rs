@@ -100,11 +100,3 @@ impl PolicyConfigArg {
         self.load_or(PolicyConfig::default())
     }
 }
-
-/// `--quiet` / `-q`: no progress bars.
-#[derive(Debug, Clone, Copy, Default, Args)]
-pub struct Quiet {
-    /// No progress bars.
-    #[arg(long, short)]
-    pub quiet: bool,
-}

@@ -163,7 +163,7 @@ fn check(files: &[PathBuf], dirs: &Dirs) -> anyhow::Result<Outcome> {
         }
     }
     if failed > 0 {
-        eprintln!("{failed} of {} file(s) failed", files.len());
+        tracing::info!("{failed} of {} file(s) failed", files.len());
         return Ok(Outcome::ChecksFailed);
     }
     Ok(Outcome::Ok)
@@ -287,7 +287,7 @@ fn sweep(
         .iter()
         .flat_map(|&t| (0..inits).map(move |i| (t, i)))
         .collect();
-    let bar = indicatif::ProgressBar::new(cases.len() as u64);
+    let bar = super::log::bar(cases.len() as u64);
     let started = std::time::Instant::now();
     let out = sweep::run(&set, &tasks, &assets, id, &cases, true, threads, &|| {
         bar.inc(1)
@@ -324,9 +324,9 @@ fn sweep(
         total.nominal_success
     );
     for c in out.iter().filter(|c| !c.violations.is_empty()) {
-        eprintln!("task {} init {}: {:?}", c.task, c.init, c.violations);
+        tracing::warn!("task {} init {}: {:?}", c.task, c.init, c.violations);
     }
-    eprintln!(
+    tracing::info!(
         "`{id}`: {} cases in {:.1} s",
         out.len(),
         started.elapsed().as_secs_f64()

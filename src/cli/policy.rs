@@ -47,22 +47,16 @@ pub struct TrainArgs {
     /// Override `[train] seed`.
     #[arg(long)]
     pub seed: Option<u64>,
-    #[command(flatten)]
-    pub quiet: super::flags::Quiet,
 }
 
-/// A progress bar per epoch.
+/// A progress bar per epoch (the library logs each finished epoch).
 struct Bar {
     bar: Option<ProgressBar>,
-    quiet: bool,
 }
 
 impl TrainProgress for Bar {
     fn epoch(&mut self, epoch: usize, epochs: usize, steps: usize) {
-        if self.quiet {
-            return;
-        }
-        let bar = ProgressBar::new(steps as u64);
+        let bar = super::log::bar(steps as u64);
         bar.set_style(
             ProgressStyle::with_template(
                 "epoch {prefix} [{bar:30}] {pos}/{len} steps, {msg}, ETA {eta}",
@@ -79,15 +73,10 @@ impl TrainProgress for Bar {
             b.inc(1);
         }
     }
-    fn epoch_done(&mut self, epoch: usize, train_loss: f64, val_loss: Option<f64>) {
+    fn epoch_done(&mut self, _epoch: usize, _train_loss: f64, _val_loss: Option<f64>) {
         if let Some(b) = self.bar.take() {
             b.finish_and_clear();
         }
-        let val = val_loss.map_or("-".to_string(), |v| format!("{v:.4}"));
-        eprintln!(
-            "epoch {}: train loss {train_loss:.4}, held-out loss {val}",
-            epoch + 1
-        );
     }
 }
 
@@ -111,11 +100,7 @@ fn train_cmd(args: TrainArgs) -> anyhow::Result<Outcome> {
         .as_ref()
         .map_or("defaults".to_string(), |p| p.display().to_string());
     file.check(&name)?;
-    let bar = if args.quiet.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(0)
-    };
+    let bar = super::log::bar(0);
     bar.set_style(
         ProgressStyle::with_template("loading demos [{bar:30}] {pos}/{len} episodes, ETA {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar())
@@ -137,7 +122,7 @@ fn train_cmd(args: TrainArgs) -> anyhow::Result<Outcome> {
     bar.finish_and_clear();
     let demos: Vec<String> = args.demos.iter().map(|d| d.display().to_string()).collect();
     let frames: usize = episodes.iter().map(|e| e.frames.len()).sum();
-    eprintln!(
+    tracing::info!(
         "loaded {} episodes, {frames} frames from {} in {:.1} s",
         episodes.len(),
         demos.join(", "),
@@ -150,10 +135,7 @@ fn train_cmd(args: TrainArgs) -> anyhow::Result<Outcome> {
         "episodes": episodes.len(),
         "frames": frames,
     });
-    let mut progress = Bar {
-        bar: None,
-        quiet: args.quiet.quiet,
-    };
+    let mut progress = Bar { bar: None };
     let report = train(&episodes, &file, &args.out, provenance, &mut progress)?;
     let mut out = std::io::stdout().lock();
     writeln!(

@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use indicatif::ProgressBar;
 
 use crate::cli::Outcome;
 use crate::perturb;
@@ -58,7 +57,7 @@ pub fn sheet_with_bar(
     assets_root: &std::path::Path,
     spec: &SheetSpec<'_>,
 ) -> anyhow::Result<ContactSheet> {
-    let bar = ProgressBar::new(0);
+    let bar = super::log::bar(0);
     let sheet = variations_sheet(set, reg, assets_root, spec, |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
@@ -100,7 +99,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         let sheet = sheet_with_bar(&set, &reg, library.root(), &spec)?;
         sheet.save(&args.out)?;
     } else if args.sheet {
-        let bar = ProgressBar::new(reg.len() as u64);
+        let bar = super::log::bar(reg.len() as u64);
         let mut sheet = ContactSheet::new(4, args.size);
         for task in &reg.tasks {
             let frames = first_frame(
@@ -144,6 +143,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         std::fs::write(&args.out, frame.to_png()?)
             .with_context(|| format!("writing {}", args.out.display()))?;
     }
-    eprintln!("wrote {}", args.out.display());
+    tracing::info!("wrote {}", args.out.display());
     Ok(Outcome::Ok)
 }

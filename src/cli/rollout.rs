@@ -4,7 +4,7 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressStyle;
 use serde_json::json;
 
 use crate::cli::Outcome;
@@ -97,8 +97,6 @@ pub struct Args {
     /// nor failure).
     #[arg(long, requires = "monitor")]
     pub stop_on_alarm: bool,
-    #[command(flatten)]
-    pub quiet: super::flags::Quiet,
 }
 
 /// `rollout`'s policy when `--policy` is not given.
@@ -210,11 +208,10 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         })
         .collect();
     let library = AssetLibrary::bundled();
-    let bar = if args.quiet.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(jobs.len() as u64)
-    };
+    if args.json {
+        super::log::hide_progress();
+    }
+    let bar = super::log::bar(jobs.len() as u64);
     bar.set_style(
         ProgressStyle::with_template(
             "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} episodes ({eta} left)",
@@ -237,7 +234,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                 r.text()
             });
             while let Some(Some(text)) = done.get(printed) {
-                bar.suspend(|| {
+                super::log::suspend(|| {
                     let _ = writeln!(std::io::stdout().lock(), "{text}");
                 });
                 printed += 1;

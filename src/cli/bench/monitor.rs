@@ -182,7 +182,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             bad += r.mismatches;
             alarms += r.alarms;
             if let Some(p) = r.problems.first() {
-                eprintln!("client {}: {p}", r.client);
+                tracing::warn!("client {}: {p}", r.client);
             }
             all.extend(r.latencies_ms);
         }

@@ -30,8 +30,6 @@ pub struct Args {
     /// Data seed.
     #[arg(long, default_value_t = 0)]
     pub data_seed: u64,
-    #[command(flatten)]
-    pub quiet: crate::cli::flags::Quiet,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -96,11 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let gen_secs = t_gen.elapsed().as_secs_f64();
 
     let t_run = Instant::now();
-    let res = run_experiment(
-        &ds,
-        &plan,
-        super::super::experiment::progress_bar(args.quiet.quiet),
-    )?;
+    let res = run_experiment(&ds, &plan, super::super::experiment::progress_bar())?;
     let run_secs = t_run.elapsed().as_secs_f64();
     let out = args.out.unwrap_or_else(|| {
         std::env::temp_dir().join(format!("safecast-bench-trainer-{}", std::process::id()))

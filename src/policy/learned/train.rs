@@ -502,6 +502,16 @@ pub fn train(
         export_now(&net, &state)?;
         super::plot::loss_curve(&state, &out.join(LOSS_CURVE_FILE))?;
         progress.epoch_done(epoch, train_loss, val_loss);
+        tracing::info!(
+            epoch = epoch + 1,
+            epochs = cfg.epochs,
+            train_loss,
+            val_loss,
+            secs = started.elapsed().as_secs_f64(),
+            "epoch {}: train loss {train_loss:.4}, held-out loss {}",
+            epoch + 1,
+            val_loss.map_or("-".to_string(), |v| format!("{v:.4}"))
+        );
         if progress.stop() && state.epochs_done < cfg.epochs {
             return Err(LearnedError::Stopped {
                 epochs_done: state.epochs_done,
