@@ -499,6 +499,24 @@ impl ChunkedPolicy {
 /// `http://HOST:PORT/act` or `https://…` (OpenVLA REST), or an in-process name
 /// (`scripted-noise`).
 pub fn connect(address: &str, cfg: &PolicyConfig) -> Result<Box<dyn Policy>, PolicyError> {
+    let policy = open_policy(address, cfg)?;
+    if tracing::enabled!(tracing::Level::DEBUG) {
+        let mut metadata = policy.metadata().to_string();
+        if metadata.len() > 400 {
+            let cut = (0..=400)
+                .rev()
+                .find(|&i| metadata.is_char_boundary(i))
+                .unwrap_or(0);
+            metadata.truncate(cut);
+            metadata.push('…');
+        }
+        tracing::debug!(address, %metadata, "policy connection opened");
+    }
+    Ok(policy)
+}
+
+/// [`connect`] without the log line.
+fn open_policy(address: &str, cfg: &PolicyConfig) -> Result<Box<dyn Policy>, PolicyError> {
     match PolicyAddress::parse(address)? {
         PolicyAddress::WebSocket { .. } => {
             Ok(Box::new(websocket::WebSocketPolicy::connect(address, cfg)?))

@@ -179,6 +179,7 @@ impl TaskRegistry {
                 order: order_path,
             });
         }
+        tracing::debug!(dir = %dir.display(), tasks = tasks.len(), "task suite loaded");
         Ok(TaskRegistry {
             dir: dir.to_path_buf(),
             tasks,

@@ -60,13 +60,13 @@ fn writer_loop(rx: Receiver<AlarmEvent>, mut file: std::fs::File, path: PathBuf)
         let line = match serde_json::to_string(&event) {
             Ok(l) => l,
             Err(e) => {
-                eprintln!("monitor: cannot serialise an alarm: {e}");
+                tracing::error!(error = %e, "monitor: cannot serialise an alarm: {e}");
                 continue;
             }
         };
         // One write per line, flushed: a crash loses at most the alarm being written.
         if let Err(e) = writeln!(file, "{line}").and_then(|_| file.flush()) {
-            eprintln!("monitor: writing {}: {e}", path.display());
+            tracing::error!(path = %path.display(), error = %e, "monitor: writing {}: {e}", path.display());
         }
     }
 }
@@ -96,7 +96,7 @@ impl AlarmLog {
     /// Queues one alarm (blocks while the channel is full).
     pub fn send(&self, event: AlarmEvent) {
         if self.tx.send(event).is_err() {
-            eprintln!("monitor: the alarm log writer has stopped; alarm not logged");
+            tracing::warn!("monitor: the alarm log writer has stopped; alarm not logged");
         }
     }
 }

@@ -144,18 +144,30 @@ impl MonitorProxy {
 
     /// Accepts connections until stopped, one named thread per connection.
     pub fn serve(self) {
+        if let Ok(addr) = self.listener.local_addr() {
+            tracing::debug!(%addr, upstream = %self.shared.cfg.upstream, "monitor: listening");
+        }
         for conn in self.listener.incoming() {
             if self.shared.stop.load(Ordering::SeqCst) {
                 break;
             }
-            let Ok(stream) = conn else { continue };
+            let stream = match conn {
+                Ok(s) => s,
+                Err(e) => {
+                    tracing::debug!(error = %e, "monitor: accept failed");
+                    continue;
+                }
+            };
             let id = self.shared.next_id.fetch_add(1, Ordering::SeqCst);
+            if let Ok(peer) = stream.peer_addr() {
+                tracing::debug!(conn = id, %peer, "monitor: accepted a connection");
+            }
             let shared = Arc::clone(&self.shared);
             let spawned = std::thread::Builder::new()
                 .name(format!("monitor-conn-{id}"))
                 .spawn(move || handle(stream, id, &shared));
             if let Err(e) = spawned {
-                eprintln!("monitor: cannot start a connection thread: {e}");
+                tracing::error!(conn = id, error = %e, "monitor: cannot start a connection thread: {e}");
             }
         }
     }

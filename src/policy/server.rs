@@ -282,12 +282,24 @@ impl PolicyServer {
 
     /// Accepts connections until stopped, one thread per connection (`policy-conn-N`).
     pub fn serve(self) {
+        if let Ok(addr) = self.listener.local_addr() {
+            tracing::debug!(%addr, "serve: listening");
+        }
         let mut id = 0u64;
         for conn in self.listener.incoming() {
             if self.stop.load(Ordering::SeqCst) {
                 break;
             }
-            let Ok(stream) = conn else { continue };
+            let stream = match conn {
+                Ok(s) => s,
+                Err(e) => {
+                    tracing::debug!(error = %e, "serve: accept failed");
+                    continue;
+                }
+            };
+            if let Ok(peer) = stream.peer_addr() {
+                tracing::debug!(conn = id, %peer, "serve: accepted a connection");
+            }
             let factory = Arc::clone(&self.factory);
             let cfg = self.cfg.clone();
             let spawned = std::thread::Builder::new()
@@ -297,7 +309,7 @@ impl PolicyServer {
             // The stream was moved into the closure: it is dropped (the client sees the
             // connection close) when the thread cannot start.
             if let Err(e) = spawned {
-                eprintln!("serve: cannot start a connection thread: {e}");
+                tracing::error!(conn = id - 1, error = %e, "serve: cannot start a connection thread: {e}");
             }
         }
     }

@@ -430,5 +430,16 @@ pub fn run_job(library: &AssetLibrary, job: &BatchJob<'_>, plan: &BatchPlan) -> 
             Err(e) => result.write_error = Some(e.to_string()),
         }
     }
+    tracing::debug!(
+        task = %result.task,
+        init = result.init,
+        seed = result.seed,
+        perturbation = result.perturbation.as_deref().unwrap_or("source"),
+        label = result.label.as_str(),
+        steps = result.steps,
+        wall_secs = result.wall_secs,
+        reason = %result.reason,
+        "episode done"
+    );
     result
 }

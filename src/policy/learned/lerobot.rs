@@ -278,7 +278,9 @@ pub fn load(
                     }
                 })
                 .map(|_| ())
-                .unwrap_or_else(|e| eprintln!("cannot start a loader thread: {e}"));
+                .unwrap_or_else(|e| {
+                    tracing::error!(thread = c, error = %e, "cannot start a loader thread: {e}");
+                });
         }
     });
     slots
