@@ -8,7 +8,7 @@ use safecast::dataset::{Dataset, Split};
 
 mod common;
 
-use common::assert_ok;
+use common::{assert_ok, assert_ok_log};
 
 const CONFIG: &str = r#"
 policy = "reference"
@@ -42,7 +42,9 @@ fn safecast(args: &[&str], dir: &Path) -> Output {
         .args(args)
         .arg("--out")
         .arg(dir)
-        .args(["--quiet", "--jobs", "2"])
+        // No `--quiet`: it would hide the INFO status lines checked here (no bar is drawn
+        // anyway, stderr is not a terminal).
+        .args(["--jobs", "2"])
         .output()
         .unwrap()
 }
@@ -70,7 +72,7 @@ fn campaign_runs_end_to_end_resumes_and_shards_alike() {
     let cfg = cfg.to_str().unwrap();
     let dir = tmp.path().join("run");
 
-    let text = assert_ok(&safecast(&["campaign", cfg], &dir));
+    let text = assert_ok_log(&safecast(&["campaign", cfg], &dir));
     assert!(text.contains(&format!("{JOBS} jobs planned ({JOBS} to run now")));
     let rollouts = labels(&dir);
     assert_eq!(rollouts.len(), JOBS, "one record per job");
@@ -174,7 +176,7 @@ fn campaign_runs_end_to_end_resumes_and_shards_alike() {
     );
 
     // A rerun finds every record and runs nothing.
-    let text = assert_ok(&safecast(&["campaign", cfg, "--no-experiment"], &dir));
+    let text = assert_ok_log(&safecast(&["campaign", cfg, "--no-experiment"], &dir));
     assert!(text.contains("(0 to run now"), "{text}");
     assert_eq!(labels(&dir), rollouts);
 
@@ -187,7 +189,7 @@ fn campaign_runs_end_to_end_resumes_and_shards_alike() {
         ));
         assert!(text.contains(&format!("shard {shard} done")), "{text}");
     }
-    let text = assert_ok(&safecast(&["campaign", cfg, "--no-experiment"], &sharded));
+    let text = assert_ok_log(&safecast(&["campaign", cfg, "--no-experiment"], &sharded));
     assert!(text.contains("(0 to run now"), "{text}");
     assert_eq!(labels(&sharded), rollouts);
     assert_eq!(

@@ -45,7 +45,9 @@ fn campaign(cfg: &Path, out: &Path, extra: &[&str]) -> Command {
         .arg(cfg)
         .arg("--out")
         .arg(out)
-        .args(["--quiet", "--jobs", "2"])
+        // No `--quiet`: it would hide the INFO status lines checked below (such as "took over
+        // the stale lock"); no bar is drawn anyway, stderr is not a terminal.
+        .args(["--jobs", "2"])
         .args(extra);
     cmd
 }

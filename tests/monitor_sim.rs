@@ -305,7 +305,7 @@ fn campaign_monitor_summary(tmp: &Path, det: &Path) {
             .arg(&out)
             .arg("--policy-config")
             .arg(policy_config(tmp))
-            .args(["--quiet", "--jobs", "2", "--no-experiment", "--monitor"])
+            .args(["--jobs", "2", "--no-experiment", "--monitor"])
             .arg(det)
             .args(extra)
             .output()
@@ -382,6 +382,8 @@ fn campaign_monitor_summary(tmp: &Path, det: &Path) {
     let o = run(&[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("stop_on_alarm true"));
-    let text = assert_ok(&run(&["--stop-on-alarm"]));
+    let o = run(&["--stop-on-alarm"]);
+    assert_ok(&o);
+    let text = String::from_utf8_lossy(&o.stderr);
     assert!(text.contains("(0 to run now"), "{text}");
 }

@@ -24,6 +24,13 @@ pub fn assert_ok(out: &Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// Asserts that a command succeeded and returns its stderr: the log lines (INFO by default),
+/// where status lines such as a campaign's "N jobs planned" go.
+pub fn assert_ok_log(out: &Output) -> String {
+    assert_ok(out);
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
 /// Every file below `dir` whose extension is `ext`, sorted.
 pub fn files_with_ext(dir: &Path, ext: &str) -> Vec<PathBuf> {
     let mut out = Vec::new();
