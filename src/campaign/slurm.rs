@@ -170,7 +170,6 @@ impl SlurmSetup {
                 path_arg(&self.dir.join("campaign.toml"))
             ),
             format!("--out {}", path_arg(&self.dir)),
-            "--quiet".to_string(),
             format!("--suite {}", path_arg(&f.suite)),
             format!("--perturbations {}", path_arg(&f.perturbations)),
             format!("--jobs {jobs}"),
