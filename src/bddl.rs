@@ -5,6 +5,8 @@
 //! ([`validate`]) that every name used in `:regions`, `:obj_of_interest`, `:init` and `:goal` is
 //! declared. [`Problem::to_bddl`] writes a problem back in the same dialect.
 
+#![warn(missing_docs)]
+
 mod region;
 mod sexpr;
 mod validate;
@@ -20,7 +22,9 @@ pub use validate::validate;
 /// A 1-based line and column in the source.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Default)]
 pub struct Pos {
+    /// Line, from 1.
     pub line: usize,
+    /// Column, from 1.
     pub col: usize,
 }
 
@@ -34,100 +38,181 @@ impl fmt::Display for Pos {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{}:{}:{}: {kind}", file.display(), pos.line, pos.col)]
 pub struct BddlError {
+    /// The file, as given to [`parse`].
     pub file: PathBuf,
+    /// Where in it.
     pub pos: Pos,
+    /// What went wrong.
     pub kind: ErrorKind,
 }
 
 /// What went wrong, with the data needed to say so.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ErrorKind {
+    /// The file holds no form at all.
     #[error("empty file: expected `(define (problem NAME) ...)`")]
     Empty,
+    /// A `(` is never closed.
     #[error("unbalanced parentheses: this '(' is never closed")]
     UnbalancedOpen,
+    /// A `)` closes nothing.
     #[error("unbalanced parentheses: ')' without a matching '('")]
     UnbalancedClose,
+    /// A section is still open when the next section keyword appears.
     #[error("unbalanced parentheses: this section is not closed before `({section}` at {at}")]
-    UnclosedBeforeSection { section: String, at: Pos },
+    UnclosedBeforeSection {
+        /// The keyword of the section that opened while the earlier one was still open.
+        section: String,
+        /// Where that section opens.
+        at: Pos,
+    },
+    /// A bare word sits at the top level, outside any list.
     #[error("{0} outside any list")]
     AtomOutsideList(String),
+    /// Something follows the one `(define ...)` form.
     #[error("content after the `(define ...)` form")]
     Trailing,
+    /// A node has the wrong shape for its place in the grammar.
     #[error("expected {expected}, found {found}")]
-    Expected { expected: String, found: String },
+    Expected {
+        /// What the grammar wanted here.
+        expected: String,
+        /// What the file has instead (see `Sexpr::describe`).
+        found: String,
+    },
+    /// A section keyword is not one of [`SECTIONS`].
     #[error("unknown section `{0}` (known: {known})", known = SECTIONS.join(", "))]
     UnknownSection(String),
+    /// A section appears twice.
     #[error("duplicate section `{0}`")]
     DuplicateSection(String),
+    /// A required section is absent.
     #[error("missing section `{0}`")]
     MissingSection(String),
+    /// A region has a property other than `:target`, `:ranges`, `:yaw_rotation` or `:rgba`.
     #[error("unknown region property `{0}` (known: :target, :ranges, :yaw_rotation, :rgba)")]
     UnknownRegionProperty(String),
+    /// A region has no `:target`; holds the region's name.
     #[error("region `{0}` has no `:target`")]
     RegionWithoutTarget(String),
+    /// A `:ranges` box does not have exactly 4 numbers; holds the count found.
     #[error("a range has {0} numbers, expected 4 (x_min y_min x_max y_max)")]
     RangeArity(usize),
+    /// A fixed-length property (`:yaw_rotation`, `:rgba`) has the wrong number of values.
     #[error("`{field}` has {found} numbers, expected {expected}")]
     Arity {
+        /// The property.
         field: String,
+        /// How many numbers it takes.
         expected: usize,
+        /// How many it has.
         found: usize,
     },
+    /// A word where a number is required does not parse as one.
     #[error("`{0}` is not a number")]
     NotANumber(String),
+    /// A declared name is not followed by `- TYPE`.
     #[error("declaration without a type: `{0}` must be followed by `- TYPE`")]
     UntypedDeclaration(String),
+    /// A predicate name is not one of LIBERO's.
     #[error(
         "unknown predicate `{0}` (known: On, In, Open, Close, TurnOn, TurnOff, Up, Not, And, Or)"
     )]
     UnknownPredicate(String),
+    /// A predicate has the wrong number of arguments.
     #[error("predicate `{name}` takes {expected} argument(s), found {found}")]
     PredicateArity {
+        /// The predicate, as spelled in the file.
         name: String,
+        /// How many arguments it takes.
         expected: usize,
+        /// How many it has.
         found: usize,
     },
+    /// A name used in `:obj_of_interest`, `:init` or `:goal` is not declared.
     #[error("`{name}` in {context} is not declared (not a fixture, object or region)")]
-    Undeclared { name: String, context: String },
+    Undeclared {
+        /// The undeclared name.
+        name: String,
+        /// The section it is used in.
+        context: String,
+    },
+    /// A region with `:ranges` (or one in use) targets a name that is not declared.
     #[error("region `{region}` targets `{target}`, which is not a declared fixture or object")]
-    UndeclaredTarget { region: String, target: String },
+    UndeclaredTarget {
+        /// The region's full name.
+        region: String,
+        /// Its `:target`.
+        target: String,
+    },
+    /// A fixture, object or region name is declared twice.
     #[error("`{0}` is declared twice")]
     DuplicateName(String),
+    /// Parentheses nest deeper than [`MAX_DEPTH`].
     #[error("parentheses nest deeper than {limit} levels")]
-    TooDeep { limit: usize },
+    TooDeep {
+        /// The bound, [`MAX_DEPTH`].
+        limit: usize,
+    },
+    /// A coordinate or yaw lies outside its bound ([`MAX_COORD_M`], [`MAX_YAW_RAD`]).
     #[error("`{field}` value {} is outside [{lo}, {hi}]{unit}", short_number(*value))]
     OutOfRange {
+        /// The property, e.g. `:ranges`.
         field: String,
+        /// The offending value.
         value: f64,
+        /// Lower bound.
         lo: f64,
+        /// Upper bound.
         hi: f64,
+        /// Unit suffix for the message, e.g. ` m`.
         unit: &'static str,
     },
+    /// A lower bound exceeds its upper bound (a range box, or a yaw range).
     #[error(
         "`{field}` is inverted: {lo_name} {} > {hi_name} {}",
         short_number(*lo),
         short_number(*hi)
     )]
     Inverted {
+        /// The property, `:ranges` or `:yaw_rotation`.
         field: String,
+        /// Name of the lower bound, e.g. `x_min`.
         lo_name: &'static str,
+        /// Its value.
         lo: f64,
+        /// Name of the upper bound, e.g. `x_max`.
         hi_name: &'static str,
+        /// Its value.
         hi: f64,
     },
+    /// `:goal` holds no predicate.
     #[error("`:goal` holds no predicate; an empty goal would be reached at the first step")]
     EmptyGoal,
+    /// An `And` or `Or` has no operands; holds the connective as spelled.
     #[error("`({0})` has no operands; give at least one predicate")]
     EmptyConnective(String),
+    /// A region on a table fixture has no `:ranges`.
     #[error(
         "region `{region}` is on the table `{target}` but has no `:ranges`; a table region needs at least one (x_min y_min x_max y_max) box"
     )]
-    RegionWithoutRanges { region: String, target: String },
+    RegionWithoutRanges {
+        /// The region's full name.
+        region: String,
+        /// The table fixture it targets.
+        target: String,
+    },
+    /// The file is not valid UTF-8.
     #[error("not UTF-8 text")]
     NotUtf8,
+    /// The file is larger than [`MAX_FILE_BYTES`].
     #[error("file is {bytes} bytes; BDDL files are at most {limit} bytes")]
-    TooLarge { bytes: u64, limit: u64 },
+    TooLarge {
+        /// The file's size in bytes.
+        bytes: u64,
+        /// The bound, [`MAX_FILE_BYTES`].
+        limit: u64,
+    },
 }
 
 /// A number as written by a person: `1e308` rather than its 309 digits.
@@ -166,19 +251,24 @@ pub(crate) fn is_section_keyword(word: &str) -> bool {
 /// A typed declaration `name - type`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Declaration {
+    /// The declared name, e.g. `akita_black_bowl_1`.
     pub name: String,
+    /// Its type, e.g. `akita_black_bowl`.
     pub type_name: String,
 }
 
 /// A region. `name` is the full name `<target>_<region>`, e.g. `main_table_plate_region`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Region {
+    /// Full name `<target>_<region>`.
     pub name: String,
+    /// The fixture or object the region belongs to, e.g. `main_table`.
     pub target: String,
     /// Boxes `[x_min, y_min, x_max, y_max]` in the target's frame (table frame for the table).
     pub ranges: Vec<[f64; 4]>,
     /// Yaw range `(lo, hi)` in radians for objects spawned here.
     pub yaw_rotation: Option<(f64, f64)>,
+    /// Colour `[r, g, b, a]` in 0..1 for drawing the region, if given.
     pub rgba: Option<[f64; 4]>,
 }
 
@@ -202,15 +292,25 @@ impl Region {
 /// A predicate of `:init` or `:goal`. Names are matched case-insensitively in the file.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Predicate {
+    /// `(On a b)`: `a` rests on `b`.
     On(String, String),
+    /// `(In a b)`: `a` is inside region `b` (e.g. a drawer's interior site).
     In(String, String),
+    /// `(Open a)`: articulated `a` is open.
     Open(String),
+    /// `(Close a)`: articulated `a` is closed.
     Close(String),
+    /// `(TurnOn a)`: `a` (e.g. a stove) is switched on.
     TurnOn(String),
+    /// `(TurnOff a)`: `a` is switched off.
     TurnOff(String),
+    /// `(Up a)`: `a` is lifted off the table.
     Up(String),
+    /// Negation.
     Not(Box<Predicate>),
+    /// Conjunction of at least one predicate.
     And(Vec<Predicate>),
+    /// Disjunction of at least one predicate.
     Or(Vec<Predicate>),
 }
 
@@ -254,14 +354,21 @@ impl fmt::Display for Predicate {
 pub struct Problem {
     /// The problem name, e.g. `LIBERO_Tabletop_Manipulation`.
     pub name: String,
+    /// The domain name, e.g. `robosuite`.
     pub domain: String,
     /// The instruction, whitespace collapsed.
     pub language: String,
+    /// The `:regions` section.
     pub regions: Vec<Region>,
+    /// The `:fixtures` section: things fixed in the scene (table, cabinet, …).
     pub fixtures: Vec<Declaration>,
+    /// The `:objects` section: movable objects.
     pub objects: Vec<Declaration>,
+    /// The `:obj_of_interest` section: the names the task is about.
     pub obj_of_interest: Vec<String>,
+    /// The `:init` section: facts that hold at reset.
     pub init: Vec<Predicate>,
+    /// The `:goal`, a single predicate (an `And` for several).
     pub goal: Predicate,
 }
 
@@ -289,6 +396,7 @@ impl Problem {
 /// A problem together with the source positions the resolved check needs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Parsed {
+    /// The problem itself.
     pub problem: Problem,
     /// Every name used by reference, with where and in which section.
     pub references: Vec<Reference>,
@@ -301,17 +409,24 @@ pub struct Parsed {
 /// A use of a name outside the declarations.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reference {
+    /// The name used.
     pub name: String,
+    /// Where it occurs.
     pub pos: Pos,
+    /// In which section.
     pub kind: ReferenceKind,
 }
 
 /// Where a [`Reference`] occurs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ReferenceKind {
+    /// The `:target` of a region.
     RegionTarget,
+    /// In `:obj_of_interest`.
     ObjOfInterest,
+    /// In `:init`.
     Init,
+    /// In `:goal`.
     Goal,
 }
 
