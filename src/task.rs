@@ -4,6 +4,8 @@
 //! line (`#` comments allowed); line k is task k (SPEC §2 table order). Every `.bddl` file of
 //! the directory must be listed exactly once.
 
+#![warn(missing_docs)]
+
 use std::collections::BTreeSet;
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -16,33 +18,56 @@ pub const DEFAULT_SUITE_DIR: &str = "bddl/libero_spatial";
 /// Errors while loading a suite or resolving a task reference.
 #[derive(Debug, thiserror::Error)]
 pub enum TaskError {
+    /// Reading `path` failed.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file or directory.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// A BDDL file does not parse or validate.
     #[error(transparent)]
     Bddl(#[from] BddlError),
+    /// `order.txt` lists a file that does not exist.
     #[error("{}:{line}: `{name}` is listed but there is no such file", order.display())]
     MissingFile {
+        /// The `order.txt` file.
         order: PathBuf,
+        /// Its 1-based line.
         line: usize,
+        /// The listed file name.
         name: String,
     },
+    /// `order.txt` lists a file twice.
     #[error("{}:{line}: `{name}` is listed twice", order.display())]
     Duplicate {
+        /// The `order.txt` file.
         order: PathBuf,
+        /// The 1-based line of the second listing.
         line: usize,
+        /// The listed file name.
         name: String,
     },
+    /// A `.bddl` file of the directory is not listed in `order.txt`.
     #[error("{}: `{}` is not listed in {}", dir.display(), file.display(), order.display())]
     Unlisted {
+        /// The suite directory.
         dir: PathBuf,
+        /// The unlisted file.
         file: PathBuf,
+        /// The `order.txt` file.
         order: PathBuf,
     },
+    /// The index is not below the suite's task count.
     #[error("task index {index} is out of range (the suite has {count} tasks)")]
-    IndexOutOfRange { index: usize, count: usize },
+    IndexOutOfRange {
+        /// The index asked for.
+        index: usize,
+        /// The number of tasks in the suite.
+        count: usize,
+    },
+    /// No task has this file stem, file name or prompt.
     #[error("unknown task `{0}` (use an index or a name from `safecast tasks list`)")]
     UnknownName(String),
 }
@@ -50,7 +75,9 @@ pub enum TaskError {
 /// How a task is named on the command line: by index or by name.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum TaskRef {
+    /// The task's index in `order.txt`, from 0.
     Index(usize),
+    /// A file stem, file name or prompt.
     Name(String),
 }
 
@@ -83,10 +110,13 @@ impl fmt::Display for TaskRef {
 /// One task of a suite.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Task {
+    /// Position in `order.txt`, from 0.
     pub index: usize,
     /// The file stem, e.g. `pick_up_the_black_bowl_on_the_stove_and_place_it_on_the_plate`.
     pub name: String,
+    /// The `.bddl` file.
     pub path: PathBuf,
+    /// The parsed problem.
     pub problem: Problem,
 }
 
@@ -100,7 +130,9 @@ impl Task {
 /// The tasks of a suite in index order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TaskRegistry {
+    /// The suite directory.
     pub dir: PathBuf,
+    /// The tasks, `tasks[k].index == k`.
     pub tasks: Vec<Task>,
 }
 
@@ -213,10 +245,12 @@ impl TaskRegistry {
         self.get(&TaskRef::parse(s))
     }
 
+    /// Number of tasks.
     pub fn len(&self) -> usize {
         self.tasks.len()
     }
 
+    /// Whether the suite has no task.
     pub fn is_empty(&self) -> bool {
         self.tasks.is_empty()
     }
