@@ -5,6 +5,8 @@
 //! runs as 25 physics substeps of 2 ms; every substep the DLS controller updates the arm's
 //! joint-position targets toward the commanded tool pose.
 
+#![warn(missing_docs)]
+
 pub mod controller;
 
 use std::sync::Arc;
@@ -45,16 +47,39 @@ pub type Action = [f64; 7];
 /// Errors of the simulation layer.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
+    /// MuJoCo rejected the scene XML; holds its message.
     #[error("MuJoCo could not load the scene: {0}")]
     Load(String),
+    /// The compiled model has no element of this kind and name.
     #[error("the scene has no {kind} named `{name}`")]
-    MissingName { kind: &'static str, name: String },
+    MissingName {
+        /// The element kind, e.g. `body` or `joint`.
+        kind: &'static str,
+        /// The name looked up.
+        name: String,
+    },
+    /// An action component is NaN or infinite.
     #[error("action component {index} is not finite ({value})")]
-    NonFiniteAction { index: usize, value: f64 },
+    NonFiniteAction {
+        /// Which of the 7 components.
+        index: usize,
+        /// Its value.
+        value: f64,
+    },
+    /// MuJoCo reported a bad acceleration or the state went non-finite.
     #[error("the simulation went unstable at t = {time_secs:.3} s: {what}")]
-    Unstable { time_secs: f64, what: String },
+    Unstable {
+        /// Simulated time of the step, seconds.
+        time_secs: f64,
+        /// What was detected.
+        what: String,
+    },
+    /// The body was expected to have a free joint (a movable object) but has none.
     #[error("body `{name}` has no free joint")]
-    NotFree { name: String },
+    NotFree {
+        /// The body's name.
+        name: String,
+    },
 }
 
 /// Indices of the arm in the compiled model.
