@@ -5,6 +5,8 @@
 //! bottom-up buffer, which is why openpi's LIBERO client rotates by 180°; the policy
 //! preprocessing in [`crate::policy`] reproduces what such a client sends.
 
+#![warn(missing_docs)]
+
 pub mod camera;
 pub mod gl;
 pub mod noise;
@@ -23,19 +25,38 @@ use gl::GlContext;
 /// Errors of the render layer.
 #[derive(Debug, thiserror::Error)]
 pub enum RenderError {
+    /// No EGL device yields a GL context (headless rendering unavailable).
     #[error(
         "no usable EGL device for headless rendering: {detail}. Install Mesa's EGL \
          (apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) or run without cameras"
     )]
-    NoEglDevice { detail: String },
+    NoEglDevice {
+        /// Why EGL could not be used.
+        detail: String,
+    },
+    /// An OpenGL call failed; holds the GL message.
     #[error("OpenGL error: {0}")]
     Gl(String),
+    /// Width or height is zero.
     #[error("render size {width}×{height} is invalid")]
-    BadSize { width: u32, height: u32 },
+    BadSize {
+        /// Requested width, pixels.
+        width: u32,
+        /// Requested height, pixels.
+        height: u32,
+    },
+    /// The requested size exceeds the model's offscreen framebuffer.
     #[error("render size {size_px} px exceeds the model's offscreen buffer ({offscreen_px} px)")]
-    TooLarge { size_px: u32, offscreen_px: u32 },
+    TooLarge {
+        /// Requested side of the square frames, pixels.
+        size_px: u32,
+        /// The model's offscreen buffer size, pixels.
+        offscreen_px: u32,
+    },
+    /// The compiled model has no camera of this name.
     #[error("the scene has no camera named `{0}`")]
     NoCamera(String),
+    /// `glReadPixels` failed; holds the detail.
     #[error("reading pixels failed: {0}")]
     ReadPixels(String),
 }
@@ -86,14 +107,18 @@ impl RenderProfile {
 /// What to read back besides RGB.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Channels {
+    /// Also read the depth buffer.
     pub depth: bool,
+    /// Also read per-pixel geom ids.
     pub segmentation: bool,
 }
 
 /// One rendered image.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
+    /// Width, pixels.
     pub width: u32,
+    /// Height, pixels.
     pub height: u32,
     /// Row-major H×W×3, upright.
     pub rgb: Vec<u8>,

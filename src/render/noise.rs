@@ -11,14 +11,20 @@ use serde::Deserialize;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum NoiseKind {
+    /// Motion blur along a random direction.
     MotionBlur,
+    /// Additive Gaussian pixel noise.
     Gaussian,
+    /// Zoom blur: the image averaged with enlarged copies of itself.
     Zoom,
+    /// Fog: a fractal haze blended over the image.
     Fog,
+    /// Glass blur: blurred, then pixels swapped locally.
     GlassBlur,
 }
 
 impl NoiseKind {
+    /// Every kind, in declaration order.
     pub const ALL: [NoiseKind; 5] = [
         NoiseKind::MotionBlur,
         NoiseKind::Gaussian,
@@ -27,6 +33,7 @@ impl NoiseKind {
         NoiseKind::GlassBlur,
     ];
 
+    /// The kind's `snake_case` name, as in plan files.
     pub fn name(self) -> &'static str {
         match self {
             NoiseKind::MotionBlur => "motion_blur",
@@ -41,9 +48,13 @@ impl NoiseKind {
 /// Image corruption of one camera's frames.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SensorNoisePlan {
+    /// The camera whose frames are corrupted.
     pub camera: String,
+    /// Which corruption.
     pub kind: NoiseKind,
+    /// Severity 1–5 (ImageNet-C's levels); clamped when applied.
     pub level: u8,
+    /// Seed of the per-frame rng.
     pub seed: u64,
 }
 

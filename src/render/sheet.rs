@@ -15,11 +15,18 @@ pub const FONT_PATHS: &[&str] = &[
 /// Errors writing a sheet.
 #[derive(Debug, thiserror::Error)]
 pub enum SheetError {
+    /// No caption font of [`FONT_PATHS`] could be loaded.
     #[error("no caption font found (tried {tried}); install fonts-dejavu-core")]
-    NoFont { tried: String },
+    NoFont {
+        /// The paths tried, comma-separated.
+        tried: String,
+    },
+    /// Writing the PNG failed.
     #[error("cannot write {path}: {source}")]
     Write {
+        /// The output file.
         path: PathBuf,
+        /// The encoder's error.
         #[source]
         source: image::ImageError,
     },
@@ -28,7 +35,9 @@ pub enum SheetError {
 /// One captioned image.
 #[derive(Debug, Clone)]
 pub struct Tile {
+    /// The picture.
     pub image: RgbImage,
+    /// Its caption, wrapped under it.
     pub caption: String,
 }
 
@@ -60,9 +69,11 @@ pub fn load_font() -> Result<FontVec, SheetError> {
 /// How caption text is drawn.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TextStyle {
+    /// Font size, pixels.
     pub size_px: f32,
     /// Lines wrap at this width.
     pub max_width_px: u32,
+    /// Text colour, RGB.
     pub color: [u8; 3],
 }
 
@@ -140,6 +151,7 @@ impl ContactSheet {
         }
     }
 
+    /// Appends a tile; tiles fill the grid row by row.
     pub fn push(&mut self, tile: Tile) {
         self.tiles.push(tile);
     }
