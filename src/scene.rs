@@ -1,5 +1,7 @@
 //! Scenes: MJCF composed from the asset library, with objects placed from a task and a seed.
 
+#![warn(missing_docs)]
+
 pub mod build;
 pub mod camera;
 pub mod compose;
@@ -19,20 +21,46 @@ pub use edit::{LightEdit, ModelEdit};
 /// Errors while building a scene.
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
+    /// Reading an asset file failed.
     #[error("cannot read {path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// An asset fragment is malformed or does not compile.
     #[error("{path}: {what}")]
-    Fragment { path: PathBuf, what: String },
+    Fragment {
+        /// The fragment file.
+        path: PathBuf,
+        /// What is wrong with it.
+        what: String,
+    },
+    /// An object cannot be placed (no fragment, no region, or no overlap-free position).
     #[error("cannot place `{object}`: {what}")]
-    Placement { object: String, what: String },
+    Placement {
+        /// The object's name.
+        object: String,
+        /// Why.
+        what: String,
+    },
+    /// After settling, an `:init` predicate does not hold.
     #[error("the settled scene violates `{predicate}` (placement seed {seed})")]
-    InitViolated { predicate: String, seed: u64 },
+    InitViolated {
+        /// The violated predicate, as BDDL.
+        predicate: String,
+        /// The placement seed that was used.
+        seed: u64,
+    },
+    /// A [`ModelEdit`] cannot be applied (unknown name, bad value).
     #[error("model edit: {what}")]
-    Edit { what: String },
+    Edit {
+        /// What went wrong.
+        what: String,
+    },
+    /// The simulation layer failed; holds its message.
     #[error("simulation: {0}")]
     Sim(String),
 }

@@ -92,8 +92,11 @@ pub struct Extent {
 /// A composed, compiled and settled scene.
 #[derive(Debug)]
 pub struct Scene {
+    /// The settled simulation, ready to step.
     pub sim: Sim,
+    /// The task's problem the scene was built from.
     pub problem: Problem,
+    /// The problem's names resolved to model ids.
     pub bodies: Bodies,
     /// The composed MJCF (for inspection and hashing).
     pub xml: String,

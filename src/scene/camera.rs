@@ -11,7 +11,9 @@ pub const TABLE_CENTER_M: [f64; 3] = [0.0, 0.0, 0.90];
 /// A camera pose in the world frame. MuJoCo cameras look along their local −z, +y up.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CameraPose {
+    /// Camera position in the world frame, metres.
     pub pos_m: Point3<f64>,
+    /// Camera orientation: maps camera-frame vectors to the world frame.
     pub world_from_camera: UnitQuaternion<f64>,
 }
 
@@ -65,8 +67,11 @@ impl CameraPose {
 /// The shift a level stands for, before the yaw sign is drawn.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ViewShift {
+    /// Yaw about the vertical through the pivot, radians; signed (see [`ViewShift::for_level`]).
     pub yaw_rad: f64,
+    /// Tilt (elevation change), radians.
     pub tilt_rad: f64,
+    /// Factor on the camera's distance to the table centre.
     pub distance_scale: f64,
 }
 

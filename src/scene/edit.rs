@@ -13,13 +13,21 @@ use super::camera::{CameraPose, TABLE_CENTER_M, ViewShift};
 /// and specular after the absolute values are set.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LightEdit {
+    /// Diffuse colour, RGB 0..1.
     pub diffuse: Option<[f64; 3]>,
+    /// Specular colour, RGB 0..1.
     pub specular: Option<[f64; 3]>,
+    /// Ambient colour, RGB 0..1.
     pub ambient: Option<[f64; 3]>,
+    /// Position in the world frame, metres.
     pub pos_m: Option<[f64; 3]>,
+    /// Direction (normalised on apply; must be non-zero).
     pub dir: Option<[f64; 3]>,
+    /// Whether the light casts shadows.
     pub castshadow: Option<bool>,
+    /// Whether the light is on.
     pub active: Option<bool>,
+    /// Per-channel factor on diffuse and specular.
     pub scale: Option<[f64; 3]>,
 }
 
@@ -27,27 +35,45 @@ pub struct LightEdit {
 #[derive(Debug, Clone, PartialEq)]
 pub enum ModelEdit {
     /// A named `<light>`.
-    Light { name: String, edit: LightEdit },
+    Light {
+        /// The light's name.
+        name: String,
+        /// The change.
+        edit: LightEdit,
+    },
     /// The visual headlight (`pos_m`, `dir`, `castshadow` do not apply).
     Headlight(LightEdit),
     /// A material's colour (alpha kept) and optionally its texture repeat.
     MaterialRgb {
+        /// The material's name.
         material: String,
+        /// New colour, RGB 0..1.
         rgb: [f64; 3],
+        /// New texture repeat `[u, v]`, if given.
         texrepeat: Option<[f64; 2]>,
     },
     /// Binds a texture (declared through `SceneOptions::extra_assets`) to a material as its
     /// RGB map; the material colour becomes `tint_rgb`, which multiplies the texture. With
     /// `pixels`, the texture's RGB bytes are replaced (a generated image).
     MaterialTexture {
+        /// The material's name.
         material: String,
+        /// The texture's name.
         texture: String,
+        /// Colour multiplied with the texture, RGB 0..1.
         tint_rgb: [f64; 3],
+        /// New texture repeat `[u, v]`, if given.
         texrepeat: Option<[f64; 2]>,
+        /// Replacement RGB8 bytes of the texture, its full size.
         pixels: Option<Vec<u8>>,
     },
     /// A viewpoint shift of a camera about the table centre.
-    Camera { camera: String, shift: ViewShift },
+    Camera {
+        /// The camera's name.
+        camera: String,
+        /// The shift.
+        shift: ViewShift,
+    },
 }
 
 fn id_of(model: &MjModel, kind: MjtObjBase, what: &str, name: &str) -> Result<usize, SceneError> {

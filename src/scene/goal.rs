@@ -44,12 +44,18 @@ const BELOW_SLACK_M: f64 = 0.01;
 /// Errors evaluating a predicate.
 #[derive(Debug, thiserror::Error)]
 pub enum GoalError {
+    /// A name of the predicate resolves to no body, site or joint.
     #[error("`{0}` names nothing in the scene")]
     Unknown(String),
+    /// The predicate (`TurnOn`, `TurnOff`) has no simulator model; holds it.
     #[error("predicate `{0}` is not modelled by this simulator")]
     Unsupported(String),
+    /// The goal nests deeper than [`crate::bddl::MAX_DEPTH`].
     #[error("the goal nests deeper than {limit} predicates")]
-    TooDeep { limit: usize },
+    TooDeep {
+        /// The bound.
+        limit: usize,
+    },
 }
 
 /// Names of the problem resolved to simulator ids.

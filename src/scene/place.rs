@@ -53,13 +53,19 @@ pub fn hull_from_points(points: &[[f64; 3]]) -> Option<Arc<ConvexPolyhedron>> {
 /// A sampled xy position and yaw.
 #[derive(Debug, Clone)]
 pub struct Footprint {
+    /// Position x in the region's target frame (the table frame for table regions), metres.
     pub x_m: f64,
+    /// Position y in the same frame, metres.
     pub y_m: f64,
     /// Height of the body origin above the table top (0 for things on the table).
     pub z_m: f64,
+    /// Yaw about +z, radians.
     pub yaw_rad: f64,
+    /// Radius of the bounding cylinder, metres.
     pub radius_m: f64,
+    /// Height of the bounding cylinder, metres.
     pub height_m: f64,
+    /// Convex hull of the collision geometry, for exact overlap tests; `None` uses the cylinder.
     pub hull: Option<Arc<ConvexPolyhedron>>,
 }
 
