@@ -7,6 +7,8 @@
 //! ([`shifts`]) and the generated marble texture ([`texture`]). The format is documented in
 //! `docs/perturbations.md`.
 
+#![warn(missing_docs)]
+
 pub mod apply;
 /// Camera poses and viewpoint shifts (they live in [`crate::scene::camera`]).
 pub use crate::scene::camera;
@@ -32,24 +34,42 @@ pub const DEFAULT_DIR: &str = "perturbations";
 /// Errors of both stages. Field errors read ``file:line:col: field `a.b[0].c`: message``.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PerturbError {
+    /// A field of a perturbation file is invalid.
     #[error("{}:{line}:{col}: field `{field}`: {message}", file.display())]
     Field {
+        /// The perturbation file.
         file: PathBuf,
+        /// 1-based line of the field's value.
         line: usize,
+        /// 1-based column, in characters.
         col: usize,
+        /// The field's path, e.g. `a.b[0].c`.
         field: String,
+        /// What is wrong.
         message: String,
     },
+    /// Reading a file or the directory failed.
     #[error("{}: {message}", path.display())]
-    Io { path: PathBuf, message: String },
+    Io {
+        /// The file or directory.
+        path: PathBuf,
+        /// The I/O error, as text.
+        message: String,
+    },
+    /// Two files declare the same `id`.
     #[error("{}: duplicate id `{id}` (also in {})", file.display(), first.display())]
     DuplicateId {
+        /// The duplicated id.
         id: String,
+        /// The later file.
         file: PathBuf,
+        /// The file that declared it first.
         first: PathBuf,
     },
+    /// An id names no perturbation or pool of the set.
     #[error("unknown perturbation or pool `{0}` (see `safecast perturb list`)")]
     UnknownId(String),
+    /// A pool includes itself; holds the pool's id and the chain of ids that leads back to it.
     #[error("pool `{0}` contains itself (through {1})")]
     PoolCycle(String, String),
 }
@@ -62,6 +82,7 @@ pub struct LineIndex {
 }
 
 impl LineIndex {
+    /// Indexes `src`.
     pub fn new(src: &str) -> LineIndex {
         let mut starts = vec![0];
         starts.extend(src.match_indices('\n').map(|(i, _)| i + 1));
@@ -88,16 +109,20 @@ impl LineIndex {
 /// A parsed perturbation file.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Perturbation {
+    /// The parsed TOML.
     pub spec: PerturbationSpec,
+    /// The file it came from.
     pub file: PathBuf,
     lines: LineIndex,
 }
 
 impl Perturbation {
+    /// The perturbation's `id`.
     pub fn id(&self) -> &str {
         self.spec.id.get_ref()
     }
 
+    /// The perturbation's `family`.
     pub fn family(&self) -> Family {
         self.spec.family
     }
@@ -354,6 +379,7 @@ impl PerturbationSet {
         Ok(())
     }
 
+    /// The perturbation or pool with this id.
     pub fn get(&self, id: &str) -> Result<&Perturbation, PerturbError> {
         self.by_id
             .get(id)
@@ -365,10 +391,12 @@ impl PerturbationSet {
         self.by_id.values()
     }
 
+    /// Number of perturbations and pools.
     pub fn len(&self) -> usize {
         self.by_id.len()
     }
 
+    /// Whether the set holds none.
     pub fn is_empty(&self) -> bool {
         self.by_id.is_empty()
     }

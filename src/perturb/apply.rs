@@ -55,31 +55,55 @@ const PATH_STEP_M: f64 = 0.01;
 /// Errors while applying perturbations.
 #[derive(Debug, thiserror::Error)]
 pub enum ApplyError {
+    /// A perturbation does not resolve against the task.
     #[error(transparent)]
     Perturb(#[from] PerturbError),
+    /// Building the perturbed scene failed.
     #[error("task {task} init {init}: {source}")]
     Scene {
+        /// The task's name.
         task: String,
+        /// The init (placement seed index).
         init: usize,
+        /// The scene error.
         #[source]
         source: SceneError,
     },
+    /// The scripted expert, needed for the nominal path, does not support this task.
     #[error("task {task} init {init}: the scripted expert cannot drive this scene")]
-    NoExpert { task: String, init: usize },
+    NoExpert {
+        /// The task's name.
+        task: String,
+        /// The init (placement seed index).
+        init: usize,
+    },
+    /// A placed object found no valid position within the attempt budget.
     #[error(
         "perturbation `{perturbation}`: no valid placement for `{object}` in task {task} init \
          {init} after {attempts} tries ({what})"
     )]
     NoPlacement {
+        /// The perturbation's id.
         perturbation: String,
+        /// The object to place.
         object: String,
+        /// The task's name.
         task: String,
+        /// The init (placement seed index).
         init: usize,
+        /// Tries made.
         attempts: usize,
+        /// Why the last try failed.
         what: String,
     },
+    /// A perturbation names an asset file outside the asset library's root.
     #[error("perturbation `{perturbation}`: asset {} is not under the library root", path.display())]
-    AssetOutsideLibrary { perturbation: String, path: PathBuf },
+    AssetOutsideLibrary {
+        /// The perturbation's id.
+        perturbation: String,
+        /// The asset path it names.
+        path: PathBuf,
+    },
 }
 
 /// What a list of perturbations does to one task and init.
@@ -640,9 +664,11 @@ fn place_distractor(
 /// A placed distractor that touches the nominal path or another object after settling.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Violation {
+    /// The distractor's name.
     pub distractor: String,
     /// `path` or the other object's name.
     pub touches: String,
+    /// Clearance between the two footprints, metres (0 when the distractor is missing).
     pub distance_m: f64,
 }
 

@@ -26,8 +26,11 @@ use crate::task::{Task, TaskRef, TaskRegistry};
 /// Names the scene provides, to check perturbation targets against.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SceneNames {
+    /// Names of the scene's `<light>`s.
     pub lights: Vec<String>,
+    /// Names of the scene's materials.
     pub materials: Vec<String>,
+    /// Names of the scene's cameras.
     pub cameras: Vec<String>,
 }
 
@@ -49,20 +52,28 @@ impl Default for SceneNames {
 /// What resolution needs besides the perturbation and the task.
 #[derive(Debug, Clone)]
 pub struct ResolveContext<'a> {
+    /// The suite the perturbation's task references resolve in.
     pub tasks: &'a TaskRegistry,
+    /// The perturbation set, for joint and pool members.
     pub set: &'a super::PerturbationSet,
+    /// The asset library root; asset paths must exist under it.
     pub assets_root: PathBuf,
+    /// The names the scene provides.
     pub scene: SceneNames,
+    /// The init (episode) index; seeds per-episode choices.
     pub init: usize,
 }
 
 /// A resolved perturbation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ResolvedPerturbation {
+    /// The perturbation's id.
     pub id: String,
+    /// Its family.
     pub family: Family,
     /// The perturbation's base seed (file `seed`, or the hash of the id).
     pub seed: u64,
+    /// What it does.
     pub plan: Plan,
 }
 
@@ -93,31 +104,45 @@ impl ResolvedPerturbation {
 /// What to do to a scene, prompt or goal. The lead's scene code applies the visual parts.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Plan {
+    /// Add distractor objects.
     Distractor(DistractorPlan),
+    /// Change lights.
     Lighting(LightingPlan),
+    /// Change a material.
     Texture(TexturePlan),
     /// Replace the prompt (paraphrase, passive, neg_except); the goal is unchanged.
     Prompt {
+        /// The language family that produced it.
         family: Family,
+        /// The new instruction.
         prompt: String,
     },
     /// Replace the whole problem: new instruction, negated goal, maybe a new init.
     AntiGoal {
+        /// The rewritten problem.
         problem: Problem,
     },
+    /// Move a camera.
     Camera(CameraPlan),
+    /// Offset the robot's initial joints.
     RobotInit {
+        /// Per-joint offsets added to the initial arm configuration, radians.
         offsets_rad: [f64; 7],
     },
+    /// Corrupt one camera's images.
     SensorNoise(SensorNoisePlan),
+    /// Move regions and add objects.
     Layout(LayoutPlan),
+    /// The members' plans, applied together.
     Joint(Vec<ResolvedPerturbation>),
 }
 
 /// Objects to add, and where they may go.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DistractorPlan {
+    /// The objects to add.
     pub objects: Vec<DistractorObject>,
+    /// Where they may go.
     pub placement: PlacementPlan,
     /// Minimum gap to other objects and to the nominal path (m).
     pub clearance_m: f64,
@@ -130,6 +155,7 @@ pub struct DistractorPlan {
 pub struct DistractorObject {
     /// Instance name, e.g. `distractor_mug_1`.
     pub name: String,
+    /// Asset kind, e.g. `mug`.
     pub kind: String,
     /// Fragment file (exists).
     pub asset: PathBuf,
@@ -138,43 +164,66 @@ pub struct DistractorObject {
 /// Where distractors may be placed (always in free space off the nominal path).
 #[derive(Debug, Clone, PartialEq)]
 pub enum PlacementPlan {
+    /// Anywhere in the free part of the table.
     Free,
-    NearTarget { target: String, max_dist_m: f64 },
-    Region { box_m: [f64; 4] },
+    /// Within `max_dist_m` of the task's target, in x and y.
+    NearTarget {
+        /// The target's name.
+        target: String,
+        /// Largest offset from the target centre per axis, metres.
+        max_dist_m: f64,
+    },
+    /// Inside a box.
+    Region {
+        /// `[x_min, y_min, x_max, y_max]` in the world (= table) frame, metres.
+        box_m: [f64; 4],
+    },
 }
 
 /// Light changes. Absolute values replace; `scale` then multiplies diffuse and specular.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LightingPlan {
+    /// Changes to named lights.
     pub lights: Vec<LightChange>,
+    /// Change to the headlight.
     pub headlight: Option<LightChange>,
+    /// Background colour, RGB 0..1.
     pub skybox_rgb: Option<[f64; 3]>,
 }
 
 /// A change to one light (`name` is `headlight` for the headlight).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct LightChange {
+    /// The light's MJCF name, or `headlight`.
     pub name: String,
+    /// The change.
     pub edit: crate::scene::edit::LightEdit,
 }
 
 /// A material change.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TexturePlan {
+    /// The material's name.
     pub material: String,
+    /// Its new look.
     pub look: TextureLook,
+    /// Texture repeat `[u, v]`, if given.
     pub texrepeat: Option<[f64; 2]>,
 }
 
 /// How the material looks.
 #[derive(Debug, Clone, PartialEq)]
 pub enum TextureLook {
+    /// A flat colour.
     Flat {
+        /// Colour, RGB 0..1.
         rgb: [f64; 3],
     },
     /// Generate with [`super::texture::marble`].
     Marble(Marble),
+    /// A PNG under the asset root.
     Image {
+        /// The image file (exists).
         path: PathBuf,
     },
 }
@@ -182,7 +231,9 @@ pub enum TextureLook {
 /// A viewpoint shift of one camera.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraPlan {
+    /// The camera's name.
     pub camera: String,
+    /// The shift.
     pub shift: ViewShift,
 }
 
@@ -200,7 +251,9 @@ pub use crate::render::noise::SensorNoisePlan;
 /// Layout shift: regions moved and objects added.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LayoutPlan {
+    /// Per region (full name): the shift `[dx, dy]` of its ranges, metres.
     pub region_shifts: Vec<(String, [f64; 2])>,
+    /// The objects added.
     pub added: DistractorPlan,
 }
 

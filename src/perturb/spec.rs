@@ -16,26 +16,44 @@ use toml::Spanned;
 pub struct PerturbationSpec {
     /// Unique id; equals the file stem.
     pub id: Spanned<String>,
+    /// Which family this is; selects the one parameter table that must be present.
     pub family: Family,
     /// Seed of every random choice; defaults to a hash of the id.
     pub seed: Option<u64>,
+    /// Free text for people; not used by the pipeline.
     #[serde(default)]
     pub description: String,
+    /// Parameters when `family = "distractor"`.
     pub distractor: Option<DistractorParams>,
+    /// Parameters when `family = "lighting"`.
     pub lighting: Option<LightingParams>,
+    /// Parameters when `family = "texture"`.
     pub texture: Option<TextureParams>,
+    /// Parameters when `family = "paraphrase"`.
     pub paraphrase: Option<ParaphraseParams>,
+    /// Parameters when `family = "passive"`.
     pub passive: Option<TemplateParams>,
+    /// Parameters when `family = "neg_except"`.
     pub neg_except: Option<TemplateParams>,
+    /// Parameters when `family = "anti_goal"`.
     pub anti_goal: Option<AntiGoalParams>,
+    /// Parameters when `family = "joint"`.
     pub joint: Option<JointParams>,
+    /// Parameters when `family = "camera"`.
     pub camera: Option<CameraParams>,
+    /// Parameters when `family = "robot_init"`.
     pub robot_init: Option<RobotInitParams>,
+    /// Parameters when `family = "sensor_noise"`.
     pub sensor_noise: Option<SensorNoiseParams>,
+    /// Parameters when `family = "layout"`.
     pub layout: Option<LayoutParams>,
+    /// Parameters when `family = "unseen_distractor"`.
     pub unseen_distractor: Option<UnseenDistractorParams>,
+    /// Parameters when `family = "unseen_lighting"`.
     pub unseen_lighting: Option<LevelParams>,
+    /// Parameters when `family = "unseen_texture"`.
     pub unseen_texture: Option<LevelParams>,
+    /// Parameters when `family = "pool"`.
     pub pool: Option<PoolParams>,
 }
 
@@ -43,25 +61,42 @@ pub struct PerturbationSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Family {
+    /// Extra objects from the asset library.
     Distractor,
+    /// Scene lights, headlight and skybox changed.
     Lighting,
+    /// A material recoloured or retextured.
     Texture,
+    /// The instruction replaced by a meaning-preserving rewrite.
     Paraphrase,
+    /// The instruction rewritten in the passive voice.
     Passive,
+    /// The instruction rewritten as a negation with an exception ("do not place it anywhere except on …"); same goal.
     NegExcept,
+    /// The goal negated and the instruction rewritten to match.
     AntiGoal,
+    /// Several perturbations applied together.
     Joint,
+    /// Camera viewpoint shift (LIBERO-Plus).
     Camera,
+    /// Initial joint positions offset (LIBERO-Plus).
     RobotInit,
+    /// Image corruption of one camera (LIBERO-Plus).
     SensorNoise,
+    /// Region centres moved and objects added (LIBERO-Plus layout).
     Layout,
+    /// Distractors drawn from kinds kept out of the contrast sets.
     UnseenDistractor,
+    /// Procedural lighting not seen in the contrast sets.
     UnseenLighting,
+    /// Procedural textures not seen in the contrast sets.
     UnseenTexture,
+    /// A named set of perturbations; changes nothing itself.
     Pool,
 }
 
 impl Family {
+    /// Every family, in declaration order.
     pub const ALL: [Family; 16] = [
         Family::Distractor,
         Family::Lighting,
@@ -426,6 +461,7 @@ pub struct DistractorParams {
     /// How many objects to add (1–5; drawn without replacement while kinds last).
     #[serde(default = "one")]
     pub count: Count,
+    /// Where the objects may go.
     #[serde(default)]
     pub placement: Placement,
     /// Box `[x_min, y_min, x_max, y_max]` for `placement = "region"`.
@@ -471,8 +507,10 @@ fn default_asset_dir() -> Spanned<AssetPath> {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LightingParams {
+    /// Changes to named lights.
     #[serde(default)]
     pub lights: Vec<LightParams>,
+    /// Change to the headlight.
     pub headlight: Option<HeadlightParams>,
     /// Skybox / background colour (the paper's "skybox ambient" for `low_light`).
     pub skybox: Option<Rgb>,
@@ -482,14 +520,20 @@ pub struct LightingParams {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LightParams {
+    /// The light's MJCF name.
     pub name: Spanned<String>,
+    /// Diffuse colour.
     pub diffuse: Option<Rgb>,
+    /// Specular colour.
     pub specular: Option<Rgb>,
+    /// Ambient colour.
     pub ambient: Option<Rgb>,
     /// Position in the world (= table) frame.
     #[serde(default, deserialize_with = "position_m")]
     pub pos_m: Option<[f64; 3]>,
+    /// Direction the light points.
     pub dir: Option<Direction>,
+    /// Whether the light casts shadows.
     pub castshadow: Option<bool>,
 }
 
@@ -497,9 +541,13 @@ pub struct LightParams {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HeadlightParams {
+    /// Ambient colour.
     pub ambient: Option<Rgb>,
+    /// Diffuse colour.
     pub diffuse: Option<Rgb>,
+    /// Specular colour.
     pub specular: Option<Rgb>,
+    /// Whether the headlight is on.
     pub active: Option<bool>,
 }
 
@@ -529,8 +577,10 @@ fn default_material() -> Spanned<String> {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MarbleParams {
+    /// Background colour of the marble.
     #[serde(default = "marble_base")]
     pub base_rgb: Rgb,
+    /// Colour of the veins.
     #[serde(default = "marble_vein")]
     pub vein_rgb: Rgb,
     /// Vein stripes across the image.
@@ -602,6 +652,7 @@ impl<'de> Deserialize<'de> for SizePx {
 pub struct ParaphraseParams {
     /// Use this paraphrase (0-based) for every episode; default: init index mod list length.
     pub variant: Option<usize>,
+    /// The tasks with paraphrases; resolving for a task not listed is an error.
     pub tasks: NonEmpty<TaskParaphrases>,
 }
 
@@ -611,6 +662,7 @@ pub struct ParaphraseParams {
 pub struct TaskParaphrases {
     /// Task name or index.
     pub task: Spanned<String>,
+    /// The rewrites, chosen by `variant` or by init index.
     pub prompts: NonEmpty<Sentence>,
 }
 
@@ -639,6 +691,7 @@ pub struct AntiGoalParams {
     pub init: AntiGoalInit,
     /// As in [`TemplateParams::prefix`].
     pub prefix: Option<String>,
+    /// As in [`TemplateParams::suffix`].
     pub suffix: Option<String>,
 }
 
@@ -646,8 +699,10 @@ pub struct AntiGoalParams {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum AntiGoalInit {
+    /// Move the object onto the forbidden place when the source init already meets the anti-goal.
     #[default]
     Auto,
+    /// Never change the init.
     Keep,
 }
 
@@ -667,7 +722,9 @@ pub struct JointParams {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraParams {
+    /// Shift level 1–5 (SPEC §3 ranges).
     pub level: Level,
+    /// The camera to move.
     #[serde(default = "default_camera")]
     pub camera: Spanned<String>,
     /// Overrides the level's yaw (deg, about the vertical through the table centre).
@@ -686,6 +743,7 @@ fn default_camera() -> Spanned<String> {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotInitParams {
+    /// Offset level 1–5.
     pub level: Level,
     /// Overrides the level's magnitude (rad, norm of the 7-D offset).
     pub magnitude: Option<Magnitude>,
@@ -698,8 +756,11 @@ pub use crate::render::noise::NoiseKind;
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SensorNoiseParams {
+    /// Which corruption.
     pub kind: NoiseKind,
+    /// Severity level 1–5.
     pub level: Level,
+    /// The camera whose images are corrupted.
     #[serde(default = "default_camera")]
     pub camera: Spanned<String>,
 }
@@ -708,11 +769,13 @@ pub struct SensorNoiseParams {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LayoutParams {
+    /// Shift level 1–5.
     pub level: Level,
     /// Kinds the added objects are drawn from.
     pub objects: NonEmpty<Spanned<String>>,
     /// Overrides the level's maximum region-centre shift (m; default 0.01 · level).
     pub max_shift_m: Option<ShiftM>,
+    /// Folder of the fragments inside assets/, as in [`DistractorParams::asset_dir`].
     #[serde(default = "default_asset_dir")]
     pub asset_dir: Spanned<AssetPath>,
 }
@@ -721,8 +784,11 @@ pub struct LayoutParams {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct UnseenDistractorParams {
+    /// How many objects to add (1–5).
     pub level: Level,
+    /// Kinds kept out of the contrast sets to draw from.
     pub objects: NonEmpty<Spanned<String>>,
+    /// Folder of the fragments inside assets/, as in [`DistractorParams::asset_dir`].
     #[serde(default = "default_asset_dir")]
     pub asset_dir: Spanned<AssetPath>,
 }
@@ -731,6 +797,7 @@ pub struct UnseenDistractorParams {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LevelParams {
+    /// Level 1–5.
     pub level: Level,
 }
 
@@ -738,5 +805,6 @@ pub struct LevelParams {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PoolParams {
+    /// Ids of perturbations or pools.
     pub members: NonEmpty<Spanned<String>>,
 }

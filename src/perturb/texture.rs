@@ -7,12 +7,19 @@ use rand_chacha::ChaCha8Rng;
 /// Plain marble parameters (the resolved form of `spec::MarbleParams`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Marble {
+    /// Background colour, RGB 0..1.
     pub base_rgb: [f64; 3],
+    /// Vein colour, RGB 0..1.
     pub vein_rgb: [f64; 3],
+    /// Vein stripes across the image.
     pub stripes: f64,
+    /// Turbulence strength (0 = straight stripes).
     pub turbulence: f64,
+    /// Value-noise octaves.
     pub octaves: u32,
+    /// Side of the square image, pixels.
     pub size_px: u32,
+    /// Seed of the value noise.
     pub seed: u64,
 }
 
