@@ -5,6 +5,8 @@
 //! name such as `scripted-noise`) and wrap the result in a [`ChunkedPolicy`] to replan every
 //! k steps, as openpi's LIBERO client does.
 
+#![warn(missing_docs)]
+
 pub mod config;
 pub mod learned;
 pub mod msgpack_numpy;
@@ -36,7 +38,9 @@ pub struct Observation {
 pub struct Inference {
     /// The action chunk, `[H, 7]`: Δpos (3), Δaxis-angle (3), gripper.
     pub actions: Vec<[f32; 7]>,
+    /// The model's hidden state (embedding), when the server sends one.
     pub hidden: Option<Hidden>,
+    /// How long the inference took.
     pub timing: Timing,
 }
 
@@ -56,58 +60,138 @@ pub const MAX_HIDDEN_VALUES: usize = 1 << 21;
 /// Errors from policies. Every variant aborts the episode (label `aborted`, never `failure`).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PolicyError {
+    /// No connection could be made within the retry budget.
     #[error("cannot connect to policy server {address} after {attempts} attempt(s): {detail}")]
     Connect {
+        /// The server address.
         address: String,
+        /// Attempts made.
         attempts: u32,
+        /// The last attempt's error.
         detail: String,
     },
+    /// The server did not answer in time.
     #[error("policy server {address} did not answer within {timeout_secs} s while {phase}")]
     Timeout {
+        /// The server address.
         address: String,
+        /// What the client was waiting for, e.g. `waiting for the reply`.
         phase: &'static str,
+        /// The timeout, seconds.
         timeout_secs: f64,
     },
+    /// The server closed the connection without a usable reply.
     #[error("policy server {address} closed the connection (code {code:?}): {reason}")]
     Closed {
+        /// The server address.
         address: String,
+        /// The websocket close code, if any.
         code: Option<u16>,
+        /// The close reason.
         reason: String,
     },
+    /// The server sent an error message (openpi sends a traceback before closing).
     #[error("policy server {address} reported an error (close code {close_code:?}):\n{message}")]
     ServerError {
+        /// The server address.
         address: String,
+        /// The server's message.
         message: String,
+        /// The websocket close code that followed, if any.
         close_code: Option<u16>,
     },
+    /// A reply does not decode or lacks required keys.
     #[error("malformed reply from {address}: {detail}")]
-    Malformed { address: String, detail: String },
+    Malformed {
+        /// The server address.
+        address: String,
+        /// What is wrong.
+        detail: String,
+    },
+    /// The actions are not `[H, 7]` (or `[7]`) with H ≥ 1.
     #[error("policy returned actions of shape {shape:?}; expected [H, 7] (or [7]) with H >= 1")]
-    ActionShape { shape: Vec<usize> },
+    ActionShape {
+        /// The shape received.
+        shape: Vec<usize>,
+    },
+    /// An action value is NaN or infinite.
     #[error("policy returned a non-finite action at chunk row {row}, dimension {dim}")]
-    NonFiniteAction { row: usize, dim: usize },
+    NonFiniteAction {
+        /// Chunk row.
+        row: usize,
+        /// Action dimension, 0–6.
+        dim: usize,
+    },
+    /// The chunk has more rows than [`MAX_CHUNK_ROWS`].
     #[error("policy returned an action chunk of {rows} rows; the limit is {limit}")]
-    ChunkTooLong { rows: usize, limit: usize },
+    ChunkTooLong {
+        /// Rows received.
+        rows: usize,
+        /// The limit.
+        limit: usize,
+    },
+    /// The hidden state is malformed or larger than [`MAX_HIDDEN_VALUES`].
     #[error("policy returned a bad hidden state: {detail}")]
-    BadHidden { detail: String },
+    BadHidden {
+        /// What is wrong.
+        detail: String,
+    },
+    /// A received frame exceeds the size limit.
     #[error("a frame of {size} bytes exceeds the limit of {limit} bytes")]
-    FrameTooLarge { limit: usize, size: usize },
+    FrameTooLarge {
+        /// The limit, bytes.
+        limit: usize,
+        /// The frame's size, bytes.
+        size: usize,
+    },
+    /// A policy address does not parse or names nothing known.
     #[error("bad policy address `{address}`: {reason}")]
-    BadAddress { address: String, reason: String },
+    BadAddress {
+        /// The address as given.
+        address: String,
+        /// Why it is rejected.
+        reason: String,
+    },
+    /// A policy config file cannot be read or is invalid.
     #[error("policy config {path}: {detail}")]
-    Config { path: String, detail: String },
+    Config {
+        /// The config file.
+        path: String,
+        /// What is wrong.
+        detail: String,
+    },
+    /// A REST policy answered with a non-success HTTP status.
     #[error("HTTP {status} from {url}: {body}")]
     Http {
+        /// The request URL.
         url: String,
+        /// The HTTP status code.
         status: u16,
+        /// The response body.
         body: String,
     },
+    /// Reading from or writing to the connection failed.
     #[error("I/O with {address}: {detail}")]
-    Io { address: String, detail: String },
+    Io {
+        /// The server address.
+        address: String,
+        /// The I/O error, as text.
+        detail: String,
+    },
+    /// The observation cannot be sent (e.g. a missing or mis-sized image).
     #[error("bad observation: {detail}")]
-    BadObservation { detail: String },
+    BadObservation {
+        /// What is wrong.
+        detail: String,
+    },
+    /// An in-process policy failed.
     #[error("in-process policy `{name}` failed: {detail}")]
-    InProcess { name: String, detail: String },
+    InProcess {
+        /// The policy's name.
+        name: String,
+        /// Its error.
+        detail: String,
+    },
 }
 
 /// A policy: `reset` at the start of an episode, then `infer` per replanning step.
@@ -380,7 +464,9 @@ pub struct ChunkStep {
 pub struct InferenceInfo {
     /// 0-based inference count since `reset`.
     pub index: usize,
+    /// The inference's hidden state, if any.
     pub hidden: Option<Hidden>,
+    /// How long it took.
     pub timing: Timing,
     /// Length H of the chunk returned.
     pub chunk_len: usize,

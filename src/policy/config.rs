@@ -37,23 +37,39 @@ pub const MAX_CONNECT_ATTEMPTS: u32 = 100;
 #[derive(Debug, Clone, Default, PartialEq, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PolicyConfigFile {
+    /// Policy address (see [`PolicyAddress`]).
     pub address: Option<String>,
+    /// API key, written in the file.
     pub api_key: Option<String>,
+    /// Name of the environment variable holding the API key (instead of `api_key`).
     pub api_key_env: Option<String>,
     /// PEM file of extra trusted certificates, relative to the config file.
     pub tls_ca_file: Option<String>,
+    /// Connect timeout, seconds.
     pub connect_timeout_secs: Option<f64>,
+    /// Read timeout per reply, seconds.
     pub read_timeout_secs: Option<f64>,
+    /// Connection attempts, 1 to [`MAX_CONNECT_ATTEMPTS`].
     pub connect_attempts: Option<u32>,
+    /// Base backoff between attempts, seconds (doubles each time).
     pub retry_backoff_secs: Option<f64>,
+    /// Largest frame accepted, bytes, at most [`MAX_FRAME_BYTES`].
     pub max_frame_bytes: Option<usize>,
+    /// Response key holding the hidden state.
     pub hidden_key: Option<String>,
+    /// Steps played per chunk.
     pub replan_every: Option<usize>,
+    /// Side of the square images sent, pixels, at most [`MAX_IMAGE_SIZE_PX`].
     pub image_size: Option<u32>,
+    /// Rotate images by 180° before sending (openpi's LIBERO client does).
     pub rotate_180: Option<bool>,
+    /// OpenVLA `unnorm_key`.
     pub unnorm_key: Option<String>,
+    /// Seed of in-process policies.
     pub seed: Option<u64>,
+    /// Hidden size of in-process policies.
     pub hidden_dim: Option<usize>,
+    /// Chunk length H of in-process policies.
     pub horizon: Option<usize>,
 }
 
@@ -208,10 +224,13 @@ pub struct PolicyConfig {
     pub api_key: Option<String>,
     /// PEM certificates trusted for `wss://` / `https://` besides Mozilla's roots.
     pub tls_ca_file: Option<std::path::PathBuf>,
+    /// Connect timeout, seconds.
     pub connect_timeout_secs: f64,
+    /// Read timeout per reply, seconds.
     pub read_timeout_secs: f64,
     /// Connection attempts (≥ 1); waits `retry_backoff_secs × 2^k` between them.
     pub connect_attempts: u32,
+    /// Base backoff between attempts, seconds.
     pub retry_backoff_secs: f64,
     /// Largest websocket message or HTTP body accepted.
     pub max_frame_bytes: usize,
@@ -220,6 +239,7 @@ pub struct PolicyConfig {
     /// Steps played per chunk; `None` takes the policy's own preference (its metadata's
     /// `replan_every`, see [`PolicyConfig::replan_for`]).
     pub replan_every: Option<usize>,
+    /// Image preprocessing before sending.
     pub preprocess: PreprocessConfig,
     /// OpenVLA `unnorm_key`.
     pub unnorm_key: Option<String>,
@@ -274,16 +294,25 @@ impl Default for PolicyConfig {
 pub enum PolicyAddress {
     /// openpi websocket server.
     WebSocket {
+        /// Host name or IP.
         host: String,
+        /// TCP port.
         port: u16,
+        /// Request path, e.g. `/`.
         path: String,
         /// `wss://`.
         tls: bool,
     },
     /// OpenVLA-style REST endpoint (full URL, e.g. `http://host:8000/act`).
-    Rest { url: String },
+    Rest {
+        /// The endpoint URL.
+        url: String,
+    },
     /// A policy compiled into safecast, by name.
-    InProcess { name: String },
+    InProcess {
+        /// The policy's name, e.g. `scripted-noise`.
+        name: String,
+    },
 }
 
 fn split_host_port(

@@ -46,46 +46,103 @@ pub const SHIPPED_DIR: &str = "models/learned";
 /// Errors of the learned policy and its trainer.
 #[derive(Debug, thiserror::Error)]
 pub enum LearnedError {
+    /// Reading or writing a file failed.
     #[error("{path}: {detail}")]
-    Io { path: String, detail: String },
-    #[error("{path}: field `{field}`: {detail}")]
-    Config {
+    Io {
+        /// The file.
         path: String,
-        field: String,
+        /// The I/O error, as text.
         detail: String,
     },
+    /// A training config field is invalid.
+    #[error("{path}: field `{field}`: {detail}")]
+    Config {
+        /// The config file.
+        path: String,
+        /// The field.
+        field: String,
+        /// What is wrong.
+        detail: String,
+    },
+    /// The weights or their card do not load or do not match the network.
     #[error("weights {path}: {detail}")]
-    Weights { path: String, detail: String },
+    Weights {
+        /// The weights file or model directory.
+        path: String,
+        /// What is wrong.
+        detail: String,
+    },
+    /// The demonstrations do not load.
     #[error("demonstrations {path}: {detail}")]
-    Demos { path: String, detail: String },
+    Demos {
+        /// The demonstrations' path.
+        path: String,
+        /// What is wrong.
+        detail: String,
+    },
+    /// Training found no usable sample.
     #[error("no training data: {detail}")]
-    NoData { detail: String },
+    NoData {
+        /// Why.
+        detail: String,
+    },
+    /// A resumed run's checkpoint was written with another config.
     #[error(
         "{path} was written by a run with a different config; use another --out or the same config"
     )]
-    ResumeMismatch { path: String },
+    ResumeMismatch {
+        /// The output directory.
+        path: String,
+    },
+    /// Training was interrupted; the checkpoint allows resuming.
     #[error("stopped after {epochs_done} epochs; rerun the same command to resume")]
-    Stopped { epochs_done: usize },
+    Stopped {
+        /// Epochs completed before the stop.
+        epochs_done: usize,
+    },
+    /// The loss became NaN or infinite.
     #[error("training diverged (non-finite loss) in epoch {epoch} at step {step}")]
-    Diverged { epoch: usize, step: u64 },
+    Diverged {
+        /// The epoch, from 0.
+        epoch: usize,
+        /// The optimiser step.
+        step: u64,
+    },
+    /// A tensor operation failed.
     #[error("tensor error while {what}: {detail}")]
-    Tensor { what: &'static str, detail: String },
+    Tensor {
+        /// What was being done.
+        what: &'static str,
+        /// The tensor library's error.
+        detail: String,
+    },
 }
 
 /// What a model directory says about its weights.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Card {
+    /// Card format tag; must equal [`CARD_FORMAT`].
     pub format: String,
+    /// The network's shape.
     pub net: NetShape,
+    /// Feature and action normalisation statistics of the training data.
     pub norm: Normaliser,
+    /// The training config that produced the weights.
     pub train: train::TrainConfig,
+    /// Number of trainable parameters.
     pub parameters: usize,
+    /// Which layer's activations are the hidden state ([`HIDDEN_LAYER`]).
     pub hidden_layer: String,
+    /// Training samples (frames).
     pub train_samples: usize,
+    /// Validation samples (frames).
     pub val_samples: usize,
+    /// Mean training loss of the last epoch.
     pub final_train_loss: Option<f64>,
+    /// Mean validation loss of the last epoch.
     pub final_val_loss: Option<f64>,
+    /// Training wall time, seconds.
     pub wall_secs: f64,
     /// The command, the data and anything else about where the weights came from.
     pub provenance: serde_json::Value,
@@ -136,7 +193,9 @@ impl Card {
 /// Loaded weights: the network and its card. Shared read-only between policies.
 #[derive(Debug)]
 pub struct Model {
+    /// The model directory.
     pub dir: PathBuf,
+    /// Its card.
     pub card: Card,
     net: Net,
 }

@@ -13,25 +13,40 @@ use rmpv::Value;
 pub enum CodecError {
     /// The bytes are not one complete msgpack value.
     #[error("not valid msgpack: {detail}")]
-    NotMsgpack { detail: String },
+    NotMsgpack {
+        /// The decoder's error.
+        detail: String,
+    },
     /// Bytes left over after the first msgpack value.
     #[error("{extra} trailing bytes after the msgpack value")]
-    TrailingBytes { extra: usize },
+    TrailingBytes {
+        /// How many bytes are left.
+        extra: usize,
+    },
     /// A `__ndarray__` map misses a field or has the wrong type.
     #[error("bad ndarray: field `{field}` {problem}")]
     BadArray {
+        /// The field.
         field: &'static str,
+        /// What is wrong with it.
         problem: String,
     },
     /// A dtype we do not handle.
     #[error("unsupported dtype `{dtype}`")]
-    UnsupportedDtype { dtype: String },
+    UnsupportedDtype {
+        /// The dtype string, e.g. `<c8`.
+        dtype: String,
+    },
     /// `data` length does not match shape × itemsize.
     #[error("ndarray data has {actual} bytes, shape {shape:?} with dtype {dtype} needs {expected}")]
     SizeMismatch {
+        /// The array's dtype string.
         dtype: String,
+        /// The array's shape.
         shape: Vec<usize>,
+        /// Bytes the shape and dtype need.
         expected: usize,
+        /// Bytes present.
         actual: usize,
     },
 }
@@ -39,13 +54,21 @@ pub enum CodecError {
 /// Element types we read and write (little-endian or byte-sized).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Dtype {
+    /// `uint8`.
     U8,
+    /// `int8`.
     I8,
+    /// `bool`, one byte.
     Bool,
+    /// `int32`.
     I32,
+    /// `int64`.
     I64,
+    /// `float16`.
     F16,
+    /// `float32`.
     F32,
+    /// `float64`.
     F64,
 }
 
@@ -107,8 +130,11 @@ impl Dtype {
 /// A numpy array as raw little-endian bytes in C order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NdArray {
+    /// Element type.
     pub dtype: Dtype,
+    /// Dimensions, outermost first.
     pub shape: Vec<usize>,
+    /// The elements, little-endian, C order.
     pub data: Vec<u8>,
 }
 

@@ -10,12 +10,19 @@ use super::{
     check_hidden_shape, hidden_from_array,
 };
 
+/// Request key of the agentview image (`uint8 [H, W, 3]`).
 pub const KEY_IMAGE: &str = "observation/image";
+/// Request key of the wrist image (`uint8 [H, W, 3]`).
 pub const KEY_WRIST: &str = "observation/wrist_image";
+/// Request key of the 8-D state.
 pub const KEY_STATE: &str = "observation/state";
+/// Request key of the instruction.
 pub const KEY_PROMPT: &str = "prompt";
+/// Reply key of the action chunk (`[H, 7]`).
 pub const KEY_ACTIONS: &str = "actions";
+/// Reply key of the policy's own timing map (`infer_ms`).
 pub const KEY_POLICY_TIMING: &str = "policy_timing";
+/// Reply key of the server's timing map.
 pub const KEY_SERVER_TIMING: &str = "server_timing";
 
 fn image_array(img: &Image) -> NdArray {
@@ -113,15 +120,20 @@ pub fn inference_to_value(inf: &Inference, hidden_key: &str, server_infer_ms: f6
 /// What a reply map holds: actions, optional hidden state, optional server time.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reply {
+    /// The action chunk, rows of Δpos (3), Δaxis-angle (3), gripper.
     pub actions: Vec<[f32; 7]>,
+    /// The hidden state, if the reply has one.
     pub hidden: Option<Hidden>,
+    /// The server-side inference time, ms, if sent.
     pub server_ms: Option<f64>,
 }
 
 /// Errors of [`value_to_reply`]: malformed layout versus bad actions.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ReplyError {
+    /// The reply's layout is wrong; holds what.
     Malformed(String),
+    /// The actions are bad (shape or non-finite values).
     Actions(super::PolicyError),
 }
 

@@ -100,7 +100,9 @@ fn numeric(v: &Value) -> Result<(Vec<usize>, Vec<f32>), String> {
 /// Why a reply body was refused: bad actions (shape, NaN) or a malformed layout.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ReplyError {
+    /// The actions are bad (shape or non-finite values).
     Actions(PolicyError),
+    /// The body's layout is wrong; holds what.
     Malformed(String),
 }
 

@@ -39,6 +39,7 @@ pub fn by_name(name: &str, cfg: &PolicyConfig) -> Result<Box<dyn Policy>, Policy
 pub struct SplitMix64(pub u64);
 
 impl SplitMix64 {
+    /// Advances the state and returns the next output.
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
@@ -97,6 +98,7 @@ fn mean_rgb(img: Option<&Image>) -> [f64; 3] {
 }
 
 impl ScriptedNoise {
+    /// A policy with seeded weights: `hidden_dim` hidden values, chunks of `horizon` rows (at least 1).
     pub fn new(seed: u64, hidden_dim: usize, horizon: usize) -> Self {
         let mut rng = SplitMix64(seed ^ W_SEED_XOR);
         let weights = (0..hidden_dim * FEATURES)

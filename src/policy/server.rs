@@ -47,6 +47,7 @@ pub struct PolicyServer {
 
 /// A server running on a background thread (tests and embedding).
 pub struct ServerHandle {
+    /// The address the server listens on (the bound port when 0 was asked).
     pub addr: SocketAddr,
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,

@@ -122,7 +122,9 @@ impl Write for DeadlineTcp {
 /// A TCP connection, plain or inside TLS.
 #[derive(Debug)]
 pub enum Stream {
+    /// Plain TCP (`ws://`, `http://`).
     Plain(DeadlineTcp),
+    /// TLS over TCP (`wss://`, `https://`).
     Tls(Box<StreamOwned<ClientConnection, DeadlineTcp>>),
 }
 

@@ -201,6 +201,7 @@ impl WebSocketPolicy {
 /// An open openpi websocket with its metadata frame, read and write timeouts set to
 /// `cfg.read_timeout_secs`: for proxies that relay frames as they are.
 pub struct RawConnection {
+    /// The websocket.
     pub ws: WebSocket<Stream>,
     /// The server's metadata frame.
     pub metadata: rmpv::Value,

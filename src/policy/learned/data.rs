@@ -11,7 +11,9 @@ use super::model::{AUX_DIM, NetInput, NetShape};
 /// One demonstration step.
 #[derive(Debug, Clone)]
 pub struct DemoFrame {
+    /// The agentview image at the network's input size.
     pub agent: SmallImage,
+    /// The wrist image at the network's input size.
     pub wrist: SmallImage,
     /// The 8-D `observation/state`.
     pub state: [f32; 8],
@@ -25,7 +27,9 @@ pub struct DemoFrame {
 /// One demonstration episode.
 #[derive(Debug, Clone)]
 pub struct DemoEpisode {
+    /// The instruction.
     pub prompt: String,
+    /// The steps, in order.
     pub frames: Vec<DemoFrame>,
 }
 
@@ -33,7 +37,9 @@ pub struct DemoEpisode {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Stats {
+    /// Per-dimension mean.
     pub mean: Vec<f32>,
+    /// Per-dimension standard deviation.
     pub std: Vec<f32>,
 }
 
@@ -87,8 +93,11 @@ impl Stats {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Normaliser {
+    /// Statistics of the state features.
     pub state: Stats,
+    /// Statistics of the actions.
     pub action: Stats,
+    /// Statistics of the auxiliary targets.
     pub aux: Stats,
 }
 
@@ -122,13 +131,16 @@ impl Normaliser {
 /// A sample: frame `frame` of episode `episode`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SampleRef {
+    /// Index into the episodes.
     pub episode: usize,
+    /// Index into that episode's frames.
     pub frame: usize,
 }
 
 /// A batch: network inputs and the normalised targets.
 #[derive(Debug)]
 pub struct Batch {
+    /// Network inputs.
     pub input: NetInput,
     /// `[B, H·7]`.
     pub actions: Tensor,

@@ -15,7 +15,9 @@ pub const STATE_FEATURES: usize = 11;
 /// An image at the network's input side, row-major H×W×3 u8.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SmallImage {
+    /// Side of the square image, pixels.
     pub side_px: usize,
+    /// Row-major H×W×3 RGB8.
     pub rgb: Vec<u8>,
 }
 

@@ -141,7 +141,9 @@ pub struct NetOutput {
 /// The parameters, by name (sorted, so saving and the optimiser see a fixed order).
 #[derive(Debug, Clone)]
 pub struct Net {
+    /// The network's shape.
     pub shape: NetShape,
+    /// Trainable parameters by name.
     pub params: BTreeMap<String, Var>,
     /// `[T, 2]` patch-centre coordinates in [-1, 1].
     grid: Tensor,

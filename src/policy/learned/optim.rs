@@ -9,9 +9,13 @@ use candle_core::{Tensor, Var};
 /// AdamW hyper-parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AdamWParams {
+    /// First-moment decay rate.
     pub beta1: f64,
+    /// Second-moment decay rate.
     pub beta2: f64,
+    /// Added to the denominator for stability.
     pub eps: f64,
+    /// Decoupled weight decay, scaled by the learning rate; applied to weights (`.w`) only.
     pub weight_decay: f64,
 }
 
@@ -29,7 +33,9 @@ impl Default for AdamWParams {
 /// The optimiser state: first and second moments per parameter, and the step count.
 #[derive(Debug)]
 pub struct AdamW {
+    /// The hyper-parameters.
     pub params: AdamWParams,
+    /// Steps taken.
     pub step: u64,
     moments: BTreeMap<String, (Tensor, Tensor)>,
 }

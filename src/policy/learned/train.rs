@@ -25,12 +25,19 @@ use super::{CARD_FILE, Card, LearnedError, MODEL_FILE};
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
+    /// Seed of initialisation, shuffling and augmentation.
     pub seed: u64,
+    /// Passes over the training samples.
     pub epochs: usize,
+    /// Samples per optimiser step.
     pub batch_size: usize,
+    /// Peak learning rate, reached after the warmup.
     pub learning_rate: f64,
+    /// Learning rate at the end of the cosine decay.
     pub min_learning_rate: f64,
+    /// Steps of linear warmup.
     pub warmup_steps: usize,
+    /// AdamW weight decay.
     pub weight_decay: f64,
     /// Random shift of each camera, in input pixels (±).
     pub shift_px: i32,
@@ -75,7 +82,9 @@ impl Default for TrainConfig {
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainFile {
+    /// Training settings.
     pub train: TrainConfig,
+    /// Network shape.
     pub net: NetShape,
 }
 
@@ -158,11 +167,15 @@ pub struct TrainState {
     pub config: TrainFile,
     /// Epochs finished.
     pub epochs_done: usize,
+    /// Optimiser steps taken.
     pub optimiser_steps: u64,
+    /// Normalisation statistics, fitted once at the start.
     pub norm: Normaliser,
     /// Mean training loss of each finished epoch, and every logged step `(step, loss)`.
     pub epoch_train_loss: Vec<f64>,
+    /// Validation loss of each finished epoch (`None` without held-out episodes).
     pub epoch_val_loss: Vec<Option<f64>>,
+    /// Logged `(step, loss)` points, each the mean of a few steps.
     pub step_loss: Vec<(u64, f64)>,
     /// Wall time spent so far, over all sessions of this run.
     pub wall_secs: f64,
@@ -171,10 +184,15 @@ pub struct TrainState {
 /// What a finished run reports.
 #[derive(Debug, Clone)]
 pub struct TrainReport {
+    /// The output directory.
     pub out: PathBuf,
+    /// The final training state.
     pub state: TrainState,
+    /// Training samples (frames).
     pub train_samples: usize,
+    /// Validation samples (frames).
     pub val_samples: usize,
+    /// Epochs already done when this session started (0 for a fresh run).
     pub resumed_from_epoch: usize,
 }
 
