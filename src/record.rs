@@ -4,6 +4,8 @@
 //! [`RolloutWriter::finish`], so a crash never leaves a file that [`read_rollout`] accepts.
 //! An aborted episode is still finished, with label `aborted`.
 
+#![warn(missing_docs)]
+
 pub mod hidden;
 pub mod meta;
 pub mod monitor;
@@ -44,27 +46,60 @@ pub const PARTIAL_SUFFIX: &str = ".partial";
 /// Errors of the recorder.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
+    /// Reading, writing or renaming the file failed.
     #[error("{path}: {detail}")]
-    Io { path: PathBuf, detail: String },
-    #[error("{path}: MCAP error: {detail}")]
-    Mcap { path: PathBuf, detail: String },
-    #[error("{path}: bad message on {topic} (#{index}): {detail}")]
-    BadMessage {
+    Io {
+        /// The file.
         path: PathBuf,
-        topic: String,
-        index: usize,
+        /// The I/O error, as text.
         detail: String,
     },
+    /// The MCAP library rejected the file or a write.
+    #[error("{path}: MCAP error: {detail}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// The library's error.
+        detail: String,
+    },
+    /// A message does not decode.
+    #[error("{path}: bad message on {topic} (#{index}): {detail}")]
+    BadMessage {
+        /// The rollout file.
+        path: PathBuf,
+        /// The message's topic.
+        topic: String,
+        /// Its index among the topic's messages, from 0.
+        index: usize,
+        /// What is wrong.
+        detail: String,
+    },
+    /// The file has no `/rollout/meta` message (never finished).
     #[error("{path}: no rollout metadata; the file was not finished by safecast")]
-    MissingMeta { path: PathBuf },
+    MissingMeta {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The file is a `.partial` one, still being written or abandoned.
     #[error("{path}: a `.partial` file is an unfinished rollout")]
-    Partial { path: PathBuf },
+    Partial {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The path does not end in `.mcap`.
     #[error("{path}: rollout files must end in `.mcap`")]
-    BadPath { path: PathBuf },
+    BadPath {
+        /// The path.
+        path: PathBuf,
+    },
+    /// A camera frame cannot be encoded.
     #[error("{path}: cannot encode the {camera} image: {detail}")]
     Image {
+        /// The rollout file.
         path: PathBuf,
+        /// The camera's name.
         camera: String,
+        /// The encoder's error.
         detail: String,
     },
 }
@@ -82,6 +117,7 @@ pub struct RolloutTimings {
     pub inferences: u32,
     /// Sum and max of client-side inference times.
     pub infer_ms_total: f64,
+    /// Largest client-side inference time, ms.
     pub infer_ms_max: f64,
     /// Sum of server-reported inference times, when the server sends them.
     pub server_ms_total: Option<f64>,
@@ -102,27 +138,37 @@ impl RolloutTimings {
 /// Everything known about an episode once it ends.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RolloutMeta {
+    /// Episode id, e.g. `t0-i1-s2`.
     pub id: String,
+    /// The task's name.
     pub task: String,
     /// Initial-state index.
     pub init: u32,
+    /// Episode seed.
     pub seed: u64,
+    /// The instruction sent to the policy.
     pub prompt: String,
+    /// Ids of the perturbations applied; empty for a source episode.
     #[serde(default)]
     pub perturbation_ids: Vec<String>,
     /// The trainer's condition label (`source`, `lighting/warm_dim`, `language/passive`, …);
     /// empty in records that predate it.
     #[serde(default)]
     pub condition: String,
+    /// Dataset split: `src_train`, `src_cal`, `cs_train`, `cs_cal` or `eval`.
     pub split: String,
+    /// The policy's address.
     pub policy_address: String,
+    /// The policy's metadata frame.
     #[serde(default)]
     pub policy_metadata: serde_json::Value,
+    /// Outcome.
     pub label: Label,
     /// Why the episode ended (`success`, `max_steps`, or the policy error text).
     pub termination: String,
     /// Control steps taken.
     pub steps: u32,
+    /// Timing summary.
     #[serde(default)]
     pub timings: RolloutTimings,
     /// The runtime monitor's account, when the episode ran under `--monitor`.
@@ -133,6 +179,7 @@ pub struct RolloutMeta {
 /// One control step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepRecord {
+    /// Control step, from 0.
     pub step: u32,
     /// End-effector position, world frame (m).
     pub ee_pos_m: [f64; 3],
@@ -145,16 +192,20 @@ pub struct StepRecord {
 /// One hidden state, stamped with the step of its inference.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HiddenRecord {
+    /// Control step of the inference.
     pub step: u32,
     /// 0-based inference index in the episode.
     pub inference: u32,
+    /// The hidden state.
     pub hidden: Hidden,
 }
 
 /// One camera frame as stored.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameRecord {
+    /// The camera's name.
     pub camera: String,
+    /// Control step.
     pub step: u32,
     /// `png`, `jpeg` (CompressedImage) or `rgb8` (RawImage).
     pub format: String,
@@ -186,7 +237,9 @@ pub enum Compression {
     /// zstd, MCAP's usual choice.
     #[default]
     Zstd,
+    /// LZ4 frames.
     Lz4,
+    /// Uncompressed chunks.
     None,
 }
 
@@ -205,9 +258,11 @@ impl Compression {
 pub struct RecordOptions {
     /// Store hidden states as f16 instead of f32.
     pub hidden_f16: bool,
+    /// How camera frames are stored.
     pub images: ImageMode,
     /// Control period, used for log times (step × dt).
     pub control_dt_secs: f64,
+    /// Chunk compression.
     pub compression: Compression,
 }
 
@@ -225,9 +280,13 @@ impl Default for RecordOptions {
 /// A rollout read back.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RolloutRecord {
+    /// The episode's metadata.
     pub meta: RolloutMeta,
+    /// Every control step, in order.
     pub steps: Vec<StepRecord>,
+    /// Every hidden state, in order.
     pub hidden: Vec<HiddenRecord>,
+    /// Every stored camera frame, in order.
     pub frames: Vec<FrameRecord>,
     /// The runtime monitor's score per inference (`--monitor`), in order.
     pub monitor_scores: Vec<MonitorScore>,

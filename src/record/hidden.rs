@@ -15,7 +15,9 @@ use crate::types::Hidden;
 /// Element type of stored hidden states.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum HiddenDtype {
+    /// 32-bit floats (dtype byte 0).
     F32,
+    /// 16-bit floats (dtype byte 1).
     F16,
 }
 

@@ -28,8 +28,11 @@ pub struct MonitorScore {
 pub struct MonitorMeta {
     /// The detector directory, as given.
     pub detector: String,
+    /// Configuration the detector was fitted as (`C1`…`C4` or an ablation).
     pub config: String,
+    /// Conformal miscoverage level α of the band.
     pub alpha: f64,
+    /// Seed the detector was fitted with.
     pub seed: u64,
     /// Whether the episode was to end at the first alarm (label `stopped`).
     pub stop_on_alarm: bool,
