@@ -6,6 +6,8 @@
 //! `--monitor DIR --stop-on-alarm` an episode the monitor stops ends `stopped`, which is
 //! neither a success nor a failure ([`monitor`]).
 
+#![warn(missing_docs)]
+
 pub mod batch;
 pub mod cameras;
 pub mod expert;
@@ -77,10 +79,16 @@ pub enum Termination {
     GoalError(String),
     /// The runtime monitor alarmed at inference `inference` (control step `step`) and the
     /// episode was stopped there (`--stop-on-alarm`).
-    Stopped { step: usize, inference: usize },
+    Stopped {
+        /// Control step of the alarm.
+        step: usize,
+        /// Inference index of the alarm.
+        inference: usize,
+    },
 }
 
 impl Termination {
+    /// The episode label this ending gives.
     pub fn label(&self) -> Label {
         match self {
             Termination::GoalReached => Label::Success,
@@ -108,6 +116,7 @@ impl Termination {
 /// What a decision-maker returns for one step.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Decision {
+    /// The action to apply.
     pub action: Action,
     /// Hidden state recorded at this step (only on inference steps).
     pub hidden: Option<crate::policy::Hidden>,
@@ -129,6 +138,7 @@ impl Decision {
 /// What happened at an inference step, besides the hidden state.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct InferenceStamp {
+    /// How long the inference took.
     pub timing: crate::policy::Timing,
     /// Frames to record, `(camera, upright image)`; empty unless the actor records images.
     pub frames: Vec<(String, crate::policy::Image)>,
@@ -137,18 +147,24 @@ pub struct InferenceStamp {
 /// A camera frame recorded at an inference step.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameStamp {
+    /// Control step, from 0.
     pub step: usize,
+    /// The camera's name.
     pub camera: String,
+    /// The upright image.
     pub image: crate::policy::Image,
 }
 
 /// Errors a decision-maker can raise; they abort the episode.
 #[derive(Debug, thiserror::Error)]
 pub enum ActError {
+    /// The policy failed.
     #[error(transparent)]
     Policy(#[from] crate::policy::PolicyError),
+    /// Rendering the policy's observation failed; holds the message.
     #[error("rendering the observation failed: {0}")]
     Render(String),
+    /// The runtime monitor failed; holds the message.
     #[error("runtime monitor: {0}")]
     Monitor(String),
 }
@@ -173,27 +189,35 @@ impl Actor for ScriptedExpert {
 /// Everything recorded about one step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StepRecord {
+    /// Control step, from 0.
     pub step: usize,
     /// End-effector position after the step (world frame).
     pub ee_pos_m: [f64; 3],
     /// The 8-D state before the step: what the actor observed.
     pub proprio: [f32; 8],
+    /// The action applied.
     pub action: [f64; 7],
 }
 
 /// A hidden state with the step of its inference.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HiddenRecord {
+    /// Control step of the inference.
     pub step: usize,
+    /// The hidden state.
     pub hidden: crate::policy::Hidden,
 }
 
 /// The outcome and trace of one episode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Episode {
+    /// How the episode ended.
     pub termination: Termination,
+    /// Control steps taken (settle steps excluded).
     pub steps: usize,
+    /// Every control step, in order.
     pub trace: Vec<StepRecord>,
+    /// Every hidden state, in order.
     pub hidden: Vec<HiddenRecord>,
     /// Steps at which the actor inferred (with or without a hidden state), in order.
     pub inference_steps: Vec<usize>,
@@ -203,8 +227,11 @@ pub struct Episode {
     pub frames: Vec<FrameStamp>,
     /// Carried-object positions per step (for the nominal path).
     pub target_pos_m: Vec<[f64; 3]>,
+    /// Wall time of the episode, seconds.
     pub wall_secs: f64,
+    /// Wall time spent stepping the simulator (control steps), seconds.
     pub sim_secs: f64,
+    /// Wall time spent in the actor, seconds.
     pub act_secs: f64,
     /// The runtime monitor's scores and alarm (`--monitor`).
     pub monitor: Option<monitor::EpisodeMonitor>,
@@ -229,6 +256,7 @@ impl Episode {
         }
     }
 
+    /// The label of [`Episode::termination`].
     pub fn label(&self) -> Label {
         self.termination.label()
     }
@@ -243,7 +271,9 @@ impl Episode {
 /// Episode settings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EpisodeConfig {
+    /// Control steps before the episode ends `failure`.
     pub max_steps: usize,
+    /// Steps of [`SETTLE_ACTION`] before the first control step.
     pub settle_steps: usize,
 }
 

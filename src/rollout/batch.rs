@@ -57,25 +57,32 @@ impl Driver {
 /// The perturbations jobs may name, and the suite they resolve against.
 #[derive(Debug, Clone)]
 pub struct PerturbContext {
+    /// The perturbation set.
     pub set: PerturbationSet,
+    /// The suite the jobs' tasks come from.
     pub tasks: TaskRegistry,
 }
 
 /// Settings shared by every job of a batch.
 #[derive(Debug, Clone)]
 pub struct BatchPlan {
+    /// Which decision-maker runs the episodes.
     pub driver: Driver,
     /// The policy address as given, stored in each record.
     pub address: String,
+    /// Policy client settings.
     pub policy_cfg: PolicyConfig,
     /// Cameras rendered for the policy; `None` sends no images.
     pub cameras: Option<CameraConfig>,
+    /// Also store the camera frames in each record.
     pub record_images: bool,
     /// Instruction sent instead of each job's prompt.
     pub prompt: Option<String>,
     /// Directory the rollouts are written to (none: nothing is written).
     pub out: Option<PathBuf>,
+    /// How records are written.
     pub record_opts: RecordOptions,
+    /// Step budget and settle steps.
     pub episode: EpisodeConfig,
     /// Needed when any job names a perturbation.
     pub perturb: Option<PerturbContext>,
@@ -86,7 +93,9 @@ pub struct BatchPlan {
 /// One episode to run.
 #[derive(Debug, Clone)]
 pub struct BatchJob<'a> {
+    /// The task.
     pub task: &'a Task,
+    /// The init (placement seed index).
     pub init: usize,
     /// Perturbation id applied to this episode.
     pub perturbation: Option<String>,
@@ -99,15 +108,25 @@ pub struct BatchJob<'a> {
 /// What happened in one job.
 #[derive(Debug, Clone)]
 pub struct EpisodeResult {
+    /// The perturbation applied, if any.
     pub perturbation: Option<String>,
+    /// The task's index in the suite.
     pub task_index: usize,
+    /// The task's name.
     pub task: String,
+    /// The init (placement seed index).
     pub init: usize,
+    /// The episode seed.
     pub seed: u64,
+    /// Outcome.
     pub label: Label,
+    /// Control steps taken.
     pub steps: usize,
+    /// Why the episode ended ([`Termination::reason`]).
     pub reason: String,
+    /// Wall time, seconds.
     pub wall_secs: f64,
+    /// Policy inferences made.
     pub inferences: usize,
     /// Under `--monitor`: the monitor's account (alarm, stop, what the stop prevented).
     pub monitor: Option<crate::record::MonitorMeta>,

@@ -25,6 +25,7 @@ pub const EYE_IN_HAND: &str = "eye_in_hand";
 pub struct CameraConfig {
     /// Square render side (pixels) before preprocessing; LIBERO renders 128 or 256.
     pub size_px: u32,
+    /// Render quality.
     pub profile: RenderProfile,
 }
 
@@ -40,7 +41,9 @@ impl Default for CameraConfig {
 /// Upright frames of both cameras at one instant.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CameraFrames {
+    /// The agentview (third-person) camera.
     pub agentview: Image,
+    /// The wrist camera.
     pub eye_in_hand: Image,
 }
 

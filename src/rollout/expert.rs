@@ -31,8 +31,11 @@ const PAD_BOTTOM_M: f64 = 0.024;
 /// An obstacle for the hand, as a disc in the table plane.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Obstacle {
+    /// Centre x in the world frame, metres.
     pub x_m: f64,
+    /// Centre y in the world frame, metres.
     pub y_m: f64,
+    /// Radius, metres.
     pub radius_m: f64,
 }
 

@@ -29,7 +29,9 @@ pub struct WatchIdentity {
     pub source: String,
     /// Configuration it was fitted as (`C1`…`C4` or an ablation).
     pub config: String,
+    /// Conformal miscoverage level α of the band.
     pub alpha: f64,
+    /// Seed the detector was fitted with.
     pub seed: u64,
 }
 
@@ -38,6 +40,7 @@ pub struct WatchIdentity {
 pub struct WatchStep {
     /// Inference index in the episode.
     pub step: usize,
+    /// The detector's failure score.
     pub score: f32,
     /// The band at this inference (`inf` when it never alarms).
     pub threshold: f64,
@@ -66,7 +69,9 @@ pub trait EpisodeScorer {
 /// The monitor of a batch of episodes.
 #[derive(Debug, Clone)]
 pub struct MonitorPlan {
+    /// The detector.
     pub watch: Arc<dyn RuntimeWatch>,
+    /// End the episode (label `stopped`) at the first alarm.
     pub stop_on_alarm: bool,
 }
 
@@ -87,6 +92,7 @@ impl MonitorPlan {
 /// What the monitor saw in one episode.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeMonitor {
+    /// The monitor's account, as stored in the record.
     pub meta: MonitorMeta,
     /// One entry per recorded inference.
     pub scores: Vec<MonitorScore>,
@@ -110,6 +116,7 @@ pub struct MonitoredActor<'a> {
 }
 
 impl<'a> MonitoredActor<'a> {
+    /// Wraps `inner`, scoring each of its inferences with `plan`'s detector.
     pub fn new(inner: &'a mut dyn Actor, plan: &'a MonitorPlan) -> Self {
         Self {
             inner,

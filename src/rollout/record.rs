@@ -9,18 +9,25 @@ use super::Episode;
 /// What the episode was, besides what happened in it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EpisodeInfo {
+    /// Episode id.
     pub id: String,
+    /// The task's name.
     pub task: String,
+    /// The init (placement seed index).
     pub init: usize,
     /// Seed of the scene (placement) and of a seeded policy's episode stream.
     pub seed: u64,
+    /// The instruction sent to the policy.
     pub prompt: String,
     /// Perturbations applied to the scene, language or goal (empty for source rollouts).
     pub perturbation_ids: Vec<String>,
     /// The trainer's condition label (`source` for source rollouts).
     pub condition: String,
+    /// Dataset split (`src_train`, `src_cal`, `cs_train`, `cs_cal`, `eval`).
     pub split: String,
+    /// The policy's address.
     pub policy_address: String,
+    /// The policy's metadata frame.
     pub policy_metadata: serde_json::Value,
 }
 

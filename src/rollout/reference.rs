@@ -139,7 +139,9 @@ pub struct ReferenceConfig {
     pub seed: u64,
     /// Inference (hidden state) period in steps.
     pub replan_every: usize,
+    /// Hidden state size D.
     pub hidden_dim: usize,
+    /// Render settings of the perception image.
     pub cameras: CameraConfig,
     /// Return the frames of each inference for recording.
     pub record_images: bool,
@@ -175,14 +177,23 @@ impl Default for ReferenceConfig {
 /// What the reference policy perceived at the start of an episode.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Perception {
+    /// Mean grey level of the agentview image, 0–255.
     pub brightness: f64,
+    /// Chroma of its mean RGB, 0–255 scale.
     pub chroma: f64,
+    /// Contrast: mean channel standard deviation, 0–255 scale.
     pub contrast: f64,
+    /// Fraction of pixels darker than [`DARK_LUMA`].
     pub dark_fraction: f64,
+    /// The visual shift `v` from the nominal scene (module docs).
     pub visual_shift: f64,
+    /// The prompt is the task's canonical prompt.
     pub canonical_prompt: bool,
+    /// σ of the bowl estimate per horizontal axis, metres.
     pub sigma_m: f64,
+    /// The drawn estimate error `e` (x, y), metres.
     pub error_m: [f64; 2],
+    /// The policy went for the other black bowl.
     pub wrong_object: bool,
 }
 

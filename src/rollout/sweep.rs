@@ -17,9 +17,13 @@ pub const CHECK_TOLERANCE_M: f64 = 0.002;
 /// One task × init of a sweep.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SweepCase {
+    /// Task index.
     pub task: usize,
+    /// The init (placement seed index).
     pub init: usize,
+    /// Distractors placed.
     pub distractors: usize,
+    /// Settled distractors that touch the nominal path or another object.
     pub violations: Vec<Violation>,
     /// The expert succeeded in the perturbed scene (`false` when it was not run).
     pub success: bool,
@@ -30,11 +34,17 @@ pub struct SweepCase {
 /// Per-task totals of a sweep.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct SweepRow {
+    /// Task index.
     pub task: usize,
+    /// Cases run.
     pub cases: usize,
+    /// Distractors placed, over all cases.
     pub distractors: usize,
+    /// Violations, over all cases.
     pub violations: usize,
+    /// Cases where the expert succeeded in the perturbed scene.
     pub success: usize,
+    /// Cases where the expert succeeded in the source scene.
     pub nominal_success: usize,
 }
 

@@ -9,8 +9,11 @@ use super::batch::EpisodeResult;
 /// Counts of one row.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Counts {
+    /// Episodes labelled `success`.
     pub success: usize,
+    /// Episodes labelled `failure`.
     pub failure: usize,
+    /// Episodes labelled `aborted`.
     pub aborted: usize,
     /// Ended by a monitor's alarm: neither success nor failure.
     pub stopped: usize,
@@ -36,8 +39,11 @@ impl Counts {
 /// Results counted per perturbation (`source` when none) and per task index.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Tally {
+    /// Per perturbation id (`source` for none).
     pub by_perturbation: BTreeMap<String, Counts>,
+    /// Per task index.
     pub by_task: BTreeMap<usize, Counts>,
+    /// Over every episode.
     pub all: Counts,
 }
 
