@@ -13,6 +13,8 @@
 //! `safecast import npz` writes this layout; the MCAP rollout recorder can build one with
 //! [`Dataset::push`] and [`Dataset::write`].
 
+#![warn(missing_docs)]
+
 pub mod from_record;
 pub mod npz;
 pub mod synth;
@@ -28,7 +30,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Label {
+    /// The task was accomplished.
     Success,
+    /// The episode ran out of steps (the positive class).
     Failure,
 }
 
@@ -42,6 +46,7 @@ impl Label {
         }
     }
 
+    /// Whether this is the positive class.
     pub fn is_failure(self) -> bool {
         self == Label::Failure
     }
@@ -64,6 +69,7 @@ pub enum Split {
 }
 
 impl Split {
+    /// Every split, in pipeline order.
     pub const ALL: [Split; 5] = [
         Split::SrcTrain,
         Split::SrcCal,
@@ -77,6 +83,7 @@ impl Split {
         Split::ALL.into_iter().find(|x| x.as_str() == s)
     }
 
+    /// The snake_case name.
     pub fn as_str(self) -> &'static str {
         match self {
             Split::SrcTrain => "src_train",
@@ -99,32 +106,42 @@ impl fmt::Display for Split {
 pub enum Hidden {
     /// T×D, row-major.
     Steps {
+        /// T, inferences.
         steps: usize,
+        /// D, values per state.
         dim: usize,
+        /// T·D values.
         data: Vec<f32>,
     },
     /// T×K×D, row-major (K tokens per inference), pooled to T×D by [`Pooling`].
     Tokens {
+        /// T, inferences.
         steps: usize,
+        /// K, tokens per inference.
         tokens: usize,
+        /// D, values per token.
         dim: usize,
+        /// T·K·D values.
         data: Vec<f32>,
     },
 }
 
 impl Hidden {
+    /// T, the number of inferences.
     pub fn steps(&self) -> usize {
         match self {
             Hidden::Steps { steps, .. } | Hidden::Tokens { steps, .. } => *steps,
         }
     }
 
+    /// D, the hidden dimension.
     pub fn dim(&self) -> usize {
         match self {
             Hidden::Steps { dim, .. } | Hidden::Tokens { dim, .. } => *dim,
         }
     }
 
+    /// K for per-token states, `None` for T×D ones.
     pub fn tokens(&self) -> Option<usize> {
         match self {
             Hidden::Steps { .. } => None,
@@ -132,6 +149,7 @@ impl Hidden {
         }
     }
 
+    /// The raw values, row-major.
     pub fn data(&self) -> &[f32] {
         match self {
             Hidden::Steps { data, .. } | Hidden::Tokens { data, .. } => data,
@@ -180,22 +198,30 @@ impl Hidden {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Pooling {
+    /// Mean over the tokens.
     #[default]
     Mean,
+    /// The first token.
     First,
+    /// The last token.
     Last,
 }
 
 /// One labelled rollout.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RolloutData {
+    /// Unique rollout id.
     pub id: String,
+    /// The task's name.
     pub task: String,
+    /// Outcome.
     pub label: Label,
+    /// Which part of the experiment it belongs to.
     pub split: Split,
     /// `"source"` for source-distribution rollouts, else `family/variant`, several joined by `+`
     /// (e.g. `"lighting/warm_dim"`, `"language/passive"`, `"lighting/warm_dim+language/passive"`).
     pub condition: String,
+    /// Hidden states, one row (or K tokens) per inference.
     pub hidden: Hidden,
     /// End-effector positions, T×3 row-major, metres.
     pub ee_pos_m: Option<Vec<f32>>,
@@ -204,6 +230,7 @@ pub struct RolloutData {
 }
 
 impl RolloutData {
+    /// T, the number of inferences.
     pub fn steps(&self) -> usize {
         self.hidden.steps()
     }
@@ -212,38 +239,62 @@ impl RolloutData {
 /// Errors reading, writing or validating datasets.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
+    /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// A JSON file does not parse or has the wrong shape.
     #[error("{path}: bad JSON: {source}")]
     Json {
+        /// The file.
         path: PathBuf,
+        /// The parser's error.
         #[source]
         source: serde_json::Error,
     },
+    /// A line of an `index.jsonl` is invalid.
     #[error("{path}: line {line}: {message}")]
     Index {
+        /// The index file.
         path: PathBuf,
+        /// 1-based line.
         line: usize,
+        /// What is wrong.
         message: String,
     },
+    /// A rollout field is invalid (shape, NaN, duplicate id, D mismatch).
     #[error("rollout {id}: field `{field}`: {message}")]
     Field {
+        /// The rollout's id.
         id: String,
+        /// The field.
         field: &'static str,
+        /// What is wrong.
         message: String,
     },
+    /// An array of an imported `.npz` file is invalid.
     #[error("{file}: array `{field}`: {message}")]
     Array {
+        /// The `.npz` file.
         file: PathBuf,
+        /// The array.
         field: &'static str,
+        /// What is wrong.
         message: String,
     },
+    /// The manifest's format or version is not this one, or the layout is inconsistent.
     #[error("{path}: {message}")]
-    Format { path: PathBuf, message: String },
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
 }
 
 /// A set of rollouts with a common hidden dimension D.
@@ -345,6 +396,7 @@ pub fn validate_rollout(r: &RolloutData) -> Result<(), DatasetError> {
 }
 
 impl Dataset {
+    /// An empty dataset.
     pub fn new() -> Self {
         Self::default()
     }
@@ -368,14 +420,17 @@ impl Dataset {
         Ok(())
     }
 
+    /// The rollouts, in insertion order.
     pub fn rollouts(&self) -> &[RolloutData] {
         &self.rollouts
     }
 
+    /// Number of rollouts.
     pub fn len(&self) -> usize {
         self.rollouts.len()
     }
 
+    /// Whether the dataset is empty.
     pub fn is_empty(&self) -> bool {
         self.rollouts.is_empty()
     }

@@ -12,17 +12,28 @@ use crate::record::{Label, RecordError, RolloutRecord};
 /// Why a rollout cannot become a dataset row.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ConvertError {
+    /// Hidden states of one rollout differ in shape.
     #[error("rollout {id}: hidden state {index} has shape {shape:?}, the first has {first:?}")]
     MixedShapes {
+        /// The rollout's id.
         id: String,
+        /// Index of the first state that differs.
         index: usize,
+        /// Its shape.
         shape: Vec<usize>,
+        /// The shape of the first state.
         first: Vec<usize>,
     },
+    /// The record's split is not a dataset split.
     #[error(
         "rollout {id}: split `{split}` is not one of src_train, src_cal, cs_train, cs_cal, eval"
     )]
-    BadSplit { id: String, split: String },
+    BadSplit {
+        /// The rollout's id.
+        id: String,
+        /// The split as recorded.
+        split: String,
+    },
 }
 
 /// Why labelled rows could not be read ([`labelled_rows`]).
@@ -108,6 +119,7 @@ pub fn labelled_rows(
 /// The result of converting one rollout.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Conversion {
+    /// A labelled (success or failure) row.
     Row(Box<RolloutData>),
     /// Aborted: says nothing about the policy; skipped.
     Aborted,

@@ -23,11 +23,17 @@ pub const MAX_ARRAY_VALUES: u64 = 1 << 27;
 /// One line of `index.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct IndexEntry {
+    /// The `.npz` file, relative to the directory.
     pub file: String,
+    /// Unique rollout id.
     pub id: String,
+    /// The task's name.
     pub task: String,
+    /// `success` or `failure` (`stopped` entries are skipped).
     pub label: String,
+    /// Dataset split, e.g. `src_train`.
     pub split: String,
+    /// Condition label, e.g. `source`.
     pub condition: String,
 }
 

@@ -16,15 +16,20 @@ use super::{Dataset, DatasetError, Hidden, Label, RolloutData, Split};
 /// One block of rollouts with the same split and condition.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SynthGroup {
+    /// Split of the block's rollouts.
     pub split: Split,
+    /// Condition label, `source` for the source distribution.
     pub condition: String,
+    /// Rollouts labelled `success`.
     pub successes: usize,
+    /// Rollouts labelled `failure`.
     pub failures: usize,
 }
 
 /// Parameters of the generator.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SynthSpec {
+    /// Hidden dimension D.
     pub dim: usize,
     /// Maximum rollout length T.
     pub steps: usize,
@@ -36,7 +41,9 @@ pub struct SynthSpec {
     pub shift: f32,
     /// Standard deviation of the per-rollout offset along `u_fail`.
     pub rollout_sd: f32,
+    /// Seed of all random draws.
     pub seed: u64,
+    /// The blocks to generate, in order.
     pub groups: Vec<SynthGroup>,
 }
 
