@@ -15,6 +15,8 @@
 //! for `patience` epochs (never before `min_epochs`, never after `max_epochs`), and the weights of the
 //! best epoch are kept.
 
+#![warn(missing_docs)]
+
 mod lstm;
 mod mlp;
 pub mod online;
@@ -31,8 +33,10 @@ use crate::dataset::{Label, Pooling, RolloutData};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ProbeKind {
+    /// SAFE-MLP: per-step MLP, score the running sum of its outputs.
     #[default]
     Mlp,
+    /// SAFE-LSTM: an LSTM over the steps, score its per-step output.
     Lstm,
 }
 
@@ -40,6 +44,7 @@ pub enum ProbeKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ProbeConfig {
+    /// Architecture.
     pub kind: ProbeKind,
     /// Hidden width H (256).
     pub hidden_units: usize,
@@ -118,20 +123,40 @@ impl ProbeConfig {
 /// Probe errors.
 #[derive(Debug, thiserror::Error)]
 pub enum ProbeError {
+    /// A config field is out of range.
     #[error("probe config field `{field}`: {message}")]
     Config {
+        /// The field.
         field: &'static str,
+        /// What is wrong.
         message: String,
     },
+    /// A rollout's hidden states have the wrong shape.
     #[error("rollout {index}: {message}")]
-    Shape { index: usize, message: String },
+    Shape {
+        /// The rollout's index in the input.
+        index: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A set that must hold rollouts is empty.
     #[error("{what}: no rollouts")]
-    Empty { what: &'static str },
+    Empty {
+        /// Which set.
+        what: &'static str,
+    },
+    /// A saved probe lacks a tensor.
     #[error("saved probe: tensor `{name}` is missing")]
-    MissingTensor { name: String },
+    MissingTensor {
+        /// The tensor's name.
+        name: String,
+    },
+    /// A candle tensor operation failed.
     #[error("tensor operation failed in {context}: {source}")]
     Candle {
+        /// Which operation.
         context: &'static str,
+        /// candle's error.
         #[source]
         source: candle_core::Error,
     },
@@ -150,13 +175,17 @@ impl<T> Ctx<T> for candle_core::Result<T> {
 /// Rollouts batched into a padded [N, T, D] tensor (zeros past each rollout's end) with labels.
 #[derive(Debug, Clone)]
 pub struct PaddedSet {
+    /// N, rollouts.
     pub n: usize,
+    /// T, the longest rollout's length.
     pub t_max: usize,
+    /// D, the hidden dimension.
     pub dim: usize,
     /// [N, T, D] f32.
     pub x: Tensor,
     /// Steps per rollout.
     pub steps: Vec<usize>,
+    /// Per rollout: labelled failure.
     pub failure: Vec<bool>,
 }
 
@@ -277,10 +306,15 @@ impl Normalizer {
 /// What happened during training.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct TrainReport {
+    /// Epochs run (early stopping may end before the budget).
     pub epochs: usize,
+    /// Epoch with the lowest validation loss, whose weights are kept.
     pub best_epoch: usize,
+    /// That validation loss.
     pub best_val_loss: f64,
+    /// Rollouts trained on.
     pub train_rollouts: usize,
+    /// Rollouts held out for early stopping.
     pub val_rollouts: usize,
     /// Seconds spent in optimisation steps (excluding validation).
     pub step_secs: f64,
