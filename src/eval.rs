@@ -1,6 +1,8 @@
 //! Detection metrics (failure is the positive class), α-sweep ROC-AUC, threshold-sweep ROC-AUC,
 //! PR curves and seed statistics. Pure functions; the experiment driver is [`experiment`].
 
+#![warn(missing_docs)]
+
 pub mod experiment;
 pub mod stats;
 
@@ -22,13 +24,20 @@ pub fn same_alpha(a: f64, b: f64) -> bool {
 /// Metrics of one detector at one α on one evaluation set.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct AlphaMetrics {
+    /// The miscoverage level α.
     pub alpha: f64,
+    /// True positives: failures flagged.
     pub tp: usize,
+    /// False positives: successes flagged.
     pub fp: usize,
+    /// True negatives: successes not flagged.
     pub tn: usize,
+    /// False negatives: failures not flagged.
     #[serde(rename = "fn")]
     pub fn_: usize,
+    /// TP/(TP+FN), 0 without failures.
     pub tpr: f64,
+    /// FP/(FP+TN), 0 without successes.
     pub fpr: f64,
     /// TP/(TP+FP), 0 when nothing is flagged.
     pub precision: f64,

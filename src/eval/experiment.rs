@@ -35,11 +35,17 @@ use crate::probe::{PaddedSet, ProbeConfig, ProbeError, TrainReport};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ExperimentConfig {
+    /// Number of seeds.
     pub seeds: usize,
+    /// The first seed; seeds are `seed_base`, `seed_base + 1`, ….
     pub seed_base: u64,
+    /// α values to calibrate and evaluate at.
     pub alphas: Vec<f64>,
+    /// Probe hyperparameters.
     pub probe: ProbeConfig,
+    /// Calibration settings.
     pub calibration: CalibrationConfig,
+    /// The configurations to compare (default C1–C4).
     pub configs: Vec<ConfigSpec>,
 }
 
@@ -47,7 +53,9 @@ pub struct ExperimentConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CalibrationConfig {
+    /// Conformal quantile rule.
     pub rule: QuantileRule,
+    /// Share of calibration successes that build the band (split A), in (0, 1).
     pub a_fraction: f64,
     /// Source-calibration successes sampled per seed (0 = all). FCP uses successes only.
     pub source_successes: usize,
@@ -70,9 +78,12 @@ impl Default for CalibrationConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ConfigSpec {
+    /// Configuration name, e.g. `C4`.
     pub name: String,
+    /// Contrast rollouts added to probe training: `none`, `all`, `vision`, `language`, `joint` or `family:<name>`.
     #[serde(default = "none_str")]
     pub train_contrast: String,
+    /// Contrast rollouts added to calibration, same values as `train_contrast`.
     #[serde(default = "none_str")]
     pub cal_contrast: String,
 }
@@ -110,6 +121,7 @@ impl Default for ExperimentConfig {
 /// Which contrast-set rollouts a configuration adds.
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum ContrastFilter {
+    /// Every contrast condition.
     All,
     /// Conditions whose every part is a vision family.
     Vision,
@@ -172,37 +184,59 @@ impl ContrastFilter {
 /// A configuration after resolution.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ResolvedConfig {
+    /// Configuration name.
     pub name: String,
+    /// Contrast rollouts added to training; `None` for source only.
     pub train: Option<ContrastFilter>,
+    /// Contrast rollouts added to calibration; `None` for source only.
     pub cal: Option<ContrastFilter>,
 }
 
 /// Everything needed to run.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExperimentPlan {
+    /// The seeds, in order.
     pub seeds: Vec<u64>,
+    /// α values, sorted and deduplicated.
     pub alphas: Vec<f64>,
+    /// Probe hyperparameters.
     pub probe: ProbeConfig,
+    /// Calibration settings.
     pub calibration: CalibrationConfig,
+    /// The configurations.
     pub configs: Vec<ResolvedConfig>,
 }
 
 /// Experiment errors.
 #[derive(Debug, thiserror::Error)]
 pub enum ExperimentError {
+    /// A config field is out of range or inconsistent.
     #[error("experiment config field `{field}`: {message}")]
     Config {
+        /// The field.
         field: &'static str,
+        /// What is wrong.
         message: String,
     },
+    /// The dataset lacks rollouts a configuration needs.
     #[error("configuration {config}: {message}")]
-    Data { config: String, message: String },
+    Data {
+        /// The configuration.
+        config: String,
+        /// What is missing.
+        message: String,
+    },
+    /// Training a probe failed.
     #[error(transparent)]
     Probe(#[from] ProbeError),
+    /// Functional CP calibration failed.
     #[error("configuration {config}, seed {seed}: {source}")]
     Fcp {
+        /// The configuration.
         config: String,
+        /// The seed.
         seed: u64,
+        /// The calibration error.
         #[source]
         source: FcpError,
     },
@@ -260,8 +294,11 @@ impl ExperimentConfig {
 /// One row of `metrics.csv`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct MetricRow {
+    /// Configuration name.
     pub config: String,
+    /// The seed.
     pub seed: u64,
+    /// The metrics at one α.
     #[serde(flatten)]
     pub m: AlphaMetrics,
 }
@@ -269,9 +306,13 @@ pub struct MetricRow {
 /// Per configuration and seed summaries.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SeedSummary {
+    /// Configuration name.
     pub config: String,
+    /// The seed.
     pub seed: u64,
+    /// α-marginal F1: mean F1 over [`super::MARGINAL_ALPHAS`].
     pub marginal_f1: f64,
+    /// Full-curve α-sweep ROC-AUC.
     pub full_auc: f64,
     /// Cumulative α-sweep ROC-AUC at each α of the plan.
     pub cumulative_auc: Vec<f64>,
@@ -279,6 +320,7 @@ pub struct SeedSummary {
     pub threshold_auc: f64,
     /// Interpolated precision on [`RECALL_GRID_STEPS`]+1 recall points.
     pub pr_precision: Vec<f64>,
+    /// Mean detection time over the α grid (see [`AlphaMetrics::det_time`]).
     pub det_time_mean: f64,
 }
 
@@ -288,8 +330,11 @@ pub const RECALL_GRID_STEPS: usize = 50;
 /// One trained probe.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ProbeRecord {
+    /// Which training set the probe was trained on, e.g. `source+all`.
     pub training_set: String,
+    /// The seed.
     pub seed: u64,
+    /// Its training report.
     #[serde(flatten)]
     pub report: TrainReport,
 }
@@ -310,16 +355,25 @@ pub struct Timings {
 /// Everything a report needs.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ExperimentResult {
+    /// Configuration names, in order.
     pub configs: Vec<String>,
+    /// α values, in order.
     pub alphas: Vec<f64>,
+    /// The seeds, in order.
     pub seeds: Vec<u64>,
+    /// One row per configuration, seed and α.
     pub rows: Vec<MetricRow>,
+    /// One summary per configuration and seed.
     pub summaries: Vec<SeedSummary>,
     /// The "always guess failure" detector on the evaluation set.
     pub always_failure: Vec<AlphaMetrics>,
+    /// Fraction of evaluation rollouts that failed.
     pub eval_failure_rate: f64,
+    /// Number of evaluation rollouts.
     pub eval_rollouts: usize,
+    /// Every trained probe.
     pub probes: Vec<ProbeRecord>,
+    /// Wall-clock split.
     pub timings: Timings,
 }
 
@@ -328,13 +382,19 @@ pub struct ExperimentResult {
 pub enum Progress {
     /// Total units: probes × max_epochs is unknown, so units are probes.
     Start {
+        /// Number of probes to train.
         probes: usize,
     },
+    /// One probe finished an epoch.
     Epoch {
+        /// Index of the probe, from 0.
         probe: usize,
+        /// The epoch.
         epoch: usize,
     },
+    /// One probe finished training.
     ProbeDone {
+        /// Index of the probe, from 0.
         probe: usize,
     },
 }

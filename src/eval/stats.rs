@@ -3,6 +3,7 @@
 use serde::Serialize;
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
+/// Arithmetic mean; NaN for no values.
 pub fn mean(v: &[f64]) -> f64 {
     if v.is_empty() {
         return f64::NAN;
@@ -29,9 +30,13 @@ pub fn percentile(v: &[f64], p: f64) -> f64 {
 /// Result of a two-sided seed-paired t-test of `other − baseline`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PairedTest {
+    /// Number of pairs.
     pub n: usize,
+    /// Mean of `other − baseline`.
     pub mean_diff: f64,
+    /// The t statistic.
     pub t: f64,
+    /// Two-sided p-value.
     pub p: f64,
 }
 
