@@ -8,6 +8,8 @@
 //! A score at inference t depends only on the hidden states up to t, so scoring a finished
 //! rollout gives the alarm an online monitor would have raised, at the same step.
 
+#![warn(missing_docs)]
+
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -29,20 +31,56 @@ const INFO_FILE: &str = "detector.json";
 /// Detector errors.
 #[derive(Debug, thiserror::Error)]
 pub enum DetectorError {
+    /// The plan has no configuration of this name.
     #[error("no configuration `{name}` (have: {have})")]
-    NoConfig { name: String, have: String },
+    NoConfig {
+        /// The name asked for.
+        name: String,
+        /// The plan's configuration names, comma-separated.
+        have: String,
+    },
+    /// α is outside (0, 1).
     #[error("α = {alpha} is not in (0, 1)")]
-    BadAlpha { alpha: f64 },
+    BadAlpha {
+        /// The α given.
+        alpha: f64,
+    },
+    /// The dataset has no rollouts of a kind fitting needs.
     #[error("{what}: the dataset has none")]
-    NoData { what: &'static str },
+    NoData {
+        /// Which rollouts, e.g. `training rollouts`.
+        what: &'static str,
+    },
+    /// A rollout's hidden dimension differs from the detector's.
     #[error("rollout {id}: hidden states are {got}-d, the detector takes {want}-d")]
-    Dim { id: String, got: usize, want: usize },
+    Dim {
+        /// The rollout's id.
+        id: String,
+        /// Its hidden dimension.
+        got: usize,
+        /// The detector's.
+        want: usize,
+    },
+    /// Reading or writing a detector file failed.
     #[error("{path}: {detail}")]
-    Io { path: PathBuf, detail: String },
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        detail: String,
+    },
+    /// `detector.json` has another format version.
     #[error("{path}: format {got}, this build reads format {FORMAT}")]
-    Format { path: PathBuf, got: u32 },
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// Its format version.
+        got: u32,
+    },
+    /// Training the probe failed.
     #[error(transparent)]
     Probe(#[from] ProbeError),
+    /// Functional CP calibration failed.
     #[error(transparent)]
     Fcp(#[from] FcpError),
 }
@@ -51,28 +89,42 @@ pub enum DetectorError {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DetectorInfo {
+    /// Saved-layout version, [`FORMAT`].
     pub format: u32,
     /// Configuration it was fitted as (`C1`…`C4` or an ablation).
     pub config: String,
+    /// Seed of the probe's training and the calibration split.
     pub seed: u64,
+    /// Miscoverage level α of the band.
     pub alpha: f64,
+    /// Probe architecture.
     pub kind: ProbeKind,
+    /// How per-token hidden states are pooled.
     pub pooling: Pooling,
+    /// Hidden dimension D the probe takes.
     pub hidden_dim: usize,
     /// Band δ_t = μ_t + q·σ_t per inference step; `q = null` never alarms.
     pub band_mu: Vec<f64>,
+    /// Band standard deviation σ_t per inference step.
     pub band_sigma: Vec<f64>,
+    /// Band quantile q; `None` never alarms.
     pub band_q: Option<f64>,
+    /// Rollouts the probe was trained on.
     pub train_rollouts: usize,
+    /// Calibration successes that built the band.
     pub calibration_successes: usize,
 }
 
 /// How a detector did on a set of labelled rollouts.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct AlarmCounts {
+    /// Failed rollouts in the set.
     pub failures: usize,
+    /// Failed rollouts the detector alarmed on.
     pub failures_alarmed: usize,
+    /// Successful rollouts in the set.
     pub successes: usize,
+    /// Successful rollouts the detector alarmed on (false alarms).
     pub successes_alarmed: usize,
     /// Σ alarm step / inferences over the alarmed failures.
     pub detection_fraction_sum: f64,
@@ -206,6 +258,7 @@ pub fn fit(
 }
 
 impl Detector {
+    /// What `detector.json` holds.
     pub fn info(&self) -> &DetectorInfo {
         &self.info
     }
