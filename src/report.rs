@@ -13,6 +13,8 @@
 //! - `probes.csv`: epochs, best epoch, timing and flops of every trained probe;
 //! - `f1_vs_alpha`, `roc_vs_alpha`, `pr` as `.png` and `.svg` (mean with p10–p90 bands).
 
+#![warn(missing_docs)]
+
 pub mod plots;
 
 use std::fmt::Write as _;
@@ -32,14 +34,23 @@ pub fn pct(r: Option<f64>) -> String {
 /// Report errors.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
+    /// Writing an output file failed.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// Drawing a plot failed.
     #[error("{path}: plotting failed: {message}")]
-    Plot { path: PathBuf, message: String },
+    Plot {
+        /// The plot file.
+        path: PathBuf,
+        /// The plotting library's error.
+        message: String,
+    },
 }
 
 /// Significance level before Bonferroni correction.
@@ -48,22 +59,31 @@ pub const SIGNIFICANCE: f64 = 0.05;
 /// A seed-paired comparison against the baseline.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Comparison {
+    /// The configuration compared with the baseline.
     pub config: String,
+    /// The metric compared: `roc_auc` (full-curve) or `f1` (α-marginal).
     pub metric: &'static str,
+    /// The paired t-test of configuration − baseline over seeds.
     pub test: PairedTest,
+    /// Number of tests in the Bonferroni family.
     pub tests: usize,
+    /// p · `tests` is below [`SIGNIFICANCE`] (Bonferroni).
     pub significant: bool,
 }
 
 /// Mean, p10 and p90 over seeds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Band {
+    /// Mean over seeds.
     pub mean: f64,
+    /// 10th percentile over seeds.
     pub p10: f64,
+    /// 90th percentile over seeds.
     pub p90: f64,
 }
 
 impl Band {
+    /// The band of `v`.
     pub fn of(v: &[f64]) -> Band {
         Band {
             mean: mean(v),

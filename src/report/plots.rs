@@ -27,18 +27,27 @@ const COLORS: [RGBColor; 8] = [
 
 /// One line with its band.
 pub struct Series {
+    /// Legend entry.
     pub name: String,
+    /// x values.
     pub x: Vec<f64>,
+    /// The band at each x.
     pub band: Vec<Band>,
 }
 
 /// A line plot with bands.
 pub struct LinePlot {
+    /// Title above the plot.
     pub title: String,
+    /// x-axis label.
     pub x_label: String,
+    /// y-axis label.
     pub y_label: String,
+    /// Shown x range `(min, max)`.
     pub x_range: (f64, f64),
+    /// Shown y range `(min, max)`.
     pub y_range: (f64, f64),
+    /// The lines.
     pub series: Vec<Series>,
 }
 
