@@ -6,6 +6,8 @@
 //! ordered list of [`Job`]s. Planning and rejection are pure; [`run::run`] runs a planned campaign
 //! stage by stage, telling a [`Reporter`] how far it is.
 
+#![warn(missing_docs)]
+
 pub mod output;
 pub mod run;
 pub mod scaling;
@@ -31,120 +33,187 @@ pub use run::{
 /// Errors of campaign planning.
 #[derive(Debug, thiserror::Error)]
 pub enum CampaignError {
+    /// A campaign field is invalid.
     #[error("campaign field `{field}`: {message}")]
     Field {
+        /// The field.
         field: &'static str,
+        /// What is wrong.
         message: String,
     },
+    /// A `--shard` value is not `i/n` with 0 ≤ i < n; holds it.
     #[error("shard `{0}` is not of the form i/n with 0 <= i < n")]
     Shard(String),
+    /// A perturbation does not load or resolve.
     #[error(transparent)]
     Perturb(#[from] crate::perturb::PerturbError),
+    /// Contrast selection by DTW distance failed.
     #[error(transparent)]
     Dtw(#[from] crate::dtw::DtwError),
+    /// The suite does not load or a task is unknown.
     #[error(transparent)]
     Task(#[from] crate::task::TaskError),
+    /// The output directory lock cannot be taken.
     #[error(transparent)]
     Lock(#[from] lock::LockError),
+    /// The policy server command failed.
     #[error(transparent)]
     Server(#[from] server::ServerError),
+    /// The policy address or config is invalid.
     #[error(transparent)]
     Policy(#[from] crate::policy::PolicyError),
+    /// The experiment failed.
     #[error(transparent)]
     Experiment(#[from] crate::eval::experiment::ExperimentError),
+    /// Fitting or saving the detector failed.
     #[error(transparent)]
     Detector(#[from] crate::detector::DetectorError),
+    /// Writing or reading campaign JSON failed.
     #[error(transparent)]
     Json(#[from] serde_json::Error),
+    /// A file operation failed.
     #[error("{what} {}", path.display())]
     Io {
+        /// What was being done, e.g. `creating`.
         what: &'static str,
+        /// The file or directory.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// Serialising the campaign TOML failed.
     #[error("serialising the campaign")]
     TomlWrite(#[source] toml::ser::Error),
+    /// A campaign TOML does not parse.
     #[error("parsing {}", path.display())]
     TomlRead {
+        /// The file.
         path: PathBuf,
+        /// The parser's error.
         source: toml::de::Error,
     },
+    /// Resuming into a directory written by a different campaign.
     #[error(
         "{} was written by a different campaign (it differs in {fields}); resume with the same \
          rollouts or use a new --out",
         path.display()
     )]
-    Changed { path: PathBuf, fields: String },
+    Changed {
+        /// The campaign file in the output directory.
+        path: PathBuf,
+        /// The fields that differ, comma-separated.
+        fields: String,
+    },
+    /// Resuming with a different runtime monitor than the existing rollouts were recorded under.
     #[error(
         "{} was recorded {recorded}, this run asks for {asked}; resume with the same --monitor \
          and --stop-on-alarm, or use a new --out",
         path.display()
     )]
     MonitorMismatch {
+        /// The record that differs.
         path: PathBuf,
+        /// The monitor it was recorded under.
         recorded: String,
+        /// The monitor this run asks for.
         asked: String,
     },
+    /// A job's rollout file does not read.
     #[error("reading {} (job {stem})", path.display())]
     Record {
+        /// The rollout file.
         path: PathBuf,
+        /// The job's file stem.
         stem: String,
+        /// The reader's error.
         source: Box<crate::record::RecordError>,
     },
+    /// A rollout cannot become a dataset row.
     #[error("converting {stem}")]
     Convert {
+        /// The job's file stem.
         stem: String,
+        /// The conversion error.
         source: Box<crate::dataset::from_record::ConvertError>,
     },
+    /// A row is rejected by the dataset.
     #[error("adding {stem}")]
     AddRow {
+        /// The job's file stem.
         stem: String,
+        /// The dataset's error.
         source: Box<crate::dataset::DatasetError>,
     },
+    /// Writing the dataset failed.
     #[error("writing {}", dir.display())]
     WriteDataset {
+        /// The dataset directory.
         dir: PathBuf,
+        /// The dataset's error.
         source: Box<crate::dataset::DatasetError>,
     },
+    /// Writing the report failed.
     #[error("writing report to {}", dir.display())]
     Report {
+        /// The report directory.
         dir: PathBuf,
+        /// The report's error.
         source: Box<crate::report::ReportError>,
     },
+    /// A contact sheet of a contrast set cannot be built.
     #[error("contact sheet of contrast `{id}`")]
     Sheet {
+        /// The perturbation's id.
         id: String,
+        /// The frame error.
         source: Box<crate::rollout::sheet::FrameError>,
     },
+    /// Saving a contact sheet failed.
     #[error(transparent)]
     SaveSheet(#[from] crate::render::sheet::SheetError),
+    /// Writing rollout files failed; holds the message.
     #[error("writing rollout files failed: {0}")]
     WriteRollouts(String),
+    /// No rollout can enter the dataset.
     #[error(
         "no labelled rollout with hidden states for the dataset ({no_hidden} without them, \
          {stopped} stopped by the monitor): policy `{policy}` must send hidden states \
          (`reference` or a server that sends them), and a monitor must not stop every episode"
     )]
     NoDataset {
+        /// Labelled rollouts without hidden states.
         no_hidden: usize,
+        /// Rollouts stopped by the monitor.
         stopped: usize,
+        /// The policy address.
         policy: String,
     },
+    /// The `scripted` expert was asked to run a campaign; it has no hidden states.
     #[error(
         "policy `scripted` (the privileged expert) records no hidden states, which a \
          campaign's dataset needs; use `learned`, `reference` or a server that sends them"
     )]
     ScriptedPolicy,
+    /// `--policy-server-cmd` is given but the command or the address lacks `{port}`.
     #[error(
         "with --policy-server-cmd both the command (`{command}`) and the policy address \
          (`{policy}`) need a `{{port}}` placeholder, e.g. `ws://127.0.0.1:{{port}}`"
     )]
-    ServerPlaceholder { command: String, policy: String },
+    ServerPlaceholder {
+        /// The server command.
+        command: String,
+        /// The policy address.
+        policy: String,
+    },
+    /// The address has a `{port}` placeholder but no `--policy-server-cmd` is given.
     #[error(
         "policy address `{policy}` has a `{{port}}` placeholder, which only --policy-server-cmd \
          fills in"
     )]
-    StrayPlaceholder { policy: String },
+    StrayPlaceholder {
+        /// The policy address.
+        policy: String,
+    },
 }
 
 impl CampaignError {
@@ -194,6 +263,7 @@ pub struct ContrastConfig {
 pub struct EvalConfig {
     /// Perturbation ids or pools (e.g. `eval_suite`); `source` runs the unperturbed scene.
     pub perturbations: Vec<String>,
+    /// Inits each evaluation perturbation is run on.
     pub inits: String,
 }
 
@@ -205,8 +275,11 @@ pub struct CampaignConfig {
     pub policy: String,
     /// Tasks: `all`, indices or ranges.
     pub tasks: String,
+    /// Source rollouts.
     pub source: SourceConfig,
+    /// Contrast-set rollouts.
     pub contrast: ContrastConfig,
+    /// Evaluation rollouts.
     pub eval: EvalConfig,
     /// Seeds of the trainer experiment.
     pub seeds: usize,
@@ -252,10 +325,13 @@ impl Default for CampaignConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Stage {
+    /// Source rollouts for probe training.
     SrcTrain,
+    /// Source rollouts for calibration.
     SrcCal,
     /// A contrast candidate; its split (cs_train / cs_cal) is decided after rejection.
     Contrast,
+    /// Evaluation rollouts.
     Eval,
 }
 
@@ -274,8 +350,11 @@ impl Stage {
 /// One rollout to run.
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Job {
+    /// Which set the rollout belongs to.
     pub stage: Stage,
+    /// Task index.
     pub task: usize,
+    /// The init (placement seed index).
     pub init: usize,
     /// Perturbation id, `None` for the source scene.
     pub perturbation: Option<String>,
@@ -305,11 +384,14 @@ impl Job {
 /// A shard `i/n` of a job list (round robin, so shards get similar work).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Shard {
+    /// This shard's index, from 0.
     pub index: usize,
+    /// Number of shards.
     pub count: usize,
 }
 
 impl Shard {
+    /// Parses `i/n` with 0 ≤ i < n.
     pub fn parse(text: &str) -> Result<Shard, CampaignError> {
         let (i, n) = text
             .split_once('/')
@@ -534,7 +616,9 @@ impl CampaignConfig {
 /// A finished contrast candidate, offered to the rejection pools in plan order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Candidate {
+    /// The job that ran.
     pub job: Job,
+    /// The episode succeeded.
     pub success: bool,
     /// End-effector path minus its first point.
     pub trajectory: Vec<Point>,
@@ -543,7 +627,9 @@ pub struct Candidate {
 /// Where a contrast candidate ended up.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Verdict {
+    /// The candidate's job.
     pub job: Job,
+    /// Accepted or rejected, and why.
     pub decision: Decision,
     /// `Some("cs_train" | "cs_cal")` when accepted.
     pub split: Option<&'static str>,

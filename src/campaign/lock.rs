@@ -16,14 +16,23 @@ use std::path::{Path, PathBuf};
 /// Why a lock was not taken.
 #[derive(Debug, thiserror::Error)]
 pub enum LockError {
+    /// A live process holds the lock.
     #[error(
         "{} is held by {holder}: another campaign is running on this directory; wait for it or use another --out",
         path.display()
     )]
-    Held { path: PathBuf, holder: String },
+    Held {
+        /// The lock file.
+        path: PathBuf,
+        /// The holder, e.g. `PID 123 on host`.
+        holder: String,
+    },
+    /// Creating, reading or removing the lock file failed.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The lock file.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
 }
@@ -31,7 +40,9 @@ pub enum LockError {
 /// Who holds a lock.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Holder {
+    /// Process id of the holder.
     pub pid: u32,
+    /// Host name of the holder.
     pub host: String,
     /// Start time of the process in clock ticks since boot (`/proc/PID/stat`, field 22).
     pub start: u64,

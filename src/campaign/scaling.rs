@@ -17,14 +17,18 @@ use crate::scene::{AssetLibrary, Scene};
 /// One measured batch.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScalingRun {
+    /// Worker threads.
     pub workers: usize,
+    /// Episodes run.
     pub episodes: usize,
+    /// Episodes that ended `aborted`.
     pub aborted: usize,
     /// Control steps of all episodes (settle steps included).
     pub control_steps: usize,
     /// Policy inferences of all episodes (a camera pair is rendered for each one, when the
     /// policy looks).
     pub inferences: usize,
+    /// Wall time of the batch, seconds.
     pub wall_secs: f64,
     /// User + system CPU time of the whole process during the batch.
     pub cpu_secs: f64,
@@ -33,10 +37,12 @@ pub struct ScalingRun {
 }
 
 impl ScalingRun {
+    /// Episodes per wall-clock second.
     pub fn episodes_per_sec(&self) -> f64 {
         self.episodes as f64 / self.wall_secs
     }
 
+    /// Control steps per wall-clock second.
     pub fn control_steps_per_sec(&self) -> f64 {
         self.control_steps as f64 / self.wall_secs
     }
@@ -183,9 +189,13 @@ pub fn load_average() -> Option<[f64; 3]> {
 /// read back from its records.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Workload {
+    /// Planned rollouts read back.
     pub episodes: usize,
+    /// Of them, episodes labelled `success`.
     pub successes: usize,
+    /// Control steps, over all episodes.
     pub control_steps: usize,
+    /// Policy inferences, over all episodes.
     pub inferences: usize,
 }
 

@@ -24,32 +24,52 @@ const STOP_GRACE: Duration = Duration::from_secs(10);
 /// Errors of starting a policy server.
 #[derive(Debug, thiserror::Error)]
 pub enum ServerError {
+    /// The server command lacks `{port}`; holds the command.
     #[error("--policy-server-cmd `{0}` has no `{{port}}` placeholder")]
     NoPlaceholderInCommand(String),
+    /// The policy address lacks `{port}`; holds the address.
     #[error(
         "policy address `{0}` has no `{{port}}` placeholder; with --policy-server-cmd use e.g. \
          `ws://127.0.0.1:{{port}}`"
     )]
     NoPlaceholderInAddress(String),
+    /// The policy address (with the port filled in) does not parse.
     #[error("policy address `{address}`: {reason}")]
-    Address { address: String, reason: String },
+    Address {
+        /// The address.
+        address: String,
+        /// Why it is rejected.
+        reason: String,
+    },
+    /// No free local port could be found.
     #[error("picking a free port: {0}")]
     Port(std::io::Error),
+    /// The server process could not be started.
     #[error("starting the policy server `{command}`: {source}")]
     Spawn {
+        /// The command.
         command: String,
+        /// The spawn error.
         source: std::io::Error,
     },
+    /// The server exited before the address answered.
     #[error("the policy server `{command}` exited ({status}) before {address} answered")]
     Exited {
+        /// The command.
         command: String,
+        /// Its exit status.
         status: ExitStatus,
+        /// The policy address.
         address: String,
     },
+    /// The server did not answer in time.
     #[error("the policy server `{command}` did not answer on {address} within {timeout_secs} s")]
     Timeout {
+        /// The command.
         command: String,
+        /// The policy address.
         address: String,
+        /// The timeout, seconds.
         timeout_secs: f64,
     },
 }
@@ -141,6 +161,7 @@ pub struct PolicyServerProcess {
     command: String,
     /// The policy address with the port filled in.
     pub address: String,
+    /// The port the server was given.
     pub port: u16,
     /// How long the server took to answer.
     pub startup_secs: f64,

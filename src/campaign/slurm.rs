@@ -22,35 +22,57 @@ use serde::{Deserialize, Serialize};
 /// Errors of writing and submitting the batch scripts.
 #[derive(Debug, thiserror::Error)]
 pub enum SlurmError {
+    /// `--shards` is 0.
     #[error("--shards must be at least 1")]
     NoShards,
+    /// An `--sbatch-arg` does not start with `-` or spans lines; holds it.
     #[error("--sbatch-arg `{0}`: an sbatch option starts with `-` and is one line")]
     BadSbatchArg(String),
+    /// Writing a script or the submissions log failed.
     #[error("{path}: {source}")]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         source: std::io::Error,
     },
+    /// `sbatch` could not be run.
     #[error("running `{command}`: {source} (is Slurm's sbatch on PATH?)")]
     Spawn {
+        /// The command line.
         command: String,
+        /// The spawn error.
         source: std::io::Error,
     },
+    /// `sbatch` exited with an error.
     #[error("`{command}` failed ({status}): {stderr}")]
     Sbatch {
+        /// The command line.
         command: String,
+        /// Its exit status.
         status: String,
+        /// Its standard error.
         stderr: String,
     },
+    /// `sbatch` printed no job id.
     #[error("`{command}` printed `{stdout}`, not a job id")]
-    NoJobId { command: String, stdout: String },
+    NoJobId {
+        /// The command line.
+        command: String,
+        /// What it printed.
+        stdout: String,
+    },
+    /// The array job was submitted but the finalize job was not.
     #[error(
         "the array job {array_job} was submitted, but the finalize job was not: {source}; submit \
          it with `sbatch --dependency=afterok:{array_job} {script}`"
     )]
     FinalizeNotSubmitted {
+        /// The array job's id.
         array_job: String,
+        /// The finalize script, to submit by hand.
         script: String,
+        /// Why its submission failed.
         source: Box<SlurmError>,
     },
 }
@@ -92,9 +114,11 @@ pub struct SlurmSetup {
     pub binary: PathBuf,
     /// The campaign directory (absolute; on the shared filesystem).
     pub dir: PathBuf,
+    /// Number of array tasks (shards).
     pub shards: usize,
     /// Extra `#SBATCH` options for both scripts (`--partition=gpu`, `--gres=gpu:1`, …).
     pub sbatch_args: Vec<String>,
+    /// Campaign options forwarded to every job.
     pub forwarded: Forwarded,
 }
 
@@ -290,12 +314,15 @@ impl SlurmSetup {
 /// One submission, as logged in `DIR/slurm/submissions.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Submission {
+    /// Number of shards.
     pub shards: usize,
     /// The array job id; `None` when no shard had anything left to run.
     pub array_job: Option<String>,
     /// The array indices submitted (`0-2`, `1`, …).
     pub array: Option<String>,
+    /// The finalize job's id.
     pub finalize_job: String,
+    /// Submission time, Unix seconds.
     pub submitted_unix_secs: u64,
 }
 

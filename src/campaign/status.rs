@@ -30,8 +30,11 @@ pub enum RecordState {
 /// Done / aborted / missing counts.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, Serialize)]
 pub struct Tally {
+    /// Jobs with a finished, non-aborted record.
     pub done: usize,
+    /// Jobs whose record is labelled `aborted`.
     pub aborted: usize,
+    /// Jobs with no readable finished record.
     pub missing: usize,
     /// Of the missing: those with a `.partial` file.
     pub partial: usize,
@@ -59,17 +62,24 @@ impl Tally {
 /// A job that still has to run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Pending {
+    /// The job's file stem.
     pub stem: String,
+    /// Its stage, e.g. `src_train`.
     pub stage: &'static str,
+    /// The shard that runs it.
     pub shard: usize,
+    /// What is on disk for it.
     pub state: RecordState,
 }
 
 /// The state of a campaign's rollouts.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Status {
+    /// Planned jobs.
     pub jobs: usize,
+    /// Shards the plan is split into.
     pub shards: usize,
+    /// Over all stages.
     pub total: Tally,
     /// Per stage (plan order of stages).
     pub by_stage: Vec<(&'static str, Tally)>,
