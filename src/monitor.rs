@@ -9,6 +9,8 @@
 //! The score at inference t depends only on the hidden states up to t, so the alarm raised
 //! here is the one `safecast detector score` finds on the recorded episode.
 
+#![warn(missing_docs)]
+
 pub mod alarm_log;
 pub mod bench;
 pub mod proxy;
@@ -44,16 +46,27 @@ pub const KEY_MONITOR: &str = "safecast/monitor";
 /// Monitor errors.
 #[derive(Debug, thiserror::Error)]
 pub enum MonitorError {
+    /// The detector directory does not load.
     #[error("detector {dir}: {source}")]
     Detector {
+        /// The directory, as given.
         dir: String,
+        /// The detector's error.
         #[source]
         source: DetectorError,
     },
+    /// A hidden state's shape does not fit the detector.
     #[error("hidden state of shape {shape:?}: the detector takes [{dim}] or [K, {dim}]")]
-    HiddenShape { shape: Vec<usize>, dim: usize },
+    HiddenShape {
+        /// The shape received.
+        shape: Vec<usize>,
+        /// The detector's hidden dimension D.
+        dim: usize,
+    },
+    /// Scoring with the probe failed.
     #[error(transparent)]
     Probe(#[from] ProbeError),
+    /// `--monitor` with the scripted expert, which has no hidden states.
     #[error("--monitor: the scripted expert has no hidden states to score")]
     NoHiddenStates,
 }
@@ -90,10 +103,13 @@ pub struct Watch {
 pub struct StepScore {
     /// Inference index in the episode.
     pub step: usize,
+    /// The detector's failure score.
     pub score: f32,
+    /// The band δ_t at this inference (`inf` when it never alarms).
     pub threshold: f64,
     /// The episode has alarmed (now or earlier).
     pub alarm: bool,
+    /// Inference index of the episode's first alarm, if any.
     pub first_alarm_step: Option<usize>,
     /// This inference raised the episode's first alarm.
     pub raised: bool,
@@ -175,6 +191,7 @@ impl Watch {
         })
     }
 
+    /// The detector's saved description.
     pub fn info(&self) -> &DetectorInfo {
         self.detector.info()
     }

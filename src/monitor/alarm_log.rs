@@ -24,7 +24,9 @@ pub struct AlarmEvent {
     pub episode: u64,
     /// Inference index in the episode.
     pub step: usize,
+    /// The detector's failure score.
     pub score: f32,
+    /// The band δ_t at this inference.
     pub threshold: f64,
 }
 
@@ -47,9 +49,12 @@ pub struct AlarmLog {
 /// Errors opening the log.
 #[derive(Debug, thiserror::Error)]
 pub enum AlarmLogError {
+    /// Opening or writing the log file failed.
     #[error("{path}: {source}")]
     Io {
+        /// The log file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },

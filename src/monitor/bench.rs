@@ -26,7 +26,9 @@ pub struct Traffic {
     pub image_px: u32,
     /// The upstream `scripted-noise` policy's seed, hidden width and horizon.
     pub seed: u64,
+    /// Hidden width of the upstream policy.
     pub hidden_dim: usize,
+    /// Chunk length of the upstream policy.
     pub horizon: usize,
 }
 
@@ -77,6 +79,7 @@ pub struct RawClient {
 }
 
 impl RawClient {
+    /// Opens a raw openpi connection to `address` and reads its metadata frame.
     pub fn connect(address: &str, cfg: &PolicyConfig) -> Result<RawClient, PolicyError> {
         Ok(RawClient {
             conn: connect_raw(address, cfg)?,
@@ -150,14 +153,19 @@ impl RawClient {
 /// What one client saw.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ClientReport {
+    /// The client's index, from 0.
     pub client: usize,
+    /// Replies received.
     pub replies: usize,
     /// Replies that failed a check (the first few are described in `problems`).
     pub mismatches: usize,
+    /// Descriptions of the first few mismatches.
     pub problems: Vec<String>,
     /// The monitor's id of this client's connection, from the first reply.
     pub connection: Option<u64>,
+    /// Replies that raised an episode's first alarm.
     pub alarms: usize,
+    /// Round-trip time of each request, ms.
     pub latencies_ms: Vec<f64>,
 }
 
@@ -294,7 +302,9 @@ pub fn load(
 /// Paired round trips of the same observations, direct and through the monitor.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Latency {
+    /// Round-trip times straight to the upstream, ms.
     pub direct_ms: Vec<f64>,
+    /// Round-trip times through the monitor, ms.
     pub monitored_ms: Vec<f64>,
     /// The upstream's own `policy_timing.infer_ms` of the direct requests.
     pub upstream_infer_ms: Vec<f64>,

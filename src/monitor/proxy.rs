@@ -81,6 +81,7 @@ pub struct MonitorProxy {
 
 /// A monitor running on a background thread (tests, benches, embedding).
 pub struct MonitorHandle {
+    /// The address the monitor listens on.
     pub addr: SocketAddr,
     shared: Arc<Shared>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -138,6 +139,7 @@ impl MonitorProxy {
         })
     }
 
+    /// The address the listener is bound to.
     pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
         self.listener.local_addr()
     }
