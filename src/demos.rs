@@ -9,6 +9,8 @@
 //! to the job ledger, so a rerun resumes after the last committed job. The LeRobot meta files
 //! are rewritten from the ledger at the end.
 
+#![warn(missing_docs)]
+
 pub mod bench;
 pub mod capture;
 pub mod from_rollouts;
@@ -34,22 +36,51 @@ use store::{DatasetSpec, JobRecord, KeptEpisode};
 /// Errors of a demonstrations run (a failed episode is not an error: it is counted).
 #[derive(Debug, thiserror::Error)]
 pub enum DemoError {
+    /// A file operation failed.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },
+    /// Writing a parquet file failed.
     #[error("{}: writing parquet: {detail}", path.display())]
-    Parquet { path: PathBuf, detail: String },
+    Parquet {
+        /// The parquet file.
+        path: PathBuf,
+        /// The writer's error.
+        detail: String,
+    },
+    /// `--out` holds a dataset made with different settings.
     #[error("refusing --out {}: {detail}", out.display())]
-    Different { out: PathBuf, detail: String },
+    Different {
+        /// The output directory.
+        out: PathBuf,
+        /// What differs.
+        detail: String,
+    },
+    /// The perturbation does not load or resolve.
     #[error("--perturb {id}: {detail}")]
-    Perturb { id: String, detail: String },
+    Perturb {
+        /// The perturbation id or pool.
+        id: String,
+        /// The error.
+        detail: String,
+    },
+    /// Rollouts to convert do not read.
     #[error("{}: {detail}", path.display())]
-    Rollouts { path: PathBuf, detail: String },
+    Rollouts {
+        /// The rollout file or directory.
+        path: PathBuf,
+        /// The error.
+        detail: String,
+    },
+    /// The request leaves no job to run; holds why.
     #[error("nothing to do: {0}")]
     Empty(String),
+    /// A worker thread could not be started.
     #[error("cannot start a worker thread")]
     Spawn(#[source] std::io::Error),
 }
@@ -67,27 +98,38 @@ impl DemoError {
 /// What to generate, as asked on the command line (checked by [`DemoPlan::new`]).
 #[derive(Debug, Clone)]
 pub struct DemoRequest {
+    /// Tasks to demonstrate.
     pub tasks: Vec<Task>,
+    /// Demo inits to run per task.
     pub inits: Vec<usize>,
     /// A perturbation id or pool, with the set it names and the suite it resolves against.
     pub perturb: Option<(String, PerturbationSet, TaskRegistry)>,
+    /// Render settings of both cameras.
     pub cameras: CameraConfig,
+    /// Rotate images by 180° as openpi's LIBERO client does.
     pub rotate_180: bool,
+    /// Which placement seed space; must not be the evaluation one.
     pub seed_space: SeedSpace,
+    /// Drop no-op steps, as OpenVLA's LIBERO conversion does.
     pub skip_noops: bool,
     /// DART noise on the applied actions (0 = none; see [`capture::Dart`]).
     pub dart_noise: f64,
     /// DAgger: a learner drives, the expert labels (see [`capture::Dagger`]).
     pub dagger: Option<store::DaggerSpec>,
+    /// Step budget per episode.
     pub max_steps: usize,
+    /// Output dataset directory.
     pub out: PathBuf,
 }
 
 /// One episode to generate.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DemoJob {
+    /// The task.
     pub task: Task,
+    /// The demo init.
     pub init: usize,
+    /// The perturbation id, if any.
     pub perturbation: Option<String>,
 }
 
@@ -104,16 +146,27 @@ impl DemoJob {
 /// A checked request: the dataset spec and the job list.
 #[derive(Debug, Clone)]
 pub struct DemoPlan {
+    /// The LeRobot dataset's description.
     pub spec: DatasetSpec,
+    /// The jobs, in commit order.
     pub jobs: Vec<DemoJob>,
+    /// Output dataset directory.
     pub out: PathBuf,
+    /// Render settings of both cameras.
     pub cameras: CameraConfig,
+    /// Image preprocessing, as the websocket client does.
     pub preprocess: PreprocessConfig,
+    /// Which placement seed space.
     pub seed_space: SeedSpace,
+    /// Step budget and settle steps.
     pub episode: EpisodeConfig,
+    /// Drop no-op steps.
     pub skip_noops: bool,
+    /// DART noise on the applied actions (0 = none).
     pub dart_noise: f64,
+    /// DAgger settings, if a learner drives.
     pub dagger: Option<store::DaggerSpec>,
+    /// The perturbation set and suite, when any job is perturbed.
     pub perturb: Option<(PerturbationSet, TaskRegistry)>,
 }
 
@@ -224,30 +277,39 @@ impl DemoPlan {
 pub struct Progress {
     /// Jobs finished (resumed ones included) and in total.
     pub done: usize,
+    /// Jobs in total.
     pub total: usize,
     /// Jobs finished by an earlier run.
     pub resumed: usize,
+    /// Episodes kept so far.
     pub kept: usize,
 }
 
 /// Keep counts of one task.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct TaskKeep {
+    /// Episodes kept.
     pub kept: usize,
+    /// Jobs run.
     pub jobs: usize,
 }
 
 /// What a run produced.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DemoSummary {
+    /// Output dataset directory.
     pub out: PathBuf,
+    /// Dataset totals (episodes, frames, tasks).
     pub totals: lerobot::Totals,
     /// Per task name, in suite order of first appearance.
     pub per_task: Vec<(String, TaskKeep)>,
     /// Jobs not kept: (job key, label, reason).
     pub dropped: Vec<(String, String, String)>,
+    /// Jobs finished by an earlier run.
     pub resumed: usize,
+    /// Parquet bytes written in this run.
     pub bytes: u64,
+    /// Steps dropped as no-ops, over all kept episodes.
     pub noops_dropped: usize,
 }
 

@@ -36,7 +36,9 @@ impl Actor for RenderOnly {
 /// Figures of one image size.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BenchFigures {
+    /// Side of both camera images, pixels.
     pub size_px: u32,
+    /// Episodes measured.
     pub episodes: usize,
     /// Bare rollouts (render every step, nothing written) per minute.
     pub rollout_per_min: f64,

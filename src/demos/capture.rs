@@ -270,14 +270,18 @@ impl Actor for RecordingExpert {
 /// One step of a demonstration as stored.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Row {
+    /// What the client would send at this step.
     pub frame: Frame,
+    /// The 8-D `observation/state`.
     pub state: [f32; STATE_DIM],
+    /// The action applied.
     pub actions: [f32; ACTION_DIM],
 }
 
 /// A finished demonstration episode (successful or not).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Demo {
+    /// How the episode ended.
     pub termination: crate::rollout::Termination,
     /// Control steps run.
     pub steps: usize,
@@ -285,6 +289,7 @@ pub struct Demo {
     pub rows: Vec<Row>,
     /// Rows dropped as no-ops.
     pub noops_dropped: usize,
+    /// Wall time, seconds.
     pub wall_secs: f64,
 }
 

@@ -21,10 +21,15 @@ use super::{DemoError, DemoSummary, Finished, KeptRows, Progress};
 /// A checked `--from-rollouts` request.
 #[derive(Debug, Clone)]
 pub struct RolloutsPlan {
+    /// The LeRobot dataset's description.
     pub spec: DatasetSpec,
+    /// The rollout files, in commit order.
     pub files: Vec<PathBuf>,
+    /// Output dataset directory.
     pub out: PathBuf,
+    /// Image preprocessing, as the websocket client does.
     pub preprocess: PreprocessConfig,
+    /// Drop no-op steps.
     pub skip_noops: bool,
 }
 

@@ -85,8 +85,11 @@ pub fn features(size_px: u32, privileged: bool) -> Value {
 /// Totals of a finished dataset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Totals {
+    /// Episodes in the dataset.
     pub episodes: usize,
+    /// Frames over all episodes.
     pub frames: usize,
+    /// Distinct task prompts.
     pub tasks: usize,
 }
 
@@ -132,10 +135,15 @@ pub fn hf_features_metadata(privileged: bool) -> Value {
 /// Running min, max, sum and sum of squares of a vector feature (f64 accumulators).
 #[derive(Debug, Clone, PartialEq)]
 pub struct VectorStats {
+    /// Per-dimension minimum.
     pub min: Vec<f64>,
+    /// Per-dimension maximum.
     pub max: Vec<f64>,
+    /// Per-dimension sum.
     pub sum: Vec<f64>,
+    /// Per-dimension sum of squares.
     pub sum_sq: Vec<f64>,
+    /// Vectors accumulated.
     pub count: u64,
 }
 

@@ -33,9 +33,11 @@ pub struct EncodedRow {
 /// Where an episode sits in the dataset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EpisodePlace {
+    /// The episode's index in the dataset.
     pub episode_index: usize,
     /// Global index of its first frame.
     pub first_index: usize,
+    /// Index of its task in `meta/tasks.jsonl`.
     pub task_index: usize,
 }
 

@@ -28,21 +28,27 @@ pub const FORMAT: &str = "safecast-demos/1";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DatasetSpec {
+    /// Format tag, [`FORMAT`].
     pub format: String,
     /// `expert`, or `rollouts` for `--from-rollouts`.
     pub source: String,
     /// Task names, in order.
     pub tasks: Vec<String>,
+    /// Demo inits run per task.
     pub inits: Vec<usize>,
     /// `--perturb` as given, and the member ids it expands to.
     pub perturb: Option<String>,
+    /// The member ids `perturb` expands to.
     pub members: Vec<String>,
+    /// Side of both camera images, pixels.
     pub image_size_px: u32,
+    /// Render profile name, e.g. `fast`.
     pub render_profile: String,
     /// `PreprocessConfig::rotate_180` of the frames (openpi's client rotation).
     pub rotate_180: bool,
     /// Seed space of the scenes (`demo` unless asked otherwise).
     pub seed_space: String,
+    /// No-op steps were dropped.
     pub skip_noops: bool,
     /// DART noise of the applied actions (absent when 0, as in datasets made before it).
     #[serde(default, skip_serializing_if = "is_zero")]
@@ -50,6 +56,7 @@ pub struct DatasetSpec {
     /// DAgger's learner (absent for the expert's own demonstrations).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dagger: Option<DaggerSpec>,
+    /// Step budget per episode.
     pub max_steps: usize,
     /// For `--from-rollouts`: the rollout files, in order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -72,13 +79,19 @@ pub struct DaggerSpec {
 /// A kept episode, as the ledger records it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct KeptEpisode {
+    /// The episode's index in the dataset.
     pub episode_index: usize,
+    /// Global index of its first frame.
     pub first_index: usize,
+    /// Frames in the episode.
     pub length: usize,
     /// The task text (prompt) and its index in `tasks.jsonl`.
     pub task: String,
+    /// Index of the task in `tasks.jsonl`.
     pub task_index: usize,
+    /// Steps dropped as no-ops.
     pub noops_dropped: usize,
+    /// Size of the episode's parquet file, bytes.
     pub bytes: u64,
     /// The `stats` object of `episodes_stats.jsonl`.
     pub stats: Value,
@@ -89,14 +102,23 @@ pub struct KeptEpisode {
 pub struct JobRecord {
     /// `<task>/<init>[/<perturbation>]` (or the rollout file name).
     pub job: String,
+    /// The task's name.
     pub task_name: String,
+    /// The init.
     pub init: usize,
+    /// The episode seed.
     pub seed: u64,
+    /// The perturbation id, if any.
     pub perturbation: Option<String>,
+    /// Outcome label, e.g. `success`.
     pub label: String,
+    /// Why the episode ended.
     pub reason: String,
+    /// Control steps run.
     pub steps: usize,
+    /// Wall time, seconds.
     pub wall_secs: f64,
+    /// The kept episode; `None` when the job was dropped.
     pub kept: Option<KeptEpisode>,
 }
 
