@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 pub enum Label {
     /// The task was accomplished.
     Success,
-    /// The episode ran out of steps (the positive class).
+    /// The task was not accomplished (the positive class).
     Failure,
 }
 
@@ -287,7 +287,7 @@ pub enum DatasetError {
         /// What is wrong.
         message: String,
     },
-    /// The manifest's format or version is not this one, or the layout is inconsistent.
+    /// The manifest's format or version is not the one this build reads.
     #[error("{path}: {message}")]
     Format {
         /// The file.

@@ -307,7 +307,7 @@ pub struct DemoSummary {
     pub dropped: Vec<(String, String, String)>,
     /// Jobs finished by an earlier run.
     pub resumed: usize,
-    /// Parquet bytes written in this run.
+    /// Parquet bytes of every kept episode (resumed ones included).
     pub bytes: u64,
     /// Steps dropped as no-ops, over all kept episodes.
     pub noops_dropped: usize,

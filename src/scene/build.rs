@@ -94,7 +94,7 @@ pub struct Extent {
 pub struct Scene {
     /// The settled simulation, ready to step.
     pub sim: Sim,
-    /// The task's problem the scene was built from.
+    /// The problem the scene was built from (the perturbed one, if any).
     pub problem: Problem,
     /// The problem's names resolved to model ids.
     pub bodies: Bodies,
