@@ -208,7 +208,7 @@ pub fn measure(library: &AssetLibrary, fragment: &str) -> Result<Extent, SceneEr
         .name_to_id(mujoco_rs::prelude::MjtObjBase::mjOBJ_BODY, "probe")
         .ok_or_else(|| SceneError::Fragment {
             path: library.root().join(fragment),
-            what: "body `{name}` not found".to_string(),
+            what: "has no body `probe` once compiled alone".to_string(),
         })?;
     let (mut radius, mut top) = (0.0f64, 0.0f64);
     let mut hull_points = Vec::new();
