@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # How the shipped weights were made (docs/learned.md, "Training"): clean and DART
 # demonstrations, behaviour cloning, then two DAgger rounds with the scripted expert as the
-# labeller. Every step resumes if rerun. W is a scratch directory (about 6 GB of parquet).
+# labeller, then a third round of two epochs. Every step resumes if rerun. W is a scratch directory (about 6 GB of parquet).
 set -euo pipefail
 W=${W:-/work}
 S=${SAFECAST:-safecast}
@@ -23,5 +23,11 @@ finetune $W/model_bc $W/model_d1 --demos $W/demosE --demos $W/demosF --demos $W/
 # 4. DAgger round 2, from round 1's weights.
 $S demos --task all --inits 160..189 --image-size 128 --jobs 2 --dagger learned:$W/model_d1 --dagger-beta 0.3 --out $W/demosI
 finetune $W/model_d1 $W/model_d2 --demos $W/demosE --demos $W/demosH --demos $W/demosI
-# 5. Ship.
-cp $W/model_d2/model.safetensors $W/model_d2/card.json $W/model_d2/loss.png models/learned/
+# 5. DAgger round 3, from round 2's weights: two epochs on the clean set and this round's
+#    episodes, with the auxiliary (object position) loss weighted 1.0.
+$S demos --task all --inits 190..219 --image-size 128 --jobs 2 --dagger learned:$W/model_d2 --dagger-beta 0.3 --out $W/demosJ
+{ sed 's/^epochs = 1/epochs = 2/; s/^aux_weight = 0.5/aux_weight = 1.0/' models/learned/finetune.toml
+  echo "init_from = \"$W/model_d2\""; } > $W/finetune_model_d3.toml
+$S policy train $W/finetune_model_d3.toml --demos $W/demosE --demos $W/demosJ --out $W/model_d3
+# 6. Ship.
+cp $W/model_d3/model.safetensors $W/model_d3/card.json $W/model_d3/loss.png models/learned/
