@@ -3,6 +3,8 @@
 //! Exit codes (see README): 0 success, 1 a check found problems (e.g. `bddl check`),
 //! 2 an error (bad input, I/O, policy failure) or a usage error.
 
+#![warn(missing_docs)]
+
 pub mod bddl;
 pub mod bench;
 pub mod campaign;
@@ -58,6 +60,7 @@ pub fn load_toml<T: serde::de::DeserializeOwned + Default>(
     toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
 }
 
+/// The command line: the global `-v`/`-q` and one subcommand.
 #[derive(Debug, Parser)]
 #[command(
     name = "safecast",
@@ -65,12 +68,15 @@ pub fn load_toml<T: serde::de::DeserializeOwned + Default>(
     about = "Contrast sets for VLA failure detectors"
 )]
 pub struct Cli {
+    /// `-v` / `-q`, on every verb.
     #[command(flatten)]
     pub verbosity: log::Verbosity,
+    /// The verb.
     #[command(subcommand)]
     pub command: Command,
 }
 
+/// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Parse and check BDDL files.

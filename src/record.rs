@@ -11,6 +11,7 @@ pub mod meta;
 pub mod monitor;
 mod read;
 pub mod schema;
+pub mod trajectory;
 
 use std::collections::BTreeMap;
 use std::fs::File;

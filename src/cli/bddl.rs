@@ -5,12 +5,15 @@ use std::path::PathBuf;
 use crate::bddl;
 use crate::cli::Outcome;
 
+/// Arguments of `safecast bddl`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// The subcommand.
     #[command(subcommand)]
     pub command: BddlCommand,
 }
 
+/// The subcommands of `safecast bddl`.
 #[derive(Debug, clap::Subcommand)]
 pub enum BddlCommand {
     /// Parse and validate BDDL files; prints `FILE: ok` or the error, exits 1 if any fails.
@@ -21,6 +24,7 @@ pub enum BddlCommand {
     },
 }
 
+/// Runs `safecast bddl`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.command {
         BddlCommand::Check { files } => check(&files),

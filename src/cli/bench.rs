@@ -9,8 +9,10 @@ pub mod workers;
 
 use crate::cli::Outcome;
 
+/// Arguments of `safecast bench`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// The subcommand.
     #[command(subcommand)]
     pub target: Target,
 }
@@ -32,6 +34,7 @@ pub enum Target {
     Campaign(campaign::Args),
 }
 
+/// Runs `safecast bench`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.target {
         Target::Trainer(a) => trainer::run(a),

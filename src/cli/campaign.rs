@@ -23,9 +23,11 @@ use crate::cli::Outcome;
 use crate::scene::AssetLibrary;
 use crate::task::default_suite_dir;
 
+/// Arguments of `safecast campaign`.
 #[derive(Debug, clap::Args)]
 #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct Args {
+    /// The subcommand.
     #[command(subcommand)]
     pub command: Option<Command>,
     /// Campaign TOML (`docs/campaign.md`); default: the small built-in campaign.
@@ -33,14 +35,16 @@ pub struct Args {
     /// Campaign directory (created; reused to resume).
     #[arg(long, required = true)]
     pub out: Option<PathBuf>,
-    // Overrides the config's policy address.
+    /// The `--policy` address: overrides the config's policy address.
     #[command(flatten)]
     pub policy: super::flags::PolicyAddr,
+    /// The `--policy-config` file.
     #[command(flatten)]
     pub policy_config: super::flags::PolicyConfigArg,
     /// Run only rollout shard `i/n` (round robin over the plan), then stop.
     #[arg(long)]
     pub shard: Option<String>,
+    /// The `--jobs` worker count.
     #[command(flatten)]
     pub jobs: super::flags::Jobs,
     /// Experiment TOML for the trainer (default: SAFE-MLP, C1–C4).
@@ -52,8 +56,10 @@ pub struct Args {
     /// Stop after rejection and the dataset; train nothing.
     #[arg(long)]
     pub no_experiment: bool,
+    /// The `--perturbations` directory.
     #[command(flatten)]
     pub perturbations: super::flags::PerturbationsDir,
+    /// The `--suite` directory.
     #[command(flatten)]
     pub suite: super::flags::SuiteDir,
     /// Watch every rollout with this saved detector (`docs/monitor.md`); the summary reports
@@ -92,6 +98,7 @@ pub struct Args {
     pub only_missing: bool,
 }
 
+/// The subcommands of `safecast campaign`.
 #[derive(Debug, clap::Subcommand)]
 pub enum Command {
     /// Done, aborted and missing records per stage and shard (and the Slurm jobs' states).
@@ -169,6 +176,7 @@ impl Reporter for Bars {
     }
 }
 
+/// Runs `safecast campaign`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     if let Some(Command::Status(a)) = args.command {
         return status::run(a);

@@ -18,6 +18,7 @@ use crate::task::TaskRegistry;
 /// Largest demo init index accepted (the demo seed space is not limited to 50).
 const MAX_DEMO_INITS: usize = 100_000;
 
+/// Arguments of `safecast demos`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Task index, name, `all`, or a list/range of indices (`0..4`, inclusive).
@@ -64,14 +65,17 @@ pub struct Args {
     /// task text).
     #[arg(long)]
     pub perturb: Option<String>,
+    /// The `--perturbations` directory.
     #[command(flatten)]
     pub perturbations: super::flags::PerturbationsDir,
-    // Only the settings' `rotate_180` is used: the frames are oriented as the websocket
-    // client with that config sends them.
+    /// The `--policy-config` file. Only its `rotate_180` is used: the frames are oriented as
+    /// the websocket client with that config sends them.
     #[command(flatten)]
     pub policy_config: super::flags::PolicyConfigArg,
+    /// The `--jobs` worker count.
     #[command(flatten)]
     pub jobs: super::flags::Jobs,
+    /// The `--suite` directory.
     #[command(flatten)]
     pub suite: super::flags::SuiteDir,
     /// Step budget per episode.
@@ -82,7 +86,9 @@ pub struct Args {
 /// `--seed-space`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SeedSpaceArg {
+    /// The demonstration seed space, disjoint from every evaluation init.
     Demo,
+    /// The evaluation inits' own seeds.
     Eval,
 }
 
@@ -151,6 +157,7 @@ fn progress_bar(len: usize) -> anyhow::Result<ProgressBar> {
     Ok(bar)
 }
 
+/// Runs `safecast demos`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let started = Instant::now();
     let workers = args.jobs.workers();

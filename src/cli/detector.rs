@@ -15,12 +15,15 @@ use crate::eval::experiment::ExperimentConfig;
 use crate::report::plots::{LinePlot, Series, write_line_plot};
 use crate::report::{Band, pct};
 
+/// Arguments of `safecast detector`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// The subcommand.
     #[command(subcommand)]
     pub action: Action,
 }
 
+/// The subcommands of `safecast detector`.
 #[derive(Debug, clap::Subcommand)]
 pub enum Action {
     /// Train and calibrate the detector of one configuration and seed on a dataset, and save it.
@@ -37,6 +40,7 @@ pub enum Action {
         /// Miscoverage α of the band (a successful rollout alarms with probability ≤ α).
         #[arg(long, default_value_t = 0.2)]
         alpha: f64,
+        /// Seed of the probe training (initialisation and batch order).
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Directory to write (`probe.safetensors`, `detector.json`).
@@ -62,6 +66,7 @@ pub enum Action {
     },
 }
 
+/// Runs `safecast detector`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.action {
         Action::Fit {

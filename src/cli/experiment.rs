@@ -10,6 +10,7 @@ use crate::cli::Outcome;
 use crate::dataset::Dataset;
 use crate::eval::experiment::{ExperimentConfig, Progress, run as run_experiment};
 
+/// Arguments of `safecast experiment`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Experiment TOML (defaults: SAFE-MLP, C1–C4, 30 seeds, the paper's α grid).
@@ -47,6 +48,7 @@ pub fn progress_bar() -> impl FnMut(Progress) {
     }
 }
 
+/// Runs `safecast experiment`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let cfg: ExperimentConfig = super::load_toml(args.config.as_ref())?;
     let plan = cfg.plan(args.seeds)?;

@@ -10,12 +10,15 @@ use crate::dataset::from_record::{Conversion, convert};
 use crate::dataset::synth::SynthSpec;
 use crate::dataset::{Dataset, Split};
 
+/// Arguments of `safecast import`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// Where the rollouts come from.
     #[command(subcommand)]
     pub source: Source,
 }
 
+/// Where the rollouts come from.
 #[derive(Debug, clap::Subcommand)]
 pub enum Source {
     /// Import DIR (one `.npz` per rollout plus `index.jsonl`) into the dataset directory OUT.
@@ -50,6 +53,7 @@ pub enum Source {
         /// `demo` (32-d, small) or `paper` (1,024-d × 44 steps, paper-sized splits).
         #[arg(long, value_enum, default_value_t = Preset::Demo)]
         preset: Preset,
+        /// Seed of the generator.
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Write an `import npz` directory (`.npz` + `index.jsonl`) instead of a dataset.
@@ -58,9 +62,12 @@ pub enum Source {
     },
 }
 
+/// Size of the synthetic data.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum Preset {
+    /// 32-d hidden states, small splits.
     Demo,
+    /// 1,024-d × 44 steps, paper-sized splits.
     Paper,
 }
 
@@ -85,6 +92,7 @@ fn describe(ds: &Dataset) -> String {
     )
 }
 
+/// Runs `safecast import`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.source {
         Source::Npz { dir, out } => {

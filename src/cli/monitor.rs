@@ -13,6 +13,7 @@ use crate::monitor::alarm_log::AlarmLog;
 use crate::monitor::proxy::{MonitorProxy, ProxyConfig};
 use crate::policy::{PolicyAddress, PolicyConfig};
 
+/// Arguments of `safecast monitor`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Saved detector (`safecast detector fit --out DIR`, or a campaign's `detector/`).
@@ -33,7 +34,7 @@ pub struct Args {
     /// Drop the hidden state from replies before they reach the client.
     #[arg(long)]
     pub strip_hidden: bool,
-    // Upstream settings: timeouts, API key, `tls_ca_file`, `max_frame_bytes`, `hidden_key`.
+    /// The `--policy-config` file: upstream settings: timeouts, API key, `tls_ca_file`, `max_frame_bytes`, `hidden_key`.
     #[command(flatten)]
     pub policy_config: super::flags::PolicyConfigArg,
     /// Reply key of the hidden state (overrides the config).
@@ -48,6 +49,7 @@ pub struct Args {
     pub max_connections: usize,
 }
 
+/// Runs `safecast monitor`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     // A client waits on each connection: two quick attempts, not five.
     let mut policy = args.policy_config.load_or(PolicyConfig {

@@ -11,8 +11,10 @@ use crate::perturb::{
 };
 use crate::task::{TaskRegistry, default_suite_dir};
 
+/// Arguments of `safecast perturb`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// The subcommand.
     #[command(subcommand)]
     pub command: PerturbCommand,
 }
@@ -31,35 +33,43 @@ pub struct Dirs {
     pub assets: Option<PathBuf>,
 }
 
+/// The subcommands of `safecast perturb`.
 #[derive(Debug, clap::Subcommand)]
 pub enum PerturbCommand {
     /// List every perturbation and pool: id, family, members or description, file.
     List {
+        /// The suite and perturbation directories.
         #[command(flatten)]
         dirs: Dirs,
     },
     /// Parse each file and resolve it against every task; one line per file, exit 1 on failure.
     Check {
+        /// Perturbation files to check.
         #[arg(required = true)]
         files: Vec<PathBuf>,
+        /// The suite and perturbation directories.
         #[command(flatten)]
         dirs: Dirs,
     },
     /// Write the anti-goal companion BDDL file of a task (by index or name).
     AntiGoal {
+        /// Task index or name.
         task: String,
+        /// BDDL file to write.
         #[arg(long)]
         out: PathBuf,
         /// Anti-goal perturbation or pool to use (default: the `anti_goal` pool, else the
         /// paper's defaults).
         #[arg(long, default_value = "anti_goal")]
         id: String,
+        /// The suite and perturbation directories.
         #[command(flatten)]
         dirs: Dirs,
     },
     /// Place a distractor perturbation over tasks × inits, check the nominal path stays clear
     /// and run the scripted expert: prints the per-task table; exit 1 on any violation.
     Sweep {
+        /// Distractor perturbation or pool.
         #[arg(default_value = "distractor")]
         id: String,
         /// Inits per task (from 0).
@@ -68,32 +78,40 @@ pub enum PerturbCommand {
         /// Task index or name; all tasks when absent.
         #[arg(long)]
         task: Option<String>,
+        /// Worker threads.
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        /// The suite and perturbation directories.
         #[command(flatten)]
         dirs: Dirs,
     },
     /// The first agentview frame of the source and of the variation, side by side, with the
     /// prompt underneath (a pool shows every member).
     Show {
+        /// Perturbation or pool id.
         id: String,
         /// Task index or name.
         #[arg(long, default_value = "0")]
         task: String,
+        /// Init index.
         #[arg(long, default_value_t = 0)]
         init: usize,
+        /// PNG file to write.
         #[arg(long)]
         out: PathBuf,
         /// Square frame size in pixels.
         #[arg(long, default_value_t = 256)]
         size: u32,
+        /// Camera: `agentview` or `eye_in_hand`.
         #[arg(long, default_value = "agentview")]
         camera: String,
+        /// The suite and perturbation directories.
         #[command(flatten)]
         dirs: Dirs,
     },
 }
 
+/// Runs `safecast perturb`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.command {
         PerturbCommand::List { dirs } => list(&dirs),

@@ -9,11 +9,13 @@ use anyhow::Context as _;
 use crate::cli::Outcome;
 use crate::policy::{self, Image, Observation, libero_state, preprocess};
 
+/// Arguments of `safecast ping`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    // The policy (default: the settings file's `address`).
+    /// The `--policy` address: the policy (default: the settings file's `address`).
     #[command(flatten)]
     pub policy: super::flags::PolicyAddr,
+    /// The `--policy-config` file.
     #[command(flatten)]
     pub policy_config: super::flags::PolicyConfigArg,
     /// The former name of `--policy-config`.
@@ -30,6 +32,7 @@ pub struct Args {
     pub json: bool,
 }
 
+/// Runs `safecast ping`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let cfg = super::flags::PolicyConfigArg {
         policy_config: args

@@ -11,12 +11,15 @@ use crate::cli::Outcome;
 use crate::policy::learned::train::{TrainFile, TrainProgress, train};
 use crate::policy::learned::{Card, lerobot};
 
+/// Arguments of `safecast policy`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// The subcommand.
     #[command(subcommand)]
     pub command: Command,
 }
 
+/// The subcommands of `safecast policy`.
 #[derive(Debug, clap::Subcommand)]
 pub enum Command {
     /// Train the learned policy (resumes from a checkpoint in --out).
@@ -28,6 +31,7 @@ pub enum Command {
     },
 }
 
+/// Arguments of `safecast policy train`.
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
     /// Optional TOML with `[train]` and `[net]` tables (defaults: `docs/learned.md`).
@@ -151,6 +155,7 @@ fn train_cmd(args: TrainArgs) -> anyhow::Result<Outcome> {
     Ok(Outcome::Ok)
 }
 
+/// Runs `safecast policy`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.command {
         Command::Train(a) => train_cmd(a),

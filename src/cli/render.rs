@@ -13,6 +13,7 @@ use crate::rollout::sheet::{SheetSpec, first_frame, variations_sheet};
 use crate::scene::{self, AssetLibrary, SceneOptions};
 use crate::task::TaskRegistry;
 
+/// Arguments of `safecast render`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Task index or name (ignored with --sheet, which shows all tasks).
@@ -36,6 +37,7 @@ pub struct Args {
     /// A contact sheet of the first frames of all tasks, from both cameras.
     #[arg(long)]
     pub sheet: bool,
+    /// The `--suite` directory.
     #[command(flatten)]
     pub suite: super::flags::SuiteDir,
     /// With --sheet: a variations sheet of this perturbation or pool for --task/--init
@@ -66,6 +68,7 @@ pub fn sheet_with_bar(
     Ok(sheet)
 }
 
+/// Runs `safecast render`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let reg = TaskRegistry::load(&args.suite.dir())?;
     let library = AssetLibrary::bundled();

@@ -20,6 +20,7 @@ use crate::rollout::{EpisodeConfig, Label};
 use crate::scene::{AssetLibrary, INITS_PER_TASK};
 use crate::task::TaskRegistry;
 
+/// Arguments of `safecast rollout`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Task index, name, `all`, or a list/range of indices (e.g. `0..4`, inclusive).
@@ -28,9 +29,10 @@ pub struct Args {
     /// Init index, `all`, or a list/range (`0..9`, inclusive).
     #[arg(long, default_value = "0")]
     pub init: String,
-    // The policy (default `scripted`).
+    /// The `--policy` address: the policy (default `scripted`).
     #[command(flatten)]
     pub policy: super::flags::PolicyAddr,
+    /// The `--policy-config` file.
     #[command(flatten)]
     pub policy_config: super::flags::PolicyConfigArg,
     /// Replan every K steps (overrides the config; default 5).
@@ -54,6 +56,7 @@ pub struct Args {
     /// Run under a perturbation id or pool (each pool member is its own episode).
     #[arg(long)]
     pub perturb: Option<String>,
+    /// The `--perturbations` directory.
     #[command(flatten)]
     pub perturbations: super::flags::PerturbationsDir,
     /// Write every episode as `<task>_<init>_<seed>.mcap` into this directory.
@@ -81,6 +84,7 @@ pub struct Args {
     /// Worker threads (default: all cores). Each worker holds its own policy connection.
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// The `--suite` directory.
     #[command(flatten)]
     pub suite: super::flags::SuiteDir,
     /// Step budget per episode.
@@ -105,8 +109,11 @@ const DEFAULT_POLICY: &str = "scripted";
 /// How recorded frames are encoded.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum FrameFormat {
+    /// PNG (`foxglove.CompressedImage`).
     Png,
+    /// JPEG (`foxglove.CompressedImage`).
     Jpeg,
+    /// Raw RGB8 (`foxglove.RawImage`).
     Raw,
 }
 
@@ -167,6 +174,7 @@ fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
     })
 }
 
+/// Runs `safecast rollout`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let reg = TaskRegistry::load(&args.suite.dir())?;
     let tasks = select_tasks(&reg, &args.task)?;

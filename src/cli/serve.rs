@@ -11,10 +11,11 @@ use crate::cli::Outcome;
 use crate::policy::server::{PolicyFactory, PolicyServer, ServerConfig};
 use crate::policy::{self, PolicyAddress};
 
+/// Arguments of `safecast serve`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    // The in-process policy to serve: `learned` (the shipped weights), `learned:DIR` or
-    // `scripted-noise` (the default).
+    /// The in-process policy to serve: `learned` (the shipped weights), `learned:DIR` or
+    /// `scripted-noise` (the default).
     #[command(flatten)]
     pub policy: super::flags::PolicyAddr,
     /// Port; 0 picks a free one (the address is printed on stdout).
@@ -23,7 +24,7 @@ pub struct Args {
     /// Interface to bind.
     #[arg(long, default_value = "127.0.0.1")]
     pub host: String,
-    // Settings used: seed, hidden_dim, horizon, hidden_key.
+    /// The `--policy-config` file; its seed, hidden_dim, horizon and hidden_key are used.
     #[command(flatten)]
     pub policy_config: super::flags::PolicyConfigArg,
     /// The former name of `--policy-config`.
@@ -37,6 +38,7 @@ pub struct Args {
     pub hidden_key: Option<String>,
 }
 
+/// Runs `safecast serve`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let mut cfg = super::flags::PolicyConfigArg {
         policy_config: args

@@ -5,12 +5,15 @@ use std::path::PathBuf;
 use crate::cli::Outcome;
 use crate::task::{TaskRegistry, default_suite_dir};
 
+/// Arguments of `safecast tasks`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
+    /// The subcommand.
     #[command(subcommand)]
     pub command: TasksCommand,
 }
 
+/// The subcommands of `safecast tasks`.
 #[derive(Debug, clap::Subcommand)]
 pub enum TasksCommand {
     /// Print index, name and prompt of each task, tab-separated.
@@ -21,6 +24,7 @@ pub enum TasksCommand {
     },
 }
 
+/// Runs `safecast tasks`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.command {
         TasksCommand::List { dir } => {

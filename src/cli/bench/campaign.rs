@@ -18,6 +18,7 @@ use crate::policy::PolicyConfig;
 use crate::render::RenderProfile;
 use crate::scene::{AssetLibrary, SceneOptions};
 
+/// Arguments of `safecast bench campaign`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Campaign config (default: the built-in default campaign). `examples/campaign_bench.toml`
@@ -33,6 +34,7 @@ pub struct Args {
     /// directory, removed at the end).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The `--jobs` worker count.
     #[command(flatten)]
     pub jobs: crate::cli::flags::Jobs,
 }
@@ -130,6 +132,7 @@ fn load_text() -> String {
     })
 }
 
+/// Runs `safecast bench campaign`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     anyhow::ensure!(!args.policies.is_empty(), "--policies is empty");
     let library = AssetLibrary::bundled();

@@ -12,6 +12,7 @@ use crate::rollout::select::select_tasks;
 use crate::scene::{AssetLibrary, SeedSpace};
 use crate::task::TaskRegistry;
 
+/// Arguments of `safecast bench demos`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Image sizes (px), comma-separated.
@@ -28,6 +29,7 @@ pub struct Args {
     pub jobs: Option<usize>,
 }
 
+/// Runs `safecast bench demos`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let reg = TaskRegistry::load_default()?;
     let tasks: Vec<_> = select_tasks(&reg, &args.task)?

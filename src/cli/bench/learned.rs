@@ -7,6 +7,7 @@ use crate::policy::learned::bench::{inference_ms, training_samples_per_sec};
 use crate::policy::learned::model::NetShape;
 use crate::policy::learned::{Model, shipped_dir};
 
+/// Arguments of `safecast bench learned`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Model directory for the inference figure (default: the shipped weights).
@@ -23,6 +24,7 @@ pub struct Args {
     pub inferences: usize,
 }
 
+/// Runs `safecast bench learned`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let dir = args.model.unwrap_or_else(shipped_dir);
     let shape = match Model::load(&dir) {

@@ -20,6 +20,7 @@ use crate::monitor::proxy::{MonitorProxy, ProxyConfig};
 use crate::policy::server::{PolicyFactory, PolicyServer, ServerConfig};
 use crate::policy::{Policy, PolicyConfig};
 
+/// Arguments of `safecast bench monitor`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Width D of the upstream's hidden state (pi0's PaliGemma: 2,048; OpenVLA: 4,096).
@@ -86,6 +87,7 @@ fn scoring_cost_us(watch: &Watch, t: &Traffic) -> f64 {
     median(&times)
 }
 
+/// Runs `safecast bench monitor`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     anyhow::ensure!(args.inferences >= 10, "--inferences must be at least 10");
     let t0 = Instant::now();

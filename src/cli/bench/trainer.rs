@@ -13,6 +13,7 @@ use crate::dataset::synth::SynthSpec;
 use crate::eval::experiment::{ExperimentConfig, run as run_experiment};
 use crate::probe::ProbeKind;
 
+/// Arguments of `safecast bench trainer`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Seeds.
@@ -32,9 +33,12 @@ pub struct Args {
     pub data_seed: u64,
 }
 
+/// Which probe to time.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum Kind {
+    /// SAFE-MLP.
     Mlp,
+    /// SAFE-LSTM.
     Lstm,
 }
 
@@ -66,6 +70,7 @@ pub fn peak_rss_mib() -> Option<f64> {
     Some(kb / 1024.0)
 }
 
+/// Runs `safecast bench trainer`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let t_all = Instant::now();
     let threads = candle_core::utils::get_num_threads();

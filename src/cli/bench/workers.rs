@@ -20,6 +20,7 @@ use crate::rollout::select::parse_indices;
 use crate::scene::{AssetLibrary, INITS_PER_TASK, SceneOptions};
 use crate::task::TaskRegistry;
 
+/// Arguments of `safecast bench workers`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Tasks of the episodes (indices or ranges, as in campaigns).
@@ -100,6 +101,7 @@ fn print_runs(workers: &[usize], runs: &[Vec<ScalingRun>], raw_steps: f64, raw_p
     }
 }
 
+/// Runs `safecast bench workers`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let reg = TaskRegistry::load_default()?;
     let tasks =

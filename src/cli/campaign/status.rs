@@ -9,6 +9,7 @@ use crate::campaign::slurm::{JobState, query_states, shard_states, submissions};
 use crate::campaign::status::{RecordState, Status, Tally, observe, tally};
 use crate::cli::Outcome;
 
+/// Arguments of `safecast campaign status`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Campaign directory (holds `campaign.toml`).
@@ -44,6 +45,7 @@ fn cell(t: &Tally) -> String {
     format!("{}/{}/{}", t.done, t.aborted, t.missing)
 }
 
+/// Runs `safecast campaign status`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let config = args.dir.join("campaign.toml");
     anyhow::ensure!(
