@@ -10,10 +10,11 @@
 //! The pure core (`bddl`, `dtw`, `conformal`, `eval`, …) does no I/O; MuJoCo, sockets and
 //! files stay at the edges.
 
-// The habits, made mechanical: no unwrap/expect in library code (tests may), and a
-// `// SAFETY:` comment on every unsafe block.
+// The habits, made mechanical: no unwrap/expect in library code (tests may), a
+// `// SAFETY:` comment on every unsafe block, and a doc comment on every public item.
 #![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used))]
 #![deny(clippy::undocumented_unsafe_blocks)]
+#![warn(missing_docs)]
 
 pub mod bddl;
 pub mod campaign;
