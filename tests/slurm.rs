@@ -628,7 +628,7 @@ fn slurm_campaigns_match_local_runs_and_recover_a_failed_shard() {
     // Every policy server the shards started is gone (finalize had nothing to run).
     let pids: Vec<&str> = logs
         .lines()
-        .filter_map(|l| l.strip_prefix("policy server: pid "))
+        .filter_map(|l| l.split_once("policy server: pid ").map(|(_, rest)| rest))
         .filter_map(|r| r.split_whitespace().next())
         .collect();
     assert_eq!(pids.len(), 3, "shards 0 and 2, then 1 again: {logs}");
