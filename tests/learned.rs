@@ -69,9 +69,15 @@ fn shipped_weights_give_the_same_episodes_in_process_and_over_the_websocket() {
     let a = same_over_the_websocket("0,7", "3", "40");
     assert_eq!(a.len(), 2);
     for x in &a {
-        // The learned policy asks to replan every step (its metadata's `replan_every`), and the
-        // websocket client honours that from the server's metadata frame.
-        assert_eq!(x.hidden.len(), 40, "an inference at every step");
+        // The learned policy asks to replan every 5 steps with temporal ensembling (its
+        // metadata's `replan_every` and `temporal_ensemble`); the websocket client honours
+        // both from the server's metadata frame, and the episodes above came out the same.
+        assert_eq!(x.hidden.len(), 8, "an inference every 5 steps");
+        assert_eq!(x.meta.policy_metadata["replan_every"], 5);
+        let m = x.meta.policy_metadata["temporal_ensemble"]
+            .as_f64()
+            .unwrap();
+        assert!((m - 0.01).abs() < 1e-6, "temporal_ensemble {m}");
         // The policy acts: the hand moves.
         let (p0, p1) = (x.steps[0].ee_pos_m, x.steps[39].ee_pos_m);
         let moved: f64 = (0..3).map(|k| (p0[k] - p1[k]).abs()).sum();

@@ -38,6 +38,10 @@ pub struct Args {
     /// Replan every K steps (overrides the config; default 5).
     #[arg(long)]
     pub replan: Option<usize>,
+    /// Temporal ensembling of chunks: a decay m (weight `exp(-m·i)`, i = 0 the oldest
+    /// prediction) or `off` (overrides the config and the policy's metadata).
+    #[arg(long)]
+    pub ensemble: Option<crate::policy::config::Ensemble>,
     /// Seed of seeded policies (overrides the config).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -132,6 +136,9 @@ fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
     if let Some(k) = args.replan {
         anyhow::ensure!(k >= 1, "--replan must be at least 1");
         policy_cfg.replan_every = Some(k);
+    }
+    if let Some(e) = args.ensemble {
+        policy_cfg.ensemble = Some(e);
     }
     if let Some(s) = args.seed {
         policy_cfg.seed = s;

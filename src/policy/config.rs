@@ -12,6 +12,7 @@
 //! max_frame_bytes = 67108864
 //! hidden_key = "hidden_state"
 //! replan_every = 5
+//! temporal_ensemble = 0.01  # or "off"; default: the policy's metadata
 //! image_size = 224          # 0 keeps the rendered size
 //! rotate_180 = true
 //! unnorm_key = "libero_spatial"   # OpenVLA REST only
@@ -59,6 +60,8 @@ pub struct PolicyConfigFile {
     pub hidden_key: Option<String>,
     /// Steps played per chunk.
     pub replan_every: Option<usize>,
+    /// Temporal ensembling: a decay m or `"off"` (see [`Ensemble`]).
+    pub temporal_ensemble: Option<EnsembleValue>,
     /// Side of the square images sent, pixels, at most [`MAX_IMAGE_SIZE_PX`].
     pub image_size: Option<u32>,
     /// Rotate images by 180° before sending (openpi's LIBERO client does).
@@ -199,6 +202,13 @@ impl PolicyConfigFile {
             max_frame_bytes: self.max_frame_bytes.unwrap_or(d.max_frame_bytes),
             hidden_key,
             replan_every,
+            ensemble: match &self.temporal_ensemble {
+                None => None,
+                Some(v) => Some(
+                    v.resolve()
+                        .map_err(|e| err(format!("temporal_ensemble: {e}")))?,
+                ),
+            },
             preprocess: PreprocessConfig {
                 rotate_180: self.rotate_180.unwrap_or(d.preprocess.rotate_180),
                 size: match self.image_size {
@@ -239,6 +249,9 @@ pub struct PolicyConfig {
     /// Steps played per chunk; `None` takes the policy's own preference (its metadata's
     /// `replan_every`, see [`PolicyConfig::replan_for`]).
     pub replan_every: Option<usize>,
+    /// Temporal ensembling of chunks; `None` takes the policy's own preference (see
+    /// [`PolicyConfig::ensemble_for`]).
+    pub ensemble: Option<Ensemble>,
     /// Image preprocessing before sending.
     pub preprocess: PreprocessConfig,
     /// OpenVLA `unnorm_key`.
@@ -253,7 +266,7 @@ pub struct PolicyConfig {
 
 impl PolicyConfig {
     /// Steps played per chunk: the configured value, else the policy's metadata
-    /// `replan_every` (the learned policy asks for 1), else [`super::DEFAULT_REPLAN_EVERY`].
+    /// `replan_every` (the learned policy asks for 5), else [`super::DEFAULT_REPLAN_EVERY`].
     pub fn replan_for(&self, metadata: &serde_json::Value) -> usize {
         self.replan_every
             .or_else(|| {
@@ -264,6 +277,69 @@ impl PolicyConfig {
                     .filter(|k| (1..=super::MAX_CHUNK_ROWS).contains(k))
             })
             .unwrap_or(super::DEFAULT_REPLAN_EVERY)
+    }
+
+    /// Temporal-ensemble decay: the configured choice, else the policy's metadata
+    /// `temporal_ensemble` (a finite number), else none.
+    pub fn ensemble_for(&self, metadata: &serde_json::Value) -> Option<f32> {
+        match self.ensemble {
+            Some(Ensemble::Off) => None,
+            Some(Ensemble::Decay(m)) => Some(m),
+            None => metadata
+                .get("temporal_ensemble")
+                .and_then(serde_json::Value::as_f64)
+                .map(|m| m as f32)
+                .filter(|m| m.is_finite() && m.abs() <= MAX_ENSEMBLE_DECAY),
+        }
+    }
+}
+
+/// `temporal_ensemble` as written: a number or a string.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(untagged)]
+pub enum EnsembleValue {
+    /// A decay m.
+    Decay(f64),
+    /// `"off"` (or a number in quotes).
+    Text(String),
+}
+
+impl EnsembleValue {
+    fn resolve(&self) -> Result<Ensemble, String> {
+        match self {
+            Self::Decay(m) => m.to_string().parse(),
+            Self::Text(t) => t.parse(),
+        }
+    }
+}
+
+/// Largest |m| of a temporal-ensemble decay.
+pub const MAX_ENSEMBLE_DECAY: f32 = 10.0;
+
+/// Temporal ensembling of action chunks (ACT): each step plays the weighted mean of every
+/// chunk's prediction for it, weight `exp(-m·i)`, i = 0 for the oldest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Ensemble {
+    /// Play chunks as they come.
+    Off,
+    /// Ensemble with decay m.
+    Decay(f32),
+}
+
+impl std::str::FromStr for Ensemble {
+    type Err = String;
+
+    /// `off`, or a decay m with |m| ≤ [`MAX_ENSEMBLE_DECAY`].
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s.eq_ignore_ascii_case("off") {
+            return Ok(Self::Off);
+        }
+        match s.parse::<f32>() {
+            Ok(m) if m.is_finite() && m.abs() <= MAX_ENSEMBLE_DECAY => Ok(Self::Decay(m)),
+            _ => Err(format!(
+                "`{s}` is neither `off` nor a decay between -{MAX_ENSEMBLE_DECAY} and {MAX_ENSEMBLE_DECAY}"
+            )),
+        }
     }
 }
 
@@ -280,6 +356,7 @@ impl Default for PolicyConfig {
             max_frame_bytes: 64 << 20,
             hidden_key: "hidden_state".into(),
             replan_every: None,
+            ensemble: None,
             preprocess: PreprocessConfig::default(),
             unnorm_key: Some("libero_spatial".into()),
             seed: 0,
@@ -427,6 +504,31 @@ impl PolicyAddress {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn temporal_ensemble_from_file_flag_or_metadata() {
+        let resolve = |text: &str| {
+            PolicyConfigFile::parse(text, "p.toml").and_then(|f| f.resolve("p.toml", |_| None))
+        };
+        let meta = serde_json::json!({"temporal_ensemble": 0.5});
+        let c = resolve("[policy]\ntemporal_ensemble = 0.25\n").unwrap();
+        assert_eq!(c.ensemble, Some(Ensemble::Decay(0.25)));
+        assert_eq!(c.ensemble_for(&meta), Some(0.25));
+        let c = resolve("[policy]\ntemporal_ensemble = \"off\"\n").unwrap();
+        assert_eq!(c.ensemble_for(&meta), None);
+        let c = resolve("[policy]\n").unwrap();
+        assert_eq!(c.ensemble_for(&meta), Some(0.5));
+        assert_eq!(c.ensemble_for(&serde_json::json!({})), None);
+        assert_eq!(
+            c.ensemble_for(&serde_json::json!({"temporal_ensemble": 1e9})),
+            None
+        );
+        let e = resolve("[policy]\ntemporal_ensemble = \"sometimes\"\n").unwrap_err();
+        assert!(e.to_string().contains("temporal_ensemble"), "{e}");
+        assert!(resolve("[policy]\ntemporal_ensemble = 50.0\n").is_err());
+        assert_eq!("-0.1".parse::<Ensemble>(), Ok(Ensemble::Decay(-0.1)));
+        assert!("nan".parse::<Ensemble>().is_err());
+    }
 
     #[test]
     fn parses_addresses() {

@@ -313,9 +313,16 @@ pub fn cached_model(dir: &Path) -> Result<Arc<Model>, LearnedError> {
 }
 
 /// Steps of each chunk the learned policy asks to be played (its metadata's `replan_every`,
-/// which clients use unless configured otherwise). It is trained on closed-loop DAgger states
-/// and replans at every step: played 5 steps open-loop, its chunks drift (docs/learned.md).
-pub const REPLAN_EVERY: usize = 1;
+/// which clients use unless configured otherwise). Played 5 steps open-loop without
+/// ensembling its chunks drift; with [`TEMPORAL_ENSEMBLE`] replanning every 5 steps does as
+/// well as every 2 (docs/learned.md).
+pub const REPLAN_EVERY: usize = 5;
+
+/// Temporal-ensemble decay the learned policy asks for (its metadata's `temporal_ensemble`,
+/// ACT's m): each step plays the mean of every chunk's prediction for it, weight `exp(-m·i)`
+/// with i = 0 the oldest. It took source success from 47 to 86 of 100 episodes
+/// (docs/learned.md).
+pub const TEMPORAL_ENSEMBLE: f32 = 0.01;
 
 /// The learned policy behind the [`Policy`] trait.
 #[derive(Debug, Clone)]
@@ -359,6 +366,7 @@ impl Policy for LearnedPolicy {
             "hidden_dim": c.net.hidden_dim,
             "action_horizon": c.net.horizon,
             "replan_every": REPLAN_EVERY,
+            "temporal_ensemble": TEMPORAL_ENSEMBLE,
             "image_px": c.net.image_px,
         })
     }

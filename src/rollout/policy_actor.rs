@@ -48,9 +48,11 @@ impl PolicyActor {
         cameras: Option<CameraConfig>,
         record_images: bool,
     ) -> Self {
-        let replan_every = cfg.replan_for(&policy.metadata());
+        let metadata = policy.metadata();
+        let replan_every = cfg.replan_for(&metadata);
+        let ensemble = cfg.ensemble_for(&metadata);
         Self {
-            policy: ChunkedPolicy::new(policy, replan_every),
+            policy: ChunkedPolicy::new(policy, replan_every).with_ensemble(ensemble),
             replan_every,
             preprocess: cfg.preprocess,
             camera_cfg: cameras,
