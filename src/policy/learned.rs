@@ -320,8 +320,8 @@ pub const REPLAN_EVERY: usize = 5;
 
 /// Temporal-ensemble decay the learned policy asks for (its metadata's `temporal_ensemble`,
 /// ACT's m): each step plays the mean of every chunk's prediction for it, weight `exp(-m·i)`
-/// with i = 0 the oldest. It took source success from 47 to 86 of 100 episodes
-/// (docs/learned.md).
+/// with i = 0 the oldest. On 100 source episodes it took the shipped weights from 38 to 79
+/// successes, and the DAgger weights d3 from 47 to 86 (docs/learned.md).
 pub const TEMPORAL_ENSEMBLE: f32 = 0.01;
 
 /// The learned policy behind the [`Policy`] trait.
