@@ -87,6 +87,44 @@ fn shipped_weights_give_the_same_episodes_in_process_and_over_the_websocket() {
     assert_ne!(a[0].hidden[1].hidden.data, a[1].hidden[1].hidden.data);
 }
 
+#[test]
+fn ensembling_changes_the_actions_only_where_chunks_overlap() {
+    // Replanning every 5 steps with 10-action chunks, steps 0–4 are covered by one chunk and
+    // every later step by two: `--ensemble off` must agree on the first five actions only.
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let o = safecast()
+            .args(["rollout", "--policy", "learned", "--json", "--out"])
+            .arg(&out)
+            .args(["--task", "0", "--init", "40", "--max-steps", "12"])
+            .args(["--image-size", "128", "--jobs", "1"])
+            .args(extra)
+            .output()
+            .unwrap();
+        assert_ok(&o);
+        records(&out).remove(0)
+    };
+    let ensembled = run("ensembled", &[]);
+    let plain = run("plain", &["--ensemble", "off"]);
+    let actions = |r: &RolloutRecord| r.steps.iter().map(|s| s.action).collect::<Vec<_>>();
+    let (a, b) = (actions(&ensembled), actions(&plain));
+    assert_eq!(a.len(), 12);
+    assert_eq!(a[..5], b[..5], "one chunk covers steps 0-4");
+    assert_ne!(a[5], b[5], "two chunks cover step 5");
+
+    let o = safecast()
+        .args(["rollout", "--policy", "learned", "--ensemble", "sometimes"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--ensemble") && err.contains("sometimes"),
+        "{err}"
+    );
+}
+
 /// Whole episodes of every task (`cargo test --release --test learned -- --ignored`; about
 /// 2 minutes): the labels and every action agree over RPC, successes and failures alike.
 #[test]
