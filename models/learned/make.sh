@@ -13,5 +13,6 @@ $S demos --task all --inits 0..59 --image-size 128 --jobs 2 --out $W/demosE
 $S demos --task all --inits 60..99 --image-size 128 --jobs 2 --dart-noise 0.1 --out $W/demosF
 # 2. Behaviour cloning, 3 epochs (1,642 s in session 7).
 $S policy train models/learned/train.toml --demos $W/demosE --demos $W/demosF --out $W/model_bc
-# 3. Ship.
+# 3. Ship (SHIP=0 stops before this; make_dagger.sh starts from $W/model_bc).
+[ "${SHIP:-1}" = 0 ] && exit 0
 cp $W/model_bc/model.safetensors $W/model_bc/card.json $W/model_bc/loss.png models/learned/

@@ -8,11 +8,8 @@ set -euo pipefail
 W=${W:-/work}
 S=${SAFECAST:-safecast}
 cd "$(dirname "$0")/../.."
-# 1. Demonstrations: 571 of 600 clean episodes kept, 238 of 400 with DART noise.
-$S demos --task all --inits 0..59 --image-size 128 --jobs 2 --out $W/demosE
-$S demos --task all --inits 60..99 --image-size 128 --jobs 2 --dart-noise 0.1 --out $W/demosF
-# 2. Behaviour cloning, 3 epochs.
-$S policy train models/learned/train.toml --demos $W/demosE --demos $W/demosF --out $W/model_bc
+# 1–2. make.sh's demonstrations and behaviour cloning, into $W/model_bc (not shipped).
+SHIP=0 W=$W SAFECAST=$S bash models/learned/make.sh
 # 3. DAgger round 1: the cloned policy drives (the expert takes 30% of the steps) and the
 #    expert labels; fine-tune on everything so far.
 $S demos --task all --inits 130..159 --image-size 128 --jobs 2 --dagger learned:$W/model_bc --dagger-beta 0.3 --replan 1 --out $W/demosH

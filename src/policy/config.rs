@@ -282,15 +282,14 @@ impl PolicyConfig {
     /// Temporal-ensemble decay: the configured choice, else the policy's metadata
     /// `temporal_ensemble` (a finite number), else none.
     pub fn ensemble_for(&self, metadata: &serde_json::Value) -> Option<f32> {
-        match self.ensemble {
-            Some(Ensemble::Off) => None,
-            Some(Ensemble::Decay(m)) => Some(m),
-            None => metadata
-                .get("temporal_ensemble")
-                .and_then(serde_json::Value::as_f64)
-                .map(|m| m as f32)
-                .filter(|m| m.is_finite() && m.abs() <= MAX_ENSEMBLE_DECAY),
-        }
+        self.ensemble
+            .or_else(|| {
+                metadata
+                    .get("temporal_ensemble")
+                    .and_then(serde_json::Value::as_f64)
+                    .and_then(Ensemble::decay)
+            })
+            .and_then(Ensemble::as_decay)
     }
 }
 
@@ -307,7 +306,7 @@ pub enum EnsembleValue {
 impl EnsembleValue {
     fn resolve(&self) -> Result<Ensemble, String> {
         match self {
-            Self::Decay(m) => m.to_string().parse(),
+            Self::Decay(m) => Ensemble::decay(*m).ok_or_else(|| out_of_range(&m.to_string())),
             Self::Text(t) => t.parse(),
         }
     }
@@ -334,13 +333,32 @@ impl std::str::FromStr for Ensemble {
         if s.eq_ignore_ascii_case("off") {
             return Ok(Self::Off);
         }
-        match s.parse::<f32>() {
-            Ok(m) if m.is_finite() && m.abs() <= MAX_ENSEMBLE_DECAY => Ok(Self::Decay(m)),
-            _ => Err(format!(
-                "`{s}` is neither `off` nor a decay between -{MAX_ENSEMBLE_DECAY} and {MAX_ENSEMBLE_DECAY}"
-            )),
+        s.parse::<f64>()
+            .ok()
+            .and_then(Self::decay)
+            .ok_or_else(|| out_of_range(s))
+    }
+}
+
+impl Ensemble {
+    /// A decay m, if it is finite and |m| ≤ [`MAX_ENSEMBLE_DECAY`].
+    pub fn decay(m: f64) -> Option<Self> {
+        (m.is_finite() && m.abs() <= f64::from(MAX_ENSEMBLE_DECAY)).then_some(Self::Decay(m as f32))
+    }
+
+    /// The decay m, or `None` when off.
+    pub fn as_decay(self) -> Option<f32> {
+        match self {
+            Self::Off => None,
+            Self::Decay(m) => Some(m),
         }
     }
+}
+
+fn out_of_range(value: &str) -> String {
+    format!(
+        "`{value}` is neither `off` nor a decay between -{MAX_ENSEMBLE_DECAY} and {MAX_ENSEMBLE_DECAY}"
+    )
 }
 
 impl Default for PolicyConfig {
