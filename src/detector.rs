@@ -7,6 +7,14 @@
 //!
 //! A score at inference t depends only on the hidden states up to t, so scoring a finished
 //! rollout gives the alarm an online monitor would have raised, at the same step.
+//!
+//! The detector carries the horizon it was fitted with (`crate::eval::horizon`): under the
+//! default matched horizon, the per-task cut-offs frozen from the source training rollouts.
+//! Its band is calibrated on curves cut to min(cut-off, T), and [`Detector::evaluate`] and
+//! [`Detector::alarm_within_horizon`] read the same part of each rollout. A live monitor keeps
+//! alarming past the horizon; [`Detector::within_horizon`] says whether an alarm came before it.
+//! [`ClockDetector`] is the same band on the clock score s_t = t + 1, the baseline every
+//! alarm table shows.
 
 #![warn(missing_docs)]
 
@@ -21,6 +29,7 @@ use serde::{Deserialize, Serialize};
 use crate::conformal::{FcpError, Threshold, calibrate_grid};
 use crate::dataset::{Dataset, Pooling, RolloutData, Split};
 use crate::eval::experiment::{ExperimentPlan, contrast_ok, mix};
+use crate::eval::horizon::{Horizon, HorizonError, clock_curve};
 use crate::probe::{PaddedSet, ProbeError, ProbeKind};
 
 /// Version of the saved layout.
@@ -83,6 +92,9 @@ pub enum DetectorError {
     /// Functional CP calibration failed.
     #[error(transparent)]
     Fcp(#[from] FcpError),
+    /// The matched horizon cannot be set or applied.
+    #[error(transparent)]
+    Horizon(#[from] HorizonError),
 }
 
 /// What `detector.json` holds besides the probe.
@@ -113,6 +125,11 @@ pub struct DetectorInfo {
     pub train_rollouts: usize,
     /// Calibration successes that built the band.
     pub calibration_successes: usize,
+    /// The horizon the band was calibrated over and alarm tables read: `matched` with the
+    /// per-task cut-offs (inferences) frozen from the source training rollouts, or `episode`.
+    /// Files written before it existed load as `episode`, which is how they were fitted.
+    #[serde(default = "Horizon::episode")]
+    pub horizon: Horizon,
 }
 
 /// How a detector did on a set of labelled rollouts.
@@ -219,6 +236,7 @@ pub fn fit(
             what: "successful calibration rollouts (at least 2)",
         });
     }
+    let horizon = freeze_horizon(ds, plan)?;
     let pooling = plan.probe.pooling;
     let train_set = PaddedSet::from_rollouts(&train, pooling)?;
     let rows: Vec<usize> = (0..train_set.n).collect();
@@ -226,16 +244,7 @@ pub fn fit(
     let cal_set = PaddedSet::from_rollouts(&cal, pooling)?;
     let cal_rows: Vec<usize> = (0..cal_set.n).collect();
     let curves = probe.score(&cal_set, &cal_rows)?;
-    let refs: Vec<&[f32]> = curves.iter().map(Vec::as_slice).collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(mix(seed, 1000));
-    let threshold = calibrate_grid(
-        &refs,
-        &[alpha],
-        plan.calibration.a_fraction,
-        plan.calibration.rule,
-        &mut rng,
-    )?
-    .remove(0);
+    let threshold = calibrate_cut(&horizon, &cal, &curves, plan, seed, alpha)?;
     let info = DetectorInfo {
         format: FORMAT,
         config: config.to_string(),
@@ -249,12 +258,121 @@ pub fn fit(
         band_q: threshold.q.is_finite().then_some(threshold.q),
         train_rollouts: train.len(),
         calibration_successes: cal.len(),
+        horizon,
     };
     Ok(Detector {
         probe,
         threshold,
         info,
     })
+}
+
+/// The horizon of `plan`, frozen from the source training rollouts of `ds`.
+fn freeze_horizon(ds: &Dataset, plan: &ExperimentPlan) -> Result<Horizon, HorizonError> {
+    Horizon::freeze(
+        plan.eval.horizon,
+        plan.eval.unseen_task,
+        ds.rollouts()
+            .iter()
+            .filter(|r| r.split == Split::SrcTrain)
+            .map(|r| (r.task.as_str(), r.steps())),
+    )
+}
+
+/// Calibrates the band at `alpha` on the calibration curves cut to their horizon, with the
+/// A/B split the experiment uses for `seed`.
+fn calibrate_cut(
+    horizon: &Horizon,
+    cal: &[&RolloutData],
+    curves: &[Vec<f32>],
+    plan: &ExperimentPlan,
+    seed: u64,
+    alpha: f64,
+) -> Result<Threshold, DetectorError> {
+    let refs = cal
+        .iter()
+        .zip(curves)
+        .map(|(r, c)| horizon.truncate(&r.task, c))
+        .collect::<Result<Vec<&[f32]>, _>>()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(mix(seed, 1000));
+    let mut th = calibrate_grid(
+        &refs,
+        &[alpha],
+        plan.calibration.a_fraction,
+        plan.calibration.rule,
+        &mut rng,
+    )?;
+    Ok(th.remove(0))
+}
+
+/// The successful source-calibration rollouts of `ds` (what C1 and the clock calibrate on).
+fn source_calibration(ds: &Dataset) -> Vec<&RolloutData> {
+    ds.rollouts()
+        .iter()
+        .filter(|r| r.split == Split::SrcCal && !r.label.is_failure())
+        .collect()
+}
+
+/// Alarm counts per group: `alarm` gives each rollout's first alarm and scored length.
+fn count_by_group<'a>(
+    rollouts: impl IntoIterator<Item = &'a RolloutData>,
+    group: impl Fn(&RolloutData) -> String,
+    mut alarm: impl FnMut(&RolloutData) -> Result<(Option<usize>, usize), DetectorError>,
+) -> Result<std::collections::BTreeMap<String, AlarmCounts>, DetectorError> {
+    let mut out = std::collections::BTreeMap::<String, AlarmCounts>::new();
+    for r in rollouts {
+        let (a, len) = alarm(r)?;
+        out.entry(group(r))
+            .or_default()
+            .add(r.label.is_failure(), a, len);
+    }
+    Ok(out)
+}
+
+/// The clock baseline as a detector: the score s_t = t + 1 (elapsed inferences) through the
+/// same FCP band, calibrated on the source calibration successes over the same horizon. What
+/// it catches, it catches by the episode's length alone.
+#[derive(Debug, Clone)]
+pub struct ClockDetector {
+    threshold: Threshold,
+    horizon: Horizon,
+}
+
+impl ClockDetector {
+    /// Calibrates the clock band at `alpha` with `seed`'s A/B split, on the source
+    /// calibration successes of `ds`, over `plan`'s horizon.
+    pub fn fit(
+        ds: &Dataset,
+        plan: &ExperimentPlan,
+        seed: u64,
+        alpha: f64,
+    ) -> Result<ClockDetector, DetectorError> {
+        if !(alpha > 0.0 && alpha < 1.0) {
+            return Err(DetectorError::BadAlpha { alpha });
+        }
+        let horizon = freeze_horizon(ds, plan)?;
+        let cal = source_calibration(ds);
+        if cal.len() < 2 {
+            return Err(DetectorError::NoData {
+                what: "successful source-calibration rollouts (at least 2)",
+            });
+        }
+        let curves: Vec<Vec<f32>> = cal.iter().map(|r| clock_curve(r.steps())).collect();
+        let threshold = calibrate_cut(&horizon, &cal, &curves, plan, seed, alpha)?;
+        Ok(ClockDetector { threshold, horizon })
+    }
+
+    /// Alarm counts per group, over each rollout's horizon.
+    pub fn evaluate<'a>(
+        &self,
+        rollouts: impl IntoIterator<Item = &'a RolloutData>,
+        group: impl Fn(&RolloutData) -> String,
+    ) -> Result<std::collections::BTreeMap<String, AlarmCounts>, DetectorError> {
+        count_by_group(rollouts, group, |r| {
+            let len = self.horizon.length(&r.task, r.steps())?;
+            Ok((self.threshold.first_flag(&clock_curve(len)), len))
+        })
+    }
 }
 
 impl Detector {
@@ -273,6 +391,11 @@ impl Detector {
         self.threshold.at(t)
     }
 
+    /// Inferences the band was calibrated over (past them δ keeps its last value).
+    pub fn band_len(&self) -> usize {
+        self.threshold.mu.len()
+    }
+
     /// The score curve s_t of one rollout (one value per inference).
     pub fn scores(&self, r: &RolloutData) -> Result<Vec<f32>, DetectorError> {
         if r.hidden.dim() != self.info.hidden_dim {
@@ -286,25 +409,49 @@ impl Detector {
         Ok(self.probe.score(&set, &[0])?.remove(0))
     }
 
-    /// The first inference step whose score reaches the band, if any.
+    /// The first inference step whose score reaches the band, if any, over the whole curve
+    /// (what a live monitor raises).
     pub fn alarm(&self, scores: &[f32]) -> Option<usize> {
         self.threshold.first_flag(scores)
     }
 
-    /// Alarm counts per group of `rollouts` (`group` names each rollout's group), sorted by group.
+    /// The horizon the detector was fitted with.
+    pub fn horizon(&self) -> &Horizon {
+        &self.info.horizon
+    }
+
+    /// How many of a `task` rollout's `inferences` the detector's figures read.
+    pub fn scored_length(&self, task: &str, inferences: usize) -> Result<usize, DetectorError> {
+        Ok(self.info.horizon.length(task, inferences)?)
+    }
+
+    /// Whether an alarm at inference `alarm` of a `task` episode came before the horizon
+    /// (always true in the whole-episode mode).
+    pub fn within_horizon(&self, task: &str, alarm: usize) -> Result<bool, DetectorError> {
+        Ok(self.info.horizon.cutoff(task)?.is_none_or(|c| alarm < c))
+    }
+
+    /// The first alarm within the horizon of a `task` rollout, and the scored length.
+    pub fn alarm_within_horizon(
+        &self,
+        task: &str,
+        scores: &[f32],
+    ) -> Result<(Option<usize>, usize), DetectorError> {
+        let cut = self.info.horizon.truncate(task, scores)?;
+        Ok((self.threshold.first_flag(cut), cut.len()))
+    }
+
+    /// Alarm counts per group of `rollouts` (`group` names each rollout's group), sorted by
+    /// group, each rollout read over its horizon.
     pub fn evaluate<'a>(
         &self,
         rollouts: impl IntoIterator<Item = &'a RolloutData>,
         group: impl Fn(&RolloutData) -> String,
     ) -> Result<std::collections::BTreeMap<String, AlarmCounts>, DetectorError> {
-        let mut out = std::collections::BTreeMap::<String, AlarmCounts>::new();
-        for r in rollouts {
+        count_by_group(rollouts, group, |r| {
             let s = self.scores(r)?;
-            out.entry(group(r))
-                .or_default()
-                .add(r.label.is_failure(), self.alarm(&s), s.len());
-        }
-        Ok(out)
+            self.alarm_within_horizon(&r.task, &s)
+        })
     }
 
     /// Writes `dir/probe.safetensors` and `dir/detector.json`.
@@ -420,6 +567,84 @@ mod tests {
         let tpr = tp as f64 / n_fail as f64;
         let fpr = fp as f64 / n_succ as f64;
         assert!(tpr > fpr + 0.2, "TPR {tpr:.2} vs FPR {fpr:.2}");
+    }
+
+    /// The saved detector carries the cut-offs frozen from the source training rollouts,
+    /// reads each rollout only up to min(cut-off, T), and a file without them loads as a
+    /// whole-episode detector.
+    #[test]
+    fn horizon_is_frozen_saved_and_applied() {
+        let ds = SynthSpec::no_signal(2).generate().unwrap();
+        let det = fit(&ds, &plan(), "C1", 0, 0.2, |_| {}).unwrap();
+        let h = det.horizon();
+        assert_eq!(h.mode, crate::eval::horizon::HorizonMode::Matched);
+        for (task, &c) in &h.cutoffs {
+            let shortest = ds
+                .rollouts()
+                .iter()
+                .filter(|r| r.split == Split::SrcTrain && &r.task == task)
+                .map(|r| r.steps())
+                .min();
+            assert_eq!(Some(c), shortest, "{task}");
+        }
+        let (task, &cut) = h.cutoffs.iter().next().unwrap();
+        assert!(det.band_len() <= h.cutoffs.values().copied().max().unwrap());
+        // A failure runs to 44 inferences: only its first `cut` are read.
+        let r = ds
+            .rollouts()
+            .iter()
+            .find(|r| r.split == Split::Eval && r.label.is_failure() && &r.task == task)
+            .unwrap();
+        let s = det.scores(r).unwrap();
+        assert_eq!(s.len(), 44);
+        let (alarm, len) = det.alarm_within_horizon(task, &s).unwrap();
+        assert_eq!(len, cut);
+        assert!(alarm.is_none_or(|a| a < cut));
+        assert!(det.within_horizon(task, cut - 1).unwrap());
+        assert!(!det.within_horizon(task, cut).unwrap());
+        let dir = tempfile::tempdir().unwrap();
+        det.save(dir.path()).unwrap();
+        let back = Detector::load(dir.path()).unwrap();
+        assert_eq!(back.horizon(), h);
+        // An older file (no `horizon`) loads as whole-episode.
+        let path = dir.path().join(INFO_FILE);
+        let mut j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        j.as_object_mut().unwrap().remove("horizon");
+        std::fs::write(&path, j.to_string()).unwrap();
+        let old = Detector::load(dir.path()).unwrap();
+        assert_eq!(old.horizon(), &Horizon::episode());
+        assert_eq!(old.alarm_within_horizon(task, &s).unwrap().1, 44);
+    }
+
+    /// The clock baseline alarms on elapsed inferences alone: at the matched horizon every
+    /// rollout at least as long as its cut-off looks the same to it.
+    #[test]
+    fn clock_detector_reads_only_length() {
+        let ds = SynthSpec::no_signal(2).generate().unwrap();
+        let clock = ClockDetector::fit(&ds, &plan(), 0, 0.2).unwrap();
+        let eval: Vec<&RolloutData> = ds
+            .rollouts()
+            .iter()
+            .filter(|r| r.split == Split::Eval)
+            .collect();
+        let counts = clock
+            .evaluate(eval.iter().copied(), |_| "all".into())
+            .unwrap();
+        let c = counts["all"];
+        assert_eq!(c.failures + c.successes, eval.len());
+        // Failures (all 44 long) are alarmed exactly like full-length successes.
+        let tpr = c.true_positive_rate().unwrap();
+        let fpr = c.false_positive_rate().unwrap();
+        assert!(tpr <= fpr + 0.15, "TPR {tpr} FPR {fpr}");
+        let mut whole = plan();
+        whole.eval.horizon = crate::eval::horizon::HorizonMode::Episode;
+        let clock = ClockDetector::fit(&ds, &whole, 0, 0.2).unwrap();
+        let c = clock
+            .evaluate(eval.iter().copied(), |_| "all".into())
+            .unwrap()["all"];
+        // Over whole episodes the clock catches every failure.
+        assert_eq!(c.true_positive_rate(), Some(1.0));
     }
 
     #[test]

@@ -1,9 +1,12 @@
 //! Detection metrics (failure is the positive class), α-sweep ROC-AUC, threshold-sweep ROC-AUC,
-//! PR curves and seed statistics. Pure functions; the experiment driver is [`experiment`].
+//! PR curves and seed statistics, SAFE's matched horizon ([`horizon`]) and early warning
+//! ([`early`]). Pure functions; the experiment driver is [`experiment`].
 
 #![warn(missing_docs)]
 
+pub mod early;
 pub mod experiment;
+pub mod horizon;
 pub mod stats;
 
 use serde::Serialize;

@@ -141,6 +141,10 @@ impl crate::rollout::monitor::RuntimeWatch for Watch {
             episode: self.episode(),
         })
     }
+
+    fn horizon_cutoff(&self, task: &str) -> Option<usize> {
+        self.detector.horizon().cutoff(task).ok().flatten()
+    }
 }
 
 /// An [`EpisodeWatch`] with its [`Watch`], as the rollouts' monitor hook.

@@ -5,22 +5,29 @@
 //! - `metrics.csv`: `config,seed,alpha,tp,fp,tn,fn,tpr,fpr,precision,f1,bal_acc,det_time`;
 //! - `summary.{md,csv,tex}`: per configuration, α-marginal F1, full-curve α-sweep ROC-AUC (`*` marks
 //!   Bonferroni significance of the seed-paired t-test against the baseline), SAFE's threshold-sweep
-//!   ROC-AUC and detection time, as mean ± sd over seeds, plus the "always guess failure" row;
+//!   ROC-AUC and detection time, as mean ± sd over seeds, plus the "always guess failure" and
+//!   `Clock` rows, and the diagnostics (alarm lead time at α = 0.2, progress proxy);
 //! - `f1_by_alpha.{md,csv}` and `roc_by_alpha.{md,csv}`: mean over seeds at each α with ΔC_k against
 //!   the baseline (the paper's appendix tables; ROC is the cumulative α-sweep ROC-AUC);
 //! - `stats.{md,csv}`: seed-paired t-tests of each configuration against the baseline for α-marginal F1
 //!   and full-curve ROC-AUC, Bonferroni over all tests listed;
 //! - `probes.csv`: epochs, best epoch, timing and flops of every trained probe;
+//! - `horizon.json`: the horizon (matched or whole-episode) and its frozen per-task cut-offs;
+//! - `summary_episode.{md,csv}` (matched horizon only): the same table over whole episodes,
+//!   labelled as such, never the headline;
+//! - `early_warning.csv` and `early_warning.{png,svg}`: ROC-AUC of max over the first k
+//!   inferences, per configuration (mean, p10, p90 over seeds);
 //! - `f1_vs_alpha`, `roc_vs_alpha`, `pr` as `.png` and `.svg` (mean with p10–p90 bands).
 
 #![warn(missing_docs)]
 
+pub mod early;
 pub mod plots;
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use crate::eval::experiment::{ExperimentResult, RECALL_GRID_STEPS, SeedSummary};
+use crate::eval::experiment::{CLOCK, ExperimentResult, RECALL_GRID_STEPS, SeedSummary};
 use crate::eval::stats::{
     PairedTest, bonferroni_significant, mean, paired_t_test, percentile, std_dev,
 };
@@ -104,11 +111,12 @@ pub fn baseline(res: &ExperimentResult) -> &str {
 }
 
 fn summaries<'a>(res: &'a ExperimentResult, config: &str) -> Vec<&'a SeedSummary> {
-    let mut v: Vec<&SeedSummary> = res
-        .summaries
-        .iter()
-        .filter(|s| s.config == config)
-        .collect();
+    summaries_in(&res.summaries, config)
+}
+
+/// The summaries of `config` in `list`, in seed order.
+fn summaries_in<'a>(list: &'a [SeedSummary], config: &str) -> Vec<&'a SeedSummary> {
+    let mut v: Vec<&SeedSummary> = list.iter().filter(|s| s.config == config).collect();
     v.sort_by_key(|s| s.seed);
     v
 }
@@ -161,7 +169,12 @@ pub fn comparisons(res: &ExperimentResult) -> Vec<Comparison> {
     let base = baseline(res);
     let metrics: [(&'static str, SummaryField); 2] =
         [("roc_auc", |s| s.full_auc), ("f1", |s| s.marginal_f1)];
-    let others: Vec<&String> = res.configs.iter().filter(|c| c.as_str() != base).collect();
+    // The clock baseline is shown beside the probes, not tested against them.
+    let others: Vec<&String> = res
+        .configs
+        .iter()
+        .filter(|c| c.as_str() != base && c.as_str() != CLOCK)
+        .collect();
     let tests = others.len() * metrics.len();
     let mut out = Vec::new();
     for c in others {
@@ -201,7 +214,10 @@ struct Table1Row {
     star: bool,
 }
 
-fn table1(res: &ExperimentResult, cmp: &[Comparison]) -> Vec<Table1Row> {
+fn table1(res: &ExperimentResult, list: &[SeedSummary], cmp: &[Comparison]) -> Vec<Table1Row> {
+    let per_seed = |c: &str, f: fn(&SeedSummary) -> f64| -> Vec<f64> {
+        summaries_in(list, c).into_iter().map(f).collect()
+    };
     let mut rows = vec![Table1Row {
         method: "Always guess failure".into(),
         f1: vec![alpha_marginal_f1(&res.always_failure)],
@@ -218,10 +234,10 @@ fn table1(res: &ExperimentResult, cmp: &[Comparison]) -> Vec<Table1Row> {
     for c in &res.configs {
         rows.push(Table1Row {
             method: c.clone(),
-            f1: per_seed(res, c, |s| s.marginal_f1),
-            roc: per_seed(res, c, |s| s.full_auc),
-            tau: per_seed(res, c, |s| s.threshold_auc),
-            det: per_seed(res, c, |s| s.det_time_mean),
+            f1: per_seed(c, |s| s.marginal_f1),
+            roc: per_seed(c, |s| s.full_auc),
+            tau: per_seed(c, |s| s.threshold_auc),
+            det: per_seed(c, |s| s.det_time_mean),
             star: cmp
                 .iter()
                 .any(|x| &x.config == c && x.metric == "roc_auc" && x.significant),
@@ -251,12 +267,26 @@ pub fn write_report(
 
     let cmp = comparisons(res);
     let base = baseline(res).to_string();
-    let (md, csv, tex) = summary_tables(res, &cmp, &base);
+    let heading = format!("Horizon: {}.", res.horizon.describe());
+    let (mut md, csv, tex) = summary_tables(res, &res.summaries, &cmp, &base, &heading);
+    md.push('\n');
+    md.push_str(&early::diagnostics_md(res));
     emit("summary.md", md)?;
     emit("summary.csv", csv)?;
     if latex {
         emit("summary.tex", tex)?;
     }
+    if !res.episode_summaries.is_empty() {
+        let heading = "**Whole-episode figures, not the headline.** Each rollout is scored over \
+                       all its inferences. Failures that run to the step cap then score higher \
+                       for their length alone; compare the `Clock` row.";
+        let (md, csv, _) = summary_tables(res, &res.episode_summaries, &[], &base, heading);
+        emit("summary_episode.md", md)?;
+        emit("summary_episode.csv", csv)?;
+    }
+    let horizon_json = serde_json::to_string_pretty(&res.horizon).unwrap_or_default();
+    emit("horizon.json", horizon_json + "\n")?;
+    emit("early_warning.csv", early::early_warning_csv(res))?;
 
     let (md, csv) = alpha_sweep_tables(res, &base, "F1", &|c| f1_bands(res, c));
     emit("f1_by_alpha.md", md)?;
@@ -304,13 +334,17 @@ fn metrics_csv(res: &ExperimentResult) -> String {
 /// Table 1 as `summary.md`, `summary.csv` and `summary.tex`.
 fn summary_tables(
     res: &ExperimentResult,
+    list: &[SeedSummary],
     cmp: &[Comparison],
     base: &str,
+    heading: &str,
 ) -> (String, String, String) {
-    let t1 = table1(res, cmp);
+    let t1 = table1(res, list, cmp);
     let mut md = format!(
-        "Averaged over α ∈ {{0.1, …, 0.9}} and {} seeds; {} evaluation rollouts, failure rate {:.4}. \
-         `*`: seed-paired t-test of ROC-AUC against {base}, Bonferroni-significant at {SIGNIFICANCE}.\n\n\
+        "{heading}\n\nAveraged over α ∈ {{0.1, …, 0.9}} and {} seeds; {} evaluation rollouts, failure rate {:.4}. \
+         `*`: seed-paired t-test of ROC-AUC against {base}, Bonferroni-significant at {SIGNIFICANCE}. \
+         `{CLOCK}`: the score s_t = elapsed inferences through the same band and metrics; a probe \
+         that does not beat it reads the episode's length, not its hidden state.\n\n\
          | Method | F1 | ROC-AUC (α sweep) | ROC-AUC (threshold sweep) | Detection time |\n|---|---|---|---|---|\n",
         res.seeds.len(),
         res.eval_rollouts,

@@ -51,10 +51,13 @@ pub const DETECTOR_ALPHA: f64 = 0.2;
 /// Alarm rates per evaluation shift family for each fitted detector.
 pub fn detector_table(
     by_config: &[(String, BTreeMap<String, crate::detector::AlarmCounts>)],
+    horizon: &str,
 ) -> String {
     let mut md = format!(
         "Detectors at α = {DETECTOR_ALPHA} (seed 0) on the evaluation rollouts, per shift family: \
-         failures alarmed (true positives) / successes alarmed (false alarms).\n\n| shift | failures | successes |"
+         failures alarmed (true positives) / successes alarmed (false alarms). Horizon: \
+         {horizon}. `Clock` alarms on elapsed inferences alone (same band, source \
+         calibration).\n\n| shift | failures | successes |"
     );
     for (name, _) in by_config {
         md.push_str(&format!(" {name} failures alarmed | {name} false alarms |"));

@@ -719,16 +719,19 @@ fn deploy_detector(
         .iter()
         .filter(|r| r.split == Split::Eval)
         .collect();
+    let family = |r: &crate::dataset::RolloutData| {
+        r.condition
+            .split('/')
+            .next()
+            .unwrap_or("source")
+            .to_string()
+    };
     let mut by_config = Vec::new();
+    let mut horizon = String::new();
     for name in &compared {
         let det = crate::detector::fit(ds, exp_plan, name, 0, DETECTOR_ALPHA, |_| {})?;
-        let counts = det.evaluate(eval_rows.iter().copied(), |r| {
-            r.condition
-                .split('/')
-                .next()
-                .unwrap_or("source")
-                .to_string()
-        })?;
+        let counts = det.evaluate(eval_rows.iter().copied(), family)?;
+        horizon = det.horizon().describe();
         if *name == deploy {
             let det_dir = out.join("detector");
             det.save(&det_dir)?;
@@ -741,7 +744,12 @@ fn deploy_detector(
         }
         by_config.push((name.to_string(), counts));
     }
-    let table = detector_table(&by_config);
+    let clock = crate::detector::ClockDetector::fit(ds, exp_plan, 0, DETECTOR_ALPHA)?;
+    by_config.push((
+        crate::eval::experiment::CLOCK.to_string(),
+        clock.evaluate(eval_rows.iter().copied(), family)?,
+    ));
+    let table = detector_table(&by_config, &horizon);
     write_file(&out.join("detector_eval.md"), &table)?;
     reporter.table(&table);
     Ok(())

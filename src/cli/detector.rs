@@ -46,6 +46,9 @@ pub enum Action {
         /// Directory to write (`probe.safetensors`, `detector.json`).
         #[arg(long)]
         out: PathBuf,
+        /// `matched` (default) or `episode`; overrides the experiment file's `[eval] horizon`.
+        #[arg(long, value_parser = ["matched", "episode"])]
+        horizon: Option<String>,
     },
     /// Score rollouts: a directory of `.mcap` records or a dataset directory.
     Score {
@@ -76,8 +79,10 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             alpha,
             seed,
             out,
+            horizon,
         } => {
             let exp: ExperimentConfig = super::load_toml(experiment.as_ref())?;
+            let exp = super::experiment::with_horizon(exp, horizon.as_deref());
             let plan = exp.plan(Some(1))?;
             let ds = Dataset::read(&data)
                 .with_context(|| format!("reading dataset {}", data.display()))?;
@@ -85,13 +90,14 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             det.save(&out)?;
             let i = det.info();
             println!(
-                "detector {} (seed {}, α = {}) trained on {} rollouts, calibrated on {} successes; saved to {}",
+                "detector {} (seed {}, α = {}) trained on {} rollouts, calibrated on {} successes; saved to {}\nhorizon: {}",
                 i.config,
                 i.seed,
                 i.alpha,
                 i.train_rollouts,
                 i.calibration_successes,
-                out.display()
+                out.display(),
+                i.horizon.describe()
             );
         }
         Action::Score {
@@ -126,14 +132,16 @@ fn score(
     let mut counts = AlarmCounts::default();
     let mut curves = Vec::with_capacity(rollouts.len());
     for r in rollouts {
-        let s = det.scores(r)?;
-        let alarm = det.alarm(&s);
+        let mut s = det.scores(r)?;
+        let (alarm, scored) = det.alarm_within_horizon(&r.task, &s)?;
         let failure = r.label.is_failure();
-        counts.add(failure, alarm, s.len());
+        counts.add(failure, alarm, scored);
+        let inferences = s.len();
+        s.truncate(scored);
         let line = if json {
             json!({"id": r.id, "task": r.task, "condition": r.condition,
                    "label": if failure { "failure" } else { "success" },
-                   "alarm_step": alarm, "inferences": s.len(),
+                   "alarm_step": alarm, "inferences": inferences, "scored_inferences": scored,
                    "max_score": s.iter().copied().fold(f32::NEG_INFINITY, f32::max)})
             .to_string()
         } else {
@@ -141,10 +149,12 @@ fn score(
                 "{:<60} {:<8} {}",
                 r.id,
                 if failure { "failure" } else { "success" },
-                alarm.map_or("no alarm".to_string(), |t| format!(
-                    "alarm at inference {t} of {}",
-                    s.len()
-                ))
+                alarm.map_or(
+                    format!("no alarm in {scored} of {inferences} inferences"),
+                    |t| {
+                        format!("alarm at inference {t} of {scored} scored ({inferences} in all)")
+                    }
+                )
             )
         };
         writeln!(out, "{line}")?;
@@ -157,6 +167,7 @@ fn score(
             out,
             "{}",
             json!({"summary": true, "config": i.config, "alpha": i.alpha, "rollouts": rollouts.len(),
+                   "horizon": i.horizon,
                    "failures": c.failures, "successes": c.successes, "aborted_skipped": skipped.aborted,
                    "stopped_skipped": skipped.stopped,
                    "true_positive_rate": c.true_positive_rate(),
@@ -167,7 +178,8 @@ fn score(
         writeln!(
             out,
             "{} at α = {}: {}/{} failures alarmed ({}), {}/{} successes alarmed ({}); \
-             mean detection at {} of the episode; {} aborted and {} stopped rollouts skipped",
+             mean detection at {} of the scored inferences; {} aborted and {} stopped rollouts \
+             skipped\nhorizon: {}",
             i.config,
             i.alpha,
             c.failures_alarmed,
@@ -178,7 +190,8 @@ fn score(
             pct(c.false_positive_rate()),
             pct(c.mean_detection_fraction()),
             skipped.aborted,
-            skipped.stopped
+            skipped.stopped,
+            i.horizon.describe()
         )?;
     }
     if let Some(base) = plot {
@@ -237,7 +250,11 @@ fn write_curves(det: &Detector, curves: &[(bool, Vec<f32>)], base: &Path) -> any
         .filter(|v| v.is_finite())
         .fold(0.0f64, f64::max);
     let plot = LinePlot {
-        title: format!("{} scores: mean and p10–p90", det.info().config),
+        title: format!(
+            "{} scores over the {} horizon: mean and p10–p90",
+            det.info().config,
+            det.horizon().mode.name()
+        ),
         x_label: "inference step".to_string(),
         y_label: "failure score s_t".to_string(),
         x_range: (0.0, (len.max(2) - 1) as f64),

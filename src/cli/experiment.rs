@@ -27,6 +27,20 @@ pub struct Args {
     /// Also write `summary.tex`.
     #[arg(long)]
     pub latex: bool,
+    /// `matched` (SAFE's matched horizon, the default) or `episode` (whole episodes; reads
+    /// their length); overrides the config's `[eval] horizon`.
+    #[arg(long, value_parser = ["matched", "episode"])]
+    pub horizon: Option<String>,
+}
+
+/// Applies a `--horizon` flag to an experiment config.
+pub fn with_horizon(mut cfg: ExperimentConfig, horizon: Option<&str>) -> ExperimentConfig {
+    match horizon {
+        Some("episode") => cfg.eval.horizon = crate::eval::horizon::HorizonMode::Episode,
+        Some("matched") => cfg.eval.horizon = crate::eval::horizon::HorizonMode::Matched,
+        _ => {}
+    }
+    cfg
 }
 
 /// A progress bar over probes, showing the current epoch (hidden under `-q`).
@@ -51,6 +65,7 @@ pub fn progress_bar() -> impl FnMut(Progress) {
 /// Runs `safecast experiment`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let cfg: ExperimentConfig = super::load_toml(args.config.as_ref())?;
+    let cfg = with_horizon(cfg, args.horizon.as_deref());
     let plan = cfg.plan(args.seeds)?;
     let ds = Dataset::read(&args.data)
         .with_context(|| format!("reading dataset {}", args.data.display()))?;

@@ -50,7 +50,9 @@ pub enum Source {
         /// Output directory.
         #[arg(long)]
         out: PathBuf,
-        /// `demo` (32-d, small) or `paper` (1,024-d × 44 steps, paper-sized splits).
+        /// `demo` (32-d, small), `paper` (1,024-d × 44 steps, paper-sized splits),
+        /// `no-signal` (no information, failures longer) or `onset` (failures longer, with a
+        /// signal after an onset).
         #[arg(long, value_enum, default_value_t = Preset::Demo)]
         preset: Preset,
         /// Seed of the generator.
@@ -69,6 +71,11 @@ pub enum Preset {
     Demo,
     /// 1,024-d × 44 steps, paper-sized splits.
     Paper,
+    /// The demo's splits with no information in the hidden states: successes end after
+    /// 18–33 inferences, failures run to 44 (only a clock separates them).
+    NoSignal,
+    /// The no-signal lengths, with a failure direction that grows after inference 4.
+    Onset,
 }
 
 fn describe(ds: &Dataset) -> String {
@@ -160,6 +167,8 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             let spec = match preset {
                 Preset::Demo => SynthSpec::demo(seed),
                 Preset::Paper => SynthSpec::paper(seed),
+                Preset::NoSignal => SynthSpec::no_signal(seed),
+                Preset::Onset => SynthSpec::onset(seed),
             };
             let ds = spec.generate()?;
             if npz {

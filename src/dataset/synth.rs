@@ -1,7 +1,8 @@
 //! Synthetic labelled rollouts for tests, benchmarks and the example report.
 //!
 //! Model of one rollout `i` with condition `c`, step `t` of `T_i`:
-//! `h_t = ε_t + (a_i + signal·y_i·t/T_i)·u_fail + shift·w_c`, where `ε_t ~ N(0, I_D)`,
+//! `h_t = ε_t + (a_i + signal·y_i·r_t)·u_fail + shift·w_c`, where the ramp
+//! `r_t = max(0, t + 1 − onset)/(T_i − onset)` grows after the onset, `ε_t ~ N(0, I_D)`,
 //! `a_i ~ N(0, rollout_sd²)` is a per-rollout offset, `y_i = 1` for failures, `u_fail` a fixed unit
 //! direction, and `w_c = 0.8·u_fail + 0.6·v_c` a unit shift direction per non-source condition (`v_c`
 //! random, nearly orthogonal to `u_fail`). A shifted success therefore looks partly like a failure to a
@@ -35,6 +36,12 @@ pub struct SynthSpec {
     pub steps: usize,
     /// Minimum rollout length (lengths are uniform in `min_steps..=steps`).
     pub min_steps: usize,
+    /// Lengths of failed rollouts, uniform in this inclusive range (`None`: as successes).
+    /// Failures that run longer than successes, as they do when they run to a step cap,
+    /// let a whole-episode score read the clock.
+    pub failure_steps: Option<(usize, usize)>,
+    /// Inferences before the failure signal starts to grow.
+    pub onset: usize,
     /// Failure signal at the last step, in noise standard deviations along `u_fail`.
     pub signal: f32,
     /// Shift magnitude of non-source conditions.
@@ -82,6 +89,8 @@ impl SynthSpec {
             dim: 1024,
             steps: 44,
             min_steps: 44,
+            failure_steps: None,
+            onset: 0,
             signal: 2.0,
             shift: 2.0,
             rollout_sd: 0.5,
@@ -117,11 +126,39 @@ impl SynthSpec {
             dim: 32,
             steps: 30,
             min_steps: 24,
+            failure_steps: None,
+            onset: 0,
             signal: 3.0,
             shift: 2.0,
             rollout_sd: 0.5,
             seed,
             groups,
+        }
+    }
+
+    /// No information in the hidden states: success and failure draw them from one
+    /// distribution, and only the length differs, as in LIBERO: successes end after 18–33
+    /// inferences, failures run to the cap of 44. Any detection figure above chance on this
+    /// data reads the episode's length.
+    pub fn no_signal(seed: u64) -> SynthSpec {
+        SynthSpec {
+            steps: 33,
+            min_steps: 18,
+            failure_steps: Some((44, 44)),
+            signal: 0.0,
+            shift: 0.0,
+            ..SynthSpec::demo(seed)
+        }
+    }
+
+    /// The lengths of [`SynthSpec::no_signal`], with a real failure signal that grows after
+    /// inference 4 of each failure: 0.2 noise sd per inference, 2.8 sd by inference 18 (the
+    /// shortest success), 8 sd at the cap.
+    pub fn onset(seed: u64) -> SynthSpec {
+        SynthSpec {
+            signal: 8.0,
+            onset: 4,
+            ..SynthSpec::no_signal(seed)
         }
     }
 
@@ -149,13 +186,18 @@ impl SynthSpec {
             let labels = std::iter::repeat_n(Label::Success, g.successes)
                 .chain(std::iter::repeat_n(Label::Failure, g.failures));
             for (n, label) in labels.enumerate() {
-                let t_n = rng.gen_range(self.min_steps.max(1)..=self.steps.max(1));
+                let (lo, hi) = match (label.is_failure(), self.failure_steps) {
+                    (true, Some(range)) => range,
+                    _ => (self.min_steps, self.steps),
+                };
+                let t_n = rng.gen_range(lo.max(1)..=hi.max(lo).max(1));
                 let a_i: f32 = self.rollout_sd * rng.sample::<f32, _>(StandardNormal);
                 let mut data = vec![0.0f32; t_n * d_n];
+                let ramp_len = t_n.saturating_sub(self.onset).max(1) as f32;
                 for t in 0..t_n {
                     let along = a_i
                         + if label.is_failure() {
-                            self.signal * (t + 1) as f32 / t_n as f32
+                            self.signal * (t + 1).saturating_sub(self.onset) as f32 / ramp_len
                         } else {
                             0.0
                         };

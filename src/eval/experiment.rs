@@ -13,199 +13,44 @@
 //! a_fraction = 0.3      # share of calibration successes that build the band (split A)
 //! source_successes = 0  # per seed, sample this many source successes (0 = all)
 //! contrast_successes = 0
+//! [eval]
+//! horizon = "matched"   # SAFE's matched horizon (crate::eval::horizon), or "episode"
+//! unseen_task = "error" # a task without training rollouts: "error" or "shortest"
 //! [[configs]]           # default: C1–C4 below
 //! name = "C4"
 //! train_contrast = "all"  # none | all | vision | language | joint | family:<name>
 //! cal_contrast = "all"
 //! ```
+//!
+//! Every figure is computed over the horizon of `[eval]`: under the default matched horizon
+//! each rollout's score curve is cut to its first min(cut-off, T) inferences, for calibration
+//! and evaluation alike. A [`CLOCK`] row (s_t = elapsed inferences) runs through the same FCP
+//! band and metrics. In the matched mode the whole-episode figures are computed too, into
+//! [`ExperimentResult::episode_summaries`], for a table labelled as such.
 
 use std::collections::BTreeMap;
 
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
-use super::{ALPHA_GRID, AlphaMetrics, alpha_metrics, cumulative_auc, full_curve_auc};
-use crate::conformal::{FcpError, QuantileRule, Threshold, calibrate_grid};
+use super::early::{early_warning_auc, mean_lead, progress_proxy};
+use super::horizon::{Horizon, HorizonError, HorizonMode, clock_curve, max_score};
+use super::{AlphaMetrics, alpha_metrics, cumulative_auc, full_curve_auc, same_alpha};
+use crate::conformal::{FcpError, Threshold, calibrate_grid};
 use crate::dataset::{Dataset, RolloutData, Split};
-use crate::probe::{PaddedSet, ProbeConfig, ProbeError, TrainReport};
+use crate::probe::{PaddedSet, ProbeError, TrainReport};
 
-/// Parsed experiment file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ExperimentConfig {
-    /// Number of seeds.
-    pub seeds: usize,
-    /// The first seed; seeds are `seed_base`, `seed_base + 1`, ….
-    pub seed_base: u64,
-    /// α values to calibrate and evaluate at.
-    pub alphas: Vec<f64>,
-    /// Probe hyperparameters.
-    pub probe: ProbeConfig,
-    /// Calibration settings.
-    pub calibration: CalibrationConfig,
-    /// The configurations to compare (default C1–C4).
-    pub configs: Vec<ConfigSpec>,
-}
+mod config;
 
-/// `[calibration]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CalibrationConfig {
-    /// Conformal quantile rule.
-    pub rule: QuantileRule,
-    /// Share of calibration successes that build the band (split A), in (0, 1).
-    pub a_fraction: f64,
-    /// Source-calibration successes sampled per seed (0 = all). FCP uses successes only.
-    pub source_successes: usize,
-    /// Contrast-calibration successes sampled per seed (0 = all).
-    pub contrast_successes: usize,
-}
+pub use config::{
+    CLOCK, CalibrationConfig, ConfigSpec, ContrastFilter, EvalConfig, ExperimentConfig,
+    ExperimentPlan, ResolvedConfig,
+};
 
-impl Default for CalibrationConfig {
-    fn default() -> Self {
-        CalibrationConfig {
-            rule: QuantileRule::Safe,
-            a_fraction: 0.3,
-            source_successes: 0,
-            contrast_successes: 0,
-        }
-    }
-}
-
-/// One `[[configs]]` entry as written.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ConfigSpec {
-    /// Configuration name, e.g. `C4`.
-    pub name: String,
-    /// Contrast rollouts added to probe training: `none`, `all`, `vision`, `language`, `joint` or `family:<name>`.
-    #[serde(default = "none_str")]
-    pub train_contrast: String,
-    /// Contrast rollouts added to calibration, same values as `train_contrast`.
-    #[serde(default = "none_str")]
-    pub cal_contrast: String,
-}
-
-fn none_str() -> String {
-    "none".into()
-}
-
-fn spec(name: &str, train: &str, cal: &str) -> ConfigSpec {
-    ConfigSpec {
-        name: name.into(),
-        train_contrast: train.into(),
-        cal_contrast: cal.into(),
-    }
-}
-
-impl Default for ExperimentConfig {
-    fn default() -> Self {
-        ExperimentConfig {
-            seeds: 30,
-            seed_base: 0,
-            alphas: ALPHA_GRID.to_vec(),
-            probe: ProbeConfig::default(),
-            calibration: CalibrationConfig::default(),
-            configs: vec![
-                spec("C1", "none", "none"),
-                spec("C2", "all", "none"),
-                spec("C3", "none", "all"),
-                spec("C4", "all", "all"),
-            ],
-        }
-    }
-}
-
-/// Which contrast-set rollouts a configuration adds.
-#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub enum ContrastFilter {
-    /// Every contrast condition.
-    All,
-    /// Conditions whose every part is a vision family.
-    Vision,
-    /// Conditions whose every part is `language/…`.
-    Language,
-    /// Conditions mixing vision and language parts.
-    Joint,
-    /// Conditions with a part of this family (`lighting`, `language`, …).
-    Family(String),
-}
-
-impl ContrastFilter {
-    /// Parses `none` (→ `None`), `all`, `vision`, `language`, `joint` or `family:<name>`.
-    pub fn parse(s: &str) -> Result<Option<ContrastFilter>, String> {
-        Ok(Some(match s {
-            "none" => return Ok(None),
-            "all" => ContrastFilter::All,
-            "vision" => ContrastFilter::Vision,
-            "language" => ContrastFilter::Language,
-            "joint" => ContrastFilter::Joint,
-            _ => match s.strip_prefix("family:") {
-                Some(f) if !f.is_empty() => ContrastFilter::Family(f.to_string()),
-                _ => {
-                    return Err(format!(
-                        "{s:?} is not none, all, vision, language, joint or family:<name>"
-                    ));
-                }
-            },
-        }))
-    }
-
-    /// Whether a contrast-set condition passes.
-    pub fn matches(&self, condition: &str) -> bool {
-        let families: Vec<&str> = condition
-            .split('+')
-            .map(|p| p.split('/').next().unwrap_or(p))
-            .collect();
-        let is_lang = |f: &&str| *f == "language";
-        match self {
-            ContrastFilter::All => true,
-            ContrastFilter::Vision => !families.iter().any(is_lang),
-            ContrastFilter::Language => families.iter().all(is_lang),
-            ContrastFilter::Joint => families.iter().any(is_lang) && !families.iter().all(is_lang),
-            ContrastFilter::Family(name) => families.iter().any(|f| f == name),
-        }
-    }
-
-    fn label(f: &Option<ContrastFilter>) -> String {
-        match f {
-            None => "source".into(),
-            Some(ContrastFilter::All) => "source+contrast".into(),
-            Some(ContrastFilter::Vision) => "source+vision".into(),
-            Some(ContrastFilter::Language) => "source+language".into(),
-            Some(ContrastFilter::Joint) => "source+joint".into(),
-            Some(ContrastFilter::Family(n)) => format!("source+family:{n}"),
-        }
-    }
-}
-
-/// A configuration after resolution.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ResolvedConfig {
-    /// Configuration name.
-    pub name: String,
-    /// Contrast rollouts added to training; `None` for source only.
-    pub train: Option<ContrastFilter>,
-    /// Contrast rollouts added to calibration; `None` for source only.
-    pub cal: Option<ContrastFilter>,
-}
-
-/// Everything needed to run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ExperimentPlan {
-    /// The seeds, in order.
-    pub seeds: Vec<u64>,
-    /// α values, sorted and deduplicated.
-    pub alphas: Vec<f64>,
-    /// Probe hyperparameters.
-    pub probe: ProbeConfig,
-    /// Calibration settings.
-    pub calibration: CalibrationConfig,
-    /// The configurations.
-    pub configs: Vec<ResolvedConfig>,
-}
+/// The α of the alarm lead time ([`SeedSummary::lead_inferences`]).
+pub const LEAD_ALPHA: f64 = 0.2;
 
 /// Experiment errors.
 #[derive(Debug, thiserror::Error)]
@@ -229,6 +74,9 @@ pub enum ExperimentError {
     /// Training a probe failed.
     #[error(transparent)]
     Probe(#[from] ProbeError),
+    /// The matched horizon cannot be set or applied.
+    #[error(transparent)]
+    Horizon(#[from] HorizonError),
     /// Functional CP calibration failed.
     #[error("configuration {config}, seed {seed}: {source}")]
     Fcp {
@@ -240,55 +88,6 @@ pub enum ExperimentError {
         #[source]
         source: FcpError,
     },
-}
-
-impl ExperimentConfig {
-    /// Resolves names, filters and ranges; `seeds` overrides the file's seed count.
-    pub fn plan(&self, seeds: Option<usize>) -> Result<ExperimentPlan, ExperimentError> {
-        let bad = |field: &'static str, message: String| ExperimentError::Config { field, message };
-        let n = seeds.unwrap_or(self.seeds);
-        if n == 0 {
-            return Err(bad("seeds", "must be > 0".into()));
-        }
-        if self.alphas.is_empty() {
-            return Err(bad("alphas", "is empty".into()));
-        }
-        if let Some(a) = self.alphas.iter().find(|a| !(**a > 0.0 && **a < 1.0)) {
-            return Err(bad("alphas", format!("{a} is outside (0, 1)")));
-        }
-        let mut alphas = self.alphas.clone();
-        alphas.sort_by(f64::total_cmp);
-        alphas.dedup_by(|a, b| super::same_alpha(*a, *b));
-        if !(self.calibration.a_fraction > 0.0 && self.calibration.a_fraction < 1.0) {
-            return Err(bad("calibration.a_fraction", "must be in (0, 1)".into()));
-        }
-        self.probe.validate()?;
-        if self.configs.is_empty() {
-            return Err(bad("configs", "is empty".into()));
-        }
-        let mut names = std::collections::BTreeSet::new();
-        let mut configs = Vec::new();
-        for c in &self.configs {
-            if !names.insert(c.name.clone()) {
-                return Err(bad("configs.name", format!("{:?} appears twice", c.name)));
-            }
-            let f = |s: &str, field| {
-                ContrastFilter::parse(s).map_err(|m| bad(field, format!("{}: {m}", c.name)))
-            };
-            configs.push(ResolvedConfig {
-                name: c.name.clone(),
-                train: f(&c.train_contrast, "configs.train_contrast")?,
-                cal: f(&c.cal_contrast, "configs.cal_contrast")?,
-            });
-        }
-        Ok(ExperimentPlan {
-            seeds: (0..n as u64).map(|s| self.seed_base + s).collect(),
-            alphas,
-            probe: self.probe.clone(),
-            calibration: self.calibration.clone(),
-            configs,
-        })
-    }
 }
 
 /// One row of `metrics.csv`.
@@ -320,8 +119,17 @@ pub struct SeedSummary {
     pub threshold_auc: f64,
     /// Interpolated precision on [`RECALL_GRID_STEPS`]+1 recall points.
     pub pr_precision: Vec<f64>,
-    /// Mean detection time over the α grid (see [`AlphaMetrics::det_time`]).
+    /// Mean detection time over the α grid (see [`AlphaMetrics::det_time`]; a fraction of
+    /// each rollout's horizon).
     pub det_time_mean: f64,
+    /// Early warning: threshold-sweep ROC-AUC of max over the first k inferences, k = 1 ….
+    pub early_auc: Vec<f64>,
+    /// At α = [`LEAD_ALPHA`]: mean inferences left before the horizon when a true failure is
+    /// flagged (`None`: none flagged, or α = 0.2 not in the plan).
+    pub lead_inferences: Option<f64>,
+    /// Progress-proxy check: within-task Spearman ρ between the score and the length of the
+    /// successes (`None`: no task with enough successes).
+    pub progress_rho: Option<f64>,
 }
 
 /// Recall grid resolution of PR curves.
@@ -355,8 +163,10 @@ pub struct Timings {
 /// Everything a report needs.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ExperimentResult {
-    /// Configuration names, in order.
+    /// Configuration names, in order, then [`CLOCK`].
     pub configs: Vec<String>,
+    /// The horizon every figure is computed over (mode and frozen cut-offs).
+    pub horizon: Horizon,
     /// α values, in order.
     pub alphas: Vec<f64>,
     /// The seeds, in order.
@@ -365,6 +175,9 @@ pub struct ExperimentResult {
     pub rows: Vec<MetricRow>,
     /// One summary per configuration and seed.
     pub summaries: Vec<SeedSummary>,
+    /// In the matched mode, the same summaries over whole episodes (these read the episode's
+    /// length); empty in the whole-episode mode.
+    pub episode_summaries: Vec<SeedSummary>,
     /// The "always guess failure" detector on the evaluation set.
     pub always_failure: Vec<AlphaMetrics>,
     /// Fraction of evaluation rollouts that failed.
@@ -411,8 +224,54 @@ pub(crate) fn mix(seed: u64, tag: u64) -> u64 {
     seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ tag.wrapping_mul(0xD1B5_4A32_D192_ED69)
 }
 
-/// Score curves of the evaluation and the calibration rollouts under one probe.
+/// Score curves of the evaluation and the calibration rollouts under one probe (whole
+/// episodes; each figure cuts them to its horizon).
 type ScoredSets = (Vec<Vec<f32>>, Vec<Vec<f32>>);
+
+/// How many inferences of each evaluation and calibration rollout a set of figures reads.
+struct Lengths {
+    eval: Vec<usize>,
+    cal: Vec<usize>,
+}
+
+impl Lengths {
+    fn of(
+        h: &Horizon,
+        eval: &[&RolloutData],
+        cal: &[&RolloutData],
+    ) -> Result<Lengths, HorizonError> {
+        let len = |rs: &[&RolloutData]| -> Result<Vec<usize>, HorizonError> {
+            rs.iter().map(|r| h.length(&r.task, r.steps())).collect()
+        };
+        Ok(Lengths {
+            eval: len(eval)?,
+            cal: len(cal)?,
+        })
+    }
+}
+
+/// What every configuration is evaluated against.
+struct EvalContext<'a> {
+    plan: &'a ExperimentPlan,
+    eval_set: &'a PaddedSet,
+    eval_tasks: Vec<&'a str>,
+    recall_grid: Vec<f64>,
+}
+
+/// Freezes the horizon from the source training rollouts (SPEC §5).
+fn freeze_horizon(
+    rollouts: &[RolloutData],
+    plan: &ExperimentPlan,
+) -> Result<Horizon, HorizonError> {
+    Horizon::freeze(
+        plan.eval.horizon,
+        plan.eval.unseen_task,
+        rollouts
+            .iter()
+            .filter(|r| r.split == Split::SrcTrain)
+            .map(|r| (r.task.as_str(), r.steps())),
+    )
+}
 
 /// Runs the plan on `ds`.
 pub fn run(
@@ -433,10 +292,26 @@ pub fn run(
     if eval_members.is_empty() {
         return Err(data_err("all", "the dataset has no `eval` rollouts".into()));
     }
+    let horizon = freeze_horizon(rollouts, plan)?;
+    let matched = Lengths::of(&horizon, &eval_members, &cal_members)?;
+    let whole = (horizon.mode == HorizonMode::Matched)
+        .then(|| Lengths::of(&Horizon::episode(), &eval_members, &cal_members))
+        .transpose()?;
     let cal_set = PaddedSet::from_rollouts(&cal_members, plan.probe.pooling)?;
     let eval_set = PaddedSet::from_rollouts(&eval_members, plan.probe.pooling)?;
     // Calibration pools per configuration: (source success rows, contrast success rows).
-    let pools = calibration_pools(plan, &cal_members, &cal_set)?;
+    let clock = ResolvedConfig {
+        name: CLOCK.to_string(),
+        train: None,
+        cal: None,
+    };
+    let mut configs: Vec<&ResolvedConfig> = plan.configs.iter().collect();
+    configs.push(&clock);
+    let pools = calibration_pools(&configs, &cal_members, &cal_set)?;
+    let clock_curves: ScoredSets = (
+        eval_set.steps.iter().map(|&t| clock_curve(t)).collect(),
+        cal_set.steps.iter().map(|&t| clock_curve(t)).collect(),
+    );
     let mut timings = Timings {
         setup_secs: t_setup.elapsed().as_secs_f64(),
         ..Timings::default()
@@ -444,16 +319,22 @@ pub fn run(
     let eval_rows: Vec<usize> = (0..eval_set.n).collect();
     let cal_rows: Vec<usize> = (0..cal_set.n).collect();
     let n_fail = eval_set.failure.iter().filter(|&&f| f).count();
-    let always_failure = always_failure_metrics(plan, &eval_set);
-    let recall_grid: Vec<f64> = (0..=RECALL_GRID_STEPS)
-        .map(|k| k as f64 / RECALL_GRID_STEPS as f64)
-        .collect();
+    let always_failure = always_failure_metrics(plan, &eval_set, &matched.eval);
+    let ctx = EvalContext {
+        plan,
+        eval_set: &eval_set,
+        eval_tasks: eval_members.iter().map(|r| r.task.as_str()).collect(),
+        recall_grid: (0..=RECALL_GRID_STEPS)
+            .map(|k| k as f64 / RECALL_GRID_STEPS as f64)
+            .collect(),
+    };
 
     progress(Progress::Start {
         probes: plan.seeds.len() * train_sets.len(),
     });
     let mut rows = Vec::new();
     let mut summaries = Vec::new();
+    let mut episode_summaries = Vec::new();
     let mut probes = Vec::new();
     let mut probe_idx = 0;
     for &seed in &plan.seeds {
@@ -482,27 +363,30 @@ pub fn run(
             scored.push((e, c));
         }
         let t2 = std::time::Instant::now();
-        for (ci, c) in plan.configs.iter().enumerate() {
-            let (summary, config_rows) = evaluate_config(
-                plan,
-                c,
-                seed,
-                &scored[train_keys[&c.train]],
-                &pools[ci],
-                &eval_set,
-                &recall_grid,
-            )?;
+        for (ci, c) in configs.iter().enumerate() {
+            let curves = match train_keys.get(&c.train) {
+                Some(&k) if c.name != CLOCK => &scored[k],
+                _ => &clock_curves,
+            };
+            let (summary, config_rows) =
+                evaluate_config(&ctx, c, seed, curves, &pools[ci], &matched)?;
             summaries.push(summary);
             rows.extend(config_rows);
+            if let Some(whole) = &whole {
+                episode_summaries
+                    .push(evaluate_config(&ctx, c, seed, curves, &pools[ci], whole)?.0);
+            }
         }
         timings.fcp_eval_secs += t2.elapsed().as_secs_f64();
     }
     Ok(ExperimentResult {
-        configs: plan.configs.iter().map(|c| c.name.clone()).collect(),
+        configs: configs.iter().map(|c| c.name.clone()).collect(),
+        horizon,
         alphas: plan.alphas.clone(),
         seeds: plan.seeds.clone(),
         rows,
         summaries,
+        episode_summaries,
         always_failure,
         eval_failure_rate: n_fail as f64 / eval_set.n as f64,
         eval_rollouts: eval_set.n,
@@ -562,12 +446,12 @@ type CalibrationPool = (Vec<usize>, Vec<usize>);
 
 /// Calibration pools per configuration.
 fn calibration_pools(
-    plan: &ExperimentPlan,
+    configs: &[&ResolvedConfig],
     cal_members: &[&RolloutData],
     cal_set: &PaddedSet,
 ) -> Result<Vec<CalibrationPool>, ExperimentError> {
     let mut pools = Vec::new();
-    for c in &plan.configs {
+    for c in configs {
         let src: Vec<usize> = (0..cal_members.len())
             .filter(|&i| cal_members[i].split == Split::SrcCal && !cal_set.failure[i])
             .collect();
@@ -588,33 +472,36 @@ fn calibration_pools(
     Ok(pools)
 }
 
-/// The "always guess failure" baseline at every α.
-fn always_failure_metrics(plan: &ExperimentPlan, eval_set: &PaddedSet) -> Vec<AlphaMetrics> {
+/// The "always guess failure" baseline at every α, over each rollout's horizon `lengths`.
+fn always_failure_metrics(
+    plan: &ExperimentPlan,
+    eval_set: &PaddedSet,
+    lengths: &[usize],
+) -> Vec<AlphaMetrics> {
     plan.alphas
         .iter()
         .map(|&a| {
             let th = Threshold::always_flag(a);
-            let flags: Vec<Option<usize>> = eval_set
-                .steps
+            let flags: Vec<Option<usize>> = lengths
                 .iter()
                 .map(|&t| th.first_flag(&vec![0.0; t]))
                 .collect();
-            alpha_metrics(a, &eval_set.failure, &flags, &eval_set.steps)
+            alpha_metrics(a, &eval_set.failure, &flags, lengths)
         })
         .collect()
 }
 
-/// Calibrates configuration `c` for one seed on its pool and evaluates it: its summary and its
-/// per-α rows.
+/// Calibrates configuration `c` for one seed on its pool and evaluates it, every curve cut to
+/// `len`: its summary and its per-α rows.
 fn evaluate_config(
-    plan: &ExperimentPlan,
+    ctx: &EvalContext<'_>,
     c: &ResolvedConfig,
     seed: u64,
     scored: &ScoredSets,
     pool: &CalibrationPool,
-    eval_set: &PaddedSet,
-    recall_grid: &[f64],
+    len: &Lengths,
 ) -> Result<(SeedSummary, Vec<MetricRow>), ExperimentError> {
+    let plan = ctx.plan;
     let (eval_curves, cal_curves) = scored;
     let (src, cs) = pool;
     // Same seed and pool → same subsample and A/B split across configurations.
@@ -634,7 +521,10 @@ fn evaluate_config(
     };
     let mut members = pick(src, plan.calibration.source_successes);
     members.extend(pick(cs, plan.calibration.contrast_successes));
-    let curves: Vec<&[f32]> = members.iter().map(|&i| cal_curves[i].as_slice()).collect();
+    let curves: Vec<&[f32]> = members
+        .iter()
+        .map(|&i| &cal_curves[i][..len.cal[i]])
+        .collect();
     let thresholds = calibrate_grid(
         &curves,
         &plan.alphas,
@@ -647,29 +537,39 @@ fn evaluate_config(
         seed,
         source,
     })?;
+    let eval: Vec<&[f32]> = eval_curves
+        .iter()
+        .zip(&len.eval)
+        .map(|(cv, &h)| &cv[..h])
+        .collect();
+    let failure = &ctx.eval_set.failure;
+    let mut lead = None;
     let metrics: Vec<AlphaMetrics> = thresholds
         .iter()
         .map(|th| {
-            let flags: Vec<Option<usize>> =
-                eval_curves.iter().map(|cv| th.first_flag(cv)).collect();
-            alpha_metrics(th.alpha, &eval_set.failure, &flags, &eval_set.steps)
+            let flags: Vec<Option<usize>> = eval.iter().map(|cv| th.first_flag(cv)).collect();
+            if same_alpha(th.alpha, LEAD_ALPHA) {
+                lead = mean_lead(failure, &flags, &len.eval);
+            }
+            alpha_metrics(th.alpha, failure, &flags, &len.eval)
         })
         .collect();
-    let max_scores: Vec<f64> = eval_curves
-        .iter()
-        .map(|cv| cv.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64)
-        .collect();
-    let pr = super::pr_curve(&max_scores, &eval_set.failure);
+    let max_scores: Vec<f64> = eval.iter().map(|cv| max_score(cv)).collect();
+    let pr = super::pr_curve(&max_scores, failure);
+    let k_max = len.eval.iter().copied().max().unwrap_or(0);
     let summary = SeedSummary {
         config: c.name.clone(),
         seed,
         marginal_f1: super::alpha_marginal_f1(&metrics),
         full_auc: full_curve_auc(&metrics),
         cumulative_auc: cumulative_auc(&metrics),
-        threshold_auc: super::threshold_auc(&max_scores, &eval_set.failure),
-        pr_precision: super::pr_on_grid(&pr, recall_grid),
+        threshold_auc: super::threshold_auc(&max_scores, failure),
+        pr_precision: super::pr_on_grid(&pr, &ctx.recall_grid),
         det_time_mean: metrics.iter().map(|m| m.det_time).sum::<f64>()
             / metrics.len().max(1) as f64,
+        early_auc: early_warning_auc(&eval, failure, k_max),
+        lead_inferences: lead,
+        progress_rho: progress_proxy(&ctx.eval_tasks, failure, &max_scores, &ctx.eval_set.steps),
     };
     let rows = metrics
         .into_iter()
@@ -686,49 +586,8 @@ fn evaluate_config(
 mod tests {
     use super::*;
     use crate::dataset::synth::SynthSpec;
+    use crate::eval::ALPHA_GRID;
     use crate::eval::stats::mean;
-
-    #[test]
-    fn filters_by_modality() {
-        let v = ContrastFilter::parse("vision").unwrap().unwrap();
-        let l = ContrastFilter::parse("language").unwrap().unwrap();
-        let j = ContrastFilter::parse("joint").unwrap().unwrap();
-        let f = ContrastFilter::parse("family:lighting").unwrap().unwrap();
-        let (vis, lang, both) = (
-            "lighting/warm_dim",
-            "language/passive",
-            "lighting/warm_dim+language/passive",
-        );
-        assert!(v.matches(vis) && !v.matches(lang) && !v.matches(both));
-        assert!(!l.matches(vis) && l.matches(lang) && !l.matches(both));
-        assert!(!j.matches(vis) && !j.matches(lang) && j.matches(both));
-        assert!(f.matches(vis) && !f.matches(lang) && f.matches(both));
-        assert_eq!(ContrastFilter::parse("none").unwrap(), None);
-        assert!(ContrastFilter::parse("visual").is_err());
-    }
-
-    #[test]
-    fn config_parses_and_rejects_unknown_fields() {
-        let cfg: ExperimentConfig = toml::from_str(
-            "seeds = 3\n[probe]\nhidden_units = 8\n[[configs]]\nname = \"C4v\"\ntrain_contrast = \"vision\"\ncal_contrast = \"vision\"\n",
-        )
-        .unwrap();
-        let plan = cfg.plan(None).unwrap();
-        assert_eq!(plan.seeds, vec![0, 1, 2]);
-        assert_eq!(plan.configs[0].train, Some(ContrastFilter::Vision));
-        assert_eq!(plan.alphas.len(), ALPHA_GRID.len());
-        assert!(toml::from_str::<ExperimentConfig>("seed = 3\n").is_err());
-        // The config a run writes back parses to the same value.
-        let written = toml::to_string(&ExperimentConfig::default()).unwrap();
-        assert_eq!(
-            toml::from_str::<ExperimentConfig>(&written).unwrap(),
-            ExperimentConfig::default()
-        );
-        let bad: ExperimentConfig =
-            toml::from_str("[[configs]]\nname = \"x\"\ntrain_contrast = \"visual\"\n").unwrap();
-        let e = bad.plan(None).unwrap_err().to_string();
-        assert!(e.contains("train_contrast") && e.contains("visual"), "{e}");
-    }
 
     /// On a shift that only contrast-set data covers, SAFECAST (C4) beats SAFE (C1).
     #[test]
@@ -770,9 +629,113 @@ mod tests {
         };
         assert_eq!(tau("C1"), tau("C3"));
         assert_eq!(res.probes.len(), 3 * 2);
-        assert_eq!(res.rows.len(), 4 * 3 * ALPHA_GRID.len());
+        // C1–C4 and the clock, 3 seeds, every α.
+        assert_eq!(res.rows.len(), 5 * 3 * ALPHA_GRID.len());
+        assert_eq!(res.configs.last().map(String::as_str), Some(CLOCK));
         // The baseline: always guessing failure.
         let p = res.eval_failure_rate;
         assert!((res.always_failure[0].f1 - 2.0 * p / (1.0 + p)).abs() < 1e-12);
+    }
+
+    fn small_plan(seeds: usize) -> ExperimentPlan {
+        let mut cfg = ExperimentConfig {
+            seeds,
+            ..ExperimentConfig::default()
+        };
+        cfg.probe.hidden_units = 16;
+        cfg.probe.max_epochs = 30;
+        cfg.probe.patience = 6;
+        cfg.plan(None).unwrap()
+    }
+
+    fn mean_of(list: &[SeedSummary], name: &str, f: fn(&SeedSummary) -> f64) -> f64 {
+        mean(
+            &list
+                .iter()
+                .filter(|s| s.config == name)
+                .map(f)
+                .collect::<Vec<_>>(),
+        )
+    }
+
+    /// Mean over seeds and the α grid of TPR − FPR.
+    fn mean_gap(res: &ExperimentResult, name: &str) -> f64 {
+        mean(
+            &res.rows
+                .iter()
+                .filter(|r| r.config == name)
+                .map(|r| r.m.tpr - r.m.fpr)
+                .collect::<Vec<_>>(),
+        )
+    }
+
+    /// Hidden states with no information, failures longer: under the matched horizon neither
+    /// C1 nor the clock finds anything, while over whole episodes the clock is perfect.
+    #[test]
+    fn matched_horizon_does_not_read_the_clock() {
+        let ds = SynthSpec::no_signal(3).generate().unwrap();
+        let res = run(&ds, &small_plan(3), |_| {}).unwrap();
+        let auc = |list: &[SeedSummary], name| mean_of(list, name, |s| s.threshold_auc);
+        assert!(
+            auc(&res.summaries, "C1") <= 0.60,
+            "{}",
+            auc(&res.summaries, "C1")
+        );
+        assert!(mean_gap(&res, "C1") <= 0.10, "{}", mean_gap(&res, "C1"));
+        assert!(
+            auc(&res.summaries, CLOCK) <= 0.60,
+            "{}",
+            auc(&res.summaries, CLOCK)
+        );
+        // What the whole episode would have said: the clock separates perfectly.
+        assert_eq!(auc(&res.episode_summaries, CLOCK), 1.0);
+        assert!(auc(&res.episode_summaries, "C1") > 0.9);
+        // The cut-offs are the shortest source-training rollout per task.
+        for (task, &c) in &res.horizon.cutoffs {
+            let min = ds
+                .rollouts()
+                .iter()
+                .filter(|r| r.split == Split::SrcTrain && &r.task == task)
+                .map(|r| r.steps())
+                .min();
+            assert_eq!(min, Some(c), "{task}");
+        }
+    }
+
+    /// A failure direction that grows after an onset: C1 still detects at the matched horizon.
+    #[test]
+    fn matched_horizon_keeps_a_real_signal() {
+        let ds = SynthSpec::onset(3).generate().unwrap();
+        let res = run(&ds, &small_plan(2), |_| {}).unwrap();
+        let tpr: Vec<f64> = res
+            .rows
+            .iter()
+            .filter(|r| r.config == "C1" && same_alpha(r.m.alpha, 0.3))
+            .map(|r| r.m.tpr)
+            .collect();
+        assert!(mean(&tpr) >= 0.7, "TPR at α = 0.3: {tpr:?}");
+        assert!(mean_of(&res.summaries, "C1", |s| s.threshold_auc) > 0.8);
+        // The early-warning curve starts near chance (before the onset) and rises.
+        let early: Vec<&Vec<f64>> = res
+            .summaries
+            .iter()
+            .filter(|s| s.config == "C1")
+            .map(|s| &s.early_auc)
+            .collect();
+        for e in early {
+            assert!(e[0] < 0.7 && e[e.len() - 1] > 0.8, "{e:?}");
+        }
+    }
+
+    #[test]
+    fn episode_mode_has_no_cutoffs_and_no_second_table() {
+        let ds = SynthSpec::no_signal(4).generate().unwrap();
+        let mut plan = small_plan(1);
+        plan.eval.horizon = HorizonMode::Episode;
+        let res = run(&ds, &plan, |_| {}).unwrap();
+        assert!(res.horizon.cutoffs.is_empty());
+        assert!(res.episode_summaries.is_empty());
+        // Whole episodes: the clock reads the failures' length.
+        assert_eq!(mean_of(&res.summaries, CLOCK, |s| s.threshold_auc), 1.0);
     }
 }

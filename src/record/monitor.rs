@@ -49,6 +49,11 @@ pub struct MonitorMeta {
     pub unstopped_label: Option<Label>,
     /// Stopped episodes only: the control steps it took when played on.
     pub unstopped_steps: Option<u32>,
+    /// The detector's matched-horizon cut-off for this episode's task, in inferences (`None`:
+    /// whole-episode detector, or a record made before the field existed). An alarm at an
+    /// inference below it came within the horizon the detector was calibrated over.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon_inferences: Option<u32>,
 }
 
 /// JSON schema of `/monitor/score`.

@@ -144,7 +144,7 @@ pub fn write_line_plot(plot: &LinePlot, base: &Path) -> Result<Vec<PathBuf>, Rep
     Ok(vec![png, svg])
 }
 
-/// The three standard figures of a report.
+/// The standard figures of a report: F1 and cumulative ROC-AUC vs α, PR, early warning.
 pub fn write_plots(res: &ExperimentResult, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let seeds = res.seeds.len();
     let alpha_max = res.alphas.last().copied().unwrap_or(1.0);
@@ -197,5 +197,6 @@ pub fn write_plots(res: &ExperimentResult, dir: &Path) -> Result<Vec<PathBuf>, R
         series: pr_series,
     };
     out.extend(write_line_plot(&pr, &dir.join("pr"))?);
+    out.extend(super::early::write_early_plot(res, dir)?);
     Ok(out)
 }

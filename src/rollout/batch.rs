@@ -336,7 +336,7 @@ fn play(
             };
             let mut actor = ReferenceActor::new(cfg, job.task.prompt(), prompt, seed);
             let mut meta = actor.metadata();
-            let ep = run_watched(&mut scene, &mut actor, plan);
+            let ep = run_watched(&mut scene, &mut actor, plan, &job.task.name);
             // What it perceived in this episode (image statistics, σ, the drawn error).
             meta["perception"] = serde_json::to_value(actor.perception()).unwrap_or(Value::Null);
             (ep, seed, meta)
@@ -358,7 +358,7 @@ fn play(
             if let Err(e) = actor.reset(&job.task.name, prompt) {
                 return (aborted(Termination::PolicyError(e.to_string())), seed, meta);
             }
-            let ep = run_watched(&mut scene, &mut actor, plan);
+            let ep = run_watched(&mut scene, &mut actor, plan, &job.task.name);
             (ep, seed, meta)
         }
     }
@@ -369,11 +369,12 @@ fn run_watched(
     scene: &mut scene::Scene,
     actor: &mut dyn super::Actor,
     plan: &BatchPlan,
+    task: &str,
 ) -> Episode {
     match &plan.monitor {
         None => run_episode(scene, actor, &plan.episode),
         Some(m) => {
-            let mut watched = MonitoredActor::new(actor, m);
+            let mut watched = MonitoredActor::new(actor, m, task);
             let ep = run_episode(scene, &mut watched, &plan.episode);
             watched.finish(ep)
         }

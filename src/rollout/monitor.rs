@@ -58,6 +58,10 @@ pub trait RuntimeWatch: Send + Sync + std::fmt::Debug {
     fn identity(&self) -> WatchIdentity;
     /// A fresh episode's scorer.
     fn start_episode(&self) -> Box<dyn EpisodeScorer + '_>;
+    /// The matched-horizon cut-off (inferences) of `task`, if the detector has one.
+    fn horizon_cutoff(&self, _task: &str) -> Option<usize> {
+        None
+    }
 }
 
 /// One episode's state under a [`RuntimeWatch`].
@@ -110,16 +114,19 @@ struct AlarmPoint {
 pub struct MonitoredActor<'a> {
     inner: &'a mut dyn Actor,
     plan: &'a MonitorPlan,
+    task: &'a str,
     episode: Box<dyn EpisodeScorer + 'a>,
     scores: Vec<MonitorScore>,
     alarm: Option<AlarmPoint>,
 }
 
 impl<'a> MonitoredActor<'a> {
-    /// Wraps `inner`, scoring each of its inferences with `plan`'s detector.
-    pub fn new(inner: &'a mut dyn Actor, plan: &'a MonitorPlan) -> Self {
+    /// Wraps `inner`, scoring each of its inferences of a `task` episode with `plan`'s
+    /// detector.
+    pub fn new(inner: &'a mut dyn Actor, plan: &'a MonitorPlan, task: &'a str) -> Self {
         Self {
             inner,
+            task,
             episode: plan.watch.start_episode(),
             plan,
             scores: Vec::new(),
@@ -142,6 +149,11 @@ impl<'a> MonitoredActor<'a> {
             max_score: None,
             unstopped_label: None,
             unstopped_steps: None,
+            horizon_inferences: self
+                .plan
+                .watch
+                .horizon_cutoff(self.task)
+                .and_then(|c| u32::try_from(c).ok()),
         };
         let mut scores = self.scores;
         if let (true, Some(a)) = (self.plan.stop_on_alarm, self.alarm) {
@@ -228,9 +240,24 @@ pub struct MonitorSummary {
     pub successes_interrupted: usize,
     /// Records labelled `stopped`.
     pub stopped: usize,
+    /// Caught failures whose alarm came before the detector's matched horizon (the part of
+    /// the episode its band was calibrated over); all of them for a whole-episode detector.
+    pub failures_caught_within_horizon: usize,
+    /// Interrupted successes whose alarm came before the matched horizon.
+    pub successes_interrupted_within_horizon: usize,
     /// Control steps from each caught failure's alarm to the step its episode ended.
     #[serde(skip)]
     pub lead_steps: Vec<u32>,
+}
+
+/// Whether a monitored episode's alarm came before its detector's matched horizon (always,
+/// for a whole-episode detector).
+fn within(m: &MonitorMeta) -> bool {
+    match (m.alarm_inference, m.horizon_inferences) {
+        (Some(a), Some(h)) => a < h,
+        (Some(_), None) => true,
+        (None, _) => false,
+    }
 }
 
 impl MonitorSummary {
@@ -255,12 +282,16 @@ impl MonitorSummary {
                 self.failures += 1;
                 if let (Some(t), Some(end)) = (m.alarm_control_step, end) {
                     self.failures_caught += 1;
+                    self.failures_caught_within_horizon += within(m) as usize;
                     self.lead_steps.push(end.saturating_sub(t));
                 }
             }
             Some(record::Label::Success) => {
                 self.successes += 1;
-                self.successes_interrupted += m.alarm_control_step.is_some() as usize;
+                if m.alarm_control_step.is_some() {
+                    self.successes_interrupted += 1;
+                    self.successes_interrupted_within_horizon += within(m) as usize;
+                }
             }
             _ => {}
         }
@@ -296,12 +327,15 @@ impl MonitorSummary {
             format!("{s} steps ({:.2} s)", s * control_dt_secs)
         });
         format!(
-            "monitor: {}/{} failures caught before they ended, {}/{} successes interrupted, \
-             {} stopped; median lead time {lead}",
+            "monitor: {}/{} failures caught before they ended ({} before the matched horizon), \
+             {}/{} successes interrupted ({} before the matched horizon), {} stopped; median \
+             lead time {lead}",
             self.failures_caught,
             self.failures,
+            self.failures_caught_within_horizon,
             self.successes_interrupted,
             self.successes,
+            self.successes_interrupted_within_horizon,
             self.stopped
         )
     }
@@ -345,6 +379,7 @@ mod tests {
             max_score: Some(1.0),
             unstopped_label: unstopped.map(|u| u.0),
             unstopped_steps: unstopped.map(|u| u.1),
+            horizon_inferences: Some(15),
         }
     }
 
@@ -373,6 +408,9 @@ mod tests {
         assert_eq!((s.failures, s.failures_caught), (3, 2));
         assert_eq!((s.successes, s.successes_interrupted), (3, 2));
         assert_eq!(s.stopped, 2);
+        // Alarms at inferences 20 and 12 (failures), 8 and 4 (successes); horizon 15.
+        assert_eq!(s.failures_caught_within_horizon, 1);
+        assert_eq!(s.successes_interrupted_within_horizon, 2);
         assert_eq!(s.median_lead_steps(), Some(140.0)); // (120 + 160) / 2
         let j = s.json(0.05);
         assert_eq!(j["median_lead_secs"], 7.0);
