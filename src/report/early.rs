@@ -49,15 +49,19 @@ pub fn early_warning_csv(res: &ExperimentResult) -> String {
 pub fn write_early_plot(res: &ExperimentResult, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
     let n = k_max(res);
     let x: Vec<f64> = (1..=n).map(|k| k as f64).collect();
-    let series = res
-        .configs
-        .iter()
-        .map(|c| Series {
-            name: c.clone(),
-            x: x.clone(),
-            band: early_bands(res, c),
-        })
-        .collect();
+    // Configurations sharing a probe (C1 and C3, C2 and C4) have one curve: draw it once.
+    let mut series: Vec<Series> = Vec::new();
+    for c in &res.configs {
+        let band = early_bands(res, c);
+        match series.iter_mut().find(|o| o.band == band) {
+            Some(o) => o.name = format!("{} = {c}", o.name),
+            None => series.push(Series {
+                name: c.clone(),
+                x: x.clone(),
+                band,
+            }),
+        }
+    }
     let plot = LinePlot {
         title: format!(
             "Early warning: ROC-AUC of max over the first k inferences ({} seeds)",
