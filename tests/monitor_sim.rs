@@ -63,7 +63,8 @@ fn fixture(dir: &Path) -> PathBuf {
         let failure = init >= 3;
         let row = |split, id: String| RolloutData {
             id,
-            task: "t".into(),
+            // The record's own task, so the detector's matched horizon has its cut-off.
+            task: rec.meta.task.clone(),
             label: if failure {
                 Label::Failure
             } else {

@@ -133,6 +133,9 @@ fn score(
     let mut curves = Vec::with_capacity(rollouts.len());
     for r in rollouts {
         let mut s = det.scores(r)?;
+        // The first alarm over the whole record is what a live monitor raised; the counts
+        // read only the matched horizon.
+        let online = det.alarm(&s);
         let (alarm, scored) = det.alarm_within_horizon(&r.task, &s)?;
         let failure = r.label.is_failure();
         counts.add(failure, alarm, scored);
@@ -141,7 +144,8 @@ fn score(
         let line = if json {
             json!({"id": r.id, "task": r.task, "condition": r.condition,
                    "label": if failure { "failure" } else { "success" },
-                   "alarm_step": alarm, "inferences": inferences, "scored_inferences": scored,
+                   "alarm_step": online, "horizon_alarm_step": alarm,
+                   "inferences": inferences, "scored_inferences": scored,
                    "max_score": s.iter().copied().fold(f32::NEG_INFINITY, f32::max)})
             .to_string()
         } else {
