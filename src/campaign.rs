@@ -174,13 +174,32 @@ pub enum CampaignError {
     /// Writing rollout files failed; holds the message.
     #[error("writing rollout files failed: {0}")]
     WriteRollouts(String),
+    /// Every rollout was aborted by a policy fault: the dataset is empty because the policy
+    /// server refused or failed every episode.
+    #[error(
+        "all {aborted} rollouts were aborted by the policy (`{policy}`), so the dataset is \
+         empty; the first one ({first_id}) ended with: {first_reason}"
+    )]
+    AllAborted {
+        /// Aborted rollouts.
+        aborted: usize,
+        /// The policy address.
+        policy: String,
+        /// The first aborted rollout's id.
+        first_id: String,
+        /// Its termination (the policy error).
+        first_reason: String,
+    },
     /// No rollout can enter the dataset.
     #[error(
         "no labelled rollout with hidden states for the dataset ({no_hidden} without them, \
-         {stopped} stopped by the monitor): policy `{policy}` must send hidden states \
-         (`reference` or a server that sends them), and a monitor must not stop every episode"
+         {stopped} stopped by the monitor, {aborted} aborted by the policy): policy `{policy}` \
+         must send hidden states (`reference` or a server that sends them), and a monitor must \
+         not stop every episode"
     )]
     NoDataset {
+        /// Rollouts aborted by a policy fault.
+        aborted: usize,
         /// Labelled rollouts without hidden states.
         no_hidden: usize,
         /// Rollouts stopped by the monitor.

@@ -23,6 +23,7 @@ pub mod render;
 pub mod rollout;
 pub mod serve;
 pub mod tasks;
+pub mod value;
 
 use clap::{Parser, Subcommand};
 
@@ -56,7 +57,7 @@ pub fn load_toml<T: serde::de::DeserializeOwned + Default>(
     let Some(p) = path else {
         return Ok(T::default());
     };
-    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    let text = crate::files::read_to_string_capped(p, crate::files::MAX_META_BYTES)?;
     toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
 }
 

@@ -287,6 +287,21 @@ pub enum DatasetError {
         /// What is wrong.
         message: String,
     },
+    /// A size the manifest claims for a rollout does not fit the bytes of its array file.
+    #[error("{path}: rollout {id}: field `{field}`: {message}")]
+    Claim {
+        /// The manifest.
+        path: PathBuf,
+        /// The rollout's id.
+        id: String,
+        /// The field whose claim does not fit (`steps`, …).
+        field: String,
+        /// The product and the bytes present.
+        message: String,
+    },
+    /// A shared file guard refused (an existing output, a special file).
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     /// The manifest's format or version is not the one this build reads.
     #[error("{path}: {message}")]
     Format {
@@ -340,6 +355,19 @@ fn field_err(id: &str, field: &'static str, message: impl Into<String>) -> Datas
     }
 }
 
+/// The files of a dataset directory.
+pub const FILES: [&str; 4] = ["manifest.json", "hidden.f32", "ee_pos.f32", "actions.f32"];
+
+/// The overwrite check of every `--out` a dataset is written to (issue 28): a directory that
+/// already holds a dataset's files (or an `import npz` directory's `index.jsonl`) is refused,
+/// naming them, unless `force`.
+pub fn check_out(dir: &Path, force: bool) -> Result<(), DatasetError> {
+    let mut names = FILES.to_vec();
+    names.push("index.jsonl");
+    let what = crate::files::present(dir, &names).map(|w| format!("a dataset ({w})"));
+    Ok(crate::files::refuse_existing(dir, what, force)?)
+}
+
 /// Checks one rollout on its own: shapes, finiteness, non-empty.
 pub fn validate_rollout(r: &RolloutData) -> Result<(), DatasetError> {
     let id = r.id.as_str();
@@ -353,8 +381,11 @@ pub fn validate_rollout(r: &RolloutData) -> Result<(), DatasetError> {
     if d_n == 0 {
         return Err(field_err(id, "hidden", "has D = 0"));
     }
-    let expect = t_n * r.hidden.tokens().unwrap_or(1) * d_n;
-    if r.hidden.data().len() != expect {
+    let expect = t_n
+        .checked_mul(r.hidden.tokens().unwrap_or(1))
+        .and_then(|x| x.checked_mul(d_n));
+    if expect != Some(r.hidden.data().len()) {
+        let expect = expect.map_or("more than usize::MAX".to_string(), |e| e.to_string());
         return Err(field_err(
             id,
             "hidden",
@@ -376,14 +407,14 @@ pub fn validate_rollout(r: &RolloutData) -> Result<(), DatasetError> {
         ("actions", &r.actions, 7usize),
     ] {
         if let Some(a) = arr {
-            if a.len() != t_n * width {
+            if Some(a.len()) != t_n.checked_mul(width) {
                 return Err(field_err(
                     id,
                     field,
                     format!(
                         "has {} values, expected T×{width} = {}",
                         a.len(),
-                        t_n * width
+                        t_n.saturating_mul(width)
                     ),
                 ));
             }
@@ -502,12 +533,14 @@ impl Dataset {
     }
 
     /// Reads a dataset directory written by [`Dataset::write`].
+    ///
+    /// Every size the manifest claims (`steps`, `tokens`, `hidden_dim`) is multiplied with
+    /// checked arithmetic and compared with the bytes left in its array file before anything
+    /// is allocated; an array file with bytes after the last rollout is refused too.
     pub fn read(dir: &Path) -> Result<Dataset, DatasetError> {
         let mpath = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&mpath).map_err(|source| DatasetError::Io {
-            path: mpath.clone(),
-            source,
-        })?;
+        let text = crate::files::read_to_string_capped(&mpath, crate::files::MAX_META_BYTES)
+            .map_err(|e| file_err(&mpath, e))?;
         let manifest: Manifest =
             serde_json::from_str(&text).map_err(|source| DatasetError::Json {
                 path: mpath.clone(),
@@ -522,22 +555,28 @@ impl Dataset {
                 ),
             });
         }
-        let open = |name: &str| -> Result<(PathBuf, BufReader<std::fs::File>), DatasetError> {
-            let path = dir.join(name);
-            let f = std::fs::File::open(&path).map_err(|source| DatasetError::Io {
-                path: path.clone(),
-                source,
-            })?;
-            Ok((path, BufReader::new(f)))
-        };
-        let (hpath, mut hidden_r) = open("hidden.f32")?;
-        let (epath, mut ee_r) = open("ee_pos.f32")?;
-        let (apath, mut act_r) = open("actions.f32")?;
+        let mut arrays = [
+            ArrayFile::open(dir, "hidden.f32")?,
+            ArrayFile::open(dir, "ee_pos.f32")?,
+            ArrayFile::open(dir, "actions.f32")?,
+        ];
         let d_n = manifest.hidden_dim.unwrap_or(0);
         let mut ds = Dataset::new();
         for m in manifest.rollouts {
-            let k_n = m.tokens.unwrap_or(1);
-            let data = read_f32s(&mut hidden_r, m.steps * k_n * d_n, &hpath)?;
+            let claim = |factors: &[(&'static str, u64)]| Claim {
+                manifest: &mpath,
+                id: &m.id,
+                factors: factors.to_vec(),
+            };
+            let (t, d) = (m.steps as u64, d_n as u64);
+            let data = match m.tokens {
+                None => arrays[0].take(claim(&[("steps", t), ("hidden_dim", d)]))?,
+                Some(k) => arrays[0].take(claim(&[
+                    ("steps", t),
+                    ("tokens", k as u64),
+                    ("hidden_dim", d),
+                ]))?,
+            };
             let hidden = match m.tokens {
                 None => Hidden::Steps {
                     steps: m.steps,
@@ -552,12 +591,12 @@ impl Dataset {
                 },
             };
             let ee_pos_m = if m.has_ee_pos {
-                Some(read_f32s(&mut ee_r, m.steps * 3, &epath)?)
+                Some(arrays[1].take(claim(&[("steps", t), ("xyz", 3)]))?)
             } else {
                 None
             };
             let actions = if m.has_actions {
-                Some(read_f32s(&mut act_r, m.steps * 7, &apath)?)
+                Some(arrays[2].take(claim(&[("steps", t), ("action", 7)]))?)
             } else {
                 None
             };
@@ -570,9 +609,90 @@ impl Dataset {
                 hidden,
                 ee_pos_m,
                 actions,
+            })
+            .map_err(|e| DatasetError::Format {
+                path: mpath.clone(),
+                message: e.to_string(),
             })?;
         }
+        for a in &arrays {
+            a.check_consumed(&mpath)?;
+        }
         Ok(ds)
+    }
+}
+
+fn file_err(path: &Path, e: crate::files::FileError) -> DatasetError {
+    match e {
+        crate::files::FileError::Io { path, source } => DatasetError::Io { path, source },
+        other => DatasetError::Format {
+            path: path.to_path_buf(),
+            message: other.to_string(),
+        },
+    }
+}
+
+/// The sizes one manifest entry claims for one array.
+struct Claim<'a> {
+    manifest: &'a Path,
+    id: &'a str,
+    factors: Vec<(&'static str, u64)>,
+}
+
+/// One of a dataset's `.f32` array files, with the bytes not yet read.
+struct ArrayFile {
+    path: PathBuf,
+    reader: BufReader<std::fs::File>,
+    left: u64,
+}
+
+impl ArrayFile {
+    fn open(dir: &Path, name: &str) -> Result<Self, DatasetError> {
+        let path = dir.join(name);
+        let f = crate::files::open_regular(&path).map_err(|e| file_err(&path, e))?;
+        let left = crate::files::len_of(&f, &path).map_err(|e| file_err(&path, e))?;
+        Ok(Self {
+            path,
+            reader: BufReader::new(f),
+            left,
+        })
+    }
+
+    /// Reads the values `claim` asks for, after checking that they are present.
+    fn take(&mut self, claim: Claim<'_>) -> Result<Vec<f32>, DatasetError> {
+        let name = self.path.file_name().unwrap_or_default().to_string_lossy();
+        let what = crate::files::describe_claim(&claim.factors, 4);
+        let field = claim.factors.first().map_or("steps", |f| f.0);
+        let bad = |message: String| DatasetError::Claim {
+            path: claim.manifest.to_path_buf(),
+            id: claim.id.to_string(),
+            field: field.to_string(),
+            message,
+        };
+        let bytes = crate::files::claimed_bytes(&claim.factors, 4)
+            .ok_or_else(|| bad(format!("{what} overflows")))?;
+        if bytes > self.left {
+            return Err(bad(format!(
+                "{what} = {bytes} bytes of {name}, but only {} bytes are left in it",
+                self.left
+            )));
+        }
+        self.left -= bytes;
+        read_f32s(&mut self.reader, bytes as usize / 4, &self.path)
+    }
+
+    fn check_consumed(&self, manifest: &Path) -> Result<(), DatasetError> {
+        if self.left == 0 {
+            return Ok(());
+        }
+        Err(DatasetError::Format {
+            path: self.path.clone(),
+            message: format!(
+                "{} bytes after the last rollout {} names; the file and the manifest disagree",
+                self.left,
+                manifest.display()
+            ),
+        })
     }
 }
 

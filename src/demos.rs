@@ -591,6 +591,7 @@ fn run_job(library: &AssetLibrary, plan: &DemoPlan, job: &DemoJob) -> Finished {
         steps: 0,
         wall_secs: 0.0,
         kept: None,
+        policy_fault: false,
     };
     let aborted = |mut record: JobRecord, reason: String| {
         record.reason = reason;
@@ -616,7 +617,10 @@ fn run_job(library: &AssetLibrary, plan: &DemoPlan, job: &DemoJob) -> Finished {
                     (&job.task.name, &task_text),
                     scene.seed,
                 ))),
-                Err(e) => return aborted(record, format!("dagger learner {}: {e}", d.policy)),
+                Err(e) => {
+                    record.policy_fault = true;
+                    return aborted(record, format!("dagger learner {}: {e}", d.policy));
+                }
             }
         }
     };
@@ -632,6 +636,10 @@ fn run_job(library: &AssetLibrary, plan: &DemoPlan, job: &DemoJob) -> Finished {
     record.reason = demo.termination.reason();
     record.steps = demo.steps;
     record.wall_secs = demo.wall_secs;
+    // Under DAgger an aborted episode is the learner's fault (the expert never errs): a
+    // resume retries it.
+    record.policy_fault =
+        plan.dagger.is_some() && demo.termination.label() == crate::rollout::Label::Aborted;
     // The expert's own episodes are kept when they succeed; DAgger keeps every finished one
     // (its labels are the expert's whatever the learner did), never an aborted one.
     let keep = match plan.dagger {

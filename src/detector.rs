@@ -10,6 +10,8 @@
 
 #![warn(missing_docs)]
 
+pub mod validate;
+
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -51,6 +53,16 @@ pub enum DetectorError {
         /// Which rollouts, e.g. `training rollouts`.
         what: &'static str,
     },
+    /// Every training rollout has the same label: a probe cannot learn to tell them apart.
+    #[error(
+        "the {rollouts} training rollouts are all labelled {label}; a detector needs successes and failures"
+    )]
+    OneClass {
+        /// Training rollouts.
+        rollouts: usize,
+        /// Their one label.
+        label: &'static str,
+    },
     /// A rollout's hidden dimension differs from the detector's.
     #[error("rollout {id}: hidden states are {got}-d, the detector takes {want}-d")]
     Dim {
@@ -77,6 +89,19 @@ pub enum DetectorError {
         /// Its format version.
         got: u32,
     },
+    /// A field of `detector.json` holds a value no fitted detector has.
+    #[error("{path}: field `{field}`: {message}")]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// The field.
+        field: &'static str,
+        /// What is wrong.
+        message: String,
+    },
+    /// A shared file guard refused (an existing output, a special file).
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     /// Training the probe failed.
     #[error(transparent)]
     Probe(#[from] ProbeError),
@@ -113,6 +138,37 @@ pub struct DetectorInfo {
     pub train_rollouts: usize,
     /// Calibration successes that built the band.
     pub calibration_successes: usize,
+}
+
+impl DetectorInfo {
+    /// Reads and validates ([`DetectorInfo::validate`]) a `detector.json`.
+    pub fn read(path: &Path) -> Result<DetectorInfo, DetectorError> {
+        let io = |e: &dyn std::fmt::Display| DetectorError::Io {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        };
+        let text = crate::files::read_to_string_capped(path, crate::files::MAX_META_BYTES)
+            .map_err(|e| io(&e.detail()))?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates the text of a `detector.json` (`path` names it in errors).
+    pub fn parse(text: &str, path: &Path) -> Result<DetectorInfo, DetectorError> {
+        let info: DetectorInfo = serde_json::from_str(text).map_err(|e| DetectorError::Io {
+            path: path.to_path_buf(),
+            detail: e.to_string(),
+        })?;
+        info.validate(path)?;
+        Ok(info)
+    }
+}
+
+/// The overwrite check of `detector fit --out` (issue 28): a directory that already holds a
+/// detector's files is refused, naming them, unless `force`.
+pub fn check_out(dir: &Path, force: bool) -> Result<(), DetectorError> {
+    let what = crate::files::present(dir, &[INFO_FILE, PROBE_FILE])
+        .map(|w| format!("a detector ({w})"));
+    Ok(crate::files::refuse_existing(dir, what, force)?)
 }
 
 /// How a detector did on a set of labelled rollouts.
@@ -205,6 +261,13 @@ pub fn fit(
     if train.is_empty() {
         return Err(DetectorError::NoData {
             what: "training rollouts",
+        });
+    }
+    let failures = train.iter().filter(|r| r.label.is_failure()).count();
+    if failures == 0 || failures == train.len() {
+        return Err(DetectorError::OneClass {
+            rollouts: train.len(),
+            label: if failures == 0 { "success" } else { "failure" },
         });
     }
     let cal: Vec<&RolloutData> = rollouts
@@ -329,21 +392,13 @@ impl Detector {
             detail: e.to_string(),
         };
         let info_path = dir.join(INFO_FILE);
-        let text = std::fs::read_to_string(&info_path).map_err(|e| io(&info_path, &e))?;
-        let info: DetectorInfo = serde_json::from_str(&text).map_err(|e| io(&info_path, &e))?;
-        if info.format != FORMAT {
-            return Err(DetectorError::Format {
-                path: info_path,
-                got: info.format,
-            });
-        }
-        if info.band_mu.len() != info.band_sigma.len() {
-            return Err(io(&info_path, &"band_mu and band_sigma differ in length"));
-        }
+        let info = DetectorInfo::read(&info_path)?;
         let probe_path = dir.join(PROBE_FILE);
+        crate::files::check_regular(&probe_path).map_err(|e| io(&probe_path, &e.detail()))?;
         let tensors = candle_core::safetensors::load(&probe_path, &Device::Cpu)
             .map_err(|e| io(&probe_path, &e))?;
-        let probe = crate::probe::Probe::from_tensors(info.kind, &tensors)?;
+        let probe = crate::probe::Probe::from_tensors(info.kind, &tensors)
+            .map_err(|e| io(&probe_path, &e))?;
         if probe.input_dim() != info.hidden_dim {
             return Err(io(
                 &probe_path,

@@ -25,6 +25,7 @@ pub mod demos;
 pub mod detector;
 pub mod dtw;
 pub mod eval;
+pub mod files;
 pub mod font;
 pub mod hash;
 pub mod monitor;
@@ -46,6 +47,7 @@ pub const LAYERS: &[&str] = &[
     "types",
     "hash",
     "font",
+    "files",
     "bddl",
     "sim",
     "render",

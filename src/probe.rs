@@ -110,6 +110,15 @@ impl ProbeConfig {
         if self.max_epochs == 0 {
             return bad("max_epochs", "must be > 0");
         }
+        if self.min_epochs > self.max_epochs {
+            return Err(ProbeError::Config {
+                field: "min_epochs",
+                message: format!(
+                    "{} is more than max_epochs = {}",
+                    self.min_epochs, self.max_epochs
+                ),
+            });
+        }
         if !(0.0..0.9).contains(&self.val_fraction) {
             return bad("val_fraction", "must be in [0, 0.9)");
         }
@@ -189,13 +198,28 @@ pub struct PaddedSet {
     pub failure: Vec<bool>,
 }
 
+/// The most values a padded set may hold (N × T_max × D; 4 GiB of f32).
+pub const MAX_PADDED_VALUES: usize = 1 << 30;
+
 impl PaddedSet {
-    /// Pads pooled hidden states of `rollouts`.
+    /// Pads pooled hidden states of `rollouts`; refuses a set over [`MAX_PADDED_VALUES`].
     pub fn from_rollouts(rollouts: &[&RolloutData], pooling: Pooling) -> Result<Self, ProbeError> {
         let n = rollouts.len();
         let t_max = rollouts.iter().map(|r| r.steps()).max().unwrap_or(0);
         let dim = rollouts.first().map(|r| r.hidden.dim()).unwrap_or(0);
-        let mut data = vec![0.0f32; n * t_max * dim];
+        let values = n
+            .checked_mul(t_max)
+            .and_then(|x| x.checked_mul(dim))
+            .filter(|&v| v <= MAX_PADDED_VALUES)
+            .ok_or_else(|| ProbeError::Shape {
+                index: 0,
+                message: format!(
+                    "{n} rollouts padded to the longest, {t_max} steps × D = {dim}, exceed \
+                     {MAX_PADDED_VALUES} values ({} GiB)",
+                    MAX_PADDED_VALUES >> 28
+                ),
+            })?;
+        let mut data = vec![0.0f32; values];
         for (i, r) in rollouts.iter().enumerate() {
             let pooled = r.hidden.pooled(pooling);
             if r.hidden.dim() != dim || pooled.len() != r.steps() * dim {

@@ -1,6 +1,7 @@
 //! Property tests of every reader of user input (issue 14): the BDDL parser, perturbation,
 //! campaign and policy TOML, the msgpack-numpy decoder, the MCAP reader, NPZ import and the
-//! DTW CSV reader. Inputs are arbitrary bytes and structured mutations of the shipped files;
+//! DTW CSV reader; and (issue 28, [`claims`]) the readers of files that claim sizes: the
+//! dataset manifest, LeRobot's `meta/` and `detector.json`. Inputs are arbitrary bytes and structured mutations of the shipped files;
 //! the property is that each returns a `Result`, never panics, and allocates at most
 //! [`MEMORY_BOUND`] plus a small multiple of the input on the way.
 //!
@@ -11,6 +12,8 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::path::Path;
+
+mod claims;
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
@@ -183,6 +186,16 @@ fn inputs(bases: Vec<&'static [u8]>) -> BoxedStrategy<Vec<u8>> {
 /// Runs `check` on `cases` inputs from a seeded generator; the property holds when `check`
 /// returns without panicking and the call stays within the memory bound.
 fn run(cases: u32, bases: Vec<&'static [u8]>, check: impl Fn(&[u8]), extra_bound: usize) {
+    run_with(cases, inputs(bases), check, extra_bound);
+}
+
+/// [`run`] over any strategy of byte inputs.
+fn run_with(
+    cases: u32,
+    strategy: impl Strategy<Value = Vec<u8>>,
+    check: impl Fn(&[u8]),
+    extra_bound: usize,
+) {
     let config = Config {
         cases,
         failure_persistence: None,
@@ -191,7 +204,7 @@ fn run(cases: u32, bases: Vec<&'static [u8]>, check: impl Fn(&[u8]), extra_bound
     };
     let mut runner =
         TestRunner::new_with_rng(config, TestRng::deterministic_rng(RngAlgorithm::ChaCha));
-    let outcome = runner.run(&inputs(bases), |bytes| {
+    let outcome = runner.run(&strategy, |bytes| {
         let ((), peak) = peak_during(|| check(&bytes));
         let bound = MEMORY_BOUND + 64 * bytes.len() + extra_bound;
         if peak > bound {

@@ -258,14 +258,17 @@ impl TaskRegistry {
 }
 
 /// Reads a BDDL file as UTF-8, refusing one larger than [`bddl::MAX_FILE_BYTES`] before
-/// reading it whole (the bound holds for pipes and devices too, whose size is unknown).
+/// reading it whole; a FIFO, device or directory is refused ([`crate::files::open_regular`]).
 pub fn read_bddl(path: &Path) -> Result<String, TaskError> {
     use std::io::Read as _;
     let io = |source| TaskError::Io {
         path: path.to_path_buf(),
         source,
     };
-    let file = std::fs::File::open(path).map_err(io)?;
+    let file = crate::files::open_regular(path).map_err(|e| match e {
+        crate::files::FileError::Io { source, .. } => io(source),
+        other => io(std::io::Error::other(other.detail())),
+    })?;
     let mut bytes = Vec::new();
     file.take(bddl::MAX_FILE_BYTES + 1)
         .read_to_end(&mut bytes)

@@ -595,6 +595,7 @@ fn dataset_stage(
         .collect();
     let mut ds = Dataset::new();
     let (mut no_hidden, mut stopped) = (0usize, 0usize);
+    let mut aborted: Vec<&RolloutRecord> = Vec::new();
     for (job, rec) in jobs.iter().zip(records) {
         let split = match job.stage {
             Stage::SrcTrain => Split::SrcTrain,
@@ -616,7 +617,7 @@ fn dataset_stage(
                 stem: job.stem(),
                 source: Box::new(source),
             })?,
-            Conversion::Aborted => {}
+            Conversion::Aborted => aborted.push(rec),
             Conversion::Stopped => stopped += 1,
             Conversion::NoHidden => no_hidden += 1,
         }
@@ -630,7 +631,19 @@ fn dataset_stage(
         count(|v| v.decision == Decision::PoolFull),
     ));
     if ds.is_empty() {
+        if let Some(first) = aborted.first()
+            && no_hidden == 0
+            && stopped == 0
+        {
+            return Err(CampaignError::AllAborted {
+                aborted: aborted.len(),
+                policy: cfg.policy.clone(),
+                first_id: first.meta.id.clone(),
+                first_reason: first.meta.termination.clone(),
+            });
+        }
         return Err(CampaignError::NoDataset {
+            aborted: aborted.len(),
             no_hidden,
             stopped,
             policy: cfg.policy.clone(),
@@ -721,7 +734,13 @@ fn deploy_detector(
         .collect();
     let mut by_config = Vec::new();
     for name in &compared {
-        let det = crate::detector::fit(ds, exp_plan, name, 0, DETECTOR_ALPHA, |_| {})?;
+        let det = match crate::detector::fit(ds, exp_plan, name, 0, DETECTOR_ALPHA, |_| {}) {
+            Err(e @ crate::detector::DetectorError::OneClass { .. }) => {
+                reporter.message(&format!("detector: {name} not fitted: {e}"));
+                continue;
+            }
+            other => other?,
+        };
         let counts = det.evaluate(eval_rows.iter().copied(), |r| {
             r.condition
                 .split('/')

@@ -25,6 +25,14 @@ pub enum SlurmError {
     /// `--shards` is 0.
     #[error("--shards must be at least 1")]
     NoShards,
+    /// More shards than jobs: every shard past the job count would run nothing.
+    #[error("--shards {shards}: the campaign has only {jobs} rollout jobs; use at most {jobs} shards")]
+    TooManyShards {
+        /// The shards asked for.
+        shards: usize,
+        /// The campaign's rollout jobs.
+        jobs: usize,
+    },
     /// An `--sbatch-arg` does not start with `-` or spans lines; holds it.
     #[error("--sbatch-arg `{0}`: an sbatch option starts with `-` and is one line")]
     BadSbatchArg(String),
@@ -134,6 +142,15 @@ pub fn shell_quote(s: &str) -> String {
 
 fn path_arg(p: &Path) -> String {
     shell_quote(&p.display().to_string())
+}
+
+/// Checks `--shards` against the campaign's `jobs` rollout jobs (issue 28): a shard that
+/// owns no job would be an array task that runs nothing.
+pub fn check_shards(shards: usize, jobs: usize) -> Result<(), SlurmError> {
+    if shards > jobs.max(1) {
+        return Err(SlurmError::TooManyShards { shards, jobs });
+    }
+    Ok(())
 }
 
 impl SlurmSetup {

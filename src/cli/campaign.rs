@@ -51,7 +51,7 @@ pub struct Args {
     #[arg(long)]
     pub experiment: Option<PathBuf>,
     /// Seeds of the experiment (overrides the campaign's `seeds`).
-    #[arg(long)]
+    #[arg(long, value_parser = super::value::seeds)]
     pub seeds: Option<usize>,
     /// Stop after rejection and the dataset; train nothing.
     #[arg(long)]
@@ -74,13 +74,13 @@ pub struct Args {
     #[arg(long, value_name = "'CMD {port}'")]
     pub policy_server_cmd: Option<String>,
     /// Seconds to wait for the policy server's port to answer.
-    #[arg(long, value_name = "SECS", default_value_t = 600.0)]
+    #[arg(long, value_name = "SECS", default_value_t = 600.0, value_parser = super::value::secs)]
     pub policy_server_timeout: f64,
     /// Submit the campaign to Slurm: a job array of `--shards` tasks, then a finalize job.
     #[arg(long, requires = "shards", conflicts_with = "shard")]
     pub slurm: bool,
     /// Number of array tasks (shards) for `--slurm`.
-    #[arg(long, requires = "slurm")]
+    #[arg(long, requires = "slurm", value_parser = super::value::shards)]
     pub shards: Option<usize>,
     /// Extra `#SBATCH` option for both scripts (repeatable), e.g. `--sbatch-arg=--gres=gpu:1`.
     #[arg(
@@ -215,7 +215,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             .clone()
             .map(|command| PolicyServerSpec {
                 command,
-                timeout: std::time::Duration::from_secs_f64(args.policy_server_timeout.max(0.0)),
+                timeout: crate::policy::config::duration(args.policy_server_timeout),
             }),
         workers: args.jobs.workers(),
     };

@@ -35,7 +35,7 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// Render side of both cameras in pixels (stored as rendered, before openpi's resize).
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 256, value_parser = super::value::px)]
     pub image_size: u32,
     /// Render profile of the cameras.
     #[arg(long, value_enum, default_value_t = RenderProfile::Fast)]
@@ -48,18 +48,18 @@ pub struct Args {
     pub skip_noops: bool,
     /// DART noise: standard deviation (action units) of a Gaussian added to the applied
     /// motion, held for 5 steps; the stored actions stay the expert's labels.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::value::fraction)]
     pub dart_noise: f64,
     /// DAgger: this policy (`learned:DIR`, `ws://…`) drives and the expert labels every state it
     /// visits; finished episodes are kept whether or not they succeed (docs/demos.md).
     #[arg(long)]
     pub dagger: Option<String>,
     /// DAgger: probability that the expert plays a chunk instead of the learner.
-    #[arg(long, default_value_t = 0.5, requires = "dagger")]
+    #[arg(long, default_value_t = 0.5, requires = "dagger", value_parser = super::value::fraction)]
     pub dagger_beta: f64,
     /// DAgger: steps of the learner's chunk played before it is asked again (default: the
     /// learner's own `replan_every`, else 5).
-    #[arg(long, requires = "dagger")]
+    #[arg(long, requires = "dagger", value_parser = super::value::replan)]
     pub replan: Option<usize>,
     /// Run under a perturbation id or pool (each member is its own episode; its prompt is the
     /// task text).
@@ -79,7 +79,7 @@ pub struct Args {
     #[command(flatten)]
     pub suite: super::flags::SuiteDir,
     /// Step budget per episode.
-    #[arg(long, default_value_t = crate::rollout::MAX_STEPS)]
+    #[arg(long, default_value_t = crate::rollout::MAX_STEPS, value_parser = super::value::steps)]
     pub max_steps: usize,
 }
 

@@ -46,6 +46,9 @@ pub enum Action {
         /// Directory to write (`probe.safetensors`, `detector.json`).
         #[arg(long)]
         out: PathBuf,
+        /// Replace a detector already in --out (refused without it).
+        #[arg(long)]
+        force: bool,
     },
     /// Score rollouts: a directory of `.mcap` records or a dataset directory.
     Score {
@@ -76,7 +79,9 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             alpha,
             seed,
             out,
+            force,
         } => {
+            crate::detector::check_out(&out, force)?;
             let exp: ExperimentConfig = super::load_toml(experiment.as_ref())?;
             let plan = exp.plan(Some(1))?;
             let ds = Dataset::read(&data)

@@ -22,7 +22,7 @@ pub struct Args {
     #[arg(long)]
     pub out: PathBuf,
     /// Number of seeds (overrides the config).
-    #[arg(long)]
+    #[arg(long, value_parser = super::value::seeds)]
     pub seeds: Option<usize>,
     /// Also write `summary.tex`.
     #[arg(long)]

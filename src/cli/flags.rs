@@ -45,7 +45,7 @@ impl PerturbationsDir {
 #[derive(Debug, Clone, Copy, Default, Args)]
 pub struct Jobs {
     /// Worker threads (default: all cores).
-    #[arg(long)]
+    #[arg(long, value_parser = super::value::jobs)]
     pub jobs: Option<usize>,
 }
 

@@ -16,6 +16,9 @@ pub struct Args {
     /// Where the rollouts come from.
     #[command(subcommand)]
     pub source: Source,
+    /// Replace a dataset already in --out (refused without it).
+    #[arg(long, global = true)]
+    pub force: bool,
 }
 
 /// Where the rollouts come from.
@@ -94,6 +97,10 @@ fn describe(ds: &Dataset) -> String {
 
 /// Runs `safecast import`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    let out = match &args.source {
+        Source::Npz { out, .. } | Source::Mcap { out, .. } | Source::Synthetic { out, .. } => out,
+    };
+    crate::dataset::check_out(out, args.force)?;
     match args.source {
         Source::Npz { dir, out } => {
             let (ds, stopped) = crate::dataset::npz::import_dir_counted(&dir)

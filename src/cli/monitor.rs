@@ -42,10 +42,11 @@ pub struct Args {
     pub hidden_key: Option<String>,
     /// Seconds the upstream may take per inference before the client gets an error
     /// (overrides the config's `read_timeout_secs`).
-    #[arg(long)]
+    #[arg(long, value_parser = super::value::secs)]
     pub timeout_secs: Option<f64>,
-    /// Client connections served at once; more are refused with HTTP 503.
-    #[arg(long, default_value_t = 64)]
+    /// Client connections served at once, unfinished handshakes included; when all are taken
+    /// the oldest unfinished handshake gives way, and with none left new ones get HTTP 503.
+    #[arg(long, default_value_t = crate::policy::server::admission::DEFAULT_MAX_CONNECTIONS, value_parser = super::value::connections)]
     pub max_connections: usize,
 }
 
@@ -61,10 +62,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         policy.hidden_key = k;
     }
     if let Some(t) = args.timeout_secs {
-        anyhow::ensure!(
-            t.is_finite() && t > 0.0,
-            "--timeout-secs must be a positive number, got {t}"
-        );
         policy.read_timeout_secs = t;
     }
     anyhow::ensure!(
@@ -74,10 +71,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         ),
         "--upstream must be a ws:// or wss:// address, not {}",
         args.upstream
-    );
-    anyhow::ensure!(
-        args.max_connections >= 1,
-        "--max-connections must be at least 1"
     );
     let watch = Arc::new(Watch::load(&args.detector)?);
     let log = args

@@ -25,7 +25,7 @@ pub struct Args {
     #[arg(long, default_value_t = 3)]
     pub n: usize,
     /// Side of the synthetic renders before preprocessing.
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 256, value_parser = super::value::px)]
     pub render_px: u32,
     /// Print one JSON object.
     #[arg(long)]

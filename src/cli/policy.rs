@@ -43,7 +43,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Threads decoding the dataset's PNG frames.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = super::value::jobs)]
     pub jobs: usize,
     /// Override `[train] epochs`.
     #[arg(long)]
@@ -51,6 +51,10 @@ pub struct TrainArgs {
     /// Override `[train] seed`.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Replace what --out holds (finished weights, another config's run) and start over.
+    /// Without it such a directory is refused; a checkpoint of the same config is resumed.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// A progress bar per epoch (the library logs each finished epoch).
@@ -87,8 +91,7 @@ impl TrainProgress for Bar {
 fn train_cmd(args: TrainArgs) -> anyhow::Result<Outcome> {
     let mut file: TrainFile = match &args.config {
         Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let text = crate::files::read_to_string_capped(p, crate::files::MAX_META_BYTES)?;
             toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
         }
         None => TrainFile::default(),
@@ -104,6 +107,7 @@ fn train_cmd(args: TrainArgs) -> anyhow::Result<Outcome> {
         .as_ref()
         .map_or("defaults".to_string(), |p| p.display().to_string());
     file.check(&name)?;
+    crate::policy::learned::train::check_out(&args.out, &file, args.force)?;
     let bar = super::log::bar(0);
     bar.set_style(
         ProgressStyle::with_template("loading demos [{bar:30}] {pos}/{len} episodes, ETA {eta}")

@@ -26,7 +26,7 @@ pub struct Args {
     #[arg(long, default_value = "agentview")]
     pub camera: String,
     /// Square frame size in pixels.
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 256, value_parser = super::value::px)]
     pub size: u32,
     /// Render profile.
     #[arg(long, value_enum, default_value_t = RenderProfile::Quality)]

@@ -36,7 +36,7 @@ pub struct Args {
     #[command(flatten)]
     pub policy_config: super::flags::PolicyConfigArg,
     /// Replan every K steps (overrides the config; default 5).
-    #[arg(long)]
+    #[arg(long, value_parser = super::value::replan)]
     pub replan: Option<usize>,
     /// Temporal ensembling of chunks: a decay m (weight `exp(-m·i)`, i = 0 the oldest
     /// prediction) or `off` (overrides the config and the policy's metadata).
@@ -46,7 +46,7 @@ pub struct Args {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Render side in pixels of both cameras (before the client's resize-with-pad).
-    #[arg(long, default_value_t = 256)]
+    #[arg(long, default_value_t = 256, value_parser = super::value::px)]
     pub image_size: u32,
     /// Render profile of the cameras.
     #[arg(long, value_enum, default_value_t = RenderProfile::Fast)]
@@ -86,13 +86,13 @@ pub struct Args {
     #[arg(long)]
     pub json: bool,
     /// Worker threads (default: all cores). Each worker holds its own policy connection.
-    #[arg(long)]
+    #[arg(long, value_parser = super::value::jobs)]
     pub jobs: Option<usize>,
     /// The `--suite` directory.
     #[command(flatten)]
     pub suite: super::flags::SuiteDir,
     /// Step budget per episode.
-    #[arg(long, default_value_t = crate::rollout::MAX_STEPS)]
+    #[arg(long, default_value_t = crate::rollout::MAX_STEPS, value_parser = super::value::steps)]
     pub max_steps: usize,
     /// Also write the success table (by perturbation and by task, Markdown) to this file.
     #[arg(long)]

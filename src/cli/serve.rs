@@ -36,6 +36,10 @@ pub struct Args {
     /// Reply key of the hidden state (overrides the config file).
     #[arg(long)]
     pub hidden_key: Option<String>,
+    /// Connections served at once, unfinished handshakes included; when all are taken the
+    /// oldest unfinished handshake gives way, and with none left new ones get HTTP 503.
+    #[arg(long, default_value_t = crate::policy::server::admission::DEFAULT_MAX_CONNECTIONS, value_parser = super::value::connections)]
+    pub max_connections: usize,
 }
 
 /// Runs `safecast serve`.
@@ -66,6 +70,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let server_cfg = ServerConfig {
         hidden_key: cfg.hidden_key.clone(),
         max_frame_bytes: cfg.max_frame_bytes,
+        max_connections: args.max_connections,
     };
     let bind = format!("{}:{}", args.host, args.port);
     let server = PolicyServer::bind(&bind, factory, server_cfg)

@@ -52,8 +52,9 @@ pub fn import_dir_counted(dir: &Path) -> Result<(Dataset, usize), DatasetError> 
         source,
     };
     let mut text = String::new();
-    std::fs::File::open(&ipath)
-        .and_then(|f| f.take(MAX_INDEX_BYTES + 1).read_to_string(&mut text))
+    crate::files::open_regular(&ipath)?
+        .take(MAX_INDEX_BYTES + 1)
+        .read_to_string(&mut text)
         .map_err(io)?;
     if text.len() as u64 > MAX_INDEX_BYTES {
         return Err(DatasetError::Index {
@@ -132,9 +133,12 @@ type RolloutArrays = (Hidden, Option<Vec<f32>>, Option<Vec<f32>>);
 
 /// Reads the arrays of one rollout file.
 pub fn read_rollout_npz(file: &Path) -> Result<RolloutArrays, DatasetError> {
-    let npz = npyz::npz::NpzArchive::open(file).map_err(|source| DatasetError::Io {
-        path: file.to_path_buf(),
-        source,
+    let f = crate::files::open_regular(file)?;
+    let npz = npyz::npz::NpzArchive::new(std::io::BufReader::new(f)).map_err(|source| {
+        DatasetError::Io {
+            path: file.to_path_buf(),
+            source,
+        }
     })?;
     read_rollout_npz_from(npz, file)
 }

@@ -161,6 +161,7 @@ fn convert(plan: &RolloutsPlan, path: &Path, key: &str) -> Finished {
         steps: 0,
         wall_secs: 0.0,
         kept: None,
+        policy_fault: false,
     };
     let r = match record::read_rollout(path) {
         Ok(r) => r,

@@ -120,6 +120,10 @@ pub struct JobRecord {
     pub wall_secs: f64,
     /// The kept episode; `None` when the job was dropped.
     pub kept: Option<KeptEpisode>,
+    /// Aborted by a policy fault (a `--dagger` learner that failed or could not be reached):
+    /// a resume runs the job again instead of keeping the abort.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub policy_fault: bool,
 }
 
 /// Opens `out` for `spec`: creates it, or checks that it holds the same dataset and returns
@@ -196,7 +200,9 @@ fn spec_difference(old: &DatasetSpec, new: &DatasetSpec) -> String {
 }
 
 /// Reads the ledger; a torn last line (an interrupted append) is dropped. A kept episode
-/// whose parquet file is missing ends the prefix there (that job runs again).
+/// whose parquet file is missing or not the size the ledger recorded (truncated, replaced),
+/// and a job aborted by a policy fault, end the prefix there (from that job on, jobs run
+/// again).
 fn read_ledger(out: &Path, job_keys: &[String]) -> Result<Vec<JobRecord>, DemoError> {
     let path = out.join(LEDGER_FILE);
     let text = match std::fs::read_to_string(&path) {
@@ -222,10 +228,25 @@ fn read_ledger(out: &Path, job_keys: &[String]) -> Result<Vec<JobRecord>, DemoEr
                 ),
             });
         }
-        if let Some(k) = &rec.kept
-            && !out.join(lerobot::episode_path(k.episode_index)).exists()
-        {
+        if rec.policy_fault {
             break;
+        }
+        if let Some(k) = &rec.kept {
+            let file = out.join(lerobot::episode_path(k.episode_index));
+            let size = std::fs::symlink_metadata(&file)
+                .ok()
+                .filter(|m| m.file_type().is_file())
+                .map(|m| m.len());
+            if size != Some(k.bytes) {
+                tracing::info!(
+                    "{}: {} bytes, the ledger recorded {}; job `{}` runs again",
+                    file.display(),
+                    size.map_or("missing".to_string(), |s| s.to_string()),
+                    k.bytes,
+                    rec.job
+                );
+                break;
+            }
         }
         done.push(rec);
     }

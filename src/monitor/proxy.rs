@@ -14,7 +14,7 @@
 
 use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use rmpv::{Integer, Value, ValueRef};
@@ -30,7 +30,8 @@ use super::{
 };
 use crate::policy::msgpack_numpy::decode_array;
 use crate::policy::openpi;
-use crate::policy::server::{Replay, close_with_error, http_reply, read_head};
+use crate::policy::server::admission::{Admission, Ticket, accept_failed, read_head_within};
+use crate::policy::server::{Replay, close_with_error, http_reply};
 use crate::policy::websocket::{RawConnection, connect_raw, map_ws_error};
 use crate::policy::{PolicyConfig, hidden_from_array};
 
@@ -69,7 +70,7 @@ struct Shared {
     cfg: ProxyConfig,
     log: Option<AlarmLog>,
     stop: AtomicBool,
-    active: AtomicUsize,
+    admission: Arc<Admission>,
     next_id: AtomicU64,
 }
 
@@ -93,9 +94,10 @@ impl MonitorHandle {
         format!("ws://{}", self.addr)
     }
 
-    /// Client connections open now.
+    /// Client connections counted now (in their handshake or established).
     pub fn active_connections(&self) -> usize {
-        self.shared.active.load(Ordering::SeqCst)
+        let (pending, established) = self.shared.admission.counts();
+        pending + established
     }
 
     /// Stops accepting; open connections end at their next idle poll.
@@ -126,6 +128,7 @@ impl MonitorProxy {
         cfg: ProxyConfig,
         log: Option<AlarmLog>,
     ) -> std::io::Result<Self> {
+        let cfg_max = cfg.max_connections;
         Ok(Self {
             listener: TcpListener::bind(addr)?,
             shared: Arc::new(Shared {
@@ -133,7 +136,7 @@ impl MonitorProxy {
                 cfg,
                 log,
                 stop: AtomicBool::new(false),
-                active: AtomicUsize::new(0),
+                admission: Admission::new(cfg_max),
                 next_id: AtomicU64::new(0),
             }),
         })
@@ -153,10 +156,10 @@ impl MonitorProxy {
             if self.shared.stop.load(Ordering::SeqCst) {
                 break;
             }
-            let stream = match conn {
+            let mut stream = match conn {
                 Ok(s) => s,
                 Err(e) => {
-                    tracing::debug!(error = %e, "monitor: accept failed");
+                    accept_failed(&e);
                     continue;
                 }
             };
@@ -164,10 +167,19 @@ impl MonitorProxy {
             if let Ok(peer) = stream.peer_addr() {
                 tracing::debug!(conn = id, %peer, "monitor: accepted a connection");
             }
+            let Some(ticket) = self.shared.admission.admit(&stream) else {
+                let _ = stream.set_write_timeout(Some(CLOSE_WAIT));
+                http_reply(
+                    &mut stream,
+                    "503 Service Unavailable",
+                    "the monitor serves its maximum number of connections\n",
+                );
+                continue;
+            };
             let shared = Arc::clone(&self.shared);
             let spawned = std::thread::Builder::new()
                 .name(format!("monitor-conn-{id}"))
-                .spawn(move || handle(stream, id, &shared));
+                .spawn(move || handle(stream, id, &shared, ticket));
             if let Err(e) = spawned {
                 tracing::error!(conn = id, error = %e, "monitor: cannot start a connection thread: {e}");
             }
@@ -189,22 +201,12 @@ impl MonitorProxy {
     }
 }
 
-/// Counts a connection while it lives.
-struct Slot<'a>(&'a AtomicUsize);
-
-impl Drop for Slot<'_> {
-    fn drop(&mut self) {
-        self.0.fetch_sub(1, Ordering::SeqCst);
-    }
-}
-
-fn handle(mut stream: TcpStream, id: u64, shared: &Shared) {
+fn handle(mut stream: TcpStream, id: u64, shared: &Shared, mut ticket: Ticket) {
     let _ = stream.set_nodelay(true);
-    let _ = stream.set_read_timeout(Some(Duration::from_secs(30)));
     let peer = stream
         .peer_addr()
         .map_or_else(|_| "?".to_string(), |a| a.to_string());
-    let Ok(head) = read_head(&mut stream) else {
+    let Ok(head) = read_head_within(&mut stream) else {
         return;
     };
     let text = String::from_utf8_lossy(&head).to_ascii_lowercase();
@@ -224,16 +226,7 @@ fn handle(mut stream: TcpStream, id: u64, shared: &Shared) {
         }
         return;
     }
-    let _slot = Slot(&shared.active);
-    if shared.active.fetch_add(1, Ordering::SeqCst) >= shared.cfg.max_connections {
-        http_reply(
-            &mut stream,
-            "503 Service Unavailable",
-            "the monitor serves its maximum number of connections\n",
-        );
-        return;
-    }
-    let timeout = Duration::from_secs_f64(shared.cfg.policy.read_timeout_secs.max(1e-3));
+    let timeout = crate::policy::config::duration(shared.cfg.policy.read_timeout_secs);
     let _ = stream.set_read_timeout(None);
     let _ = stream.set_write_timeout(Some(timeout));
     let max = shared.cfg.policy.max_frame_bytes;
@@ -244,6 +237,9 @@ fn handle(mut stream: TcpStream, id: u64, shared: &Shared) {
     else {
         return;
     };
+    if !ticket.establish() {
+        return;
+    }
     // Bounded waits from here on: a client that never answers a close cannot pin this thread.
     let _ = client.get_ref().tcp().set_read_timeout(Some(CLOSE_WAIT));
     let upstream = match connect_raw(&shared.cfg.upstream, &shared.cfg.policy) {

@@ -27,6 +27,14 @@ use super::{PolicyError, PreprocessConfig};
 
 /// Longest timeout or back-off accepted (one day).
 pub const MAX_SECS: f64 = 86_400.0;
+/// A duration of `secs` seconds clamped to [1 ms, [`MAX_SECS`]] (NaN is 1 ms): every
+/// timeout from a config or a flag becomes a `Duration` through this, so no value can make
+/// `Duration::from_secs_f64` or `Instant + Duration` panic.
+pub fn duration(secs: f64) -> std::time::Duration {
+    let s = if secs.is_nan() { 1e-3 } else { secs.clamp(1e-3, MAX_SECS) };
+    std::time::Duration::from_secs_f64(s)
+}
+
 /// Largest `max_frame_bytes` (1 GiB).
 pub const MAX_FRAME_BYTES: usize = 1 << 30;
 /// Largest `image_size` sent to a policy, in pixels.
@@ -95,10 +103,11 @@ impl PolicyConfigFile {
 
     /// Reads and parses a TOML file.
     pub fn load(path: &Path) -> Result<Self, PolicyError> {
-        let text = std::fs::read_to_string(path).map_err(|e| PolicyError::Config {
-            path: path.display().to_string(),
-            detail: e.to_string(),
-        })?;
+        let text = crate::files::read_to_string_capped(path, crate::files::MAX_META_BYTES)
+            .map_err(|e| PolicyError::Config {
+                path: path.display().to_string(),
+                detail: e.detail(),
+            })?;
         Self::parse(&text, &path.display().to_string())
     }
 

@@ -88,11 +88,21 @@ pub enum LearnedError {
     },
     /// A resumed run's checkpoint was written with another config.
     #[error(
-        "{path} was written by a run with a different config; use another --out or the same config"
+        "{path} was written by a run with a different config; use another --out, the same config, or --force to start over"
     )]
     ResumeMismatch {
         /// The output directory.
         path: String,
+    },
+    /// The output directory holds weights that no resumable run of this config made.
+    #[error(
+        "{path}: already holds {what} that this run would replace; refusing (pass --force to replace them, or choose another --out)"
+    )]
+    Exists {
+        /// The output directory.
+        path: String,
+        /// What is there (`model.safetensors, card.json`).
+        what: String,
     },
     /// Training was interrupted; the checkpoint allows resuming.
     #[error("stopped after {epochs_done} epochs; rerun the same command to resume")]
@@ -153,10 +163,11 @@ pub struct Card {
 impl Card {
     /// Reads a card.
     pub fn load(path: &Path) -> Result<Self, LearnedError> {
-        let text = std::fs::read_to_string(path).map_err(|e| LearnedError::Io {
-            path: path.display().to_string(),
-            detail: e.to_string(),
-        })?;
+        let text = crate::files::read_to_string_capped(path, crate::files::MAX_META_BYTES)
+            .map_err(|e| LearnedError::Io {
+                path: path.display().to_string(),
+                detail: e.detail(),
+            })?;
         let card: Card = serde_json::from_str(&text).map_err(|e| LearnedError::Weights {
             path: path.display().to_string(),
             detail: e.to_string(),

@@ -4,7 +4,7 @@
 //! array (plain JSON list or json_numpy, possibly double-encoded as a JSON string), or our
 //! extension: an object `{"action" | "actions": ..., <hidden_key>: ...}`.
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use base64::Engine as _;
 use serde_json::{Value, json};
@@ -168,9 +168,9 @@ impl RestPolicy {
                     .build(),
             )
             .http_status_as_error(false)
-            .timeout_connect(Some(Duration::from_secs_f64(cfg.connect_timeout_secs)))
-            .timeout_recv_response(Some(Duration::from_secs_f64(cfg.read_timeout_secs)))
-            .timeout_recv_body(Some(Duration::from_secs_f64(cfg.read_timeout_secs)))
+            .timeout_connect(Some(super::config::duration(cfg.connect_timeout_secs)))
+            .timeout_recv_response(Some(super::config::duration(cfg.read_timeout_secs)))
+            .timeout_recv_body(Some(super::config::duration(cfg.read_timeout_secs)))
             .build()
             .into();
         Ok(Self {

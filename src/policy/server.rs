@@ -13,6 +13,8 @@ use tungstenite::protocol::frame::CloseFrame;
 use tungstenite::protocol::frame::coding::CloseCode;
 use tungstenite::{Message, WebSocket};
 
+pub mod admission;
+
 use super::msgpack_numpy as mn;
 use super::{Policy, PolicyError, openpi};
 
@@ -26,6 +28,8 @@ pub struct ServerConfig {
     pub hidden_key: String,
     /// Largest incoming message.
     pub max_frame_bytes: usize,
+    /// Connections served at once, handshakes included ([`admission`]).
+    pub max_connections: usize,
 }
 
 impl Default for ServerConfig {
@@ -33,6 +37,7 @@ impl Default for ServerConfig {
         Self {
             hidden_key: "hidden_state".into(),
             max_frame_bytes: 64 << 20,
+            max_connections: admission::DEFAULT_MAX_CONNECTIONS,
         }
     }
 }
@@ -124,33 +129,6 @@ impl Write for Replay {
     }
 }
 
-const MAX_HEAD_BYTES: usize = 16 * 1024;
-
-/// Reads the HTTP request head (up to the blank line).
-pub(crate) fn read_head(stream: &mut TcpStream) -> std::io::Result<Vec<u8>> {
-    let mut head = Vec::with_capacity(1024);
-    let mut buf = [0u8; 1024];
-    loop {
-        let n = stream.read(&mut buf)?;
-        if n == 0 {
-            return Err(std::io::Error::new(
-                std::io::ErrorKind::UnexpectedEof,
-                "connection closed before the request head ended",
-            ));
-        }
-        head.extend_from_slice(&buf[..n]);
-        if head.windows(4).any(|w| w == b"\r\n\r\n") {
-            return Ok(head);
-        }
-        if head.len() > MAX_HEAD_BYTES {
-            return Err(std::io::Error::new(
-                std::io::ErrorKind::InvalidData,
-                "request head too large",
-            ));
-        }
-    }
-}
-
 pub(crate) fn http_reply(stream: &mut TcpStream, status: &str, body: &str) {
     let _ = write!(
         stream,
@@ -174,10 +152,14 @@ pub(crate) fn close_with_error(ws: &mut WebSocket<Replay>, message: &str) {
     }
 }
 
-fn handle(mut stream: TcpStream, factory: PolicyFactory, cfg: ServerConfig) {
+fn handle(
+    mut stream: TcpStream,
+    factory: PolicyFactory,
+    cfg: ServerConfig,
+    mut ticket: admission::Ticket,
+) {
     let _ = stream.set_nodelay(true);
-    let _ = stream.set_read_timeout(Some(Duration::from_secs(30)));
-    let head = match read_head(&mut stream) {
+    let head = match admission::read_head_within(&mut stream) {
         Ok(h) => h,
         Err(_) => return,
     };
@@ -210,6 +192,9 @@ fn handle(mut stream: TcpStream, factory: PolicyFactory, cfg: ServerConfig) {
     let Ok(mut ws) = tungstenite::accept_with_config(replay, Some(ws_cfg)) else {
         return;
     };
+    if !ticket.establish() {
+        return;
+    }
     let mut policy = match factory() {
         Ok(p) => p,
         Err(e) => {
@@ -287,25 +272,35 @@ impl PolicyServer {
             tracing::debug!(%addr, "serve: listening");
         }
         let mut id = 0u64;
+        let slots = admission::Admission::new(self.cfg.max_connections);
         for conn in self.listener.incoming() {
             if self.stop.load(Ordering::SeqCst) {
                 break;
             }
-            let stream = match conn {
+            let mut stream = match conn {
                 Ok(s) => s,
                 Err(e) => {
-                    tracing::debug!(error = %e, "serve: accept failed");
+                    admission::accept_failed(&e);
                     continue;
                 }
             };
             if let Ok(peer) = stream.peer_addr() {
                 tracing::debug!(conn = id, %peer, "serve: accepted a connection");
             }
+            let Some(ticket) = slots.admit(&stream) else {
+                let _ = stream.set_write_timeout(Some(Duration::from_secs(1)));
+                http_reply(
+                    &mut stream,
+                    "503 Service Unavailable",
+                    "the server serves its maximum number of connections\n",
+                );
+                continue;
+            };
             let factory = Arc::clone(&self.factory);
             let cfg = self.cfg.clone();
             let spawned = std::thread::Builder::new()
                 .name(format!("policy-conn-{id}"))
-                .spawn(move || handle(stream, factory, cfg));
+                .spawn(move || handle(stream, factory, cfg, ticket));
             id += 1;
             // The stream was moved into the closure: it is dropped (the client sees the
             // connection close) when the thread cannot start.
@@ -423,7 +418,7 @@ mod tests {
         let addr = l.local_addr().unwrap();
         let t = std::thread::spawn(move || {
             let (mut s, _) = l.accept().unwrap();
-            let head = String::from_utf8(read_head(&mut s).unwrap()).unwrap();
+            let head = String::from_utf8(admission::read_head_within(&mut s).unwrap()).unwrap();
             std::thread::sleep(Duration::from_millis(1500));
             head
         });

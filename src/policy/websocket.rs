@@ -93,7 +93,7 @@ pub(crate) fn map_ws_error(
 }
 
 fn secs(s: f64) -> Duration {
-    Duration::from_secs_f64(s.max(1e-3))
+    super::config::duration(s)
 }
 
 impl WebSocketPolicy {

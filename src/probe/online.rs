@@ -202,6 +202,7 @@ mod tests {
             kind,
             hidden_units: 8,
             max_epochs: 5,
+            min_epochs: 1,
             ..ProbeConfig::default()
         };
         let idx: Vec<usize> = (0..set.n).collect();

@@ -96,6 +96,7 @@ fn same_seed_same_probe() {
     let (train, rows, eval) = sets(&ds);
     let cfg = ProbeConfig {
         max_epochs: 3,
+        min_epochs: 1,
         ..small_cfg(ProbeKind::Mlp)
     };
     let (a, _) = train_probe(&train, &rows, &cfg, 7);
@@ -139,6 +140,7 @@ fn folded_normalisation_scores_like_normalised_inputs() {
     for kind in [ProbeKind::Mlp, ProbeKind::Lstm] {
         let cfg = ProbeConfig {
             max_epochs: 2,
+            min_epochs: 1,
             ..small_cfg(kind)
         };
         let (probe, _) = train_probe(&train, &rows, &cfg, 3);

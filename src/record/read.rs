@@ -23,8 +23,10 @@ pub fn read_rollout(path: &Path) -> Result<RolloutRecord, RecordError> {
         )));
     }
     let mut buf = Vec::new();
-    File::open(path)
-        .and_then(|f| f.take(MAX_RECORD_BYTES + 1).read_to_end(&mut buf))
+    crate::files::open_regular(path)
+        .map_err(|e| io(e.detail()))?
+        .take(MAX_RECORD_BYTES + 1)
+        .read_to_end(&mut buf)
         .map_err(|e| io(e.to_string()))?;
     if buf.len() as u64 > MAX_RECORD_BYTES {
         return Err(io(format!(

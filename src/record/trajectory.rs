@@ -54,7 +54,8 @@ pub fn load_trajectory(path: &Path) -> Result<Vec<Point>, TrajectoryError> {
         return Ok(relative_trajectory(&ee));
     }
     let mut text = String::new();
-    std::fs::File::open(path)
+    crate::files::open_regular(path)
+        .map_err(|e| std::io::Error::other(e.detail()))
         .and_then(|f| f.take(MAX_CSV_BYTES + 1).read_to_string(&mut text))
         .map_err(|source| TrajectoryError::Io {
             path: path.to_path_buf(),

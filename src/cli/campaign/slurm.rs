@@ -40,6 +40,7 @@ pub(crate) fn run(
                 .map(|_| args.policy_server_timeout),
         },
     };
+    crate::campaign::slurm::check_shards(setup.shards, jobs.len())?;
     setup.write_scripts()?;
     // With --only-missing, the shards that still own a missing or aborted record.
     let only = if args.only_missing {

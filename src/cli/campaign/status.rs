@@ -15,7 +15,7 @@ pub struct Args {
     /// Campaign directory (holds `campaign.toml`).
     pub dir: PathBuf,
     /// Shards to count by (default: those of the last Slurm submission, else 1).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli::value::shards)]
     pub shards: Option<usize>,
     /// Perturbation directory (as given to the campaign).
     #[arg(long)]

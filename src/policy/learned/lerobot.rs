@@ -41,15 +41,16 @@ fn demos_err(path: &Path, detail: impl Into<String>) -> LearnedError {
     }
 }
 
-/// Formats LeRobot's Python-style path template (`{episode_chunk:03d}`, `{episode_index:06d}`).
-fn format_template(template: &str, chunk: usize, episode: usize) -> String {
+/// Formats LeRobot's Python-style path template (`{episode_chunk:03d}`, `{episode_index:06d}`);
+/// `None` when a field asks for more than [`MAX_TEMPLATE_WIDTH`] digits.
+fn format_template(template: &str, chunk: usize, episode: usize) -> Option<String> {
     let mut out = String::new();
     let mut rest = template;
     while let Some(start) = rest.find('{') {
         out.push_str(&rest[..start]);
         let Some(end) = rest[start..].find('}') else {
             out.push_str(&rest[start..]);
-            return out;
+            return Some(out);
         };
         let field = &rest[start + 1..start + end];
         let (name, spec) = field.split_once(':').unwrap_or((field, ""));
@@ -67,11 +68,14 @@ fn format_template(template: &str, chunk: usize, episode: usize) -> String {
             .trim_end_matches('d')
             .parse()
             .unwrap_or(0);
+        if width > MAX_TEMPLATE_WIDTH {
+            return None;
+        }
         out.push_str(&format!("{value:0width$}"));
         rest = &rest[start + end + 1..];
     }
     out.push_str(rest);
-    out
+    Some(out)
 }
 
 fn column<'a>(
@@ -147,17 +151,43 @@ fn png(col: &dyn Array, i: usize, name: &str, path: &Path) -> Result<Image, Lear
     })
 }
 
-fn read_episode(
-    file: &Path,
+/// One episode as `meta/episodes.jsonl` names it.
+#[derive(Debug, Clone)]
+struct EpisodeRef {
+    /// Its parquet file.
+    file: PathBuf,
+    /// Its task text.
     prompt: String,
+    /// The `length` the line claims (frames).
     length: usize,
-    image_px: usize,
-) -> Result<DemoEpisode, LearnedError> {
-    let f = std::fs::File::open(file).map_err(|e| demos_err(file, e.to_string()))?;
-    let reader = ParquetRecordBatchReaderBuilder::try_new(f)
-        .and_then(|b| b.build())
+    /// `meta/episodes.jsonl` and the 1-based line.
+    line: (PathBuf, usize),
+}
+
+/// Frames reserved before any is read: a claimed length is never trusted for allocation.
+const RESERVE_FRAMES: usize = 1024;
+
+fn read_episode(ep: &EpisodeRef, image_px: usize) -> Result<DemoEpisode, LearnedError> {
+    let (file, length) = (ep.file.as_path(), ep.length);
+    let f = crate::files::open_regular(file).map_err(|e| demos_err(file, e.to_string()))?;
+    let builder =
+        ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| demos_err(file, e.to_string()))?;
+    let rows = builder.metadata().file_metadata().num_rows();
+    if u64::try_from(rows).ok() != Some(length as u64) {
+        return Err(demos_err(
+            &ep.line.0,
+            format!(
+                "line {}: field `length` = {length}, but {} has {rows} rows",
+                ep.line.1,
+                file.display()
+            ),
+        ));
+    }
+    let reader = builder
+        .build()
         .map_err(|e| demos_err(file, e.to_string()))?;
-    let mut frames = Vec::with_capacity(length);
+    let prompt = ep.prompt.clone();
+    let mut frames = Vec::with_capacity(length.min(RESERVE_FRAMES));
     for batch in reader {
         let batch = batch.map_err(|e| demos_err(file, e.to_string()))?;
         let (image, wrist) = (
@@ -198,11 +228,18 @@ fn read_episode(
     Ok(DemoEpisode { prompt, frames })
 }
 
-/// The episodes of a dataset: `(parquet file, prompt, length)`, in episode order.
-fn episode_files(dir: &Path) -> Result<Vec<(PathBuf, String, usize)>, LearnedError> {
+fn read_meta(path: &Path) -> Result<String, LearnedError> {
+    crate::files::read_to_string_capped(path, crate::files::MAX_META_BYTES)
+        .map_err(|e| demos_err(path, e.to_string()))
+}
+
+/// The widest zero-padded number a path template may ask for.
+const MAX_TEMPLATE_WIDTH: usize = 20;
+
+/// The episodes of a dataset, in episode order.
+fn episode_files(dir: &Path) -> Result<Vec<EpisodeRef>, LearnedError> {
     let info_path = dir.join("meta/info.json");
-    let text =
-        std::fs::read_to_string(&info_path).map_err(|e| demos_err(&info_path, e.to_string()))?;
+    let text = read_meta(&info_path)?;
     let info: Info =
         serde_json::from_str(&text).map_err(|e| demos_err(&info_path, e.to_string()))?;
     if !info.codebase_version.starts_with("v2.") {
@@ -216,8 +253,11 @@ fn episode_files(dir: &Path) -> Result<Vec<(PathBuf, String, usize)>, LearnedErr
             return Err(demos_err(&info_path, format!("no feature `{f}`")));
         }
     }
+    if info.chunks_size == 0 {
+        return Err(demos_err(&info_path, "field `chunks_size` is 0"));
+    }
     let ep_path = dir.join("meta/episodes.jsonl");
-    let text = std::fs::read_to_string(&ep_path).map_err(|e| demos_err(&ep_path, e.to_string()))?;
+    let text = read_meta(&ep_path)?;
     let mut out = Vec::new();
     for (n, line) in text
         .lines()
@@ -231,9 +271,20 @@ fn episode_files(dir: &Path) -> Result<Vec<(PathBuf, String, usize)>, LearnedErr
             .first()
             .cloned()
             .ok_or_else(|| demos_err(&ep_path, format!("line {}: no task", n + 1)))?;
-        let chunk = e.episode_index / info.chunks_size.max(1);
-        let file = dir.join(format_template(&info.data_path, chunk, e.episode_index));
-        out.push((file, prompt, e.length));
+        let chunk = e.episode_index / info.chunks_size;
+        let file = format_template(&info.data_path, chunk, e.episode_index)
+            .ok_or_else(|| {
+                demos_err(
+                    &info_path,
+                    format!("field `data_path`: a number wider than {MAX_TEMPLATE_WIDTH} digits"),
+                )
+            })?;
+        out.push(EpisodeRef {
+            file: dir.join(file),
+            prompt,
+            length: e.length,
+            line: (ep_path.clone(), n + 1),
+        });
     }
     if out.is_empty() {
         return Err(demos_err(&ep_path, "no episodes"));
@@ -254,6 +305,18 @@ pub fn load(
 ) -> Result<Vec<DemoEpisode>, LearnedError> {
     let files = episode_files(dir)?;
     let total = files.len();
+    if threads <= 1 {
+        // On the calling thread: no loader thread for one.
+        return files
+            .iter()
+            .enumerate()
+            .map(|(i, ep)| {
+                let e = read_episode(ep, image_px);
+                progress(i + 1, total);
+                e
+            })
+            .collect();
+    }
     let done = std::sync::atomic::AtomicUsize::new(0);
     let threads = threads.clamp(1, 16);
     let mut slots: Vec<Slot> = Vec::new();
@@ -271,8 +334,7 @@ pub fn load(
                 .name(format!("demos-load-{c}"))
                 .spawn_scoped(s, move || {
                     for (k, out) in slot.iter_mut().enumerate() {
-                        let (file, prompt, len) = &files[c * per + k];
-                        *out = Some(read_episode(file, prompt.clone(), *len, image_px));
+                        *out = Some(read_episode(&files[c * per + k], image_px));
                         let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                         progress(d, total);
                     }
@@ -286,7 +348,7 @@ pub fn load(
     slots
         .into_iter()
         .enumerate()
-        .map(|(i, s)| s.unwrap_or_else(|| Err(demos_err(&files[i].0, "not loaded"))))
+        .map(|(i, s)| s.unwrap_or_else(|| Err(demos_err(&files[i].file, "not loaded"))))
         .collect()
 }
 
@@ -301,12 +363,14 @@ mod tests {
                 "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
                 1,
                 1234
-            ),
-            "data/chunk-001/episode_001234.parquet"
+            )
+            .as_deref(),
+            Some("data/chunk-001/episode_001234.parquet")
         );
         assert_eq!(
-            format_template("a/{other}/{episode_index}", 0, 7),
-            "a/{other}/7"
+            format_template("a/{other}/{episode_index}", 0, 7).as_deref(),
+            Some("a/{other}/7")
         );
+        assert_eq!(format_template("{episode_index:0999999999d}", 0, 7), None);
     }
 }

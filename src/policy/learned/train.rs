@@ -120,6 +120,21 @@ impl TrainFile {
                 return Err(bad(f, format!("{v} is not a finite number in [0, 10]")));
             }
         }
+        if t.learning_rate == 0.0 {
+            return Err(bad(
+                "train.learning_rate",
+                "is 0: training would not change the weights".into(),
+            ));
+        }
+        if t.min_learning_rate > t.learning_rate {
+            return Err(bad(
+                "train.min_learning_rate",
+                format!(
+                    "{} is above train.learning_rate = {}",
+                    t.min_learning_rate, t.learning_rate
+                ),
+            ));
+        }
         if !(0..=16).contains(&t.shift_px) {
             return Err(bad(
                 "train.shift_px",
@@ -284,7 +299,13 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnedError
 
 fn save_tensors(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<(), LearnedError> {
     let tmp = path.with_extension("partial");
-    candle_core::safetensors::save(tensors, &tmp).map_err(ctx("saving tensors"))?;
+    candle_core::safetensors::save(tensors, &tmp).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        LearnedError::Io {
+            path: tmp.display().to_string(),
+            detail: format!("saving tensors: {e}"),
+        }
+    })?;
     std::fs::rename(&tmp, path).map_err(io(path))
 }
 
@@ -336,6 +357,52 @@ fn export(
     card.save(&out.join(CARD_FILE))
 }
 
+/// What `out` holds of a finished or running training, for the overwrite check.
+const OUTPUT_FILES: [&str; 5] = [
+    MODEL_FILE,
+    CARD_FILE,
+    CHECKPOINT_FILE,
+    STATE_FILE,
+    LOSS_CURVE_FILE,
+];
+
+/// The overwrite check of `policy train --out` (issue 28), before anything is loaded: an
+/// output directory with a checkpoint of the same config is resumed; one with weights but no
+/// such checkpoint (finished weights, the shipped ones, another config's run) is refused,
+/// naming what is there, unless `force`, which removes the old run's files so training
+/// starts over.
+pub fn check_out(out: &Path, file: &TrainFile, force: bool) -> Result<(), LearnedError> {
+    let Some(what) = crate::files::present(out, &OUTPUT_FILES) else {
+        return Ok(());
+    };
+    let state_path = out.join(STATE_FILE);
+    let state = crate::files::read_to_string_capped(&state_path, crate::files::MAX_META_BYTES)
+        .ok()
+        .and_then(|t| serde_json::from_str::<TrainState>(&t).ok());
+    match state {
+        Some(s) if &s.config == file && out.join(CHECKPOINT_FILE).is_file() => return Ok(()),
+        Some(_) if !force => {
+            return Err(LearnedError::ResumeMismatch {
+                path: state_path.display().to_string(),
+            });
+        }
+        _ => {}
+    }
+    if !force {
+        return Err(LearnedError::Exists {
+            path: out.display().to_string(),
+            what,
+        });
+    }
+    for name in OUTPUT_FILES {
+        let p = out.join(name);
+        if std::fs::symlink_metadata(&p).is_ok() {
+            std::fs::remove_file(&p).map_err(io(&p))?;
+        }
+    }
+    Ok(())
+}
+
 /// Loads a checkpoint made by an earlier run with the same config, if there is one.
 fn resume(out: &Path, file: &TrainFile) -> Result<Option<(Net, AdamW, TrainState)>, LearnedError> {
     let state_path = out.join(STATE_FILE);
@@ -352,8 +419,19 @@ fn resume(out: &Path, file: &TrainFile) -> Result<Option<(Net, AdamW, TrainState
         });
     }
     let ck = out.join(CHECKPOINT_FILE);
-    let mut tensors = candle_core::safetensors::load(&ck, &candle_core::Device::Cpu)
-        .map_err(ctx("loading the checkpoint"))?;
+    crate::files::check_regular(&ck).map_err(|e| LearnedError::Weights {
+        path: ck.display().to_string(),
+        detail: e.detail(),
+    })?;
+    let mut tensors = candle_core::safetensors::load(&ck, &candle_core::Device::Cpu).map_err(
+        |e| LearnedError::Weights {
+            path: ck.display().to_string(),
+            detail: format!(
+                "the checkpoint does not load ({e}); it may be truncated: remove it and \
+                 {STATE_FILE} to start over, or pass --force"
+            ),
+        },
+    )?;
     let opt_tensors: HashMap<String, Tensor> = tensors
         .iter()
         .filter_map(|(k, v)| k.strip_prefix("opt.").map(|s| (s.to_string(), v.clone())))
@@ -443,6 +521,7 @@ pub fn train(
     progress: &mut dyn TrainProgress,
 ) -> Result<TrainReport, LearnedError> {
     file.check("config")?;
+    check_out(out, file, false)?;
     std::fs::create_dir_all(out).map_err(io(out))?;
     let cfg = &file.train;
     let train_set = samples(episodes, cfg, false);
