@@ -541,8 +541,24 @@ impl Dataset {
         let mpath = dir.join("manifest.json");
         let text = crate::files::read_to_string_capped(&mpath, crate::files::MAX_META_BYTES)
             .map_err(|e| file_err(&mpath, e))?;
+        let arrays = [
+            ArrayFile::open(dir, "hidden.f32")?,
+            ArrayFile::open(dir, "ee_pos.f32")?,
+            ArrayFile::open(dir, "actions.f32")?,
+        ];
+        Self::decode(&text, &mpath, arrays)
+    }
+
+    /// [`Dataset::read`] on a manifest's text (`mpath` names it) and its three array streams,
+    /// each with its length in bytes.
+    pub(crate) fn decode(
+        text: &str,
+        mpath: &Path,
+        mut arrays: [ArrayFile; 3],
+    ) -> Result<Dataset, DatasetError> {
+        let mpath = mpath.to_path_buf();
         let manifest: Manifest =
-            serde_json::from_str(&text).map_err(|source| DatasetError::Json {
+            serde_json::from_str(text).map_err(|source| DatasetError::Json {
                 path: mpath.clone(),
                 source,
             })?;
@@ -555,11 +571,6 @@ impl Dataset {
                 ),
             });
         }
-        let mut arrays = [
-            ArrayFile::open(dir, "hidden.f32")?,
-            ArrayFile::open(dir, "ee_pos.f32")?,
-            ArrayFile::open(dir, "actions.f32")?,
-        ];
         let d_n = manifest.hidden_dim.unwrap_or(0);
         let mut ds = Dataset::new();
         for m in manifest.rollouts {
@@ -640,9 +651,9 @@ struct Claim<'a> {
 }
 
 /// One of a dataset's `.f32` array files, with the bytes not yet read.
-struct ArrayFile {
+pub(crate) struct ArrayFile {
     path: PathBuf,
-    reader: BufReader<std::fs::File>,
+    reader: Box<dyn Read>,
     left: u64,
 }
 
@@ -651,11 +662,16 @@ impl ArrayFile {
         let path = dir.join(name);
         let f = crate::files::open_regular(&path).map_err(|e| file_err(&path, e))?;
         let left = crate::files::len_of(&f, &path).map_err(|e| file_err(&path, e))?;
-        Ok(Self {
+        Ok(Self::new(path, Box::new(BufReader::new(f)), left))
+    }
+
+    /// A stream of `len` bytes named `path`.
+    pub(crate) fn new(path: PathBuf, reader: Box<dyn Read>, len: u64) -> Self {
+        Self {
             path,
-            reader: BufReader::new(f),
-            left,
-        })
+            reader,
+            left: len,
+        }
     }
 
     /// Reads the values `claim` asks for, after checking that they are present.

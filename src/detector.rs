@@ -166,8 +166,8 @@ impl DetectorInfo {
 /// The overwrite check of `detector fit --out` (issue 28): a directory that already holds a
 /// detector's files is refused, naming them, unless `force`.
 pub fn check_out(dir: &Path, force: bool) -> Result<(), DetectorError> {
-    let what = crate::files::present(dir, &[INFO_FILE, PROBE_FILE])
-        .map(|w| format!("a detector ({w})"));
+    let what =
+        crate::files::present(dir, &[INFO_FILE, PROBE_FILE]).map(|w| format!("a detector ({w})"));
     Ok(crate::files::refuse_existing(dir, what, force)?)
 }
 

@@ -244,10 +244,7 @@ mod tests {
         let e = read_capped(&p, 9).unwrap_err().to_string();
         assert!(e.contains("a.json") && e.contains("10 bytes"), "{e}");
         assert_eq!(claimed_bytes(&[("steps", 3), ("d", 5)], 4), Some(60));
-        assert_eq!(
-            claimed_bytes(&[("steps", u64::MAX / 2), ("d", 3)], 4),
-            None
-        );
+        assert_eq!(claimed_bytes(&[("steps", u64::MAX / 2), ("d", 3)], 4), None);
         assert_eq!(
             describe_claim(&[("steps", 3), ("d", 5)], 4),
             "steps 3 × d 5 × 4 bytes"

@@ -454,12 +454,13 @@ fn collect_toml(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), PerturbError> 
 
 /// Reads and parses one file.
 pub fn read_file(file: &Path) -> Result<Perturbation, PerturbError> {
-    let src = crate::files::read_to_string_capped(file, crate::files::MAX_META_BYTES).map_err(
-        |e| PerturbError::Io {
-            path: file.to_path_buf(),
-            message: e.detail(),
-        },
-    )?;
+    let src =
+        crate::files::read_to_string_capped(file, crate::files::MAX_META_BYTES).map_err(|e| {
+            PerturbError::Io {
+                path: file.to_path_buf(),
+                message: e.detail(),
+            }
+        })?;
     parse_perturbation(&src, file)
 }
 

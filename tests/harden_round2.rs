@@ -154,7 +154,12 @@ fn claimed_sizes_are_checked_against_the_bytes_present() {
         .unwrap();
     assert_error(
         &o,
-        &["episodes.jsonl", "line 1", "`length` = 1000000000000", "4 rows"],
+        &[
+            "episodes.jsonl",
+            "line 1",
+            "`length` = 1000000000000",
+            "4 rows",
+        ],
     );
 }
 
@@ -193,7 +198,15 @@ fn a_nonsensical_detector_is_refused_by_every_verb_that_loads_it() {
         assert_error(&o, want);
         if i == 0 {
             let o = safecast()
-                .args(["rollout", "--policy", "reference", "--task", "0", "--init", "0"])
+                .args([
+                    "rollout",
+                    "--policy",
+                    "reference",
+                    "--task",
+                    "0",
+                    "--init",
+                    "0",
+                ])
                 .arg("--monitor")
                 .arg(&bad)
                 .output()
@@ -217,19 +230,44 @@ fn a_nonsensical_detector_is_refused_by_every_verb_that_loads_it() {
 fn out_of_range_numbers_are_usage_errors_in_every_verb() {
     let cases: [(&[&str], &str); 8] = [
         (
-            &["monitor", "--detector", "x", "--upstream", "ws://h:1", "--timeout-secs", "1e20"],
+            &[
+                "monitor",
+                "--detector",
+                "x",
+                "--upstream",
+                "ws://h:1",
+                "--timeout-secs",
+                "1e20",
+            ],
             "--timeout-secs",
         ),
         (
-            &["monitor", "--detector", "x", "--upstream", "ws://h:1", "--max-connections", "0"],
+            &[
+                "monitor",
+                "--detector",
+                "x",
+                "--upstream",
+                "ws://h:1",
+                "--max-connections",
+                "0",
+            ],
             "--max-connections",
         ),
         (&["serve", "--max-connections", "1e9"], "--max-connections"),
-        (&["campaign", "--out", "x", "--policy-server-timeout", "inf"], "--policy-server-timeout"),
+        (
+            &["campaign", "--out", "x", "--policy-server-timeout", "inf"],
+            "--policy-server-timeout",
+        ),
         (&["rollout", "--jobs", "0"], "--jobs"),
-        (&["rollout", "--max-steps", "18446744073709551615"], "--max-steps"),
+        (
+            &["rollout", "--max-steps", "18446744073709551615"],
+            "--max-steps",
+        ),
         (&["render", "--task", "0", "--size", "100000"], "--size"),
-        (&["demos", "--out", "x", "--dart-noise", "NaN"], "--dart-noise"),
+        (
+            &["demos", "--out", "x", "--dart-noise", "NaN"],
+            "--dart-noise",
+        ),
     ];
     for (args, flag) in cases {
         let o = safecast().args(args).output().unwrap();
@@ -274,8 +312,15 @@ fn existing_outputs_are_refused_unless_forced() {
         }
         c.output().unwrap()
     };
-    assert_error(&fit(false), &["detector.json", "--force", det.to_str().unwrap()]);
-    assert_eq!(read_all(&det), before, "a refusal leaves the detector as it was");
+    assert_error(
+        &fit(false),
+        &["detector.json", "--force", det.to_str().unwrap()],
+    );
+    assert_eq!(
+        read_all(&det),
+        before,
+        "a refusal leaves the detector as it was"
+    );
     assert_ok(&fit(true));
     assert_ne!(read_all(&det), before, "--force replaces it (seed 3)");
     // import … --out
@@ -332,7 +377,10 @@ fn existing_outputs_are_refused_unless_forced() {
         }
         c.output().unwrap()
     };
-    assert_error(&train(false), &["model.safetensors", "card.json", "--force"]);
+    assert_error(
+        &train(false),
+        &["model.safetensors", "card.json", "--force"],
+    );
     assert_eq!(read_all(&model), before, "the weights are untouched");
     assert_ok(&train(true));
     assert_ne!(
@@ -383,8 +431,17 @@ fn special_files_are_refused_without_hanging() {
     let e = stderr(&o);
     assert!(e.contains("index.jsonl") && e.contains("a FIFO"), "{e}");
     // The BDDL reader and the dataset reader go through the same opener.
-    let o = safecast().args(["bddl", "check"]).arg(&fifo).output().unwrap();
-    assert!(stderr(&o).contains("not a regular file") || String::from_utf8_lossy(&o.stdout).contains("not a regular file"), "{}", stderr(&o));
+    let o = safecast()
+        .args(["bddl", "check"])
+        .arg(&fifo)
+        .output()
+        .unwrap();
+    assert!(
+        stderr(&o).contains("not a regular file")
+            || String::from_utf8_lossy(&o.stdout).contains("not a regular file"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 /// Starts `args` under `ulimit -n 256` (through `sh`), as `common::start` does.
@@ -408,7 +465,11 @@ fn ping_through_idle_sockets(url: &str) -> f64 {
     let idle: Vec<TcpStream> = (0..300)
         .filter_map(|_| TcpStream::connect_timeout(&sock, Duration::from_secs(2)).ok())
         .collect();
-    assert!(idle.len() >= 250, "only {} idle connections opened", idle.len());
+    assert!(
+        idle.len() >= 250,
+        "only {} idle connections opened",
+        idle.len()
+    );
     let t0 = Instant::now();
     let mut child = safecast()
         .args(["ping", "--n", "1", "--render-px", "32", "--policy", url])

@@ -26,7 +26,9 @@ pub enum SlurmError {
     #[error("--shards must be at least 1")]
     NoShards,
     /// More shards than jobs: every shard past the job count would run nothing.
-    #[error("--shards {shards}: the campaign has only {jobs} rollout jobs; use at most {jobs} shards")]
+    #[error(
+        "--shards {shards}: the campaign has only {jobs} rollout jobs; use at most {jobs} shards"
+    )]
     TooManyShards {
         /// The shards asked for.
         shards: usize,

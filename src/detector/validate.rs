@@ -57,7 +57,11 @@ impl DetectorInfo {
         }
         let steps = self.band_mu.len();
         if steps == 0 {
-            return Err(invalid(path, "band_mu", "is empty: a band needs one value per inference step"));
+            return Err(invalid(
+                path,
+                "band_mu",
+                "is empty: a band needs one value per inference step",
+            ));
         }
         if steps > MAX_BAND_STEPS {
             return Err(invalid(
@@ -70,14 +74,15 @@ impl DetectorInfo {
             return Err(invalid(
                 path,
                 "band_sigma",
-                format!(
-                    "has {} values, band_mu has {steps}",
-                    self.band_sigma.len()
-                ),
+                format!("has {} values, band_mu has {steps}", self.band_sigma.len()),
             ));
         }
         if let Some((i, x)) = first_bad(&self.band_mu, None) {
-            return Err(invalid(path, "band_mu", format!("value {i} is {x}, not finite")));
+            return Err(invalid(
+                path,
+                "band_mu",
+                format!("value {i} is {x}, not finite"),
+            ));
         }
         if let Some((i, x)) = first_bad(&self.band_sigma, Some(0.0)) {
             return Err(invalid(
@@ -102,7 +107,10 @@ impl DetectorInfo {
             return Err(invalid(
                 path,
                 "calibration_successes",
-                format!("{} is fewer than the 2 a band needs", self.calibration_successes),
+                format!(
+                    "{} is fewer than the 2 a band needs",
+                    self.calibration_successes
+                ),
             ));
         }
         Ok(())

@@ -31,7 +31,11 @@ pub const MAX_SECS: f64 = 86_400.0;
 /// timeout from a config or a flag becomes a `Duration` through this, so no value can make
 /// `Duration::from_secs_f64` or `Instant + Duration` panic.
 pub fn duration(secs: f64) -> std::time::Duration {
-    let s = if secs.is_nan() { 1e-3 } else { secs.clamp(1e-3, MAX_SECS) };
+    let s = if secs.is_nan() {
+        1e-3
+    } else {
+        secs.clamp(1e-3, MAX_SECS)
+    };
     std::time::Duration::from_secs_f64(s)
 }
 

@@ -78,7 +78,12 @@ fn dataset_cases() -> BoxedStrategy<Vec<u8>> {
         any::<[u8; 3]>(),
         size(),
         prop::collection::vec(
-            (size(), prop::option::of(size()), any::<bool>(), any::<bool>()),
+            (
+                size(),
+                prop::option::of(size()),
+                any::<bool>(),
+                any::<bool>(),
+            ),
             0..4,
         ),
     )
@@ -100,15 +105,14 @@ fn dataset(bytes: &[u8]) {
     if bytes.len() < 3 {
         return;
     }
-    let dir = temp_dir();
-    std::fs::write(dir.join("manifest.json"), &bytes[3..]).unwrap();
-    for (name, n) in ["hidden.f32", "ee_pos.f32", "actions.f32"]
-        .iter()
-        .zip(&bytes[..3])
-    {
-        std::fs::write(dir.join(name), vec![0u8; usize::from(*n) * 4]).unwrap();
-    }
-    if let Ok(ds) = crate::dataset::Dataset::read(&dir) {
+    let text = String::from_utf8_lossy(&bytes[3..]);
+    let names = ["hidden.f32", "ee_pos.f32", "actions.f32"];
+    let arrays = std::array::from_fn(|i| {
+        let n = usize::from(bytes[i]) * 4;
+        let data: Box<dyn std::io::Read> = Box::new(std::io::Cursor::new(vec![0u8; n]));
+        crate::dataset::ArrayFile::new(PathBuf::from(names[i]), data, n as u64)
+    });
+    if let Ok(ds) = crate::dataset::Dataset::decode(&text, Path::new("manifest.json"), arrays) {
         let refs: Vec<_> = ds.rollouts().iter().collect();
         for r in &refs {
             let pooled = r.hidden.pooled(crate::dataset::Pooling::Mean);
@@ -189,10 +193,8 @@ fn lerobot(bytes: &[u8]) {
     let dir = temp_dir().join("lerobot");
     write_episode(&dir);
     let p = parts(bytes, 2);
-    std::fs::create_dir_all(dir.join("meta")).unwrap();
-    std::fs::write(dir.join("meta/info.json"), p[0]).unwrap();
-    std::fs::write(dir.join("meta/episodes.jsonl"), p[1]).unwrap();
-    if let Ok(eps) = crate::policy::learned::lerobot::load(&dir, 8, 1, &|_, _| {}) {
+    let (info, episodes) = (String::from_utf8_lossy(p[0]), String::from_utf8_lossy(p[1]));
+    if let Ok(eps) = crate::policy::learned::lerobot::load_meta_texts(&dir, &info, &episodes, 8) {
         assert!(eps.iter().all(|e| e.frames.len() == 2));
     }
 }

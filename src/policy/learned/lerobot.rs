@@ -238,10 +238,20 @@ const MAX_TEMPLATE_WIDTH: usize = 20;
 
 /// The episodes of a dataset, in episode order.
 fn episode_files(dir: &Path) -> Result<Vec<EpisodeRef>, LearnedError> {
+    let info_text = read_meta(&dir.join("meta/info.json"))?;
+    let episodes_text = read_meta(&dir.join("meta/episodes.jsonl"))?;
+    parse_meta(dir, &info_text, &episodes_text)
+}
+
+/// The episodes `meta/info.json` and `meta/episodes.jsonl` (their texts) name under `dir`.
+fn parse_meta(
+    dir: &Path,
+    text: &str,
+    episodes_text: &str,
+) -> Result<Vec<EpisodeRef>, LearnedError> {
     let info_path = dir.join("meta/info.json");
-    let text = read_meta(&info_path)?;
     let info: Info =
-        serde_json::from_str(&text).map_err(|e| demos_err(&info_path, e.to_string()))?;
+        serde_json::from_str(text).map_err(|e| demos_err(&info_path, e.to_string()))?;
     if !info.codebase_version.starts_with("v2.") {
         return Err(demos_err(
             &info_path,
@@ -257,7 +267,7 @@ fn episode_files(dir: &Path) -> Result<Vec<EpisodeRef>, LearnedError> {
         return Err(demos_err(&info_path, "field `chunks_size` is 0"));
     }
     let ep_path = dir.join("meta/episodes.jsonl");
-    let text = read_meta(&ep_path)?;
+    let text = episodes_text;
     let mut out = Vec::new();
     for (n, line) in text
         .lines()
@@ -272,13 +282,12 @@ fn episode_files(dir: &Path) -> Result<Vec<EpisodeRef>, LearnedError> {
             .cloned()
             .ok_or_else(|| demos_err(&ep_path, format!("line {}: no task", n + 1)))?;
         let chunk = e.episode_index / info.chunks_size;
-        let file = format_template(&info.data_path, chunk, e.episode_index)
-            .ok_or_else(|| {
-                demos_err(
-                    &info_path,
-                    format!("field `data_path`: a number wider than {MAX_TEMPLATE_WIDTH} digits"),
-                )
-            })?;
+        let file = format_template(&info.data_path, chunk, e.episode_index).ok_or_else(|| {
+            demos_err(
+                &info_path,
+                format!("field `data_path`: a number wider than {MAX_TEMPLATE_WIDTH} digits"),
+            )
+        })?;
         out.push(EpisodeRef {
             file: dir.join(file),
             prompt,
@@ -290,6 +299,20 @@ fn episode_files(dir: &Path) -> Result<Vec<EpisodeRef>, LearnedError> {
         return Err(demos_err(&ep_path, "no episodes"));
     }
     Ok(out)
+}
+
+/// Parses the two `meta/` texts of a dataset at `dir` and reads each episode they name
+/// (the property tests' entry: no file but the parquet episodes is read).
+pub fn load_meta_texts(
+    dir: &Path,
+    info_text: &str,
+    episodes_text: &str,
+    image_px: usize,
+) -> Result<Vec<DemoEpisode>, LearnedError> {
+    parse_meta(dir, info_text, episodes_text)?
+        .iter()
+        .map(|ep| read_episode(ep, image_px))
+        .collect()
 }
 
 /// One loader result, filled by its thread.

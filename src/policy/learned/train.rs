@@ -423,15 +423,16 @@ fn resume(out: &Path, file: &TrainFile) -> Result<Option<(Net, AdamW, TrainState
         path: ck.display().to_string(),
         detail: e.detail(),
     })?;
-    let mut tensors = candle_core::safetensors::load(&ck, &candle_core::Device::Cpu).map_err(
-        |e| LearnedError::Weights {
-            path: ck.display().to_string(),
-            detail: format!(
-                "the checkpoint does not load ({e}); it may be truncated: remove it and \
+    let mut tensors =
+        candle_core::safetensors::load(&ck, &candle_core::Device::Cpu).map_err(|e| {
+            LearnedError::Weights {
+                path: ck.display().to_string(),
+                detail: format!(
+                    "the checkpoint does not load ({e}); it may be truncated: remove it and \
                  {STATE_FILE} to start over, or pass --force"
-            ),
-        },
-    )?;
+                ),
+            }
+        })?;
     let opt_tensors: HashMap<String, Tensor> = tensors
         .iter()
         .filter_map(|(k, v)| k.strip_prefix("opt.").map(|s| (s.to_string(), v.clone())))

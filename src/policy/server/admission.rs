@@ -190,7 +190,11 @@ mod tests {
         assert!(!t1.establish(), "an evicted connection cannot establish");
         let mut b = [0u8; 1];
         let mut s1r = s1.try_clone().unwrap();
-        assert_eq!(s1r.read(&mut b).unwrap_or(0), 0, "the evicted socket is shut down");
+        assert_eq!(
+            s1r.read(&mut b).unwrap_or(0),
+            0,
+            "the evicted socket is shut down"
+        );
         assert!(t2.establish() && t3.establish());
         assert_eq!(adm.counts(), (0, 2));
         let (_c4, s4) = pair(&l);
@@ -209,7 +213,13 @@ mod tests {
         c.write_all(b"GET / HTTP/1.1\r\n").unwrap();
         let t0 = Instant::now();
         let e = read_head_within(&mut s).unwrap_err();
-        assert!(t0.elapsed() >= Duration::from_secs_f64(HANDSHAKE_SECS * 0.9), "{e}");
-        assert!(t0.elapsed() < Duration::from_secs_f64(HANDSHAKE_SECS + 3.0), "{e}");
+        assert!(
+            t0.elapsed() >= Duration::from_secs_f64(HANDSHAKE_SECS * 0.9),
+            "{e}"
+        );
+        assert!(
+            t0.elapsed() < Duration::from_secs_f64(HANDSHAKE_SECS + 3.0),
+            "{e}"
+        );
     }
 }
