@@ -198,6 +198,27 @@ pub struct PaddedSet {
     pub failure: Vec<bool>,
 }
 
+/// The most memory probe training may be planned to need (issue 28): 32 GiB.
+pub const MAX_TRAIN_BYTES: u64 = 32 << 30;
+
+/// Bytes training a probe of `kind` with `hidden_units` on `rows` rollouts of `t_max` steps
+/// of `dim` values needs, estimated: f32 weights, gradients and two Adam moments, plus the
+/// hidden activations of every step (four gate-widths for an LSTM, ×2 for the backward pass).
+pub fn memory_estimate_bytes(
+    kind: ProbeKind,
+    hidden_units: usize,
+    dim: usize,
+    rows: usize,
+    t_max: usize,
+) -> u128 {
+    let (h, d) = (hidden_units as u128, dim as u128);
+    let (params, width) = match kind {
+        ProbeKind::Mlp => (d * h + 2 * h + 1, h),
+        ProbeKind::Lstm => (4 * h * (d + h) + 9 * h + 1, 4 * h),
+    };
+    4 * (4 * params + 2 * rows as u128 * t_max as u128 * width)
+}
+
 /// The most values a padded set may hold (N × T_max × D; 4 GiB of f32).
 pub const MAX_PADDED_VALUES: usize = 1 << 30;
 
@@ -444,6 +465,21 @@ pub fn train(
     if rows.is_empty() {
         return Err(ProbeError::Empty {
             what: "probe training set",
+        });
+    }
+    let need = memory_estimate_bytes(cfg.kind, cfg.hidden_units, set.dim, rows.len(), set.t_max);
+    if need > MAX_TRAIN_BYTES as u128 {
+        return Err(ProbeError::Config {
+            field: "hidden_units",
+            message: format!(
+                "{} units on {}-d states ({} rollouts × {} steps) need about {:.1} GiB; the limit is {} GiB",
+                cfg.hidden_units,
+                set.dim,
+                rows.len(),
+                set.t_max,
+                need as f64 / f64::from(1u32 << 30),
+                MAX_TRAIN_BYTES >> 30
+            ),
         });
     }
     let t0 = std::time::Instant::now();

@@ -517,3 +517,53 @@ fn idle_sockets_starve_neither_serve_nor_monitor() {
     let secs = ping_through_idle_sockets(&mon.url);
     eprintln!("monitor: ping through 300 idle sockets in {secs:.2} s");
 }
+
+/// Class 2: model and probe sizes are estimated before anything is allocated; a run that
+/// cannot fit is refused with the estimate and the limit.
+#[test]
+fn sizes_that_cannot_fit_are_refused_with_the_estimate_and_the_limit() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (i, net) in [
+        "image_px = 4096\npatch_px = 1\n",
+        "image_px = 4096\npatch_px = 4096\ntoken_dim = 4096\ntoken_mlp_dim = 4096\n\
+         keypoints = 4096\nprompt_buckets = 4096\nlang_dim = 4096\nstate_dim = 4096\n\
+         hidden_dim = 4096\nhorizon = 4096\n",
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let cfg = tmp.path().join(format!("net{i}.toml"));
+        std::fs::write(&cfg, format!("[net]\n{net}")).unwrap();
+        let o = safecast()
+            .args(["policy", "train"])
+            .arg(&cfg)
+            .arg("--demos")
+            .arg(tmp.path().join("no-demos-needed"))
+            .arg("--out")
+            .arg(tmp.path().join("model"))
+            .output()
+            .unwrap();
+        assert_error(
+            &o,
+            &[
+                cfg.to_str().unwrap(),
+                "`net`",
+                "GiB",
+                "the limit is 32.0 GiB",
+            ],
+        );
+    }
+    let (data, _) = dataset_and_detector(tmp.path());
+    let exp = tmp.path().join("wide.toml");
+    std::fs::write(&exp, "seeds = 1\n[probe]\nhidden_units = 100000000\n").unwrap();
+    let o = safecast()
+        .arg("experiment")
+        .arg(&exp)
+        .arg("--data")
+        .arg(&data)
+        .arg("--out")
+        .arg(tmp.path().join("report"))
+        .output()
+        .unwrap();
+    assert_error(&o, &["`hidden_units`", "GiB", "the limit is 32 GiB"]);
+}

@@ -102,6 +102,26 @@ impl NetShape {
         Ok(())
     }
 
+    /// Parameters of the network of this shape (u128: no product overflows).
+    pub fn parameter_estimate(&self) -> u128 {
+        shapes(self)
+            .iter()
+            .map(|(_, dims)| dims.iter().map(|&d| d as u128).product::<u128>())
+            .sum()
+    }
+
+    /// Activations one sample keeps for the backward pass (an estimate: per camera and
+    /// token the patch, the token, its FiLM and MLP widths and the keypoint logits; then the
+    /// fused layers).
+    pub fn activation_estimate(&self) -> u128 {
+        let u = |x: usize| x as u128;
+        let per_token = u(self.patch_len())
+            + 4 * u(self.token_dim)
+            + 2 * u(self.token_mlp_dim)
+            + 2 * u(self.keypoints);
+        2 * u(self.tokens()) * per_token + u(self.fused_dim()) + 4 * u(self.hidden_dim)
+    }
+
     fn camera_dim(&self) -> usize {
         2 * self.keypoints + self.token_dim
     }

@@ -135,6 +135,20 @@ impl TrainFile {
                 ),
             ));
         }
+        let need = self.memory_estimate_bytes();
+        if need > MAX_TRAIN_BYTES as u128 {
+            return Err(bad(
+                "net",
+                format!(
+                    "needs about {} of memory ({} parameters with their gradients and AdamW \
+                     moments, activations of a batch of {}); the limit is {}",
+                    gib(need),
+                    self.net.parameter_estimate(),
+                    t.batch_size,
+                    gib(MAX_TRAIN_BYTES as u128)
+                ),
+            ));
+        }
         if !(0..=16).contains(&t.shift_px) {
             return Err(bad(
                 "train.shift_px",
@@ -148,6 +162,24 @@ impl TrainFile {
             ));
         }
         Ok(())
+    }
+}
+
+/// The most memory a training run may be planned to need (issue 28): 32 GiB.
+pub const MAX_TRAIN_BYTES: u64 = 32 << 30;
+
+fn gib(bytes: u128) -> String {
+    format!("{:.1} GiB", bytes as f64 / f64::from(1u32 << 30))
+}
+
+impl TrainFile {
+    /// Bytes a run of this config needs, estimated at plan time: f32 weights, gradients
+    /// and two AdamW moments, plus a batch's activations kept for the backward pass (×2 for
+    /// their gradients).
+    pub fn memory_estimate_bytes(&self) -> u128 {
+        let params = self.net.parameter_estimate();
+        let acts = self.net.activation_estimate() * self.train.batch_size as u128;
+        4 * (4 * params + 2 * acts)
     }
 }
 
