@@ -110,6 +110,15 @@ impl ProbeConfig {
         if self.max_epochs == 0 {
             return bad("max_epochs", "must be > 0");
         }
+        if self.min_epochs > self.max_epochs {
+            return Err(ProbeError::Config {
+                field: "min_epochs",
+                message: format!(
+                    "{} is more than max_epochs = {}",
+                    self.min_epochs, self.max_epochs
+                ),
+            });
+        }
         if !(0.0..0.9).contains(&self.val_fraction) {
             return bad("val_fraction", "must be in [0, 0.9)");
         }
@@ -189,13 +198,49 @@ pub struct PaddedSet {
     pub failure: Vec<bool>,
 }
 
+/// The most memory probe training may be planned to need (issue 28): 32 GiB.
+pub const MAX_TRAIN_BYTES: u64 = 32 << 30;
+
+/// Bytes training a probe of `kind` with `hidden_units` on `rows` rollouts of `t_max` steps
+/// of `dim` values needs, estimated: f32 weights, gradients and two Adam moments, plus the
+/// hidden activations of every step (four gate-widths for an LSTM, ×2 for the backward pass).
+pub fn memory_estimate_bytes(
+    kind: ProbeKind,
+    hidden_units: usize,
+    dim: usize,
+    rows: usize,
+    t_max: usize,
+) -> u128 {
+    let (h, d) = (hidden_units as u128, dim as u128);
+    let (params, width) = match kind {
+        ProbeKind::Mlp => (d * h + 2 * h + 1, h),
+        ProbeKind::Lstm => (4 * h * (d + h) + 9 * h + 1, 4 * h),
+    };
+    4 * (4 * params + 2 * rows as u128 * t_max as u128 * width)
+}
+
+/// The most values a padded set may hold (N × T_max × D; 4 GiB of f32).
+pub const MAX_PADDED_VALUES: usize = 1 << 30;
+
 impl PaddedSet {
-    /// Pads pooled hidden states of `rollouts`.
+    /// Pads pooled hidden states of `rollouts`; refuses a set over [`MAX_PADDED_VALUES`].
     pub fn from_rollouts(rollouts: &[&RolloutData], pooling: Pooling) -> Result<Self, ProbeError> {
         let n = rollouts.len();
         let t_max = rollouts.iter().map(|r| r.steps()).max().unwrap_or(0);
         let dim = rollouts.first().map(|r| r.hidden.dim()).unwrap_or(0);
-        let mut data = vec![0.0f32; n * t_max * dim];
+        let values = n
+            .checked_mul(t_max)
+            .and_then(|x| x.checked_mul(dim))
+            .filter(|&v| v <= MAX_PADDED_VALUES)
+            .ok_or_else(|| ProbeError::Shape {
+                index: 0,
+                message: format!(
+                    "{n} rollouts padded to the longest, {t_max} steps × D = {dim}, exceed \
+                     {MAX_PADDED_VALUES} values ({} GiB)",
+                    MAX_PADDED_VALUES >> 28
+                ),
+            })?;
+        let mut data = vec![0.0f32; values];
         for (i, r) in rollouts.iter().enumerate() {
             let pooled = r.hidden.pooled(pooling);
             if r.hidden.dim() != dim || pooled.len() != r.steps() * dim {
@@ -420,6 +465,21 @@ pub fn train(
     if rows.is_empty() {
         return Err(ProbeError::Empty {
             what: "probe training set",
+        });
+    }
+    let need = memory_estimate_bytes(cfg.kind, cfg.hidden_units, set.dim, rows.len(), set.t_max);
+    if need > MAX_TRAIN_BYTES as u128 {
+        return Err(ProbeError::Config {
+            field: "hidden_units",
+            message: format!(
+                "{} units on {}-d states ({} rollouts × {} steps) need about {:.1} GiB; the limit is {} GiB",
+                cfg.hidden_units,
+                set.dim,
+                rows.len(),
+                set.t_max,
+                need as f64 / f64::from(1u32 << 30),
+                MAX_TRAIN_BYTES >> 30
+            ),
         });
     }
     let t0 = std::time::Instant::now();

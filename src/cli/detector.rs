@@ -49,6 +49,9 @@ pub enum Action {
         /// `matched` (default) or `episode`; overrides the experiment file's `[eval] horizon`.
         #[arg(long, value_parser = ["matched", "episode"])]
         horizon: Option<String>,
+        /// Replace a detector already in --out (refused without it).
+        #[arg(long)]
+        force: bool,
     },
     /// Score rollouts: a directory of `.mcap` records or a dataset directory.
     Score {
@@ -80,7 +83,9 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             seed,
             out,
             horizon,
+            force,
         } => {
+            crate::detector::check_out(&out, force)?;
             let exp: ExperimentConfig = super::load_toml(experiment.as_ref())?;
             let exp = super::experiment::with_horizon(exp, horizon.as_deref());
             let plan = exp.plan(Some(1))?;

@@ -120,6 +120,35 @@ impl TrainFile {
                 return Err(bad(f, format!("{v} is not a finite number in [0, 10]")));
             }
         }
+        if t.learning_rate == 0.0 {
+            return Err(bad(
+                "train.learning_rate",
+                "is 0: training would not change the weights".into(),
+            ));
+        }
+        if t.min_learning_rate > t.learning_rate {
+            return Err(bad(
+                "train.min_learning_rate",
+                format!(
+                    "{} is above train.learning_rate = {}",
+                    t.min_learning_rate, t.learning_rate
+                ),
+            ));
+        }
+        let need = self.memory_estimate_bytes();
+        if need > MAX_TRAIN_BYTES as u128 {
+            return Err(bad(
+                "net",
+                format!(
+                    "needs about {} of memory ({} parameters with their gradients and AdamW \
+                     moments, activations of a batch of {}); the limit is {}",
+                    gib(need),
+                    self.net.parameter_estimate(),
+                    t.batch_size,
+                    gib(MAX_TRAIN_BYTES as u128)
+                ),
+            ));
+        }
         if !(0..=16).contains(&t.shift_px) {
             return Err(bad(
                 "train.shift_px",
@@ -133,6 +162,24 @@ impl TrainFile {
             ));
         }
         Ok(())
+    }
+}
+
+/// The most memory a training run may be planned to need (issue 28): 32 GiB.
+pub const MAX_TRAIN_BYTES: u64 = 32 << 30;
+
+fn gib(bytes: u128) -> String {
+    format!("{:.1} GiB", bytes as f64 / f64::from(1u32 << 30))
+}
+
+impl TrainFile {
+    /// Bytes a run of this config needs, estimated at plan time: f32 weights, gradients
+    /// and two AdamW moments, plus a batch's activations kept for the backward pass (×2 for
+    /// their gradients).
+    pub fn memory_estimate_bytes(&self) -> u128 {
+        let params = self.net.parameter_estimate();
+        let acts = self.net.activation_estimate() * self.train.batch_size as u128;
+        4 * (4 * params + 2 * acts)
     }
 }
 
@@ -284,7 +331,13 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LearnedError
 
 fn save_tensors(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<(), LearnedError> {
     let tmp = path.with_extension("partial");
-    candle_core::safetensors::save(tensors, &tmp).map_err(ctx("saving tensors"))?;
+    candle_core::safetensors::save(tensors, &tmp).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        LearnedError::Io {
+            path: tmp.display().to_string(),
+            detail: format!("saving tensors: {e}"),
+        }
+    })?;
     std::fs::rename(&tmp, path).map_err(io(path))
 }
 
@@ -336,6 +389,52 @@ fn export(
     card.save(&out.join(CARD_FILE))
 }
 
+/// What `out` holds of a finished or running training, for the overwrite check.
+const OUTPUT_FILES: [&str; 5] = [
+    MODEL_FILE,
+    CARD_FILE,
+    CHECKPOINT_FILE,
+    STATE_FILE,
+    LOSS_CURVE_FILE,
+];
+
+/// The overwrite check of `policy train --out` (issue 28), before anything is loaded: an
+/// output directory with a checkpoint of the same config is resumed; one with weights but no
+/// such checkpoint (finished weights, the shipped ones, another config's run) is refused,
+/// naming what is there, unless `force`, which removes the old run's files so training
+/// starts over.
+pub fn check_out(out: &Path, file: &TrainFile, force: bool) -> Result<(), LearnedError> {
+    let Some(what) = crate::files::present(out, &OUTPUT_FILES) else {
+        return Ok(());
+    };
+    let state_path = out.join(STATE_FILE);
+    let state = crate::files::read_to_string_capped(&state_path, crate::files::MAX_META_BYTES)
+        .ok()
+        .and_then(|t| serde_json::from_str::<TrainState>(&t).ok());
+    match state {
+        Some(s) if &s.config == file && out.join(CHECKPOINT_FILE).is_file() => return Ok(()),
+        Some(_) if !force => {
+            return Err(LearnedError::ResumeMismatch {
+                path: state_path.display().to_string(),
+            });
+        }
+        _ => {}
+    }
+    if !force {
+        return Err(LearnedError::Exists {
+            path: out.display().to_string(),
+            what,
+        });
+    }
+    for name in OUTPUT_FILES {
+        let p = out.join(name);
+        if std::fs::symlink_metadata(&p).is_ok() {
+            std::fs::remove_file(&p).map_err(io(&p))?;
+        }
+    }
+    Ok(())
+}
+
 /// Loads a checkpoint made by an earlier run with the same config, if there is one.
 fn resume(out: &Path, file: &TrainFile) -> Result<Option<(Net, AdamW, TrainState)>, LearnedError> {
     let state_path = out.join(STATE_FILE);
@@ -352,8 +451,20 @@ fn resume(out: &Path, file: &TrainFile) -> Result<Option<(Net, AdamW, TrainState
         });
     }
     let ck = out.join(CHECKPOINT_FILE);
-    let mut tensors = candle_core::safetensors::load(&ck, &candle_core::Device::Cpu)
-        .map_err(ctx("loading the checkpoint"))?;
+    crate::files::check_regular(&ck).map_err(|e| LearnedError::Weights {
+        path: ck.display().to_string(),
+        detail: e.detail(),
+    })?;
+    let mut tensors =
+        candle_core::safetensors::load(&ck, &candle_core::Device::Cpu).map_err(|e| {
+            LearnedError::Weights {
+                path: ck.display().to_string(),
+                detail: format!(
+                    "the checkpoint does not load ({e}); it may be truncated: remove it and \
+                 {STATE_FILE} to start over, or pass --force"
+                ),
+            }
+        })?;
     let opt_tensors: HashMap<String, Tensor> = tensors
         .iter()
         .filter_map(|(k, v)| k.strip_prefix("opt.").map(|s| (s.to_string(), v.clone())))
@@ -443,6 +554,7 @@ pub fn train(
     progress: &mut dyn TrainProgress,
 ) -> Result<TrainReport, LearnedError> {
     file.check("config")?;
+    check_out(out, file, false)?;
     std::fs::create_dir_all(out).map_err(io(out))?;
     let cfg = &file.train;
     let train_set = samples(episodes, cfg, false);
