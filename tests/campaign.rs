@@ -126,8 +126,10 @@ fn campaign_runs_end_to_end_resumes_and_shards_alike() {
         assert!(sheet.width() >= 160 && sheet.height() >= 160);
     }
     let table = std::fs::read_to_string(dir.join("detector_eval.md")).unwrap();
+    // This tiny campaign's `src_train` holds successes only, so C1 (trained on it alone) is
+    // refused as one-class and left out; C4 (with the contrast set) and the clock are there.
     assert!(
-        table.contains("C1 false alarms") && table.contains("C4 false alarms"),
+        table.contains("C4 false alarms") && table.contains("Clock false alarms"),
         "{table}"
     );
     assert!(
