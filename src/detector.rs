@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::conformal::{FcpError, Threshold, calibrate_grid};
 use crate::dataset::{Dataset, Pooling, RolloutData, Split};
-use crate::eval::experiment::{ExperimentPlan, contrast_ok, mix};
+use crate::eval::experiment::{ExperimentPlan, contrast_ok, freeze_horizon, mix};
 use crate::eval::horizon::{Horizon, HorizonError, clock_curve};
 use crate::probe::{PaddedSet, ProbeError, ProbeKind};
 
@@ -299,7 +299,7 @@ pub fn fit(
             what: "successful calibration rollouts (at least 2)",
         });
     }
-    let horizon = freeze_horizon(ds, plan)?;
+    let horizon = freeze_horizon(ds.rollouts(), plan)?;
     let pooling = plan.probe.pooling;
     let train_set = PaddedSet::from_rollouts(&train, pooling)?;
     let rows: Vec<usize> = (0..train_set.n).collect();
@@ -328,18 +328,6 @@ pub fn fit(
         threshold,
         info,
     })
-}
-
-/// The horizon of `plan`, frozen from the source training rollouts of `ds`.
-fn freeze_horizon(ds: &Dataset, plan: &ExperimentPlan) -> Result<Horizon, HorizonError> {
-    Horizon::freeze(
-        plan.eval.horizon,
-        plan.eval.unseen_task,
-        ds.rollouts()
-            .iter()
-            .filter(|r| r.split == Split::SrcTrain)
-            .map(|r| (r.task.as_str(), r.steps())),
-    )
 }
 
 /// Calibrates the band at `alpha` on the calibration curves cut to their horizon, with the
@@ -413,7 +401,7 @@ impl ClockDetector {
         if !(alpha > 0.0 && alpha < 1.0) {
             return Err(DetectorError::BadAlpha { alpha });
         }
-        let horizon = freeze_horizon(ds, plan)?;
+        let horizon = freeze_horizon(ds.rollouts(), plan)?;
         let cal = source_calibration(ds);
         if cal.len() < 2 {
             return Err(DetectorError::NoData {

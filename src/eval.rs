@@ -158,31 +158,40 @@ pub fn full_curve_auc(rows: &[AlphaMetrics]) -> f64 {
 /// SAFE's threshold-sweep ROC-AUC of per-rollout scores (Mann–Whitney, ties count ½).
 /// Returns 0.5 when one class is empty.
 pub fn threshold_auc(scores: &[f64], failure: &[bool]) -> f64 {
-    let mut idx: Vec<usize> = (0..scores.len()).collect();
-    idx.sort_by(|&a, &b| scores[a].total_cmp(&scores[b]));
     let n_pos = failure.iter().filter(|&&y| y).count();
     let n_neg = failure.len() - n_pos;
     if n_pos == 0 || n_neg == 0 {
         return 0.5;
     }
-    // Average ranks with ties.
-    let mut rank_sum_pos = 0.0;
+    let rank_sum_pos: f64 = average_ranks(scores)
+        .iter()
+        .zip(failure)
+        .filter(|&(_, &y)| y)
+        .map(|(r, _)| r)
+        .sum();
+    let u = rank_sum_pos - (n_pos * (n_pos + 1)) as f64 / 2.0;
+    u / (n_pos as f64 * n_neg as f64)
+}
+
+/// Average ranks (1-based; tied values share the mean of their ranks). Ranks are whole or
+/// half numbers, so sums of them are exact.
+pub fn average_ranks(v: &[f64]) -> Vec<f64> {
+    let mut idx: Vec<usize> = (0..v.len()).collect();
+    idx.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
+    let mut out = vec![0.0; v.len()];
     let mut i = 0;
     while i < idx.len() {
         let mut j = i;
-        while j + 1 < idx.len() && scores[idx[j + 1]] == scores[idx[i]] {
+        while j + 1 < idx.len() && v[idx[j + 1]] == v[idx[i]] {
             j += 1;
         }
-        let avg_rank = (i + j) as f64 / 2.0 + 1.0;
+        let r = (i + j) as f64 / 2.0 + 1.0;
         for &k in &idx[i..=j] {
-            if failure[k] {
-                rank_sum_pos += avg_rank;
-            }
+            out[k] = r;
         }
         i = j + 1;
     }
-    let u = rank_sum_pos - (n_pos * (n_pos + 1)) as f64 / 2.0;
-    u / (n_pos as f64 * n_neg as f64)
+    out
 }
 
 /// Precision–recall points of the threshold sweep (highest threshold first), one per distinct score.

@@ -10,7 +10,7 @@
 
 use std::collections::BTreeMap;
 
-use super::threshold_auc;
+use super::{average_ranks, threshold_auc};
 
 /// ROC-AUC of max over the first min(k, len) points of each curve, for k = 1 ..= `k_max`.
 pub fn early_warning_auc(curves: &[&[f32]], failure: &[bool], k_max: usize) -> Vec<f64> {
@@ -94,27 +94,7 @@ pub fn progress_proxy(
 
 /// Spearman's ρ (Pearson on average ranks); `None` when either side is constant.
 pub fn spearman(x: &[f64], y: &[f64]) -> Option<f64> {
-    pearson(&ranks(x), &ranks(y))
-}
-
-/// Average ranks (1-based, ties share their mean rank).
-fn ranks(v: &[f64]) -> Vec<f64> {
-    let mut idx: Vec<usize> = (0..v.len()).collect();
-    idx.sort_by(|&a, &b| v[a].total_cmp(&v[b]));
-    let mut out = vec![0.0; v.len()];
-    let mut i = 0;
-    while i < idx.len() {
-        let mut j = i;
-        while j + 1 < idx.len() && v[idx[j + 1]] == v[idx[i]] {
-            j += 1;
-        }
-        let r = (i + j) as f64 / 2.0 + 1.0;
-        for &k in &idx[i..=j] {
-            out[k] = r;
-        }
-        i = j + 1;
-    }
-    out
+    pearson(&average_ranks(x), &average_ranks(y))
 }
 
 fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {

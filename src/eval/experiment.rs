@@ -259,7 +259,7 @@ struct EvalContext<'a> {
 }
 
 /// Freezes the horizon from the source training rollouts (SPEC §5).
-fn freeze_horizon(
+pub(crate) fn freeze_horizon(
     rollouts: &[RolloutData],
     plan: &ExperimentPlan,
 ) -> Result<Horizon, HorizonError> {
