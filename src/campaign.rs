@@ -8,7 +8,10 @@
 
 #![warn(missing_docs)]
 
+pub mod gallery;
 pub mod output;
+pub mod page;
+pub mod replay;
 pub mod run;
 pub mod scaling;
 pub mod server;

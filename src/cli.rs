@@ -20,10 +20,12 @@ pub mod perturb;
 pub mod ping;
 pub mod policy;
 pub mod render;
+pub mod report;
 pub mod rollout;
 pub mod serve;
 pub mod tasks;
 pub mod value;
+pub mod video;
 
 use clap::{Parser, Subcommand};
 
@@ -114,6 +116,10 @@ pub enum Command {
     /// Watch a live policy: an openpi websocket proxy that scores hidden states with a saved
     /// detector and adds `safecast/score`, `safecast/alarm`, … to every reply.
     Monitor(monitor::Args),
+    /// A campaign's web page: tables, plots and a gallery of replayed episodes.
+    Report(report::Args),
+    /// One episode as an animated PNG, from recorded frames or by replay.
+    Video(video::Args),
 }
 
 impl Cli {
@@ -137,6 +143,8 @@ impl Cli {
             Command::Bench(a) => bench::run(a),
             Command::Policy(a) => policy::run(a),
             Command::Monitor(a) => monitor::run(a),
+            Command::Report(a) => report::run(a),
+            Command::Video(a) => video::run(a),
         }
     }
 }

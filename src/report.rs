@@ -22,7 +22,9 @@
 #![warn(missing_docs)]
 
 pub mod early;
+pub mod html;
 pub mod plots;
+pub mod video;
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

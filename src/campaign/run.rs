@@ -155,6 +155,10 @@ pub struct RunPlan {
     pub policy_server: Option<PolicyServerSpec>,
     /// Rollout worker threads.
     pub workers: usize,
+    /// Keep both cameras' frames of every inference in the records (JPEG; `--record-images`).
+    pub record_images: bool,
+    /// Write the web page (`report/index.html`, [`super::page`]) at the end.
+    pub page: bool,
 }
 
 /// Where a run happens.
@@ -295,17 +299,20 @@ pub fn run(
 ) -> Result<RunOutcome, CampaignError> {
     let cfg = &plan.campaign.cfg;
     let _lock = open_dir(ctx.out, cfg, plan.shard, reporter)?;
-    timed("rollouts", || rollout_stage(plan, ctx, reporter))?;
+    let mut secs = serde_json::Map::new();
+    timed(&mut secs, "rollouts", || rollout_stage(plan, ctx, reporter))?;
     if let Some(s) = plan.shard {
         return Ok(RunOutcome::ShardDone(s));
     }
     let jobs = &plan.campaign.jobs;
-    let records = timed("records", || read_records(jobs, &rollouts_dir(ctx.out)))?;
+    let records = timed(&mut secs, "records", || {
+        read_records(jobs, &rollouts_dir(ctx.out))
+    })?;
     let (by_stage, by_condition) = tally(jobs, &records);
-    let verdicts = timed("rejection", || {
+    let verdicts = timed(&mut secs, "rejection", || {
         rejection_stage(cfg, jobs, &records, ctx.out)
     })?;
-    let ds = timed("dataset", || {
+    let ds = timed(&mut secs, "dataset", || {
         dataset_stage(cfg, jobs, &records, &verdicts, ctx.out, reporter)
     })?;
 
@@ -337,23 +344,33 @@ pub fn run(
         &conditions_table(&by_condition),
     )?;
     if let Some(exp) = &plan.experiment {
-        timed("experiment", || {
+        timed(&mut secs, "experiment", || {
             experiment_stage(&ds, exp, ctx.out, &mut summary, reporter)
         })?;
     }
+    summary["stage_secs"] = secs.into();
     write_file(
         &ctx.out.join("summary.json"),
         &serde_json::to_string_pretty(&summary)?,
     )?;
+    if plan.page {
+        super::page::after_campaign(plan, ctx, reporter);
+    }
     Ok(RunOutcome::Done { summary })
 }
 
-/// Runs one stage of [`run`], logging its start and end (INFO) with its wall time.
-fn timed<T>(stage: &str, f: impl FnOnce() -> Result<T, CampaignError>) -> Result<T, CampaignError> {
+/// Runs one stage of [`run`], logging its start and end (INFO) with its wall time, which it
+/// adds to `times` (seconds, by stage).
+fn timed<T>(
+    times: &mut serde_json::Map<String, serde_json::Value>,
+    stage: &str,
+    f: impl FnOnce() -> Result<T, CampaignError>,
+) -> Result<T, CampaignError> {
     tracing::info!(stage, "stage {stage} started");
     let started = std::time::Instant::now();
     let out = f();
     let secs = started.elapsed().as_secs_f64();
+    times.insert(stage.to_string(), json!(secs));
     match &out {
         Ok(_) => tracing::info!(stage, secs, "stage {stage} finished in {secs:.1} s"),
         Err(e) => tracing::debug!(stage, secs, error = %e, "stage {stage} failed"),
@@ -422,8 +439,9 @@ fn rollout_stage(
     Ok(())
 }
 
-/// The batch settings of a campaign's rollouts against the policy at `address`.
-fn batch_plan(
+/// The batch settings of a campaign's rollouts against the policy at `address`, written to
+/// `rollouts_dir` (also what [`super::replay`] replays with).
+pub fn batch_plan(
     plan: &RunPlan,
     address: String,
     rollouts_dir: &Path,
@@ -438,12 +456,16 @@ fn batch_plan(
             size_px: cfg.image_size,
             profile: RenderProfile::Fast,
         }),
-        record_images: false,
+        record_images: plan.record_images,
         prompt: None,
         out: Some(rollouts_dir.to_path_buf()),
         record_opts: RecordOptions {
             hidden_f16: false,
-            images: ImageMode::None,
+            images: if plan.record_images {
+                ImageMode::Jpeg
+            } else {
+                ImageMode::None
+            },
             control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
             compression: crate::record::Compression::Zstd,
         },

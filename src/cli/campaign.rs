@@ -93,6 +93,10 @@ pub struct Args {
     /// With `--slurm`: write and print the scripts, submit nothing.
     #[arg(long, requires = "slurm")]
     pub dry_run: bool,
+    /// Keep both cameras' frames of every inference in the records (JPEG), for `safecast
+    /// video` and the report's gallery without a replay (needed for a policy behind a server).
+    #[arg(long)]
+    pub record_images: bool,
     /// With `--slurm`: submit only the shards that still have missing or aborted records.
     #[arg(long, requires = "slurm")]
     pub only_missing: bool,
@@ -218,6 +222,8 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
                 timeout: crate::policy::config::duration(args.policy_server_timeout),
             }),
         workers: args.jobs.workers(),
+        record_images: args.record_images,
+        page: true,
     };
     let library = AssetLibrary::bundled();
     let ctx = RunContext {

@@ -101,6 +101,9 @@ fn run_one(
         experiment: Some(exp),
         policy_server: None,
         workers: args.jobs.workers(),
+        // The bench times the pipeline; the page (replays, clips) is not part of it.
+        record_images: false,
+        page: false,
     };
     let out = dir.join(policy.replace([':', '/'], "_"));
     anyhow::ensure!(
