@@ -112,9 +112,9 @@ pub struct Replayed {
     pub check: ReplayCheck,
 }
 
-/// Replays `jobs` (with their original records) on `workers` threads in `scratch` (created,
-/// and emptied of the replays' files afterwards), with `policy_cfg` as the policy settings.
-/// One result per job, in order; an error names the job.
+/// Replays `jobs` (with their original records) on `workers` threads in `scratch` (created;
+/// each replay's file is removed once read), with `policy_cfg` as the policy settings. One
+/// result per job, in order; an error names the job.
 pub fn replay(
     campaign: &Resolved,
     policy_cfg: &PolicyConfig,
@@ -123,12 +123,44 @@ pub fn replay(
     scratch: &Path,
     workers: usize,
 ) -> Vec<Result<Replayed, String>> {
+    let mut out: Vec<Option<Result<Replayed, String>>> = vec![None; jobs.len()];
+    replay_each(
+        campaign,
+        policy_cfg,
+        library,
+        jobs,
+        scratch,
+        workers,
+        |i, r| {
+            out[i] = Some(r);
+        },
+    );
+    out.into_iter()
+        .map(|r| r.unwrap_or_else(|| Err("not replayed".to_string())))
+        .collect()
+}
+
+/// [`replay`], handing each job's result (with its index) to `on_done` on the calling thread
+/// as soon as it is in, while the workers go on (one renderer per worker for all its jobs).
+pub fn replay_each(
+    campaign: &Resolved,
+    policy_cfg: &PolicyConfig,
+    library: &AssetLibrary,
+    jobs: &[(&Job, &RolloutRecord)],
+    scratch: &Path,
+    workers: usize,
+    mut on_done: impl FnMut(usize, Result<Replayed, String>),
+) {
+    let fail_all = |why: String, on_done: &mut dyn FnMut(usize, Result<Replayed, String>)| {
+        for i in 0..jobs.len() {
+            on_done(i, Err(why.clone()));
+        }
+    };
     if let Some(why) = not_replayable(&campaign.cfg.policy) {
-        return jobs.iter().map(|_| Err(why.clone())).collect();
+        return fail_all(why, &mut on_done);
     }
     if let Err(e) = std::fs::create_dir_all(scratch) {
-        let e = format!("{}: {e}", scratch.display());
-        return jobs.iter().map(|_| Err(e.clone())).collect();
+        return fail_all(format!("{}: {e}", scratch.display()), &mut on_done);
     }
     let plan = RunPlan {
         campaign: campaign.clone(),
@@ -143,7 +175,7 @@ pub fn replay(
     };
     let mut batch_plan = match super::run::batch_plan(&plan, campaign.cfg.policy.clone(), scratch) {
         Ok(p) => p,
-        Err(e) => return jobs.iter().map(|_| Err(e.to_string())).collect(),
+        Err(e) => return fail_all(e.to_string(), &mut on_done),
     };
     batch_plan.record_opts.images = ImageMode::Raw;
     batch_plan.record_opts.compression = crate::record::Compression::None;
@@ -157,25 +189,26 @@ pub fn replay(
             file_stem: Some(j.stem()),
         })
         .collect();
-    let results = run_batch(library, &batch, &batch_plan, workers, |_, _| {});
-    jobs.iter()
-        .zip(results)
-        .map(|((job, original), r)| {
-            let path = r.file.clone().ok_or_else(|| {
-                format!(
-                    "{}: replay not written: {}",
-                    job.stem(),
-                    r.write_error.clone().unwrap_or_default()
-                )
-            })?;
-            let record =
-                crate::record::read_rollout(&path).map_err(|e| format!("{}: {e}", job.stem()));
-            let _ = std::fs::remove_file(&path);
-            let record = record?;
-            let check = ReplayCheck::of(original, &record);
-            Ok(Replayed { record, check })
-        })
-        .collect()
+    run_batch(library, &batch, &batch_plan, workers, |i, r| {
+        let (job, original) = jobs[i];
+        let result = match &r.file {
+            None => Err(format!(
+                "{}: replay not written: {}",
+                job.stem(),
+                r.write_error.clone().unwrap_or_default()
+            )),
+            Some(path) => {
+                let record =
+                    crate::record::read_rollout(path).map_err(|e| format!("{}: {e}", job.stem()));
+                let _ = std::fs::remove_file(path);
+                record.map(|record| Replayed {
+                    check: ReplayCheck::of(original, &record),
+                    record,
+                })
+            }
+        };
+        on_done(i, result);
+    });
 }
 
 /// The scratch directory of replays under `report_dir`.

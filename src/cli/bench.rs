@@ -4,6 +4,7 @@ pub mod campaign;
 pub mod demos;
 pub mod learned;
 pub mod monitor;
+pub mod report;
 pub mod trainer;
 pub mod workers;
 
@@ -32,6 +33,8 @@ pub enum Target {
     Workers(workers::Args),
     /// One campaign per policy, back to back: wall times and their ratio.
     Campaign(campaign::Args),
+    /// `safecast report` on a finished campaign (into a mirror): time, clips and bytes.
+    Report(report::Args),
 }
 
 /// Runs `safecast bench`.
@@ -43,5 +46,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         Target::Monitor(a) => monitor::run(a),
         Target::Workers(a) => workers::run(a),
         Target::Campaign(a) => campaign::run(a),
+        Target::Report(a) => report::run(a),
     }
 }

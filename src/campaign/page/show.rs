@@ -4,14 +4,14 @@
 
 use std::fmt::Write as _;
 use std::path::Path;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
 
 use super::{Entry, PageError, PageInputs};
 use crate::campaign::gallery::{CameraChoice, Kind, Pick, Shown, moments, pick, write_clip};
-use crate::campaign::replay::{ReplayCheck, not_replayable, replay, scratch_dir};
-use crate::campaign::{Resolved, Stage};
+use crate::campaign::replay::{ReplayCheck, not_replayable, replay_each, scratch_dir};
+use crate::campaign::{Job, Resolved, Stage};
 use crate::detector::Detector;
+use crate::record::RolloutRecord;
 use crate::report::html::{Section, escape};
 use crate::report::video::{Layout, encode_png, score_strip};
 
@@ -174,7 +174,8 @@ fn clear_clips(gallery_dir: &Path) -> Result<(), PageError> {
     Ok(())
 }
 
-/// Frames, replay check and clip of every pick, on `opts.workers` threads.
+/// Frames, replay check and clip of every pick: recorded frames first, then the replays on
+/// `opts.workers` threads, each clip encoded as soon as its replay is in.
 fn show_all(
     inputs: &PageInputs<'_>,
     campaign: Option<&Resolved>,
@@ -183,125 +184,98 @@ fn show_all(
     opts: &PageOptions,
     why_no_replay: Option<&str>,
 ) -> Vec<Shown> {
-    let next = AtomicUsize::new(0);
-    let out: Mutex<Vec<Option<Shown>>> = Mutex::new(vec![None; picks.len()]);
+    let mut shown: Vec<Shown> = picks
+        .iter()
+        .map(|p| Shown {
+            pick: p.clone(),
+            clip: None,
+            missing: None,
+            check: None,
+            bytes: 0,
+        })
+        .collect();
+    let mut to_replay: Vec<(usize, &Job)> = Vec::new();
+    for (i, p) in picks.iter().enumerate() {
+        let job = campaign.and_then(|c| c.jobs.iter().find(|j| j.stem() == p.stem));
+        let frames = if !p.record.frames.is_empty() {
+            moments(&p.record, opts.cameras, &p.inference_steps)
+        } else if let Some(why) = why_no_replay {
+            Err(format!("no recorded frames, and {why}"))
+        } else if let Some(job) = job {
+            to_replay.push((i, job));
+            continue;
+        } else {
+            Err(format!("{} is not a job of campaign.toml's plan", p.stem))
+        };
+        finish(&mut shown[i], frames, gallery_dir, opts);
+    }
+    let Some(c) = campaign.filter(|_| !to_replay.is_empty()) else {
+        return shown;
+    };
+    let jobs: Vec<(&Job, &RolloutRecord)> = to_replay
+        .iter()
+        .map(|&(i, job)| (job, &picks[i].record))
+        .collect();
     let scratch = scratch_dir(&inputs.dir.join("report"));
-    std::thread::scope(|s| {
-        for _ in 0..opts.workers.clamp(1, picks.len().max(1)) {
-            s.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::SeqCst);
-                    let Some(p) = picks.get(i) else { break };
-                    let shown = show_one(
-                        inputs,
-                        campaign,
-                        p,
-                        gallery_dir,
-                        &scratch,
-                        opts,
-                        why_no_replay,
-                    );
-                    if let Ok(mut v) = out.lock() {
-                        v[i] = Some(shown);
-                    }
-                }
+    let started = Instant::now();
+    replay_each(
+        c,
+        &inputs.policy_cfg,
+        inputs.library,
+        &jobs,
+        &scratch,
+        opts.workers,
+        |k, r| {
+            let i = to_replay[k].0;
+            let replayed_at = started.elapsed().as_secs_f64();
+            let frames = r.and_then(|rep| {
+                shown[i].check = Some(rep.check.clone());
+                moments(&rep.record, opts.cameras, &picks[i].inference_steps)
             });
-        }
-    });
+            finish(&mut shown[i], frames, gallery_dir, opts);
+            tracing::debug!(
+                stem = %picks[i].stem,
+                replayed_at,
+                clip_secs = started.elapsed().as_secs_f64() - replayed_at,
+                "gallery clip"
+            );
+        },
+    );
     let _ = std::fs::remove_dir_all(&scratch);
-    out.into_inner()
-        .unwrap_or_default()
-        .into_iter()
-        .flatten()
-        .collect()
+    shown
 }
 
-fn show_one(
-    inputs: &PageInputs<'_>,
-    campaign: Option<&Resolved>,
-    p: &Pick,
+/// Writes the clip of `frames`, or, without frames, the score strip alone and why.
+fn finish(
+    shown: &mut Shown,
+    frames: Result<Vec<crate::report::video::Moment>, String>,
     gallery_dir: &Path,
-    scratch: &Path,
     opts: &PageOptions,
-    why_no_replay: Option<&str>,
-) -> Shown {
-    let mut shown = Shown {
-        pick: p.clone(),
-        clip: None,
-        missing: None,
-        check: None,
-        bytes: 0,
-    };
-    let t0 = std::time::Instant::now();
-    let frames = if !p.record.frames.is_empty() {
-        moments(&p.record, opts.cameras, &p.inference_steps)
-    } else if let Some(why) = why_no_replay {
-        Err(format!("no recorded frames, and {why}"))
-    } else {
-        replay_moments(inputs, campaign, p, scratch, opts, &mut shown)
-    };
-    let frames_secs = t0.elapsed().as_secs_f64();
+) {
+    let p = &shown.pick;
     let clip = frames.and_then(|m| {
         let name = format!("{}.png", p.stem);
         write_clip(&gallery_dir.join(&name), &m, Some(&p.track), &opts.layout).map(|b| (name, b))
     });
-    tracing::debug!(
-        stem = %p.stem,
-        frames_secs,
-        clip_secs = t0.elapsed().as_secs_f64() - frames_secs,
-        "gallery clip"
-    );
     match clip {
         Ok((name, bytes)) => {
             shown.clip = Some(name);
             shown.bytes = bytes;
         }
         Err(e) => {
-            shown.missing = Some(e);
             let width = opts.layout.tile_px * opts.cameras.names().len() as u32;
             let strip = score_strip(&p.track, width, opts.layout.strip_px.max(24), None);
-            let name = format!("{}.strip.png", p.stem);
-            let path = gallery_dir.join(&name);
+            let path = gallery_dir.join(format!("{}.strip.png", p.stem));
             let written = encode_png(&strip).map_err(|e| e.to_string()).and_then(|b| {
                 std::fs::create_dir_all(gallery_dir)
                     .and_then(|()| std::fs::write(&path, &b))
                     .map(|()| b.len() as u64)
                     .map_err(|e| e.to_string())
             });
-            if let Ok(b) = written {
-                shown.bytes = b;
-            }
+            shown.bytes = written.unwrap_or(0);
+            shown.missing = Some(e);
         }
     }
-    shown
-}
-
-/// Replays one pick and returns its moments; the check goes into `shown`.
-fn replay_moments(
-    inputs: &PageInputs<'_>,
-    campaign: Option<&Resolved>,
-    p: &Pick,
-    scratch: &Path,
-    opts: &PageOptions,
-    shown: &mut Shown,
-) -> Result<Vec<crate::report::video::Moment>, String> {
-    let c = campaign.ok_or("not a campaign directory")?;
-    let job = c
-        .jobs
-        .iter()
-        .find(|j| j.stem() == p.stem)
-        .ok_or_else(|| format!("{} is not a job of campaign.toml's plan", p.stem))?;
-    let mut r = replay(
-        c,
-        &inputs.policy_cfg,
-        inputs.library,
-        &[(job, &p.record)],
-        scratch,
-        1,
-    );
-    let replayed = r.pop().ok_or("the replay returned nothing")??;
-    shown.check = Some(replayed.check.clone());
-    moments(&replayed.record, opts.cameras, &p.inference_steps)
 }
 
 /// The cards, by family and kind.
