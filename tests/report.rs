@@ -320,6 +320,44 @@ fn video_writes_an_animated_png() {
         "{frames} frames, {inferences} inferences"
     );
 
+    // A record with frames (`--record-images`) is not replayed; one camera gives one tile.
+    let recorded = tmp.path().join("recorded");
+    assert_ok(
+        &common::safecast()
+            .args([
+                "rollout",
+                "--policy",
+                "reference",
+                "--task",
+                "0",
+                "--init",
+                "40",
+            ])
+            .args(["--record-images", "--out"])
+            .arg(&recorded)
+            .output()
+            .unwrap(),
+    );
+    let file = common::files_with_ext(&recorded, "mcap").remove(0);
+    let one = tmp.path().join("one.apng");
+    let out = assert_ok(
+        &common::safecast()
+            .arg("video")
+            .arg(&file)
+            .args(["--camera", "eye_in_hand", "--out"])
+            .arg(&one)
+            .output()
+            .unwrap(),
+    );
+    assert!(out.contains("from recorded frames"), "{out}");
+    let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&one).unwrap()));
+    let reader = dec.read_info().unwrap();
+    assert_eq!(
+        (reader.info().width, reader.info().height),
+        (128, 128),
+        "no strip without --score"
+    );
+
     let bad = common::safecast()
         .arg("video")
         .arg(&rec)

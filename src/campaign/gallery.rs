@@ -93,16 +93,21 @@ pub fn family(condition: &str) -> String {
 }
 
 /// The detector's score track of a record; `None` when the record has no labelled row
-/// (aborted, stopped, no hidden states).
+/// (aborted, stopped, no hidden states). The alarm is the library's
+/// ([`Detector::alarm_within_horizon`]: the first alarm within the detector's horizon for the
+/// task, as `detector_eval.md` counts it); the whole curve is kept for the strip.
 pub fn track(det: &Detector, rec: &RolloutRecord) -> Result<Option<ScoreTrack>, String> {
     let row = match convert(rec, Some(Split::Eval), None).map_err(|e| e.to_string())? {
         Conversion::Row(row) => row,
         _ => return Ok(None),
     };
     let scores = det.scores(&row).map_err(|e| e.to_string())?;
-    let alarm = det.alarm(&scores);
+    let (alarm, scored) = det
+        .alarm_within_horizon(&row.task, &scores)
+        .map_err(|e| e.to_string())?;
     let band = (0..scores.len()).map(|t| det.threshold_at(t)).collect();
     Ok(Some(ScoreTrack {
+        horizon: (scored < scores.len()).then_some(scored),
         scores,
         band,
         alarm,

@@ -717,9 +717,12 @@ fn alarms_section(dir: &Path, notes: &mut Vec<String>) -> Section {
     }
 }
 
-/// Writes the page at the end of a campaign run; a failure is a status line, not an error
-/// (the campaign's results are all written by then).
+/// Writes the page at the end of a campaign run when `plan.page` says so; a failure is a
+/// status line, not an error (the campaign's results are all written by then).
 pub fn after_campaign(plan: &RunPlan, ctx: &RunContext<'_>, reporter: &mut dyn super::Reporter) {
+    if !plan.page {
+        return;
+    }
     let inputs = PageInputs {
         dir: ctx.out,
         library: ctx.library,

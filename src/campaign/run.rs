@@ -353,9 +353,7 @@ pub fn run(
         &ctx.out.join("summary.json"),
         &serde_json::to_string_pretty(&summary)?,
     )?;
-    if plan.page {
-        super::page::after_campaign(plan, ctx, reporter);
-    }
+    super::page::after_campaign(plan, ctx, reporter);
     Ok(RunOutcome::Done { summary })
 }
 
@@ -461,11 +459,10 @@ pub fn batch_plan(
         out: Some(rollouts_dir.to_path_buf()),
         record_opts: RecordOptions {
             hidden_f16: false,
-            images: if plan.record_images {
-                ImageMode::Jpeg
-            } else {
-                ImageMode::None
-            },
+            images: plan
+                .record_images
+                .then_some(ImageMode::Jpeg)
+                .unwrap_or_default(),
             control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
             compression: crate::record::Compression::Zstd,
         },

@@ -262,8 +262,10 @@ code { font-size: 90%; background: #f1f3f5; padding: 0 3px; border-radius: 3px; 
 .figs figure { margin: 0; flex: 1 1 460px; max-width: 600px; }
 .figs img { width: 100%; height: auto; border: 1px solid var(--rule); }
 figcaption { font-size: 13px; color: var(--muted); }
-.gallery { display: grid; grid-template-columns: repeat(auto-fill, minmax(340px, 1fr)); gap: 14px; }
-.card { margin: 0; border: 1px solid var(--rule); border-radius: 6px; padding: 8px; break-inside: avoid; }
+.kinds { display: grid; grid-template-columns: repeat(3, minmax(0, 1fr)); gap: 14px; }
+.kinds > div > h4 { margin-top: 4px; }
+@media (max-width: 900px) { .kinds { grid-template-columns: 1fr; } }
+.card { margin: 0 0 12px; border: 1px solid var(--rule); border-radius: 6px; padding: 8px; break-inside: avoid; }
 .card img { width: 100%; max-width: 512px; height: auto; display: block; background: #eee; }
 .card figcaption { overflow-wrap: anywhere; margin-top: 4px; }
 table.kv th { background: #f5f7f9; font-weight: 600; }
@@ -280,7 +282,6 @@ summary { cursor: pointer; color: #24588f; }
   body { font-size: 11pt; }
   main { padding: 0; max-width: none; }
   section { break-inside: auto; }
-  .gallery { grid-template-columns: repeat(2, 1fr); }
   table.heat td, .tag, .notes, .bad { -webkit-print-color-adjust: exact; print-color-adjust: exact; }
   details > *:not(summary) { display: block; }
   a { color: inherit; text-decoration: none; }

@@ -44,8 +44,11 @@ pub struct ScoreTrack {
     pub scores: Vec<f32>,
     /// Band δ_t per inference (as many as `scores`; infinite where it never alarms).
     pub band: Vec<f64>,
-    /// First inference whose score reached the band.
+    /// First inference whose score reached the band (within the horizon).
     pub alarm: Option<usize>,
+    /// Inferences the detector reads (its horizon), when fewer than the episode's; the strip
+    /// greys what lies past it.
+    pub horizon: Option<usize>,
 }
 
 /// One moment of an episode: the cameras' images at an inference.
@@ -91,8 +94,9 @@ const ALARM: [u8; 3] = [210, 30, 30];
 const AFTER_ALARM: [u8; 3] = [252, 226, 226];
 const CURSOR: [u8; 3] = [60, 60, 60];
 const MISSING: [u8; 3] = [70, 70, 70];
+const PAST_HORIZON: [u8; 3] = [236, 236, 236];
 /// The colours the strip is drawn with; they keep their own palette entries.
-const STRIP_COLOURS: [[u8; 3]; 10] = [
+const STRIP_COLOURS: [[u8; 3]; 11] = [
     WHITE,
     GRID,
     AXIS,
@@ -103,6 +107,7 @@ const STRIP_COLOURS: [[u8; 3]; 10] = [
     AFTER_ALARM,
     CURSOR,
     MISSING,
+    PAST_HORIZON,
 ];
 
 /// Every `k`-th of `n` items so that at most `max` remain (the last one always kept).
@@ -194,7 +199,8 @@ fn line(img: &mut Image, (x0, y0): (i64, i64), (x1, y1): (i64, i64), c: [u8; 3])
 }
 
 /// The score strip: the band (orange), the score curve (blue; faint past the cursor), the
-/// alarm (red line, shaded after), the cursor (grey), on `width`×`height` pixels.
+/// alarm (red line, shaded after), what lies past the horizon (grey), the cursor (dotted), on
+/// `width`×`height` pixels.
 pub fn score_strip(track: &ScoreTrack, width: u32, height: u32, cursor: Option<usize>) -> Image {
     let mut img = Image::black(width, height);
     fill(&mut img, 0, 0, width, height, WHITE);
@@ -224,6 +230,17 @@ pub fn score_strip(track: &ScoreTrack, width: u32, height: u32, cursor: Option<u
     if let Some(a) = track.alarm.filter(|&a| a < n) {
         let x = xs(a).max(0) as u32;
         fill(&mut img, x, 0, width - x, height, AFTER_ALARM);
+    }
+    if let Some(h) = track.horizon.filter(|&h| h > 0 && h < n) {
+        let x = xs(h - 1).max(0) as u32 + 1;
+        fill(
+            &mut img,
+            x,
+            0,
+            width.saturating_sub(x),
+            height,
+            PAST_HORIZON,
+        );
     }
     for k in 1..4 {
         let y = top + (bottom - top) * k / 4;
@@ -470,6 +487,7 @@ mod tests {
             scores: (0..20).map(|t| t as f32 * 0.05).collect(),
             band: vec![0.6; 20],
             alarm: Some(12),
+            horizon: None,
         }
     }
 
@@ -501,8 +519,20 @@ mod tests {
         let count = |c: [u8; 3]| s.rgb.chunks_exact(3).filter(|p| **p == c).count();
         assert!(count(BAND) > 100, "the band is drawn");
         assert!(count(SCORE) > 20 && count(SCORE_FAINT) > 40);
-        let none = score_strip(&ScoreTrack { alarm: None, ..t }, 200, 50, None);
+        let none = ScoreTrack {
+            alarm: None,
+            horizon: Some(15),
+            ..t
+        };
+        let none = score_strip(&none, 200, 50, None);
         assert_eq!(none.rgb.chunks_exact(3).filter(|p| **p == ALARM).count(), 0);
+        let i = |x: u32| ((x + 200) * 3) as usize;
+        assert_eq!(
+            &none.rgb[i(195)..i(195) + 3],
+            &PAST_HORIZON,
+            "greyed past the horizon"
+        );
+        assert_eq!(&none.rgb[i(10)..i(10) + 3], &WHITE);
     }
 
     /// The APNG decodes to as many frames as were given, at the clip's size, and its frames

@@ -56,7 +56,8 @@ const LEGEND: &str = "<p class=\"legend\">Each clip shows the episode's cameras 
     inference (agentview left, wrist right) and, under them, the saved detector's score \
     <span style=\"background:#1f5ab4\"></span>score (faint: still to come) \
     <span style=\"background:#eb7814\"></span>band δ<sub>t</sub> \
-    <span style=\"background:#d21e1e\"></span>first alarm (shaded after) and a dotted cursor at the \
+    <span style=\"background:#d21e1e\"></span>first alarm within the detector's horizon (shaded \
+    after; grey past the horizon, which the detector does not read) and a dotted cursor at the \
     frame's inference. Frames are re-simulated in-process from the record's task, init, \
     perturbation and policy, and the replay is checked against the record.</p>";
 
@@ -293,27 +294,36 @@ fn cards(
         );
     }
     for fam in families {
-        let _ = write!(b, "<h3>{}</h3>", escape(fam));
+        let n = |kind| available.get(&(fam.clone(), kind)).copied().unwrap_or(0);
+        let _ = write!(
+            b,
+            "<h3>{}: {} failures caught, {} missed; {} false alarms</h3><div class=\"kinds\">",
+            escape(fam),
+            n(Kind::Caught),
+            n(Kind::Missed),
+            n(Kind::FalseAlarm)
+        );
         for kind in Kind::ALL {
             let of: Vec<&Shown> = shown
                 .iter()
                 .filter(|s| &s.pick.family == fam && s.pick.kind == kind)
                 .collect();
-            let n = available.get(&(fam.clone(), kind)).copied().unwrap_or(0);
-            if n == 0 {
-                continue;
-            }
             let _ = write!(
                 b,
-                "<h4>{} ({} of {n} shown)</h4><div class=\"gallery\">",
+                "<div><h4>{} ({} of {} shown)</h4>",
                 kind.title(),
-                of.len()
+                of.len(),
+                n(kind)
             );
+            if of.is_empty() {
+                b.push_str("<p class=\"meta\">none</p>");
+            }
             for s in of {
                 b.push_str(&card(dir, s));
             }
             b.push_str("</div>");
         }
+        b.push_str("</div>");
     }
     b
 }
@@ -342,14 +352,20 @@ fn card(dir: &Path, s: &Shown) -> String {
             format!("alarm at inference {i}{at} (score {s:.3} ≥ band {d:.3})")
         }
         (None, _) => {
-            let max = p
-                .track
-                .scores
+            let read = p.track.horizon.unwrap_or(p.track.scores.len());
+            let max = p.track.scores[..read.min(p.track.scores.len())]
                 .iter()
                 .copied()
                 .fold(f32::NEG_INFINITY, f32::max);
-            format!("no alarm (max score {max:.3})")
+            format!("no alarm (max score {max:.3} within the horizon)")
         }
+    };
+    let alarm = match p.track.horizon {
+        Some(h) => format!(
+            "{alarm}; the detector reads {h} of {} inferences",
+            p.track.scores.len()
+        ),
+        None => alarm,
     };
     let check = match &s.check {
         Some(c) if c.matches() => format!(
@@ -370,7 +386,7 @@ fn card(dir: &Path, s: &Shown) -> String {
     format!(
         "<figure class=\"card\">{img}<figcaption><span class=\"tag {}\">{}</span> <strong>{}</strong> · {} init {} · {} after {} steps · {alarm}\
          <div class=\"meta\">{check}</div>\
-         <div class=\"cmd\"><a href=\"../rollouts/{}.mcap\">{}.mcap</a> · <code>{}</code></div></figcaption></figure>",
+         <div class=\"cmd\"><a href=\"../rollouts/{}.mcap\">{}.mcap</a><details><summary>the command that makes this clip</summary><code>{}</code></details></div></figcaption></figure>",
         p.kind.as_str(),
         p.kind.title(),
         escape(&p.condition),
