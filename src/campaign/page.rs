@@ -134,6 +134,17 @@ fn stage_of(stem: &str) -> Option<Stage> {
 /// Family and level of a condition: `camera/camera_l3` → (`camera`, 3),
 /// `lighting/warm_dim+language/passive` → (`lighting+language`, none), `source` → (`source`, none).
 pub fn family_level(condition: &str) -> (String, Option<u32>) {
+    let level_of = |id: &str| {
+        id.rsplit_once("_l")
+            .and_then(|(_, n)| n.parse::<u32>().ok())
+    };
+    if condition != "source" && !condition.contains('/') {
+        // A bare perturbation id: a record aborted before its perturbation was applied.
+        return match (condition.rsplit_once("_l"), level_of(condition)) {
+            (Some((family, _)), Some(l)) => (family.to_string(), Some(l)),
+            _ => (condition.to_string(), None),
+        };
+    }
     let parts: Vec<&str> = condition.split('+').collect();
     let family = parts
         .iter()
@@ -141,11 +152,7 @@ pub fn family_level(condition: &str) -> (String, Option<u32>) {
         .collect::<Vec<_>>()
         .join("+");
     let level = match parts.as_slice() {
-        [one] => one
-            .rsplit('/')
-            .next()
-            .and_then(|id| id.rsplit_once("_l"))
-            .and_then(|(_, n)| n.parse().ok()),
+        [one] => one.rsplit('/').next().and_then(level_of),
         _ => None,
     };
     (family, level)
@@ -355,7 +362,7 @@ fn run_section(
         .and_then(|s| s.get("train_secs"))
         .and_then(|v| v.as_f64())
     {
-        times.push(("of which probe training", format!("{train:.1} s")));
+        times.push(("probe training (experiment)", format!("{train:.1} s")));
     }
     for stage in STAGES {
         let of: Vec<&Entry> = entries.iter().filter(|e| e.stage == Some(stage)).collect();
@@ -415,7 +422,13 @@ fn card_html(meta: &serde_json::Value) -> String {
     let Some(weights) = meta.get("weights").and_then(|w| w.as_str()) else {
         return "<p>No card: only the learned policy's weights carry one.</p>".into();
     };
-    let path = Path::new(weights).join(crate::policy::learned::CARD_FILE);
+    // The shipped weights are named relative to the repository: read them from there when
+    // this directory is elsewhere.
+    let named = Path::new(weights).join(crate::policy::learned::CARD_FILE);
+    let mut path = named.clone();
+    if !path.is_file() && Path::new(weights) == Path::new(crate::policy::learned::SHIPPED_DIR) {
+        path = crate::policy::learned::shipped_dir().join(crate::policy::learned::CARD_FILE);
+    }
     let card: Option<serde_json::Value> = std::fs::read_to_string(&path)
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok());
@@ -449,7 +462,7 @@ fn card_html(meta: &serde_json::Value) -> String {
         .collect();
     format!(
         "<p>Card <code>{}</code>:</p>{}<details><summary>the whole card</summary>{}</details>",
-        escape(&path.display().to_string()),
+        escape(&named.display().to_string()),
         html::kv_table(&rows),
         json_pre(&card)
     )
@@ -786,6 +799,8 @@ mod tests {
             ("lighting+language".into(), None)
         );
         assert_eq!(family_level("source"), ("source".into(), None));
+        assert_eq!(family_level("layout_l4"), ("layout".into(), Some(4)));
+        assert_eq!(family_level("warm_dim"), ("warm_dim".into(), None));
         assert_eq!(stage_of("eval__t00__i40__source"), Some(Stage::Eval));
         assert_eq!(stage_of("src_cal__t01__i10__source"), Some(Stage::SrcCal));
         assert_eq!(stage_of("t0_01_abc"), None);
