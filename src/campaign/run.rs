@@ -459,10 +459,11 @@ pub fn batch_plan(
         out: Some(rollouts_dir.to_path_buf()),
         record_opts: RecordOptions {
             hidden_f16: false,
-            images: plan
-                .record_images
-                .then_some(ImageMode::Jpeg)
-                .unwrap_or_default(),
+            images: if plan.record_images {
+                ImageMode::Jpeg
+            } else {
+                ImageMode::None
+            },
             control_dt_secs: 1.0 / crate::sim::CONTROL_HZ,
             compression: crate::record::Compression::Zstd,
         },
