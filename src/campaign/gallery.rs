@@ -25,6 +25,7 @@ pub enum CameraChoice {
     /// The scene camera.
     Agentview,
     /// The wrist camera.
+    #[value(name = "eye_in_hand")]
     EyeInHand,
     /// Both, side by side.
     #[default]
