@@ -265,6 +265,16 @@ fn check_shape(p: &Perturbation, prefix: &str) -> Result<(), PerturbError> {
             ));
         }
     }
+    if let Some(c) = &spec.object_colour {
+        let modes = [c.rgb.is_some(), c.checker.is_some(), c.stripe.is_some()];
+        if modes.iter().filter(|m| **m).count() > 1 {
+            return Err(p.error(
+                c.object.span(),
+                &format!("{prefix}object_colour"),
+                "give at most one of `rgb`, `checker`, `stripe`",
+            ));
+        }
+    }
     if let Some(d) = &spec.distractor {
         use spec::Placement;
         match (d.placement, d.region) {

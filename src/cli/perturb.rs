@@ -341,6 +341,14 @@ fn sweep(
         100.0 * total.success as f64 / total.cases.max(1) as f64,
         total.nominal_success
     );
+    let mut causes: std::collections::BTreeMap<(String, &str), usize> = Default::default();
+    for c in out.iter().filter(|c| !c.success) {
+        let cause = c.cause.map_or("-", |k| k.as_str());
+        *causes.entry((c.termination.clone(), cause)).or_default() += 1;
+    }
+    for ((termination, cause), n) in &causes {
+        println!("expert failures: {n} × termination `{termination}`, {cause}");
+    }
     for c in out.iter().filter(|c| !c.violations.is_empty()) {
         tracing::warn!("task {} init {}: {:?}", c.task, c.init, c.violations);
     }

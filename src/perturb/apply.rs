@@ -231,9 +231,11 @@ impl NominalCache {
         run_expert: ExpertRunner,
     ) -> Result<Arc<NominalPath>, ApplyError> {
         let robot_hash = fnv1a64_str(&format!(
-            "{:?}{}",
+            "{:?}{}{:?}{:?}",
             options.robot_init_qpos,
-            options.seed_space.as_str()
+            options.seed_space.as_str(),
+            options.object_scale,
+            options.object_swap
         ));
         let key = (
             task.name.clone(),
@@ -518,6 +520,17 @@ pub fn prepare_with(
                 options.robot_init_qpos = Some(shifts::offset_joints(&from, offsets_rad));
             }
             Plan::SensorNoise(n) => noise = Some(n.clone()),
+            Plan::ObjectLook(l) => object::apply_look(l, &mut options),
+            Plan::ObjectScale {
+                object: name,
+                scale,
+            } => *options.object_scale.entry(name.clone()).or_insert(1.0) *= scale,
+            Plan::ObjectSwap {
+                object: name,
+                asset,
+                ..
+            } => object::apply_swap(&r.id, name, asset, library, &mut options)?,
+            Plan::ObjectPhysics(ph) => object::apply_physics(ph, &mut options),
             Plan::Prompt { .. } | Plan::AntiGoal { .. } | Plan::Joint(_) => {}
         }
     }
@@ -733,6 +746,9 @@ pub fn resolve_id(
         .map(|p| super::resolve(p, task, &ctx))
         .collect()
 }
+
+mod object;
+pub use object::look_material;
 
 #[cfg(test)]
 mod tests;

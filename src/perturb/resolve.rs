@@ -133,8 +133,65 @@ pub enum Plan {
     SensorNoise(SensorNoisePlan),
     /// Move regions and add objects.
     Layout(LayoutPlan),
+    /// Recolour or retexture one object.
+    ObjectLook(ObjectLookPlan),
+    /// Scale one object's visual and collision geometry uniformly.
+    ObjectScale {
+        /// The object's instance name.
+        object: String,
+        /// The factor, 0.8–1.25.
+        scale: f64,
+    },
+    /// Replace one object's asset by another kind (same instance name, same pose).
+    ObjectSwap {
+        /// The object's instance name.
+        object: String,
+        /// The replacement kind.
+        kind: String,
+        /// The replacement fragment (exists).
+        asset: PathBuf,
+    },
+    /// Scale one object's mass or friction (the table: friction only).
+    ObjectPhysics(ObjectPhysicsPlan),
     /// The members' plans, applied together.
     Joint(Vec<ResolvedPerturbation>),
+}
+
+/// A new look for one object: every geom of its body tree gets a material of its own.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectLookPlan {
+    /// The object's instance name.
+    pub object: String,
+    /// Its new look.
+    pub look: ObjectLook,
+}
+
+/// How an object looks.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ObjectLook {
+    /// A flat colour, RGB 0..1.
+    Flat {
+        /// The colour.
+        rgb: [f64; 3],
+    },
+    /// A generated pattern, mapped uniformly at `repeat_per_m` repeats per metre.
+    Pattern {
+        /// The pattern.
+        pattern: super::texture::Pattern,
+        /// Repeats per metre.
+        repeat_per_m: f64,
+    },
+}
+
+/// Mass and friction factors for one object (or `table`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectPhysicsPlan {
+    /// The object's instance name, or `table`.
+    pub object: String,
+    /// Factor on the mass and inertia of every body of the object.
+    pub mass_scale: Option<f64>,
+    /// Factor on the friction of every geom of the object.
+    pub friction_scale: Option<f64>,
 }
 
 /// Objects to add, and where they may go.
@@ -340,6 +397,10 @@ impl Resolver<'_> {
             Family::RobotInit => self.robot_init(p, prefix, &mut rng)?,
             Family::SensorNoise => self.sensor_noise(p, prefix, ep_seed)?,
             Family::Joint => self.joint(p, prefix)?,
+            Family::ObjectColour => self.object_colour(p, prefix)?,
+            Family::ObjectSize => self.object_size(p, prefix, &mut rng)?,
+            Family::ObjectSwap => self.object_swap(p, prefix)?,
+            Family::ObjectMass | Family::ObjectFriction => self.object_physics(p, prefix)?,
         };
         Ok(ResolvedPerturbation {
             id: p.id().to_string(),
@@ -766,3 +827,4 @@ fn check_png(path: &std::path::Path) -> Result<(), String> {
 }
 
 mod family;
+mod object;

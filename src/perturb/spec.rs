@@ -9,8 +9,10 @@ use std::fmt;
 use serde::{Deserialize, Deserializer, de::Error as _};
 use toml::Spanned;
 
+mod object;
 mod values;
 
+pub use object::*;
 pub use values::*;
 
 /// One perturbation file.
@@ -56,6 +58,16 @@ pub struct PerturbationSpec {
     pub unseen_lighting: Option<LevelParams>,
     /// Parameters when `family = "unseen_texture"`.
     pub unseen_texture: Option<LevelParams>,
+    /// Parameters when `family = "object_colour"`.
+    pub object_colour: Option<ObjectColourParams>,
+    /// Parameters when `family = "object_size"`.
+    pub object_size: Option<ObjectSizeParams>,
+    /// Parameters when `family = "object_swap"`.
+    pub object_swap: Option<ObjectSwapParams>,
+    /// Parameters when `family = "object_mass"`.
+    pub object_mass: Option<ObjectMassParams>,
+    /// Parameters when `family = "object_friction"`.
+    pub object_friction: Option<ObjectFrictionParams>,
     /// Parameters when `family = "pool"`.
     pub pool: Option<PoolParams>,
 }
@@ -94,13 +106,23 @@ pub enum Family {
     UnseenLighting,
     /// Procedural textures not seen in the contrast sets.
     UnseenTexture,
+    /// One object recoloured or retextured (The Colosseum); the prompt is unchanged.
+    ObjectColour,
+    /// One object's geometry scaled uniformly (The Colosseum).
+    ObjectSize,
+    /// One object replaced by another kind at the same pose (LIBERO-PRO); prompt and goal kept.
+    ObjectSwap,
+    /// One object's mass scaled (invisible; evaluation only).
+    ObjectMass,
+    /// One object's or the table's friction scaled (invisible; evaluation only).
+    ObjectFriction,
     /// A named set of perturbations; changes nothing itself.
     Pool,
 }
 
 impl Family {
     /// Every family, in declaration order.
-    pub const ALL: [Family; 16] = [
+    pub const ALL: [Family; 21] = [
         Family::Distractor,
         Family::Lighting,
         Family::Texture,
@@ -116,6 +138,11 @@ impl Family {
         Family::UnseenDistractor,
         Family::UnseenLighting,
         Family::UnseenTexture,
+        Family::ObjectColour,
+        Family::ObjectSize,
+        Family::ObjectSwap,
+        Family::ObjectMass,
+        Family::ObjectFriction,
         Family::Pool,
     ];
 
@@ -137,6 +164,11 @@ impl Family {
             Family::UnseenDistractor => "unseen_distractor",
             Family::UnseenLighting => "unseen_lighting",
             Family::UnseenTexture => "unseen_texture",
+            Family::ObjectColour => "object_colour",
+            Family::ObjectSize => "object_size",
+            Family::ObjectSwap => "object_swap",
+            Family::ObjectMass => "object_mass",
+            Family::ObjectFriction => "object_friction",
             Family::Pool => "pool",
         }
     }
@@ -147,6 +179,12 @@ impl Family {
             self,
             Family::Paraphrase | Family::Passive | Family::NegExcept
         )
+    }
+
+    /// Families that change physics only, invisible in the images: evaluation only, never in
+    /// a contrast set (see `docs/perturbations.md`).
+    pub fn is_invisible(self) -> bool {
+        matches!(self, Family::ObjectMass | Family::ObjectFriction)
     }
 
     /// Families whose parameter table may be omitted (all its fields have defaults).
@@ -180,6 +218,11 @@ impl PerturbationSpec {
             (Family::UnseenDistractor, self.unseen_distractor.is_some()),
             (Family::UnseenLighting, self.unseen_lighting.is_some()),
             (Family::UnseenTexture, self.unseen_texture.is_some()),
+            (Family::ObjectColour, self.object_colour.is_some()),
+            (Family::ObjectSize, self.object_size.is_some()),
+            (Family::ObjectSwap, self.object_swap.is_some()),
+            (Family::ObjectMass, self.object_mass.is_some()),
+            (Family::ObjectFriction, self.object_friction.is_some()),
             (Family::Pool, self.pool.is_some()),
         ];
         present
@@ -252,7 +295,7 @@ fn default_clearance() -> Clearance {
     Clearance(0.01)
 }
 
-fn default_asset_dir() -> Spanned<AssetPath> {
+pub(super) fn default_asset_dir() -> Spanned<AssetPath> {
     Spanned::new(0..0, AssetPath("objects".into()))
 }
 

@@ -677,3 +677,5 @@ fn conditions_name_the_family_of_every_part() {
         }
     }
 }
+
+mod object;

@@ -82,3 +82,69 @@ mod tests {
         assert_ne!(marble(&white_marble(2)), img);
     }
 }
+
+/// Which two-colour pattern.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PatternKind {
+    /// A checkerboard.
+    Checker,
+    /// Vertical stripes.
+    Stripe,
+}
+
+/// A generated two-colour pattern (the resolved form of `spec::PatternParams`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pattern {
+    /// Checker or stripes.
+    pub kind: PatternKind,
+    /// First colour, RGB 0..1.
+    pub rgb_a: [f64; 3],
+    /// Second colour, RGB 0..1.
+    pub rgb_b: [f64; 3],
+    /// Cells (or stripe pairs) across the image.
+    pub cells: u32,
+    /// Side of the square image, pixels.
+    pub size_px: u32,
+}
+
+/// Renders a pattern: cell `(i, j)` has colour a when `i + j` (checker) or `i` (stripe) is even.
+pub fn pattern(p: &Pattern) -> RgbImage {
+    let n = p.size_px.max(2);
+    let cells = p.cells.clamp(1, n);
+    let px = |c: [f64; 3]| Px(c.map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8));
+    let (a, b) = (px(p.rgb_a), px(p.rgb_b));
+    RgbImage::from_fn(n, n, |x, y| {
+        let i = x * cells / n;
+        let j = y * cells / n;
+        let even = match p.kind {
+            PatternKind::Checker => (i + j) % 2 == 0,
+            PatternKind::Stripe => i % 2 == 0,
+        };
+        if even { a } else { b }
+    })
+}
+
+#[cfg(test)]
+mod pattern_tests {
+    use super::*;
+
+    #[test]
+    fn checker_and_stripe_alternate_their_two_colours() {
+        let mut p = Pattern {
+            kind: PatternKind::Checker,
+            rgb_a: [1.0, 0.0, 0.0],
+            rgb_b: [0.0, 0.0, 1.0],
+            cells: 4,
+            size_px: 64,
+        };
+        let img = pattern(&p);
+        assert_eq!(img.get_pixel(0, 0).0, [255, 0, 0]);
+        assert_eq!(img.get_pixel(16, 0).0, [0, 0, 255]);
+        assert_eq!(img.get_pixel(16, 16).0, [255, 0, 0]);
+        p.kind = PatternKind::Stripe;
+        let img = pattern(&p);
+        assert_eq!(img.get_pixel(0, 40).0, [255, 0, 0]);
+        assert_eq!(img.get_pixel(16, 40).0, [0, 0, 255]);
+        assert_eq!(pattern(&p), img, "same parameters, same pixels");
+    }
+}

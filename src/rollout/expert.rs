@@ -80,8 +80,10 @@ pub fn choose_axis(
     }
     best.1
 }
+/// Height of the plate's top surface above its origin.
+const PLATE_TOP_M: f64 = 0.008;
 /// Release height of the grasp point above the plate origin.
-const RELEASE_ABOVE_PLATE_M: f64 = 0.008 + 0.035 + 0.012;
+const RELEASE_ABOVE_PLATE_M: f64 = PLATE_TOP_M + GRASP_HEIGHT_M + 0.012;
 
 /// Gripper orientation with hand z down and the fingers closing along `axis` (xy unit vector).
 ///
@@ -215,6 +217,8 @@ pub struct ScriptedExpert {
     recovering: bool,
     /// The bowl's position when the reach was planned.
     planned_bowl_m: Vector3<f64>,
+    /// Geometry scale of the bowl and of the plate (an `object_size` perturbation).
+    scale: [f64; 2],
 }
 
 /// Bowl displacement (m) after which a recovering expert re-plans its reach.
@@ -242,7 +246,15 @@ impl ScriptedExpert {
             shift_m: Vector3::zeros(),
             recovering: false,
             planned_bowl_m: Vector3::zeros(),
+            scale: [1.0, 1.0],
         }
+    }
+
+    /// The expert for a bowl and a plate scaled by these factors: it grasps the scaled wall
+    /// at the scaled height and releases above the scaled plate.
+    pub fn scaled(mut self, bowl: f64, plate: f64) -> Self {
+        self.scale = [bowl, plate];
+        self
     }
 
     /// The expert as a DAgger labeller. When another controller drives, the scene and the hand
@@ -303,9 +315,10 @@ impl ScriptedExpert {
 
     fn plan_reach(&mut self, sim: &Sim) {
         self.planned_bowl_m = sim.body_pos_m(self.bowl);
+        let s = self.scale[0];
         let g = sim.body_pos_m(self.bowl)
-            + self.axis * GRASP_RADIUS_M
-            + Vector3::new(0.0, 0.0, GRASP_HEIGHT_M);
+            + self.axis * (GRASP_RADIUS_M * s)
+            + Vector3::new(0.0, 0.0, GRASP_HEIGHT_M * s);
         let tcp = sim.tool_pos_m();
         let pre = g + Vector3::new(0.0, 0.0, PREGRASP_UP_M);
         let safe_z = tcp.z.max(pre.z);
@@ -337,7 +350,10 @@ impl ScriptedExpert {
         let plate = sim.body_pos_m(self.plate);
         let carry_z = tcp.z.max(MIN_CARRY_Z_M);
         let over = Vector3::new(plate.x - rel.x, plate.y - rel.y, carry_z);
-        let release_z = plate.z + RELEASE_ABOVE_PLATE_M;
+        let release_z = plate.z
+            + RELEASE_ABOVE_PLATE_M
+            + (self.scale[1] - 1.0) * PLATE_TOP_M
+            + (self.scale[0] - 1.0) * GRASP_HEIGHT_M;
         let down = Vector3::new(over.x, over.y, release_z);
         self.plan = vec![
             Segment::go(
@@ -534,7 +550,8 @@ pub fn for_scene(scene: &crate::scene::Scene) -> Option<ScriptedExpert> {
         _ => None,
     });
     let axis = choose_axis([bowl_pos.x, bowl_pos.y], &obstacles, drawer_axis);
-    Some(ScriptedExpert::new(bowl, plate, axis))
+    let scale_of = |name: &str| scene.object_scale.get(name).copied().unwrap_or(1.0);
+    Some(ScriptedExpert::new(bowl, plate, axis).scaled(scale_of(bowl_name), scale_of(plate_name)))
 }
 
 #[cfg(test)]

@@ -29,6 +29,61 @@ pub struct SweepCase {
     pub success: bool,
     /// The expert succeeded in the source scene.
     pub nominal_success: bool,
+    /// How the expert's episode ended (`goal_reached`, `step_limit`, ...; empty when not run).
+    pub termination: String,
+    /// What went wrong when the expert failed, read from the target's path.
+    pub cause: Option<FailureCause>,
+}
+
+/// Why a scripted-expert episode failed, read from the carried object's path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum FailureCause {
+    /// The object never rose [`LIFTED_M`] above where it started: the grasp missed or slipped.
+    NotLifted,
+    /// It was lifted, then ended back within [`LIFTED_M`] of its start height away from the goal.
+    Dropped,
+    /// It was carried, but the goal does not hold at the end (off the plate, tipped, ...).
+    NotPlaced,
+    /// The episode did not end by the step limit (simulator unstable, goal error).
+    Other,
+}
+
+/// Height (m) the target must rise above its start to count as lifted.
+pub const LIFTED_M: f64 = 0.03;
+
+impl FailureCause {
+    /// Classifies a failed episode from the target's positions per step.
+    pub fn of(ep: &rollout::Episode) -> FailureCause {
+        if !matches!(ep.termination, rollout::Termination::StepLimit) {
+            return FailureCause::Other;
+        }
+        let Some(start) = ep.target_pos_m.first() else {
+            return FailureCause::Other;
+        };
+        let top = ep
+            .target_pos_m
+            .iter()
+            .map(|p| p[2])
+            .fold(f64::MIN, f64::max);
+        let end = ep.target_pos_m.last().map_or(start[2], |p| p[2]);
+        if top < start[2] + LIFTED_M {
+            FailureCause::NotLifted
+        } else if end < start[2] + LIFTED_M * 0.5 {
+            FailureCause::Dropped
+        } else {
+            FailureCause::NotPlaced
+        }
+    }
+
+    /// A short name for tables.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FailureCause::NotLifted => "not lifted",
+            FailureCause::Dropped => "dropped",
+            FailureCause::NotPlaced => "not placed",
+            FailureCause::Other => "other",
+        }
+    }
 }
 
 /// Per-task totals of a sweep.
@@ -63,16 +118,17 @@ pub fn run_case(
     let p = prepare(&resolved, t, init, &library, &SceneOptions::default())?;
     let mut scene = p.build(&library, t, init)?;
     let violations = check_clear(&scene, &p, CHECK_TOLERANCE_M);
-    let success = if run_expert {
+    let (mut success, mut termination, mut cause) = (false, String::new(), None);
+    if run_expert {
         let mut actor = expert::for_scene(&scene).ok_or_else(|| ApplyError::NoExpert {
             task: t.name.clone(),
             init,
         })?;
         let ep = rollout::run_episode(&mut scene, &mut actor, &EpisodeConfig::default());
-        ep.label() == Label::Success
-    } else {
-        false
-    };
+        success = ep.label() == Label::Success;
+        termination = ep.termination.reason();
+        cause = (!success).then(|| FailureCause::of(&ep));
+    }
     Ok(SweepCase {
         task,
         init,
@@ -80,6 +136,8 @@ pub fn run_case(
         violations,
         success,
         nominal_success: p.nominal.as_ref().is_some_and(|n| n.expert_succeeded),
+        termination,
+        cause,
     })
 }
 

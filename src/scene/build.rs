@@ -45,6 +45,12 @@ pub struct SceneOptions {
     pub model_edits: Vec<ModelEdit>,
     /// Which seeds the init index draws from: the evaluation inits or the demonstrations'.
     pub seed_space: SeedSpace,
+    /// Uniform geometry scale by instance name (visual and collision geometry and sites,
+    /// about the body origin; masses are kept).
+    pub object_scale: BTreeMap<String, f64>,
+    /// Replacement fragment by instance name: the instance is placed where the original would
+    /// be (sampled with the original's extent), then built from the replacement.
+    pub object_swap: BTreeMap<String, String>,
 }
 
 /// Where placement seeds come from. The 50 inits of each task are its evaluation states (as in
@@ -89,6 +95,24 @@ pub struct Extent {
     pub hull_points: Vec<[f64; 3]>,
 }
 
+impl Extent {
+    /// The extent of the same geometry scaled uniformly about the body origin.
+    pub fn scaled(self, scale: f64) -> Extent {
+        if scale == 1.0 {
+            return self;
+        }
+        Extent {
+            radius_m: self.radius_m * scale,
+            height_m: self.height_m * scale,
+            hull_points: self
+                .hull_points
+                .iter()
+                .map(|p| p.map(|v| v * scale))
+                .collect(),
+        }
+    }
+}
+
 /// A composed, compiled and settled scene.
 #[derive(Debug)]
 pub struct Scene {
@@ -108,6 +132,8 @@ pub struct Scene {
     pub extents: BTreeMap<String, Extent>,
     /// Image corruption the cameras apply (a sensor-noise evaluation shift).
     pub sensor_noise: Option<crate::render::noise::SensorNoisePlan>,
+    /// Geometry scale of scaled instances, by name (the expert grasps at the scaled rim).
+    pub object_scale: BTreeMap<String, f64>,
 }
 
 /// The seed of init `index` of task `task_name`.
@@ -333,13 +359,19 @@ pub fn build_with_seed(
     options: &SceneOptions,
 ) -> Result<Scene, SceneError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let parts = Parts::measure(library, problem)?;
+    let parts = Parts::measure(library, problem, options)?;
     let mut footprints = extra_footprints(library, options)?;
     let placed = place_on_table(problem, &parts, options, &mut footprints, &mut rng)?;
     let mut all = placed.clone();
     all.extend(options.extra_objects.iter().cloned());
     let base = Vector3::new(ROBOT_BASE_M[0], ROBOT_BASE_M[1], ROBOT_BASE_M[2]);
-    let xml = library.compose(&base, &all, &options.quality, &options.extra_assets)?;
+    let xml = library.compose_scaled(
+        &base,
+        &all,
+        &options.quality,
+        &options.extra_assets,
+        &options.object_scale,
+    )?;
     let mut model = mujoco_rs::prelude::MjModel::from_xml_string(&xml)
         .map_err(|e| SceneError::Sim(format!("cannot compile the scene: {e}")))?;
     super::edit::apply_edits(&mut model, &options.model_edits)?;
@@ -351,7 +383,7 @@ pub fn build_with_seed(
     sim.forward();
     place_supported(&mut sim, &bodies, &parts, &mut rng)?;
     settle_and_check(&mut sim, &bodies, problem, seed)?;
-    let extents = extents_by_name(library, &all, &parts.extents)?;
+    let extents = extents_by_name(library, &all, &options.object_scale)?;
     Ok(Scene {
         sim,
         problem: problem.clone(),
@@ -361,6 +393,7 @@ pub fn build_with_seed(
         placed: all,
         extents,
         sensor_noise: None,
+        object_scale: options.object_scale.clone(),
     })
 }
 
@@ -370,16 +403,23 @@ struct Parts<'p> {
     /// `(name, type)` of each thing.
     things: Vec<(&'p str, &'p str)>,
     support: BTreeMap<String, Support>,
-    /// Extent of each fragment.
+    /// Extent each thing is placed with, by name (the original kind's, scaled).
     extents: BTreeMap<String, Extent>,
-    /// Fragment of each thing.
+    /// Extent of what is built, by name (a swapped thing's replacement, scaled).
+    built: BTreeMap<String, Extent>,
+    /// Fragment each thing is built from (a swapped thing's replacement).
     fragments: BTreeMap<String, String>,
 }
 
 impl<'p> Parts<'p> {
-    fn measure(library: &AssetLibrary, problem: &'p Problem) -> Result<Self, SceneError> {
+    fn measure(
+        library: &AssetLibrary,
+        problem: &'p Problem,
+        options: &SceneOptions,
+    ) -> Result<Self, SceneError> {
         let support = supports(problem)?;
-        let mut extents: BTreeMap<String, Extent> = BTreeMap::new();
+        let mut extents = BTreeMap::new();
+        let mut built = BTreeMap::new();
         let mut fragments: BTreeMap<String, String> = BTreeMap::new();
         // Fixtures first, then objects, in declaration order.
         let things: Vec<(&str, &str)> = problem
@@ -398,15 +438,24 @@ impl<'p> Parts<'p> {
                         library.root().display()
                     ),
                 })?;
-            if !extents.contains_key(&fragment) {
-                extents.insert(fragment.clone(), measure_cached(library, &fragment)?);
-            }
+            let scale = options.object_scale.get(*name).copied().unwrap_or(1.0);
+            let placed_with = measure_cached(library, &fragment)?.scaled(scale);
+            let fragment = match options.object_swap.get(*name) {
+                Some(swap) => swap.clone(),
+                None => fragment,
+            };
+            built.insert(
+                name.to_string(),
+                measure_cached(library, &fragment)?.scaled(scale),
+            );
+            extents.insert(name.to_string(), placed_with);
             fragments.insert(name.to_string(), fragment);
         }
         Ok(Parts {
             things,
             support,
             extents,
+            built,
             fragments,
         })
     }
@@ -446,7 +495,7 @@ fn place_on_table(
     let mut parked = 0usize;
     for (name, _) in &parts.things {
         let fragment = &parts.fragments[*name];
-        let extent = &parts.extents[fragment];
+        let extent = &parts.extents[*name];
         match parts.support.get(*name) {
             Some(Support::TableRegion(region_name)) => {
                 let region = problem
@@ -570,7 +619,7 @@ fn place_supported(
         }
         for name in ready {
             unplaced.remove(name);
-            let extent = &parts.extents[&parts.fragments[name]];
+            let extent = &parts.extents[name];
             let body = bodies.body(name)?;
             let pos = match &parts.support[name] {
                 Support::Site(site_name) => {
@@ -607,7 +656,7 @@ fn place_supported(
                 Support::Object(under) => {
                     let ub = bodies.body(under)?;
                     let p = sim.body_pos_m(ub);
-                    let under_extent = &parts.extents[&parts.fragments[under.as_str()]];
+                    let under_extent = &parts.built[under.as_str()];
                     Vector3::new(p.x, p.y, p.z + under_extent.height_m + DROP_M)
                 }
                 Support::TableRegion(_) => continue,
@@ -650,18 +699,16 @@ fn settle_and_check(
     Ok(())
 }
 
-/// The extent of every placed object, by name.
+/// The extent of every placed object, by name (scaled instances scaled).
 fn extents_by_name(
     library: &AssetLibrary,
     all: &[Placed],
-    extents: &BTreeMap<String, Extent>,
+    scales: &BTreeMap<String, f64>,
 ) -> Result<BTreeMap<String, Extent>, SceneError> {
     let mut by_name = BTreeMap::new();
     for p in all {
-        let e = match extents.get(&p.fragment) {
-            Some(e) => e.clone(),
-            None => measure_cached(library, &p.fragment)?,
-        };
+        let scale = scales.get(&p.name).copied().unwrap_or(1.0);
+        let e = measure_cached(library, &p.fragment)?.scaled(scale);
         by_name.insert(p.name.clone(), e);
     }
     Ok(by_name)

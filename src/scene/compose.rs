@@ -134,6 +134,19 @@ impl AssetLibrary {
         quality: &VisualQuality,
         extra: &ExtraAssets,
     ) -> Result<String, SceneError> {
+        self.compose_scaled(robot_base_m, placed, quality, extra, &BTreeMap::new())
+    }
+
+    /// [`AssetLibrary::compose`], with the instances named in `scales` scaled uniformly
+    /// ([`scale_body_text`]).
+    pub fn compose_scaled(
+        &self,
+        robot_base_m: &Vector3<f64>,
+        placed: &[Placed],
+        quality: &VisualQuality,
+        extra: &ExtraAssets,
+        scales: &BTreeMap<String, f64>,
+    ) -> Result<String, SceneError> {
         let mut template = self.read("scene_base.xml")?;
         let mut assets = String::new();
         let mut bodies = String::new();
@@ -153,7 +166,18 @@ impl AssetLibrary {
                 assets.push_str(&frag.asset);
             }
             let subst = |s: &str| substitute(s, item);
-            bodies.push_str(&subst(&frag.worldbody));
+            match scales.get(&item.name) {
+                Some(&k) => {
+                    let scaled = scale_body_text(&frag.worldbody, k).map_err(|what| {
+                        SceneError::Fragment {
+                            path: self.root.join(&item.fragment),
+                            what,
+                        }
+                    })?;
+                    bodies.push_str(&subst(&scaled));
+                }
+                None => bodies.push_str(&subst(&frag.worldbody)),
+            }
             actuators.push_str(&subst(&frag.actuator));
             contacts.push_str(&subst(&frag.contact));
         }
@@ -181,6 +205,52 @@ impl AssetLibrary {
             template = template.replace(marker, text);
         }
         Ok(template)
+    }
+}
+
+/// Scales a fragment's body text uniformly by `k` about the body origin: every numeric `pos`,
+/// `size` and `fromto` by `k`, `diaginertia` by `k²` (masses are kept). Placeholders such as
+/// `{pos}` are left alone. Mesh geometry cannot be scaled here and is an error.
+pub fn scale_body_text(text: &str, k: f64) -> Result<String, String> {
+    if text.contains("type=\"mesh\"") || text.contains("mesh=\"") {
+        return Err("holds mesh geometry, which cannot be scaled".into());
+    }
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    let attrs = [
+        (" pos=\"", k),
+        (" size=\"", k),
+        (" fromto=\"", k),
+        (" diaginertia=\"", k * k),
+    ];
+    loop {
+        let next = attrs
+            .iter()
+            .filter_map(|(a, f)| rest.find(a).map(|i| (i, *a, *f)))
+            .min_by_key(|(i, _, _)| *i);
+        let Some((i, attr, factor)) = next else {
+            out.push_str(rest);
+            return Ok(out);
+        };
+        let start = i + attr.len();
+        out.push_str(&rest[..start]);
+        let Some(len) = rest[start..].find('"') else {
+            out.push_str(&rest[start..]);
+            return Ok(out);
+        };
+        let value = &rest[start..start + len];
+        let numbers: Option<Vec<f64>> = value
+            .split_whitespace()
+            .map(|t| t.parse::<f64>().ok())
+            .collect();
+        match numbers {
+            Some(v) if !v.is_empty() => {
+                let scaled: Vec<String> = v.iter().map(|x| format!("{}", x * factor)).collect();
+                out.push_str(&scaled.join(" "));
+            }
+            _ => out.push_str(value),
+        }
+        rest = &rest[start + len..];
     }
 }
 
@@ -275,6 +345,21 @@ mod tests {
     fn section_ignores_longer_tag_names() {
         let xml = "<assets>x</assets><asset>y</asset>";
         assert_eq!(section(xml, "asset").as_deref(), Some("y"));
+    }
+
+    #[test]
+    fn scaling_multiplies_numbers_and_keeps_placeholders() {
+        let body = "<body name=\"{name}\" pos=\"{pos}\"><geom size=\"0.1 0.02\" \
+                    pos=\"0 0 0.5\" mass=\"0.3\"/><site size=\"0.03\" pos=\"0 0 0.006\"/>\
+                    <inertial pos=\"0 0 1\" mass=\"1\" diaginertia=\"1 2 3\"/></body>";
+        let out = scale_body_text(body, 2.0).expect("scales");
+        assert_eq!(
+            out,
+            "<body name=\"{name}\" pos=\"{pos}\"><geom size=\"0.2 0.04\" \
+             pos=\"0 0 1\" mass=\"0.3\"/><site size=\"0.06\" pos=\"0 0 0.012\"/>\
+             <inertial pos=\"0 0 2\" mass=\"1\" diaginertia=\"4 8 12\"/></body>"
+        );
+        assert!(scale_body_text("<geom type=\"mesh\" mesh=\"m\"/>", 1.1).is_err());
     }
 
     #[test]

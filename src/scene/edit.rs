@@ -1,6 +1,8 @@
 //! Edits to a compiled model before the simulation is created: lights, the headlight,
-//! material colours and textures, camera poses. They change how a scene looks, never its
-//! physics, so a perturbed scene settles exactly like its source.
+//! material colours and textures, camera poses, an object's material. They change how a
+//! scene looks, never its physics, so a perturbed scene settles exactly like its source.
+//! The one exception is [`ModelEdit::BodyPhysics`] (mass and friction), which changes
+//! physics and nothing that is rendered.
 
 use mujoco_rs::prelude::{MjModel, MjtObjBase};
 use mujoco_rs::wrappers::mj_model::MjtTextureRoleBase;
@@ -67,6 +69,26 @@ pub enum ModelEdit {
         /// Replacement RGB8 bytes of the texture, its full size.
         pixels: Option<Vec<u8>>,
     },
+    /// Every geom of a body tree (the root body named `body`) gets `material`.
+    BodyMaterial {
+        /// The root body's name (the object's instance name).
+        body: String,
+        /// The material (declared through `SceneOptions::extra_assets`).
+        material: String,
+    },
+    /// Mass and inertia of every body of a tree scaled, and the friction of its geoms. With a
+    /// friction factor the geoms take contact priority 2, so their friction decides every
+    /// contact they make (the finger pads have priority 1); a movable object also takes the
+    /// pads' `solref`, `solimp` and `condim`, so its grasp contacts match the source's but
+    /// for the friction. The model's constants are recomputed (`mj_setConst`).
+    BodyPhysics {
+        /// The root body's name (`table` for the table).
+        body: String,
+        /// Factor on mass and inertia.
+        mass_scale: Option<f64>,
+        /// Factor on the three friction coefficients.
+        friction_scale: Option<f64>,
+    },
     /// A viewpoint shift of a camera about the table centre.
     Camera {
         /// The camera's name.
@@ -128,7 +150,117 @@ fn apply_one(model: &mut MjModel, edit: &ModelEdit) -> Result<(), SceneError> {
             pixels.as_deref(),
         ),
         ModelEdit::Camera { camera, shift } => edit_camera(model, camera, shift),
+        ModelEdit::BodyMaterial { body, material } => edit_body_material(model, body, material),
+        ModelEdit::BodyPhysics {
+            body,
+            mass_scale,
+            friction_scale,
+        } => edit_body_physics(model, body, *mass_scale, *friction_scale),
     }
+}
+
+/// Geoms whose body lies in the tree of root body `root`, and those bodies.
+fn tree_of(model: &MjModel, root: usize) -> (Vec<usize>, Vec<usize>) {
+    let nbody = model.ffi().nbody as usize;
+    let in_tree = |mut b: usize| loop {
+        if b == root {
+            return true;
+        }
+        if b == 0 {
+            return false;
+        }
+        b = model.body_parentid()[b] as usize;
+    };
+    let bodies: Vec<usize> = (0..nbody).filter(|&b| in_tree(b)).collect();
+    let geoms = (0..model.ffi().ngeom as usize)
+        .filter(|&g| bodies.contains(&(model.geom_bodyid()[g] as usize)))
+        .collect();
+    (bodies, geoms)
+}
+
+/// Every geom of a body tree gets `material` (its rgba is reset so the material shows).
+fn edit_body_material(model: &mut MjModel, body: &str, material: &str) -> Result<(), SceneError> {
+    let root = id_of(model, MjtObjBase::mjOBJ_BODY, "body", body)?;
+    let mat = id_of(model, MjtObjBase::mjOBJ_MATERIAL, "material", material)?;
+    let mat = i32::try_from(mat).map_err(|_| SceneError::Edit {
+        what: format!("material `{material}`: id {mat} out of range"),
+    })?;
+    let (_, geoms) = tree_of(model, root);
+    if geoms.is_empty() {
+        return Err(SceneError::Edit {
+            what: format!("body `{body}` has no geoms to recolour"),
+        });
+    }
+    for g in geoms {
+        // Invisible geoms (alpha 0, e.g. collision-only helpers) stay invisible.
+        if model.geom_rgba()[g][3] == 0.0 {
+            continue;
+        }
+        // SAFETY: `mat` is a material id of this model (looked up by name above).
+        unsafe {
+            model.geom_matid_mut()[g] = mat;
+        }
+        model.geom_rgba_mut()[g] = [0.5, 0.5, 0.5, 1.0];
+    }
+    Ok(())
+}
+
+/// The geom whose contact parameters a grasped object takes (see [`ModelEdit::BodyPhysics`]).
+pub const PAD_GEOM: &str = "panda_leftfinger_pad";
+/// Contact priority of geoms whose friction was scaled (above the pads' 1).
+pub const SCALED_FRICTION_PRIORITY: i32 = 2;
+
+/// Mass/inertia and friction of a body tree.
+fn edit_body_physics(
+    model: &mut MjModel,
+    body: &str,
+    mass_scale: Option<f64>,
+    friction_scale: Option<f64>,
+) -> Result<(), SceneError> {
+    let root = id_of(model, MjtObjBase::mjOBJ_BODY, "body", body)?;
+    let (bodies, geoms) = tree_of(model, root);
+    let movable = model.body_weldid()[root] != 0;
+    if let Some(s) = mass_scale {
+        if !movable {
+            return Err(SceneError::Edit {
+                what: format!("body `{body}` is fixed to the world; its mass cannot change"),
+            });
+        }
+        for &b in &bodies {
+            model.body_mass_mut()[b] *= s;
+            let i = model.body_inertia()[b];
+            model.body_inertia_mut()[b] = [i[0] * s, i[1] * s, i[2] * s];
+        }
+    }
+    if let Some(s) = friction_scale {
+        let pad = id_of(model, MjtObjBase::mjOBJ_GEOM, "geom", PAD_GEOM)?;
+        let (pad_ref, pad_imp, pad_condim) = (
+            model.geom_solref()[pad],
+            model.geom_solimp()[pad],
+            model.geom_condim()[pad],
+        );
+        for &g in &geoms {
+            if model.geom_contype()[g] == 0 && model.geom_conaffinity()[g] == 0 {
+                continue;
+            }
+            let f = model.geom_friction()[g];
+            model.geom_friction_mut()[g] = [f[0] * s, f[1] * s, f[2] * s];
+            model.geom_priority_mut()[g] = SCALED_FRICTION_PRIORITY;
+            if movable {
+                model.geom_solref_mut()[g] = pad_ref;
+                model.geom_solimp_mut()[g] = pad_imp;
+                // SAFETY: the value is another geom's compiled condim, so a valid one.
+                unsafe {
+                    model.geom_condim_mut()[g] = pad_condim;
+                }
+            }
+        }
+    }
+    if mass_scale.is_some() {
+        // Subtree masses and inverse weights (used by the constraint solver) follow the mass.
+        mujoco_rs::prelude::MjData::new(&mut *model).set_const();
+    }
+    Ok(())
 }
 
 /// A named light's colours, pose, shadow, activity and scale.
