@@ -40,9 +40,12 @@ pub struct SweepCase {
 pub enum FailureCause {
     /// The object never rose [`LIFTED_M`] above where it started: the grasp missed or slipped.
     NotLifted,
-    /// It was lifted, then ended back within [`LIFTED_M`] of its start height away from the goal.
+    /// It was lifted, then ended less than half of [`LIFTED_M`] above its start height: dropped,
+    /// or set down off the goal lower than it started (a bowl that starts on the cabinet or the
+    /// stove ends lower wherever it is put down).
     Dropped,
-    /// It was carried, but the goal does not hold at the end (off the plate, tipped, ...).
+    /// It was lifted and ended higher than that, but the goal does not hold (held, resting on
+    /// the plate's rim, on another object, tipped).
     NotPlaced,
     /// The episode did not end by the step limit (simulator unstable, goal error).
     Other,

@@ -258,7 +258,18 @@ fn edit_body_physics(
     }
     if mass_scale.is_some() {
         // Subtree masses and inverse weights (used by the constraint solver) follow the mass.
+        // `mj_setConst` also recomputes the model's extent and centre, which the renderer's
+        // clip planes and shadow map depend on; they are put back so nothing rendered changes.
+        let (extent, center, meansize) = {
+            let st = &model.ffi().stat;
+            (st.extent, st.center, st.meansize)
+        };
         mujoco_rs::prelude::MjData::new(&mut *model).set_const();
+        // SAFETY: plain numbers of the model's statistics are restored; no pointer is touched.
+        let st = unsafe { &mut model.ffi_mut().stat };
+        st.extent = extent;
+        st.center = center;
+        st.meansize = meansize;
     }
     Ok(())
 }

@@ -154,7 +154,7 @@ fn shipped_object_levels_resolve_to_their_documented_parameters() {
                 Plan::ObjectSwap { object, kind, .. } => {
                     assert_eq!(object, target);
                     assert!(spec::swap_kinds(l).contains(&kind.as_str()), "{kind}");
-                    assert!(kind_excluded(&kind, task).is_none());
+                    assert!(resolve::kind_excluded(&kind, task).is_none());
                 }
                 other => panic!("{other:?}"),
             }
