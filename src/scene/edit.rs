@@ -80,7 +80,8 @@ pub enum ModelEdit {
     /// friction factor the geoms take contact priority 2, so their friction decides every
     /// contact they make (the finger pads have priority 1); a movable object also takes the
     /// pads' `solref`, `solimp` and `condim`, so its grasp contacts match the source's but
-    /// for the friction. Subtree masses are recomputed; nothing rendered changes.
+    /// for the friction. Derived constants are recomputed (`mj_setConst`), the model's
+    /// visual statistics kept, so nothing rendered changes.
     BodyPhysics {
         /// The root body's name (`table` for the table).
         body: String,
@@ -257,17 +258,19 @@ fn edit_body_physics(
         }
     }
     if mass_scale.is_some() {
-        // Subtree masses (which normalise the subtree centres of mass) follow the new masses:
-        // recomputed leaves first, as MuJoCo does. The constraint solver's inverse weights
-        // (`*_invweight0`, a regulariser) keep their compiled values: `mj_setConst`, which
-        // would refresh them, also changes rendered pixels.
-        let nbody = model.ffi().nbody as usize;
-        let mut subtree: Vec<f64> = model.body_mass().to_vec();
-        for b in (1..nbody).rev() {
-            let parent = model.body_parentid()[b] as usize;
-            subtree[parent] += subtree[b];
-        }
-        model.body_subtreemass_mut().copy_from_slice(&subtree);
+        // Subtree masses and the solver's inverse weights follow the mass (`mj_setConst`).
+        // It also recomputes the model's extent and centre, which the renderer's clip planes
+        // and shadow map use; they are put back so nothing rendered changes.
+        let (extent, center, meansize) = {
+            let st = &model.ffi().stat;
+            (st.extent, st.center, st.meansize)
+        };
+        mujoco_rs::prelude::MjData::new(&mut *model).set_const();
+        // SAFETY: plain numbers of the model's statistics are restored; no pointer is touched.
+        let st = unsafe { &mut model.ffi_mut().stat };
+        st.extent = extent;
+        st.center = center;
+        st.meansize = meansize;
     }
     Ok(())
 }

@@ -160,28 +160,47 @@ fn colour_size_and_swap_change_the_object_itself() {
     );
 }
 
+/// The agentview frame of scene `id` (task 0, init 0) put into the state `qpos`.
+fn frame_at(set: &PerturbationSet, reg: &TaskRegistry, id: &str, qpos: &[f64]) -> (Scene, Frame) {
+    let p = prepared(set, reg, id, 0);
+    let mut s = p.build(&AssetLibrary::bundled(), &reg.tasks[0], 0).unwrap();
+    s.sim.data_mut().qpos_mut().copy_from_slice(qpos);
+    s.sim.forward();
+    let f = frame(&mut s);
+    (s, f)
+}
+
 #[test]
 fn mass_and_friction_show_in_the_model_and_not_in_the_images() {
     let (set, reg) = (shipped(), tasks());
-    let task = 0;
-    let src = prepared(&set, &reg, "source", task);
-    let mut a = src
-        .build(&AssetLibrary::bundled(), &reg.tasks[task], 0)
+    let a = prepared(&set, &reg, "source", 0)
+        .build(&AssetLibrary::bundled(), &reg.tasks[0], 0)
         .unwrap();
-    let fa = frame(&mut a);
+    let qpos = a.sim.data().qpos().to_vec();
+    // Every scene is rendered in the same state, set the same way (a fresh build put into the
+    // source's settled state), so only the model can make pixels differ.
+    let (_, reference) = frame_at(&set, &reg, "source", &qpos);
+    let (_, recoloured) = frame_at(&set, &reg, "object_colour_l1", &qpos);
+    assert_ne!(
+        reference.rgb, recoloured.rgb,
+        "the comparison sees a visual change"
+    );
     for (id, mass, friction) in [
         ("object_mass_l5", 3.0, 1.0),
         ("object_friction_l5", 1.0, 0.3),
     ] {
-        let p = prepared(&set, &reg, id, task);
-        let mut b = p
-            .build(&AssetLibrary::bundled(), &reg.tasks[task], 0)
-            .unwrap();
+        let (b, fb) = frame_at(&set, &reg, id, &qpos);
         let (ma, mb) = (a.sim.model(), b.sim.model());
         let body = a.sim.body_id(TARGET).unwrap();
         assert_eq!(body, b.sim.body_id(TARGET).unwrap());
         let ratio = mb.body_mass()[body] / ma.body_mass()[body];
         assert!((ratio - mass).abs() < 1e-9, "{id}: body_mass ratio {ratio}");
+        let sub = mb.body_subtreemass()[0] - ma.body_subtreemass()[0];
+        let added = (mass - 1.0) * ma.body_mass()[body];
+        assert!(
+            (sub - added).abs() < 1e-9,
+            "{id}: world subtree mass +{sub}, not +{added}"
+        );
         let mut checked = 0;
         for g in 0..ma.ffi().ngeom as usize {
             let r = mb.geom_friction()[g][0] / ma.geom_friction()[g][0];
@@ -193,14 +212,9 @@ fn mass_and_friction_show_in_the_model_and_not_in_the_images() {
             }
         }
         assert!(checked > 10);
-        // Nothing rendered changes: the same state renders to the same pixels.
-        let qpos = a.sim.data().qpos().to_vec();
-        b.sim.data_mut().qpos_mut().copy_from_slice(&qpos);
-        b.sim.forward();
-        let fb = frame(&mut b);
-        assert_eq!(fa.rgb, fb.rgb, "{id}: the frame changed");
+        assert_eq!(reference.rgb, fb.rgb, "{id}: the frame changed");
         assert_eq!(
-            fa.segmentation, fb.segmentation,
+            reference.segmentation, fb.segmentation,
             "{id}: the segmentation changed"
         );
     }
