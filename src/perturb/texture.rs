@@ -117,8 +117,8 @@ pub fn pattern(p: &Pattern) -> RgbImage {
         let i = x * cells / n;
         let j = y * cells / n;
         let even = match p.kind {
-            PatternKind::Checker => (i + j) % 2 == 0,
-            PatternKind::Stripe => i % 2 == 0,
+            PatternKind::Checker => (i + j).is_multiple_of(2),
+            PatternKind::Stripe => i.is_multiple_of(2),
         };
         if even { a } else { b }
     })

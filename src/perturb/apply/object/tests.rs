@@ -84,8 +84,8 @@ fn object_pixels(scene: &Scene, f: &Frame, name: &str) -> (usize, [f64; 3]) {
     for (i, id) in seg.iter().enumerate() {
         if geoms.contains(id) {
             n += 1;
-            for c in 0..3 {
-                sum[c] += f64::from(f.rgb[3 * i + c]);
+            for (c, total) in sum.iter_mut().enumerate() {
+                *total += f64::from(f.rgb[3 * i + c]);
             }
         }
     }
