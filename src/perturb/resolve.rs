@@ -157,43 +157,6 @@ pub enum Plan {
     Joint(Vec<ResolvedPerturbation>),
 }
 
-/// A new look for one object: every geom of its body tree gets a material of its own.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ObjectLookPlan {
-    /// The object's instance name.
-    pub object: String,
-    /// Its new look.
-    pub look: ObjectLook,
-}
-
-/// How an object looks.
-#[derive(Debug, Clone, PartialEq)]
-pub enum ObjectLook {
-    /// A flat colour, RGB 0..1.
-    Flat {
-        /// The colour.
-        rgb: [f64; 3],
-    },
-    /// A generated pattern, mapped uniformly at `repeat_per_m` repeats per metre.
-    Pattern {
-        /// The pattern.
-        pattern: super::texture::Pattern,
-        /// Repeats per metre.
-        repeat_per_m: f64,
-    },
-}
-
-/// Mass and friction factors for one object (or `table`).
-#[derive(Debug, Clone, PartialEq)]
-pub struct ObjectPhysicsPlan {
-    /// The object's instance name, or `table`.
-    pub object: String,
-    /// Factor on the mass and inertia of every body of the object.
-    pub mass_scale: Option<f64>,
-    /// Factor on the friction of every geom of the object.
-    pub friction_scale: Option<f64>,
-}
-
 /// Objects to add, and where they may go.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DistractorPlan {
@@ -828,3 +791,4 @@ fn check_png(path: &std::path::Path) -> Result<(), String> {
 
 mod family;
 mod object;
+pub use object::{OBJECT_TEXTURE_PX, ObjectLook, ObjectLookPlan, ObjectPhysicsPlan};

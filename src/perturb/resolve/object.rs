@@ -8,6 +8,43 @@ use super::*;
 use crate::perturb::spec::{ObjectLookDefault, PatternParams, TABLE};
 use crate::perturb::texture::{Pattern, PatternKind};
 
+/// A new look for one object: every geom of its body tree gets a material of its own.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectLookPlan {
+    /// The object's instance name.
+    pub object: String,
+    /// Its new look.
+    pub look: ObjectLook,
+}
+
+/// How an object looks.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ObjectLook {
+    /// A flat colour, RGB 0..1.
+    Flat {
+        /// The colour.
+        rgb: [f64; 3],
+    },
+    /// A generated pattern, mapped uniformly at `repeat_per_m` repeats per metre.
+    Pattern {
+        /// The pattern.
+        pattern: Pattern,
+        /// Repeats per metre.
+        repeat_per_m: f64,
+    },
+}
+
+/// Mass and friction factors for one object (or `table`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObjectPhysicsPlan {
+    /// The object's instance name, or `table`.
+    pub object: String,
+    /// Factor on the mass and inertia of every body of the object.
+    pub mass_scale: Option<f64>,
+    /// Factor on the friction of every geom of the object.
+    pub friction_scale: Option<f64>,
+}
+
 /// Side of generated object textures, pixels.
 pub const OBJECT_TEXTURE_PX: u32 = 128;
 
