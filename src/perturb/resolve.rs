@@ -133,6 +133,26 @@ pub enum Plan {
     SensorNoise(SensorNoisePlan),
     /// Move regions and add objects.
     Layout(LayoutPlan),
+    /// Recolour or retexture one object.
+    ObjectLook(ObjectLookPlan),
+    /// Scale one object's visual and collision geometry uniformly.
+    ObjectScale {
+        /// The object's instance name.
+        object: String,
+        /// The factor, 0.8–1.25.
+        scale: f64,
+    },
+    /// Replace one object's asset by another kind (same instance name, same pose).
+    ObjectSwap {
+        /// The object's instance name.
+        object: String,
+        /// The replacement kind.
+        kind: String,
+        /// The replacement fragment (exists).
+        asset: PathBuf,
+    },
+    /// Scale one object's mass or friction (the table: friction only).
+    ObjectPhysics(ObjectPhysicsPlan),
     /// The members' plans, applied together.
     Joint(Vec<ResolvedPerturbation>),
 }
@@ -340,6 +360,10 @@ impl Resolver<'_> {
             Family::RobotInit => self.robot_init(p, prefix, &mut rng)?,
             Family::SensorNoise => self.sensor_noise(p, prefix, ep_seed)?,
             Family::Joint => self.joint(p, prefix)?,
+            Family::ObjectColour => self.object_colour(p, prefix)?,
+            Family::ObjectSize => self.object_size(p, prefix, &mut rng)?,
+            Family::ObjectSwap => self.object_swap(p, prefix)?,
+            Family::ObjectMass | Family::ObjectFriction => self.object_physics(p, prefix)?,
         };
         Ok(ResolvedPerturbation {
             id: p.id().to_string(),
@@ -766,3 +790,5 @@ fn check_png(path: &std::path::Path) -> Result<(), String> {
 }
 
 mod family;
+mod object;
+pub use object::{OBJECT_TEXTURE_PX, ObjectLook, ObjectLookPlan, ObjectPhysicsPlan};
