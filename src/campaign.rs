@@ -121,6 +121,40 @@ pub enum CampaignError {
         /// The monitor this run asks for.
         asked: String,
     },
+    /// A record under a job's file name is not that job's (copied in from another campaign or
+    /// task suite).
+    #[error(
+        "{} is not this job's record: its `{field}` is `{found}`, the job's is `{expected}`; \
+         move it away (the job then runs again) or use a new --out",
+        path.display()
+    )]
+    ForeignRecord {
+        /// The record.
+        path: PathBuf,
+        /// The metadata field that differs.
+        field: &'static str,
+        /// The job's value.
+        expected: String,
+        /// The record's value.
+        found: String,
+    },
+    /// A record was made under a perturbation file that has since been edited.
+    #[error(
+        "{} was recorded under perturbation `{id}` with content hash {recorded}, and the file \
+         now hashes to {now}: it was edited since; remove the records of `{id}` to rerun them \
+         under the new content, or use a new --out",
+        path.display()
+    )]
+    StalePerturbation {
+        /// The record.
+        path: PathBuf,
+        /// The perturbation id.
+        id: String,
+        /// The hash the record stores.
+        recorded: String,
+        /// The hash of the file now.
+        now: String,
+    },
     /// A job's rollout file does not read.
     #[error("reading {} (job {stem})", path.display())]
     Record {

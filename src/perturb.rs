@@ -396,6 +396,36 @@ impl PerturbationSet {
             .ok_or_else(|| PerturbError::UnknownId(id.to_string()))
     }
 
+    /// A stable hash of what `id` means: the text of its file and, recursively, of every pool
+    /// or joint member it names (each once, in order), as 16 hex digits. A record stores it, so
+    /// a resume notices a file edited under the same id (`docs/hardening.md`, class 6).
+    pub fn content_hash(&self, id: &str) -> Result<String, PerturbError> {
+        let mut text = String::new();
+        let mut seen = BTreeSet::new();
+        self.hash_text_into(id, &mut seen, &mut text)?;
+        Ok(format!("{:016x}", crate::hash::fnv1a64_str(&text)))
+    }
+
+    fn hash_text_into(
+        &self,
+        id: &str,
+        seen: &mut BTreeSet<String>,
+        text: &mut String,
+    ) -> Result<(), PerturbError> {
+        if !seen.insert(id.to_string()) {
+            return Ok(());
+        }
+        let p = self.get(id)?;
+        // The id and the length delimit each file's text, so no two sets of files collide by
+        // concatenation.
+        text.push_str(&format!("{id}\0{}\0", p.lines.src.len()));
+        text.push_str(&p.lines.src);
+        for (member, _, _) in p.member_refs() {
+            self.hash_text_into(&member, seen, text)?;
+        }
+        Ok(())
+    }
+
     /// Every perturbation, sorted by id.
     pub fn iter(&self) -> impl Iterator<Item = &Perturbation> {
         self.by_id.values()

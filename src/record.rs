@@ -152,6 +152,11 @@ pub struct RolloutMeta {
     /// Ids of the perturbations applied; empty for a source episode.
     #[serde(default)]
     pub perturbation_ids: Vec<String>,
+    /// [`crate::perturb::PerturbationSet::content_hash`] of the perturbation the episode ran
+    /// under, so a resume notices a file edited under the same id; absent for a source episode
+    /// and in records that predate it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub perturbation_hash: Option<String>,
     /// The trainer's condition label (`source`, `lighting/warm_dim`, `language/passive`, …);
     /// empty in records that predate it.
     #[serde(default)]
@@ -661,6 +666,7 @@ mod tests {
             seed: 7,
             prompt: "pick up the black bowl".into(),
             perturbation_ids: vec![],
+            perturbation_hash: None,
             condition: String::new(),
             split: "train".into(),
             policy_address: "scripted-noise".into(),

@@ -77,6 +77,9 @@ pub enum Termination {
     SimUnstable(String),
     /// The goal could not be evaluated.
     GoalError(String),
+    /// The goal already held once the scene settled, before any action: the task as written
+    /// is reached without acting, so the episode is refused (aborted), never a success.
+    GoalAtStart,
     /// The runtime monitor alarmed at inference `inference` (control step `step`) and the
     /// episode was stopped there (`--stop-on-alarm`).
     Stopped {
@@ -106,6 +109,9 @@ impl Termination {
             Termination::PolicyError(e) => format!("policy_error: {e}"),
             Termination::SimUnstable(e) => format!("sim_unstable: {e}"),
             Termination::GoalError(e) => format!("goal_error: {e}"),
+            Termination::GoalAtStart => "goal_at_start: the goal already holds after settling, \
+                                         before any action (check the BDDL `:init` and `:goal`)"
+                .to_string(),
             Termination::Stopped { step, inference } => {
                 format!("stopped: monitor alarm at inference {inference} (step {step})")
             }
@@ -290,6 +296,59 @@ pub(crate) fn goal_holds(scene: &Scene) -> Result<bool, GoalError> {
     goal::eval(&scene.sim, &scene.bodies, &scene.problem.goal)
 }
 
+/// Why [`goal_holds_at_start`] could not tell.
+#[derive(Debug, thiserror::Error)]
+pub enum StartCheckError {
+    /// The scene did not build.
+    #[error("building the scene of init {init}")]
+    Scene {
+        /// The init.
+        init: usize,
+        /// The builder's error.
+        source: Box<crate::scene::SceneError>,
+    },
+    /// The scene went unstable while settling.
+    #[error("settling the scene")]
+    Sim(#[source] SimError),
+    /// The goal could not be evaluated.
+    #[error("evaluating the goal")]
+    Goal(#[source] GoalError),
+}
+
+/// Settles `scene` as [`run_episode`] does and says whether its goal already holds, before any
+/// action (the episode [`Termination::GoalAtStart`] refuses).
+pub fn settled_goal_holds(scene: &mut Scene, settle_steps: usize) -> Result<bool, StartCheckError> {
+    for _ in 0..settle_steps {
+        scene
+            .sim
+            .step_action(&SETTLE_ACTION)
+            .map_err(StartCheckError::Sim)?;
+    }
+    goal_holds(scene).map_err(StartCheckError::Goal)
+}
+
+/// Builds task `name`'s scene at `init` from the bundled assets and says whether its goal holds
+/// once settled; `bddl check` reports a file for which it does.
+pub fn goal_holds_at_start(
+    library: &crate::scene::AssetLibrary,
+    name: &str,
+    problem: &crate::bddl::Problem,
+    init: usize,
+) -> Result<bool, StartCheckError> {
+    let mut scene = crate::scene::build(
+        library,
+        name,
+        problem,
+        init,
+        &crate::scene::SceneOptions::default(),
+    )
+    .map_err(|source| StartCheckError::Scene {
+        init,
+        source: Box::new(source),
+    })?;
+    settled_goal_holds(&mut scene, SETTLE_STEPS)
+}
+
 /// Runs one episode to its end. Never panics on policy or sim failure: those end `aborted`.
 pub fn run_episode(scene: &mut Scene, actor: &mut dyn Actor, cfg: &EpisodeConfig) -> Episode {
     let started = Instant::now();
@@ -312,10 +371,12 @@ fn episode_loop(
         .obj_of_interest
         .first()
         .and_then(|n| scene.bodies.get(n));
-    for _ in 0..cfg.settle_steps {
-        if let Err(e) = scene.sim.step_action(&SETTLE_ACTION) {
-            return sim_termination(e);
-        }
+    match settled_goal_holds(scene, cfg.settle_steps) {
+        Ok(false) => {}
+        Ok(true) => return Termination::GoalAtStart,
+        Err(StartCheckError::Sim(e)) => return sim_termination(e),
+        Err(StartCheckError::Goal(e)) => return Termination::GoalError(e.to_string()),
+        Err(e @ StartCheckError::Scene { .. }) => return Termination::GoalError(e.to_string()),
     }
     if let Err(e) = actor.begin(scene) {
         return Termination::PolicyError(e.to_string());

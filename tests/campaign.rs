@@ -253,3 +253,112 @@ fn bad_campaigns_are_refused_with_the_file_and_field() {
         "{err}"
     );
 }
+
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dest = to.join(e.file_name());
+        if e.file_type().unwrap().is_dir() {
+            copy_tree(&e.path(), &dest);
+        } else {
+            std::fs::copy(e.path(), dest).unwrap();
+        }
+    }
+}
+
+/// Hardening class 6: a resume reuses a record only if it is the job's own (id, task, init,
+/// split, policy) and was made under the perturbation file as it is now.
+#[test]
+fn a_resume_refuses_foreign_records_and_edited_perturbations() {
+    let tmp = tempfile::tempdir().unwrap();
+    let perts = tmp.path().join("perturbations");
+    copy_tree(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("perturbations"),
+        &perts,
+    );
+    let cfg = tmp.path().join("small.toml");
+    let small = CONFIG
+        .replace("train_inits = \"0..3\"", "train_inits = \"0..1\"")
+        .replace("cal_inits = \"4..5\"", "cal_inits = \"2..3\"")
+        .replace("[\"combined_lighting\", \"passive\"]", "[\"passive\"]")
+        .replace("inits = \"6..7\"", "inits = \"6\"")
+        .replace("[\"source\", \"camera_l2\"]", "[\"camera_l2\"]")
+        .replace("inits = \"40..41\"", "inits = \"40\"");
+    std::fs::write(&cfg, small).unwrap();
+    let dir = tmp.path().join("run");
+    let run = || {
+        safecast(
+            &[
+                "campaign",
+                cfg.to_str().unwrap(),
+                "--no-experiment",
+                "--perturbations",
+                perts.to_str().unwrap(),
+            ],
+            &dir,
+        )
+    };
+    assert_ok_log(&run());
+    let rollouts = dir.join("rollouts");
+    let before = labels(&dir);
+    assert_eq!(before.len(), 6, "{before:?}");
+    // The same files again: every record is reused.
+    let out = run();
+    assert_ok_log(&out);
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("(0 to run now"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    // Another job's record under this job's name is refused, naming the file and the field,
+    // and left as it was.
+    let own = rollouts.join("src_train__t00__i01__source.mcap");
+    let saved = std::fs::read(&own).unwrap();
+    std::fs::copy(rollouts.join("src_train__t00__i00__source.mcap"), &own).unwrap();
+    let copied = std::fs::read(&own).unwrap();
+    let out = run();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("src_train__t00__i01__source.mcap")
+            && err.contains("`id`")
+            && err.contains("not this job's record"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&own).unwrap(), copied);
+    std::fs::write(&own, saved).unwrap();
+    assert_ok_log(&run());
+
+    // Editing a perturbation file under the same id makes its records stale: refused, naming
+    // the record and the id; removing them reruns them under the new content.
+    let file = perts.join("shifts/camera_l2.toml");
+    let text = std::fs::read_to_string(&file).unwrap();
+    assert!(text.contains("level = 2"), "{text}");
+    std::fs::write(&file, text.replace("level = 2", "level = 3")).unwrap();
+    let out = run();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let stale = "eval__t00__i40__camera_l2.mcap";
+    assert!(
+        err.contains(stale) && err.contains("`camera_l2`") && err.contains("edited"),
+        "{err}"
+    );
+    std::fs::remove_file(rollouts.join(stale)).unwrap();
+    let out = run();
+    assert_ok_log(&out);
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("(1 to run now"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let after = labels(&dir);
+    assert_eq!(after.len(), 6);
+    // The source and contrast records were reused untouched.
+    for (name, label) in &before {
+        if !name.contains("camera_l2") {
+            assert_eq!(after.get(name), Some(label), "{name}");
+        }
+    }
+}

@@ -567,3 +567,106 @@ fn sizes_that_cannot_fit_are_refused_with_the_estimate_and_the_limit() {
         .unwrap();
     assert_error(&o, &["`hidden_units`", "GiB", "the limit is 32 GiB"]);
 }
+
+/// Class 9: a goal that already holds in the initial state is reported by `bddl check` and
+/// refused by a rollout (aborted, `goal_at_start`), never counted a success.
+#[test]
+fn a_goal_that_holds_at_the_start_is_reported_and_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let name = "pick_up_the_black_bowl_between_the_plate_and_the_ramekin_and_place_it_on_the_plate";
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("bddl/libero_spatial")
+        .join(format!("{name}.bddl"));
+    let src = std::fs::read_to_string(&shipped).unwrap();
+    let trivial = src.replace(
+        "(On akita_black_bowl_1 main_table_between_plate_ramekin_region)",
+        "(On akita_black_bowl_1 plate_1)",
+    );
+    assert_ne!(trivial, src);
+    let suite = tmp.path().join("suite");
+    std::fs::create_dir_all(&suite).unwrap();
+    let file = suite.join(format!("{name}.bddl"));
+    std::fs::write(&file, &trivial).unwrap();
+    std::fs::write(suite.join("order.txt"), format!("{name}.bddl\n")).unwrap();
+
+    let o = safecast()
+        .args(["bddl", "check"])
+        .arg(&shipped)
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains(&format!("{}: ok", shipped.display())), "{out}");
+    assert!(
+        out.contains(&format!(
+            "{}: `:goal` already holds at init 0",
+            file.display()
+        )),
+        "{out}"
+    );
+    // Parsing alone (`--inits 0`) does not look at the scene.
+    let o = safecast()
+        .args(["bddl", "check", "--inits", "0"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+
+    let rollouts = tmp.path().join("rollouts");
+    let o = safecast()
+        .args(["rollout", "--task", "0", "--init", "0", "--suite"])
+        .arg(&suite)
+        .arg("--out")
+        .arg(&rollouts)
+        .output()
+        .unwrap();
+    assert_ok(&o);
+    let files = safecast::record::list_rollouts(&rollouts).unwrap();
+    assert_eq!(files.len(), 1);
+    let rec = safecast::record::read_rollout(&files[0]).unwrap();
+    assert_eq!(rec.meta.label, safecast::record::Label::Aborted);
+    assert_eq!(rec.meta.steps, 0);
+    assert!(
+        rec.meta.termination.starts_with("goal_at_start"),
+        "{}",
+        rec.meta.termination
+    );
+}
+
+/// Class 10: a frame larger than the 512 px default buffer, up to `--size`'s 1024 px limit,
+/// is rendered at the size asked (the scene's offscreen buffer is sized to it), not refused
+/// with MuJoCo's framebuffer error; above the limit it is a usage error naming the flag.
+#[test]
+fn render_sizes_up_to_the_limit_are_rendered() {
+    let tmp = tempfile::tempdir().unwrap();
+    for size in [700u32, 1024] {
+        let out = tmp.path().join(format!("f{size}.png"));
+        let o = safecast()
+            .args([
+                "render",
+                "--task",
+                "0",
+                "--size",
+                &size.to_string(),
+                "--out",
+            ])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert_ok(&o);
+        let img = image::open(&out).unwrap().to_rgb8();
+        assert_eq!(img.dimensions(), (size, size));
+        let first = img.get_pixel(0, 0);
+        assert!(
+            img.pixels().any(|p| p != first),
+            "a {size} px frame of one colour"
+        );
+    }
+    let o = safecast()
+        .args(["render", "--task", "0", "--size", "1025", "--out"])
+        .arg(tmp.path().join("x.png"))
+        .output()
+        .unwrap();
+    assert_error(&o, &["--size"]);
+}

@@ -269,6 +269,7 @@ fn openpi_client_through_the_monitor() {
             seed: 0,
             prompt: "pick up the black bowl".into(),
             perturbation_ids: vec![],
+            perturbation_hash: None,
             condition: "source".into(),
             split: "eval".into(),
             policy_address: mon.url.clone(),

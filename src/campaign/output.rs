@@ -160,6 +160,76 @@ pub fn check_monitor(
     })
 }
 
+/// What a job's record must say about itself to be reused by a resume.
+#[derive(Debug, Clone, Copy)]
+pub struct JobIdentity<'a> {
+    /// The job.
+    pub job: &'a Job,
+    /// The task's name in the campaign's suite.
+    pub task: &'a str,
+    /// The content hash of the job's perturbation now (`None` for a source job).
+    pub perturbation_hash: Option<&'a str>,
+    /// The policy address the records must name; `None` when a campaign-started server picks
+    /// its port per run, so the address cannot be compared.
+    pub policy: Option<&'a str>,
+}
+
+/// Checks that the record at `path` is the one `want`'s job would write: its id (the job's
+/// stem), task, init, split and policy, and, when the record stores one, the content hash of
+/// its perturbation. A record copied in from elsewhere, or made under a perturbation file
+/// since edited, is refused, naming the file and the field; nothing is overwritten.
+pub fn check_identity(
+    path: &Path,
+    rec: &RolloutRecord,
+    want: &JobIdentity<'_>,
+) -> Result<(), CampaignError> {
+    let m = &rec.meta;
+    let foreign = |field: &'static str, expected: String, found: String| {
+        Err(CampaignError::ForeignRecord {
+            path: path.to_path_buf(),
+            field,
+            expected,
+            found,
+        })
+    };
+    let stem = want.job.stem();
+    if m.id != stem {
+        return foreign("id", stem, m.id.clone());
+    }
+    if m.task != want.task {
+        return foreign("task", want.task.to_string(), m.task.clone());
+    }
+    if m.init as usize != want.job.init {
+        return foreign("init", want.job.init.to_string(), m.init.to_string());
+    }
+    if m.split != want.job.stage.as_str() {
+        return foreign(
+            "split",
+            want.job.stage.as_str().to_string(),
+            m.split.clone(),
+        );
+    }
+    if let Some(policy) = want.policy
+        && m.policy_address != policy
+    {
+        return foreign(
+            "policy_address",
+            policy.to_string(),
+            m.policy_address.clone(),
+        );
+    }
+    match (want.perturbation_hash, m.perturbation_hash.as_deref()) {
+        (Some(now), Some(then)) if now != then => Err(CampaignError::StalePerturbation {
+            path: path.to_path_buf(),
+            id: want.job.perturbation.clone().unwrap_or_default(),
+            recorded: then.to_string(),
+            now: now.to_string(),
+        }),
+        (None, Some(then)) => foreign("perturbation_hash", "none".to_string(), then.to_string()),
+        _ => Ok(()),
+    }
+}
+
 /// The monitor's outcomes per stage and overall, as text lines and as JSON.
 pub fn monitor_summary(
     jobs: &[Job],

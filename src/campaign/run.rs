@@ -20,8 +20,8 @@ use serde_json::json;
 
 use super::lock::CampaignLock;
 use super::output::{
-    Counts, DETECTOR_ALPHA, check_monitor, conditions_table, detector_table, monitor_summary,
-    stages_text, write_rejection,
+    Counts, DETECTOR_ALPHA, JobIdentity, check_identity, check_monitor, conditions_table,
+    detector_table, monitor_summary, stages_text, write_rejection,
 };
 use super::server::{PORT_PLACEHOLDER, PolicyServerProcess};
 use super::{CampaignConfig, CampaignError, Candidate, Job, Shard, Stage, Verdict, reject};
@@ -394,7 +394,13 @@ fn rollout_stage(
     ctx: &RunContext<'_>,
     reporter: &mut dyn Reporter,
 ) -> Result<(), CampaignError> {
-    let Resolved { cfg, jobs, .. } = &plan.campaign;
+    let Resolved {
+        cfg,
+        jobs,
+        reg,
+        set,
+        ..
+    } = &plan.campaign;
     let shard = plan.shard;
     if shard.is_none_or(|s| s.index == 0) {
         write_sheets(&plan.campaign, ctx, reporter)?;
@@ -408,7 +414,16 @@ fn rollout_stage(
         let path = record_path(&rollouts, job);
         match crate::record::read_rollout(&path) {
             Ok(rec) if rec.meta.label != Label::Aborted => {
-                check_monitor(&path, &rec, plan.monitor.as_ref())?
+                check_monitor(&path, &rec, plan.monitor.as_ref())?;
+                let hash = job.perturbation.as_deref().map(|id| set.content_hash(id));
+                let hash = hash.transpose()?;
+                let identity = JobIdentity {
+                    job,
+                    task: &reg.tasks[job.task].name,
+                    perturbation_hash: hash.as_deref(),
+                    policy: plan.policy_server.is_none().then_some(cfg.policy.as_str()),
+                };
+                check_identity(&path, &rec, &identity)?;
             }
             _ => todo.push(job),
         }

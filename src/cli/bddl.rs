@@ -16,22 +16,28 @@ pub struct Args {
 /// The subcommands of `safecast bddl`.
 #[derive(Debug, clap::Subcommand)]
 pub enum BddlCommand {
-    /// Parse and validate BDDL files; prints `FILE: ok` or the error, exits 1 if any fails.
+    /// Parse and validate BDDL files, then build each one's scene at the first `--inits` inits
+    /// and check that its goal does not already hold once settled; prints `FILE: ok` or the
+    /// problem, exits 1 if any file fails.
     Check {
         /// Files to check.
         #[arg(required = true)]
         files: Vec<PathBuf>,
+        /// Inits whose settled scene must not already satisfy the goal (0: parse only).
+        #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(0..=50))]
+        inits: u16,
     },
 }
 
 /// Runs `safecast bddl`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.command {
-        BddlCommand::Check { files } => check(&files),
+        BddlCommand::Check { files, inits } => check(&files, usize::from(inits)),
     }
 }
 
-fn check(files: &[PathBuf]) -> anyhow::Result<Outcome> {
+fn check(files: &[PathBuf], inits: usize) -> anyhow::Result<Outcome> {
+    let library = crate::scene::AssetLibrary::bundled();
     let mut failed = 0usize;
     for file in files {
         let src = match crate::task::read_bddl(file) {
@@ -42,10 +48,18 @@ fn check(files: &[PathBuf]) -> anyhow::Result<Outcome> {
                 continue;
             }
         };
-        match bddl::parse(&src, file) {
-            Ok(_) => println!("{}: ok", file.display()),
+        let problem = match bddl::parse(&src, file) {
+            Ok(p) => p,
             Err(e) => {
                 println!("{e}");
+                failed += 1;
+                continue;
+            }
+        };
+        match start_problem(&library, file, &problem, inits) {
+            None => println!("{}: ok", file.display()),
+            Some(problem) => {
+                println!("{}: {problem}", file.display());
                 failed += 1;
             }
         }
@@ -56,4 +70,32 @@ fn check(files: &[PathBuf]) -> anyhow::Result<Outcome> {
     } else {
         Ok(Outcome::Ok)
     }
+}
+
+/// The first init (of `0..inits`) whose settled scene already satisfies the goal, or whose
+/// scene cannot be built or settled, as a message.
+fn start_problem(
+    library: &crate::scene::AssetLibrary,
+    file: &std::path::Path,
+    problem: &bddl::Problem,
+    inits: usize,
+) -> Option<String> {
+    let name = file
+        .file_stem()
+        .map_or_else(|| "task".to_string(), |s| s.to_string_lossy().into_owned());
+    for init in 0..inits {
+        match crate::rollout::goal_holds_at_start(library, &name, problem, init) {
+            Ok(false) => {}
+            Ok(true) => {
+                return Some(format!(
+                    "`:goal` already holds at init {init} once the scene settles, before any \
+                     action; a rollout refuses such an episode (termination `goal_at_start`)"
+                ));
+            }
+            Err(e) => {
+                return Some(format!("init {init}: {}", crate::record::error_chain(&e)));
+            }
+        }
+    }
+    None
 }

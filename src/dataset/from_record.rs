@@ -225,6 +225,7 @@ mod tests {
                 seed: 1,
                 prompt: "p".into(),
                 perturbation_ids: vec!["lighting/warm_dim".into()],
+                perturbation_hash: None,
                 condition: String::new(),
                 split: "src_cal".into(),
                 policy_address: "reference".into(),

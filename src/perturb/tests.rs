@@ -165,6 +165,41 @@ fn pool_cycles_are_errors() {
     assert!(matches!(set.expand("a"), Err(PerturbError::PoolCycle(..))));
 }
 
+#[test]
+fn content_hashes_follow_the_files_and_their_members() {
+    let set_of = |warm: &str| {
+        let mut set = PerturbationSet::default();
+        let pool = "id = \"p\"\nfamily = \"pool\"\n[pool]\nmembers = [\"w\"]\n";
+        set.insert(parse_perturbation(pool, Path::new("p.toml")).unwrap())
+            .unwrap();
+        set.insert(parse_perturbation(warm, Path::new("w.toml")).unwrap())
+            .unwrap();
+        set
+    };
+    let warm = "id = \"w\"\nfamily = \"lighting\"\n[lighting]\n\
+                headlight = { ambient = [0.1, 0.1, 0.1], diffuse = [0.6, 0.6, 0.6] }\n";
+    let edited = warm.replace("0.6", "0.5");
+    let (a, b) = (set_of(warm), set_of(&edited));
+    assert_eq!(
+        a.content_hash("w").unwrap(),
+        set_of(warm).content_hash("w").unwrap()
+    );
+    assert_eq!(a.content_hash("w").unwrap().len(), 16);
+    assert_ne!(a.content_hash("w").unwrap(), b.content_hash("w").unwrap());
+    // A pool's hash covers its members' files, and differs from the member's own.
+    assert_ne!(a.content_hash("p").unwrap(), b.content_hash("p").unwrap());
+    assert_ne!(a.content_hash("p").unwrap(), a.content_hash("w").unwrap());
+    assert!(matches!(
+        a.content_hash("nope"),
+        Err(PerturbError::UnknownId(_))
+    ));
+    let shipped = shipped();
+    assert_ne!(
+        shipped.content_hash("warm_dim").unwrap(),
+        shipped.content_hash("cool_bright").unwrap()
+    );
+}
+
 /// Resolves every shipped single perturbation for every task and a few inits.
 fn all_plans() -> Vec<(String, Family, usize, ResolvedPerturbation)> {
     let set = shipped();

@@ -65,6 +65,7 @@ mod tests {
             seed: 2,
             prompt: "p".into(),
             perturbation_ids: vec![],
+            perturbation_hash: None,
             condition: "source".into(),
             split: "eval".into(),
             policy_address: "reference".into(),

@@ -381,6 +381,13 @@ fn run_watched(
     }
 }
 
+/// The content hash of the job's perturbation, as its record stores it (`None` for a source
+/// job, or when the perturbation is unknown: that job is aborted before it begins).
+pub fn perturbation_hash(plan: &BatchPlan, job: &BatchJob<'_>) -> Option<String> {
+    let id = job.perturbation.as_ref()?;
+    plan.perturb.as_ref()?.set.content_hash(id).ok()
+}
+
 /// Runs one job and writes its record.
 pub fn run_job(library: &AssetLibrary, job: &BatchJob<'_>, plan: &BatchPlan) -> EpisodeResult {
     let prepared = prepare_job(library, job, plan);
@@ -435,6 +442,7 @@ pub fn run_job(library: &AssetLibrary, job: &BatchJob<'_>, plan: &BatchPlan) -> 
             seed,
             prompt,
             perturbation_ids,
+            perturbation_hash: perturbation_hash(plan, job),
             condition,
             split: job.split.clone(),
             policy_address: plan.address.clone(),

@@ -354,6 +354,7 @@ mod tests {
             seed: 0,
             prompt: "p".into(),
             perturbation_ids: vec![],
+            perturbation_hash: None,
             condition: String::new(),
             split: "eval".into(),
             policy_address: "p".into(),

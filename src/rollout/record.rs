@@ -21,6 +21,8 @@ pub struct EpisodeInfo {
     pub prompt: String,
     /// Perturbations applied to the scene, language or goal (empty for source rollouts).
     pub perturbation_ids: Vec<String>,
+    /// The content hash of the perturbation applied (`None` for a source episode).
+    pub perturbation_hash: Option<String>,
     /// The trainer's condition label (`source` for source rollouts).
     pub condition: String,
     /// Dataset split (`src_train`, `src_cal`, `cs_train`, `cs_cal`, `eval`).
@@ -52,6 +54,7 @@ pub fn rollout_meta(info: &EpisodeInfo, ep: &Episode) -> RolloutMeta {
         seed: info.seed,
         prompt: info.prompt.clone(),
         perturbation_ids: info.perturbation_ids.clone(),
+        perturbation_hash: info.perturbation_hash.clone(),
         condition: info.condition.clone(),
         split: info.split.clone(),
         policy_address: info.policy_address.clone(),
@@ -136,6 +139,7 @@ mod tests {
             seed: 9,
             prompt: "p".into(),
             perturbation_ids: vec![],
+            perturbation_hash: None,
             condition: "source".into(),
             split: "src_train".into(),
             policy_address: "ws://x".into(),
