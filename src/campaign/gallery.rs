@@ -154,12 +154,14 @@ fn spread(n: usize, k: usize) -> Vec<usize> {
 }
 
 /// Scores every record with the detector and keeps up to `per_kind` of each kind per family,
-/// spread over the records' (stem) order. Records that cannot be scored are skipped, each
-/// with a line in the returned notes.
+/// spread over the records' (stem) order, and at most `max_clips` in all (0: no limit): the
+/// first of every (family, kind) before any second one ([`round_robin`]). Records that cannot
+/// be scored are skipped, each with a line in the returned notes.
 pub fn pick(
     det: &Detector,
     records: impl IntoIterator<Item = RolloutRecord>,
     per_kind: usize,
+    max_clips: usize,
 ) -> (Picks, Vec<String>) {
     let mut notes = Vec::new();
     let mut by: BTreeMap<(String, Kind), Vec<Pick>> = BTreeMap::new();
@@ -201,18 +203,45 @@ pub fn pick(
             });
     }
     let mut out = Picks::default();
+    let mut groups = Vec::new();
     for (key, mut v) in by {
         v.sort_by(|a, b| a.stem.cmp(&b.stem));
         out.available.insert(key, v.len());
         let keep = spread(v.len(), per_kind);
-        out.picks.extend(
+        groups.push(
             v.into_iter()
                 .enumerate()
                 .filter(|(i, _)| keep.contains(i))
-                .map(|(_, p)| p),
+                .map(|(_, p)| p)
+                .collect::<Vec<_>>(),
         );
     }
+    let sizes: Vec<usize> = groups.iter().map(Vec::len).collect();
+    let take = round_robin(&sizes, max_clips);
+    for (group, n) in groups.into_iter().zip(take) {
+        out.picks.extend(group.into_iter().take(n));
+    }
     (out, notes)
+}
+
+/// How many of each group to keep so that at most `budget` are kept in all (0: all of them):
+/// one of every group in turn, then a second of every group that has one, and so on.
+pub fn round_robin(sizes: &[usize], budget: usize) -> Vec<usize> {
+    let total: usize = sizes.iter().sum();
+    if budget == 0 || total <= budget {
+        return sizes.to_vec();
+    }
+    let mut take = vec![0; sizes.len()];
+    let mut left = budget;
+    while left > 0 {
+        for (t, &n) in take.iter_mut().zip(sizes) {
+            if left > 0 && *t < n {
+                *t += 1;
+                left -= 1;
+            }
+        }
+    }
+    take
 }
 
 /// The moments of a record with frames: the chosen cameras at every frame step, each with its
@@ -449,6 +478,16 @@ fn replay_record(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_clip_budget_takes_one_of_every_group_first() {
+        assert_eq!(round_robin(&[2, 2, 1], 0), vec![2, 2, 1]);
+        assert_eq!(round_robin(&[2, 2, 1], 9), vec![2, 2, 1]);
+        assert_eq!(round_robin(&[2, 2, 1], 3), vec![1, 1, 1]);
+        assert_eq!(round_robin(&[2, 2, 1], 4), vec![2, 1, 1]);
+        assert_eq!(round_robin(&[2, 0, 2], 3), vec![2, 0, 1]);
+        assert_eq!(round_robin(&[3, 3], 5).iter().sum::<usize>(), 5);
+    }
 
     #[test]
     fn kinds_and_families() {

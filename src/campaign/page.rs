@@ -22,7 +22,7 @@ use crate::record::{Label, RolloutMeta};
 use crate::report::html::{self, RateCell, Section, escape};
 use crate::scene::AssetLibrary;
 
-pub use show::PageOptions;
+pub use show::{DEFAULT_MAX_CLIPS, PageOptions};
 
 /// Page errors: the page could not be written at all.
 #[derive(Debug, thiserror::Error)]

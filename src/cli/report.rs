@@ -17,6 +17,9 @@ pub struct Args {
     /// Episodes shown per kind (failures caught, failures missed, false alarms) and family.
     #[arg(long, default_value_t = 2)]
     pub per_kind: usize,
+    /// Most clips in the gallery, one of every family and kind first (0: no limit).
+    #[arg(long, default_value_t = crate::campaign::page::DEFAULT_MAX_CLIPS)]
+    pub max_clips: usize,
     /// Cameras in the gallery's clips.
     #[arg(long, value_enum, default_value_t = CameraChoice::Both)]
     pub camera: CameraChoice,
@@ -48,6 +51,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     };
     let opts = PageOptions {
         per_kind: args.per_kind,
+        max_clips: args.max_clips,
         cameras: args.camera,
         workers: args.jobs.workers(),
         ..PageOptions::default()

@@ -15,11 +15,16 @@ use crate::record::RolloutRecord;
 use crate::report::html::{Section, escape};
 use crate::report::video::{Layout, encode_png, score_strip};
 
+/// The gallery's default clip budget: about 50 s of replays on 2 cores (`docs/report.md`).
+pub const DEFAULT_MAX_CLIPS: usize = 48;
+
 /// How the gallery is made.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PageOptions {
     /// Episodes of each kind (caught, missed, false alarm) per family.
     pub per_kind: usize,
+    /// Most clips in the gallery (0: no limit); one of every family and kind comes first.
+    pub max_clips: usize,
     /// The clips' layout.
     pub layout: Layout,
     /// Which cameras the clips show.
@@ -32,6 +37,7 @@ impl Default for PageOptions {
     fn default() -> Self {
         Self {
             per_kind: 2,
+            max_clips: DEFAULT_MAX_CLIPS,
             layout: Layout::default(),
             cameras: CameraChoice::Both,
             workers: crate::rollout::batch::worker_count(None),
@@ -112,7 +118,7 @@ pub fn gallery(
             .map_err(|err| tracing::warn!("{err}"))
             .ok()
     });
-    let (picks, pick_notes) = pick(&det, records, opts.per_kind);
+    let (picks, pick_notes) = pick(&det, records, opts.per_kind, opts.max_clips);
     notes.extend(pick_notes);
     let gallery_dir = dir.join("report").join("gallery");
     clear_clips(&gallery_dir)?;

@@ -24,6 +24,9 @@ pub struct Args {
     /// Episodes per kind and family in the gallery.
     #[arg(long, default_value_t = 2)]
     pub per_kind: usize,
+    /// Most clips in the gallery, one of every family and kind first (0: no limit).
+    #[arg(long, default_value_t = crate::campaign::page::DEFAULT_MAX_CLIPS)]
+    pub max_clips: usize,
     /// The `--jobs` worker count.
     #[command(flatten)]
     pub jobs: super::super::flags::Jobs,
@@ -87,6 +90,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     };
     let opts = PageOptions {
         per_kind: args.per_kind,
+        max_clips: args.max_clips,
         workers: args.jobs.workers(),
         ..PageOptions::default()
     };
