@@ -311,6 +311,15 @@ fn sweep(
         bar.inc(1)
     })?;
     bar.finish_and_clear();
+    // The source column is the expert on the same scene without the distractors, which is
+    // only run when distractors are placed; other families show `–` there.
+    let source = |distractors: usize, n: usize| {
+        if distractors == 0 {
+            "–".to_string()
+        } else {
+            n.to_string()
+        }
+    };
     println!("| task | cases | distractors | violations | expert success | source success |");
     println!("|---:|---:|---:|---:|---:|---:|");
     let rows = sweep::table(&out);
@@ -324,7 +333,7 @@ fn sweep(
             r.violations,
             r.success,
             100.0 * r.success as f64 / r.cases.max(1) as f64,
-            r.nominal_success
+            source(r.distractors, r.nominal_success)
         );
         total.cases += r.cases;
         total.distractors += r.distractors;
@@ -339,7 +348,7 @@ fn sweep(
         total.violations,
         total.success,
         100.0 * total.success as f64 / total.cases.max(1) as f64,
-        total.nominal_success
+        source(total.distractors, total.nominal_success)
     );
     let mut causes: std::collections::BTreeMap<(String, &str), usize> = Default::default();
     for c in out.iter().filter(|c| !c.success) {
