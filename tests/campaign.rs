@@ -254,26 +254,13 @@ fn bad_campaigns_are_refused_with_the_file_and_field() {
     );
 }
 
-fn copy_tree(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let dest = to.join(e.file_name());
-        if e.file_type().unwrap().is_dir() {
-            copy_tree(&e.path(), &dest);
-        } else {
-            std::fs::copy(e.path(), dest).unwrap();
-        }
-    }
-}
-
 /// Hardening class 6: a resume reuses a record only if it is the job's own (id, task, init,
 /// split, policy) and was made under the perturbation file as it is now.
 #[test]
 fn a_resume_refuses_foreign_records_and_edited_perturbations() {
     let tmp = tempfile::tempdir().unwrap();
     let perts = tmp.path().join("perturbations");
-    copy_tree(
+    common::copy_tree(
         &Path::new(env!("CARGO_MANIFEST_DIR")).join("perturbations"),
         &perts,
     );

@@ -51,14 +51,6 @@ fn edit_json(path: &Path, edit: impl FnOnce(&mut Value)) {
     std::fs::write(path, serde_json::to_string_pretty(&v).unwrap()).unwrap();
 }
 
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-    }
-}
-
 fn score(det: &Path, input: &Path) -> Output {
     safecast()
         .args(["detector", "score", "--detector"])
@@ -125,7 +117,7 @@ fn claimed_sizes_are_checked_against_the_bytes_present() {
     ];
     for (field, value, named) in cases {
         let bad = tmp.path().join(format!("bad-{field}-{value}"));
-        copy_dir(&data, &bad);
+        common::copy_tree(&data, &bad);
         edit_json(&bad.join("manifest.json"), |m| {
             if field == "hidden_dim" {
                 m["hidden_dim"] = value.clone();
@@ -178,7 +170,7 @@ fn a_nonsensical_detector_is_refused_by_every_verb_that_loads_it() {
     ];
     for (i, (field, value)) in cases.into_iter().enumerate() {
         let bad = tmp.path().join(format!("det{i}"));
-        copy_dir(&det, &bad);
+        common::copy_tree(&det, &bad);
         edit_json(&bad.join("detector.json"), |d| {
             d[field] = value.clone();
             if field == "band_sigma" {
