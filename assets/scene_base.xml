@@ -71,16 +71,12 @@
     <!-- SAFECAST:WORLDBODY -->
   </worldbody>
 
-  <!-- Gripper coupling of the panda fragment (the robot is always present, name fixed "panda"). -->
+  <!-- The robot fragment's gripper coupling (its tendon and equality sections). -->
   <tendon>
-    <fixed name="panda_split">
-      <joint joint="panda_finger_joint1" coef="0.5"/>
-      <joint joint="panda_finger_joint2" coef="0.5"/>
-    </fixed>
+    <!-- SAFECAST:TENDONS -->
   </tendon>
   <equality>
-    <joint name="panda_finger_couple" joint1="panda_finger_joint1" joint2="panda_finger_joint2"
-           solref="0.005 1" solimp="0.95 0.99 0.001"/>
+    <!-- SAFECAST:EQUALITIES -->
   </equality>
 
   <actuator>

@@ -218,6 +218,43 @@ pub fn present(dir: &Path, names: &[&str]) -> Option<String> {
     (!found.is_empty()).then(|| found.join(", "))
 }
 
+/// Byte offsets of line starts, to turn spans into 1-based line:col.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct LineIndex {
+    starts: Vec<usize>,
+    src: String,
+}
+
+impl LineIndex {
+    /// Indexes `src`.
+    pub fn new(src: &str) -> LineIndex {
+        let mut starts = vec![0];
+        starts.extend(src.match_indices('\n').map(|(i, _)| i + 1));
+        LineIndex {
+            starts,
+            src: src.to_string(),
+        }
+    }
+
+    /// The indexed text.
+    pub fn text(&self) -> &str {
+        &self.src
+    }
+
+    /// 1-based line and column (in characters) of a byte offset.
+    pub fn line_col(&self, offset: usize) -> (usize, usize) {
+        let line = self.starts.partition_point(|&s| s <= offset).max(1);
+        let start = self.starts[line - 1];
+        let end = offset.min(self.src.len()).max(start);
+        let col = self
+            .src
+            .get(start..end)
+            .map_or(end - start, |s| s.chars().count())
+            + 1;
+        (line, col)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,8 +1,8 @@
 //! safecast: contrast sets for VLA failure detectors.
 //!
 //! The modules are layered along the pipeline ([`LAYERS`], leaves first): shared types and the
-//! stable hash, then the building blocks (`bddl`, `sim`, `render`, `dtw`, `conformal`), then the
-//! stages that compose them (`task` → `scene` → `perturb` → `policy` → `record` → `rollout` →
+//! stable hash, then the building blocks (`mjcf`, `bddl`, `sim`, `render`, `dtw`, `conformal`), then the
+//! stages that compose them (`task` → `robot` → `scene` → `perturb` → `policy` → `record` → `rollout` →
 //! `dataset` → `probe` → `eval` → `detector` → `report` → `campaign`), then `monitor`, `demos`
 //! and the CLI. A module uses only modules before it; `tests/layers.rs` checks that on the
 //! sources.
@@ -28,6 +28,7 @@ pub mod eval;
 pub mod files;
 pub mod font;
 pub mod hash;
+pub mod mjcf;
 pub mod monitor;
 pub mod perturb;
 pub mod policy;
@@ -35,6 +36,7 @@ pub mod probe;
 pub mod record;
 pub mod render;
 pub mod report;
+pub mod robot;
 pub mod rollout;
 pub mod scene;
 pub mod sim;
@@ -48,12 +50,14 @@ pub const LAYERS: &[&str] = &[
     "hash",
     "font",
     "files",
+    "mjcf",
     "bddl",
     "sim",
     "render",
     "dtw",
     "conformal",
     "task",
+    "robot",
     "scene",
     "perturb",
     "policy",

@@ -74,37 +74,7 @@ pub enum PerturbError {
     PoolCycle(String, String),
 }
 
-/// Byte offsets of line starts, to turn spans into 1-based line:col.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct LineIndex {
-    starts: Vec<usize>,
-    src: String,
-}
-
-impl LineIndex {
-    /// Indexes `src`.
-    pub fn new(src: &str) -> LineIndex {
-        let mut starts = vec![0];
-        starts.extend(src.match_indices('\n').map(|(i, _)| i + 1));
-        LineIndex {
-            starts,
-            src: src.to_string(),
-        }
-    }
-
-    /// 1-based line and column (in characters) of a byte offset.
-    pub fn line_col(&self, offset: usize) -> (usize, usize) {
-        let line = self.starts.partition_point(|&s| s <= offset).max(1);
-        let start = self.starts[line - 1];
-        let end = offset.min(self.src.len()).max(start);
-        let col = self
-            .src
-            .get(start..end)
-            .map_or(end - start, |s| s.chars().count())
-            + 1;
-        (line, col)
-    }
-}
+pub use crate::files::LineIndex;
 
 /// A parsed perturbation file.
 #[derive(Debug, Clone, PartialEq)]
@@ -418,8 +388,8 @@ impl PerturbationSet {
         let p = self.get(id)?;
         // The id and the length delimit each file's text, so no two sets of files collide by
         // concatenation.
-        text.push_str(&format!("{id}\0{}\0", p.lines.src.len()));
-        text.push_str(&p.lines.src);
+        text.push_str(&format!("{id}\0{}\0", p.lines.text().len()));
+        text.push_str(p.lines.text());
         for (member, _, _) in p.member_refs() {
             self.hash_text_into(&member, seen, text)?;
         }

@@ -2,6 +2,7 @@
 
 #![warn(missing_docs)]
 
+pub mod arm;
 pub mod build;
 pub mod camera;
 pub mod compose;
@@ -59,6 +60,19 @@ pub enum SceneError {
     Edit {
         /// What went wrong.
         what: String,
+    },
+    /// The home-pose search of a robot from a URDF did not reach the Panda's tool pose.
+    #[error(
+        "robot `{robot}`: the home search stopped {pos_err_m:.4} m and {rot_err_rad:.4} rad from \
+         the Panda's home tool pose (set home_qpos to a seed nearer it, or home_search = false)"
+    )]
+    HomeSearch {
+        /// The robot's name.
+        robot: String,
+        /// Residual position error, metres.
+        pos_err_m: f64,
+        /// Residual orientation error, radians.
+        rot_err_rad: f64,
     },
     /// The simulation layer failed; holds its message.
     #[error("simulation: {0}")]

@@ -1,4 +1,6 @@
-//! MuJoCo simulation of a composed scene: the Panda arm, its controller and the objects.
+//! MuJoCo simulation of a composed scene: the arm (the bundled Panda, or one made from a URDF
+//! by `crate::robot`), its controller and the objects. The arm is found by the names in an
+//! [`ArmSpec`].
 //!
 //! Actions follow LIBERO: 7-D `[Δpos (3), Δaxis-angle (3), gripper]` at 20 Hz, where ±1
 //! maps to ±0.05 m and ±0.5 rad, and the gripper input is −1 open, +1 close. Each action
@@ -15,7 +17,7 @@ use mujoco_rs::mujoco_c::mjtWarning;
 use mujoco_rs::prelude::{MjData, MjModel, MjtObjBase};
 use nalgebra::{SMatrix, UnitQuaternion, Vector3};
 
-use controller::{ARM_DOF, ControllerGains, dls_step, quat_from_mat, rotation_error};
+use controller::{ControllerGains, MAX_ARM_DOF, dls_step, quat_from_mat, rotation_error};
 
 /// Physics substeps per control step.
 pub const SUBSTEPS: usize = 25;
@@ -28,7 +30,7 @@ pub const MAX_DROT_RAD: f64 = 0.5;
 /// Finger opening (per finger) of a fully open gripper.
 pub const FINGER_OPEN_M: f64 = 0.04;
 /// The Panda's home pose: its initial joints (rad, LIBERO, SPEC §2). The one definition.
-pub const PANDA_INIT_QPOS: [f64; ARM_DOF] = [
+pub const PANDA_INIT_QPOS: [f64; 7] = [
     0.0,
     -0.161,
     0.0,
@@ -74,6 +76,22 @@ pub enum SimError {
         /// What was detected.
         what: String,
     },
+    /// A joint vector for the arm has the wrong length.
+    #[error("the arm has {expected} joints but {got} joint values were given")]
+    ArmLength {
+        /// The arm's joint count.
+        expected: usize,
+        /// The values given.
+        got: usize,
+    },
+    /// The arm spec names more joints than the controller handles.
+    #[error("the arm has {got} joints; at most {max} are supported")]
+    TooManyJoints {
+        /// Joints named.
+        got: usize,
+        /// The limit ([`MAX_ARM_DOF`]).
+        max: usize,
+    },
     /// The body was expected to have a free joint (a movable object) but has none.
     #[error("body `{name}` has no free joint")]
     NotFree {
@@ -82,15 +100,121 @@ pub enum SimError {
     },
 }
 
-/// Indices of the arm in the compiled model.
+/// The names by which [`Sim`] finds the arm in a compiled model, and its home pose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmSpec {
+    /// Arm joints, base to flange (at most [`MAX_ARM_DOF`]).
+    pub joints: Vec<String>,
+    /// The position actuator of each arm joint, in the same order.
+    pub actuators: Vec<String>,
+    /// The two finger slide joints; each one's position is that finger's opening in metres.
+    pub fingers: [String; 2],
+    /// The gripper actuator: control = commanded opening per finger, in `[0, finger_open_m]`.
+    pub gripper_actuator: String,
+    /// The tool centre point site.
+    pub tool_site: String,
+    /// Per-finger opening of a fully open gripper, metres.
+    pub finger_open_m: f64,
+    /// Arm joints of the home pose, radians (one per joint).
+    pub home_qpos: Vec<f64>,
+}
+
+impl ArmSpec {
+    /// The bundled MJCF Panda (`assets/robot/panda.xml`).
+    pub fn panda() -> Self {
+        Self {
+            joints: (1..=7).map(|i| format!("panda_joint{i}")).collect(),
+            actuators: (1..=7).map(|i| format!("panda_act{i}")).collect(),
+            fingers: [
+                "panda_finger_joint1".to_string(),
+                "panda_finger_joint2".to_string(),
+            ],
+            gripper_actuator: "panda_gripper".to_string(),
+            tool_site: "panda_grip_site".to_string(),
+            finger_open_m: FINGER_OPEN_M,
+            home_qpos: PANDA_INIT_QPOS.to_vec(),
+        }
+    }
+
+    /// Number of arm joints.
+    pub fn dof(&self) -> usize {
+        self.joints.len()
+    }
+}
+
+impl Default for ArmSpec {
+    fn default() -> Self {
+        Self::panda()
+    }
+}
+
+/// Indices of the arm in the compiled model; entries past `dof` are unused.
 #[derive(Debug, Clone)]
 struct ArmIndex {
-    qpos_adr: [usize; ARM_DOF],
-    dof_adr: [usize; ARM_DOF],
-    actuator: [usize; ARM_DOF],
+    dof: usize,
+    joint: [usize; MAX_ARM_DOF],
+    qpos_adr: [usize; MAX_ARM_DOF],
+    dof_adr: [usize; MAX_ARM_DOF],
+    actuator: [usize; MAX_ARM_DOF],
     gripper_actuator: usize,
     finger_qpos_adr: [usize; 2],
     grip_site: usize,
+    finger_open_m: f64,
+}
+
+impl ArmIndex {
+    fn resolve(model: &MjModel, spec: &ArmSpec) -> Result<Self, SimError> {
+        let dof = spec.dof();
+        if dof > MAX_ARM_DOF {
+            return Err(SimError::TooManyJoints {
+                got: dof,
+                max: MAX_ARM_DOF,
+            });
+        }
+        if spec.actuators.len() != dof {
+            return Err(SimError::ArmLength {
+                expected: dof,
+                got: spec.actuators.len(),
+            });
+        }
+        let mut joint_ids = [0; MAX_ARM_DOF];
+        let mut qpos_adr = [0; MAX_ARM_DOF];
+        let mut dof_adr = [0; MAX_ARM_DOF];
+        let mut actuator = [0; MAX_ARM_DOF];
+        for i in 0..dof {
+            let joint = id_of(model, MjtObjBase::mjOBJ_JOINT, "joint", &spec.joints[i])?;
+            joint_ids[i] = joint;
+            qpos_adr[i] = model.jnt_qposadr()[joint] as usize;
+            dof_adr[i] = model.jnt_dofadr()[joint] as usize;
+            actuator[i] = id_of(
+                model,
+                MjtObjBase::mjOBJ_ACTUATOR,
+                "actuator",
+                &spec.actuators[i],
+            )?;
+        }
+        let mut finger_qpos_adr = [0; 2];
+        for (adr, name) in finger_qpos_adr.iter_mut().zip(&spec.fingers) {
+            let joint = id_of(model, MjtObjBase::mjOBJ_JOINT, "joint", name)?;
+            *adr = model.jnt_qposadr()[joint] as usize;
+        }
+        Ok(Self {
+            dof,
+            joint: joint_ids,
+            qpos_adr,
+            dof_adr,
+            actuator,
+            gripper_actuator: id_of(
+                model,
+                MjtObjBase::mjOBJ_ACTUATOR,
+                "actuator",
+                &spec.gripper_actuator,
+            )?,
+            finger_qpos_adr,
+            grip_site: id_of(model, MjtObjBase::mjOBJ_SITE, "site", &spec.tool_site)?,
+            finger_open_m: spec.finger_open_m,
+        })
+    }
 }
 
 /// A running simulation.
@@ -136,62 +260,26 @@ impl Sim {
         Self::from_model(Arc::new(model))
     }
 
-    /// Wraps an already compiled model.
+    /// Wraps an already compiled model holding the bundled Panda.
     pub fn from_model(model: Arc<MjModel>) -> Result<Self, SimError> {
-        let mut qpos_adr = [0; ARM_DOF];
-        let mut dof_adr = [0; ARM_DOF];
-        let mut actuator = [0; ARM_DOF];
-        for i in 0..ARM_DOF {
-            let joint = id_of(
-                &model,
-                MjtObjBase::mjOBJ_JOINT,
-                "joint",
-                &format!("panda_joint{}", i + 1),
-            )?;
-            qpos_adr[i] = model.jnt_qposadr()[joint] as usize;
-            dof_adr[i] = model.jnt_dofadr()[joint] as usize;
-            actuator[i] = id_of(
-                &model,
-                MjtObjBase::mjOBJ_ACTUATOR,
-                "actuator",
-                &format!("panda_act{}", i + 1),
-            )?;
-        }
-        let mut finger_qpos_adr = [0; 2];
-        for (i, adr) in finger_qpos_adr.iter_mut().enumerate() {
-            let joint = id_of(
-                &model,
-                MjtObjBase::mjOBJ_JOINT,
-                "joint",
-                &format!("panda_finger_joint{}", i + 1),
-            )?;
-            *adr = model.jnt_qposadr()[joint] as usize;
-        }
-        let arm = ArmIndex {
-            qpos_adr,
-            dof_adr,
-            actuator,
-            gripper_actuator: id_of(
-                &model,
-                MjtObjBase::mjOBJ_ACTUATOR,
-                "actuator",
-                "panda_gripper",
-            )?,
-            finger_qpos_adr,
-            grip_site: id_of(&model, MjtObjBase::mjOBJ_SITE, "site", "panda_grip_site")?,
-        };
+        Self::from_model_with(model, &ArmSpec::panda())
+    }
+
+    /// Wraps a compiled model whose arm `spec` names, and puts the arm at its home pose.
+    pub fn from_model_with(model: Arc<MjModel>, spec: &ArmSpec) -> Result<Self, SimError> {
+        let arm = ArmIndex::resolve(&model, spec)?;
         let data = MjData::new(model);
         let mut sim = Self {
             data,
+            gripper_ctrl_m: arm.finger_open_m,
             arm,
             gains: ControllerGains::default(),
             target_pos_m: Vector3::zeros(),
             target_quat: UnitQuaternion::identity(),
-            gripper_ctrl_m: FINGER_OPEN_M,
             bad_qacc_count: 0,
             step_secs: 0.0,
         };
-        sim.set_arm_qpos(&PANDA_INIT_QPOS);
+        sim.set_arm_qpos(&spec.home_qpos)?;
         Ok(sim)
     }
 
@@ -221,37 +309,54 @@ impl Sim {
     }
 
     /// Sets the arm joints, zeroes velocities, opens the gripper and holds that pose.
-    pub fn set_arm_qpos(&mut self, qpos: &[f64; ARM_DOF]) {
+    pub fn set_arm_qpos(&mut self, qpos: &[f64]) -> Result<(), SimError> {
         let arm = self.arm.clone();
+        if qpos.len() != arm.dof {
+            return Err(SimError::ArmLength {
+                expected: arm.dof,
+                got: qpos.len(),
+            });
+        }
         {
             let q = self.data.qpos_mut();
-            for i in 0..ARM_DOF {
+            for i in 0..arm.dof {
                 q[arm.qpos_adr[i]] = qpos[i];
             }
             for adr in arm.finger_qpos_adr {
-                q[adr] = FINGER_OPEN_M;
+                q[adr] = arm.finger_open_m;
             }
         }
-        for i in 0..ARM_DOF {
+        for i in 0..arm.dof {
             self.data.qvel_mut()[arm.dof_adr[i]] = 0.0;
         }
         {
             let ctrl = self.data.ctrl_mut();
-            for i in 0..ARM_DOF {
+            for i in 0..arm.dof {
                 ctrl[arm.actuator[i]] = qpos[i];
             }
-            ctrl[arm.gripper_actuator] = FINGER_OPEN_M;
+            ctrl[arm.gripper_actuator] = arm.finger_open_m;
         }
-        self.gripper_ctrl_m = FINGER_OPEN_M;
+        self.gripper_ctrl_m = arm.finger_open_m;
         self.data.forward();
         self.target_pos_m = self.tool_pos_m();
         self.target_quat = self.tool_quat();
+        Ok(())
     }
 
-    /// Arm joint positions.
-    pub fn arm_qpos(&self) -> [f64; ARM_DOF] {
+    /// Number of arm joints.
+    pub fn arm_dof(&self) -> usize {
+        self.arm.dof
+    }
+
+    /// Arm joint positions (one per joint, base to flange).
+    pub fn arm_qpos(&self) -> Vec<f64> {
         let q = self.data.qpos();
-        std::array::from_fn(|i| q[self.arm.qpos_adr[i]])
+        (0..self.arm.dof).map(|i| q[self.arm.qpos_adr[i]]).collect()
+    }
+
+    /// Per-finger opening of a fully open gripper, metres.
+    pub fn finger_open_m(&self) -> f64 {
+        self.arm.finger_open_m
     }
 
     /// Finger joint positions (per-finger opening).
@@ -424,7 +529,7 @@ impl Sim {
         let drot = Vector3::new(clip(action[3]), clip(action[4]), clip(action[5])) * MAX_DROT_RAD;
         self.target_pos_m = self.tool_pos_m() + dpos;
         self.target_quat = UnitQuaternion::from_scaled_axis(drot) * self.tool_quat();
-        self.gripper_ctrl_m = FINGER_OPEN_M * (1.0 - clip(action[6])) / 2.0;
+        self.gripper_ctrl_m = self.arm.finger_open_m * (1.0 - clip(action[6])) / 2.0;
         for _ in 0..SUBSTEPS {
             self.substep()?;
         }
@@ -443,24 +548,75 @@ impl Sim {
         }
     }
 
-    fn substep(&mut self) -> Result<(), SimError> {
+    /// The arm's columns of the tool site's Jacobian (position rows, rotation rows).
+    fn arm_jacobian(&self) -> (SMatrix<f64, 3, MAX_ARM_DOF>, SMatrix<f64, 3, MAX_ARM_DOF>) {
         let (jp, jr) = self.data.jac_site(true, true, self.arm.grip_site);
         let nv = self.model().ffi().nv as usize;
-        let mut jac_pos = SMatrix::<f64, 3, ARM_DOF>::zeros();
-        let mut jac_rot = SMatrix::<f64, 3, ARM_DOF>::zeros();
+        // Columns past the arm's joint count stay zero: they add exact zeros to JJᵀ and get
+        // a zero offset, so a 6-joint arm runs the same fixed-size solve as the 7-joint Panda.
+        let mut jac_pos = SMatrix::<f64, 3, MAX_ARM_DOF>::zeros();
+        let mut jac_rot = SMatrix::<f64, 3, MAX_ARM_DOF>::zeros();
         for r in 0..3 {
-            for (c, &dof) in self.arm.dof_adr.iter().enumerate() {
+            for (c, &dof) in self.arm.dof_adr[..self.arm.dof].iter().enumerate() {
                 jac_pos[(r, c)] = jp[r * nv + dof];
                 jac_rot[(r, c)] = jr[r * nv + dof];
             }
         }
+        (jac_pos, jac_rot)
+    }
+
+    /// Joint ranges of the arm joints (`None`: unlimited), radians or metres.
+    pub fn arm_joint_ranges(&self) -> Vec<Option<(f64, f64)>> {
+        let model = self.model();
+        (0..self.arm.dof)
+            .map(|i| {
+                let j = self.arm.joint[i];
+                let r = model.jnt_range()[j];
+                model.jnt_limited()[j].then_some((r[0], r[1]))
+            })
+            .collect()
+    }
+
+    /// One kinematic damped-least-squares step of the arm toward a tool pose: the joints
+    /// move by the DLS offset (kept within their ranges) and positions are recomputed;
+    /// nothing is simulated. Returns the position (m) and rotation (rad) errors before it.
+    pub fn ik_step(&mut self, pos_m: &Vector3<f64>, quat: &UnitQuaternion<f64>) -> (f64, f64) {
+        let (jac_pos, jac_rot) = self.arm_jacobian();
+        let pos_err = pos_m - self.tool_pos_m();
+        let rot_err = rotation_error(quat, &self.tool_quat());
+        let dq = dls_step(&jac_pos, &jac_rot, &pos_err, &rot_err, &self.gains);
+        let ranges = self.arm_joint_ranges();
+        let arm = self.arm.clone();
+        let q = self.data.qpos_mut();
+        for i in 0..arm.dof {
+            let v = q[arm.qpos_adr[i]] + dq[i];
+            q[arm.qpos_adr[i]] = match ranges[i] {
+                Some((lo, hi)) => v.clamp(lo, hi),
+                None => v,
+            };
+        }
+        self.data.forward();
+        (pos_err.norm(), rot_err.norm())
+    }
+
+    fn substep(&mut self) -> Result<(), SimError> {
+        let (jac_pos, jac_rot) = self.arm_jacobian();
         let pos_err = self.target_pos_m - self.tool_pos_m();
         let rot_err = rotation_error(&self.target_quat, &self.tool_quat());
         let dq = dls_step(&jac_pos, &jac_rot, &pos_err, &rot_err, &self.gains);
-        let q = self.arm_qpos();
         let arm = &self.arm;
+        let q: [f64; MAX_ARM_DOF] = {
+            let qpos = self.data.qpos();
+            std::array::from_fn(|i| {
+                if i < arm.dof {
+                    qpos[arm.qpos_adr[i]]
+                } else {
+                    0.0
+                }
+            })
+        };
         let ctrl = self.data.ctrl_mut();
-        for i in 0..ARM_DOF {
+        for i in 0..arm.dof {
             ctrl[arm.actuator[i]] = q[i] + dq[i];
         }
         ctrl[arm.gripper_actuator] = self.gripper_ctrl_m;

@@ -1,6 +1,6 @@
 <!-- Franka Panda arm + parallel gripper, written for safecast from the SPEC 2 kinematics.
      Placeholder: {pos} = base position ("x y z", default "-0.66 0 0.912"). Name fixed: panda.
-     Needs the tendon panda_split and equality panda_finger_couple that scene_base.xml declares.
+     Its tendon and equality sections couple the fingers (spliced into scene_base.xml).
      TCP = site panda_grip_site: centre between the finger pads, z axis out of the hand (down when the
      gripper points down); the fingers close along the hand's y axis. -->
 <mujoco model="panda">
@@ -68,6 +68,16 @@
       </body>
     </body>
   </worldbody>
+  <tendon>
+    <fixed name="panda_split">
+      <joint joint="panda_finger_joint1" coef="0.5"/>
+      <joint joint="panda_finger_joint2" coef="0.5"/>
+    </fixed>
+  </tendon>
+  <equality>
+    <joint name="panda_finger_couple" joint1="panda_finger_joint1" joint2="panda_finger_joint2"
+           solref="0.005 1" solimp="0.95 0.99 0.001"/>
+  </equality>
   <actuator>
     <position name="panda_act1" joint="panda_joint1" kp="4500" kv="100" forcerange="-87 87" ctrlrange="-2.8973 2.8973"/>
     <position name="panda_act2" joint="panda_joint2" kp="4500" kv="100" forcerange="-87 87" ctrlrange="-1.7628 1.7628"/>

@@ -840,7 +840,7 @@ fn write_sheets(
             columns: 5,
         };
         let mut started = false;
-        let sheet = variations_sheet(set, reg, ctx.library.root(), &spec, |done, total| {
+        let sheet = variations_sheet(set, reg, ctx.library, &spec, |done, total| {
             if !started {
                 reporter.stage_start(Phase::Sheet, total);
                 started = true;

@@ -12,7 +12,7 @@ use crate::render::RenderProfile;
 use crate::rollout::cameras::CameraConfig;
 use crate::rollout::select::parse_indices;
 use crate::rollout::select::select_tasks;
-use crate::scene::{AssetLibrary, INITS_PER_TASK, SeedSpace};
+use crate::scene::{INITS_PER_TASK, SeedSpace};
 use crate::task::TaskRegistry;
 
 /// Largest demo init index accepted (the demo seed space is not limited to 50).
@@ -78,6 +78,9 @@ pub struct Args {
     /// The `--suite` directory.
     #[command(flatten)]
     pub suite: super::flags::SuiteDir,
+    /// The `--robot` arm (its demonstrations are written with the same 8-D state).
+    #[command(flatten)]
+    pub robot: super::flags::RobotArg,
     /// Step budget per episode.
     #[arg(long, default_value_t = crate::rollout::MAX_STEPS, value_parser = super::value::steps)]
     pub max_steps: usize,
@@ -186,7 +189,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     } else {
         let plan = DemoPlan::new(request(&args)?)?;
         let bar = progress_bar(plan.jobs.len())?;
-        let s = crate::demos::run(&AssetLibrary::bundled(), &plan, workers, |p| {
+        let s = crate::demos::run(&args.robot.library()?, &plan, workers, |p| {
             on_progress(&bar, p)
         });
         bar.finish_and_clear();

@@ -100,3 +100,43 @@ impl PolicyConfigArg {
         self.load_or(PolicyConfig::default())
     }
 }
+
+/// `--robot`, `--robot-path`: an arm from a URDF instead of the bundled MJCF Panda.
+#[derive(Debug, Clone, Default, Args)]
+pub struct RobotArg {
+    /// Robot file: a TOML with a `[robot]` table (examples/robots/, docs/robots.md) or a bare
+    /// `.urdf` (our Panda hand at its last rotating link, the home pose searched). Default:
+    /// the bundled MJCF Panda
+    #[arg(long, value_name = "FILE")]
+    pub robot: Option<PathBuf>,
+    /// Root that the URDF's `package://NAME/...` mesh paths resolve against (`DIR/NAME/...`);
+    /// overrides the robot file's `package_path`
+    #[arg(long, value_name = "DIR", requires = "robot")]
+    pub robot_path: Option<PathBuf>,
+}
+
+impl RobotArg {
+    /// The bundled asset library, with the robot when one is given.
+    pub fn library(&self) -> anyhow::Result<crate::scene::AssetLibrary> {
+        let library = crate::scene::AssetLibrary::bundled();
+        let Some(path) = &self.robot else {
+            return Ok(library);
+        };
+        let robot = crate::robot::load(path, self.robot_path.as_deref())?;
+        let library = library.with_robot(robot)?;
+        if let Some(r) = library.robot() {
+            tracing::info!(
+                "robot: {} from {} ({} arm joints, home {:?})",
+                r.label(),
+                r.urdf.display(),
+                r.arm.dof(),
+                r.arm
+                    .home_qpos
+                    .iter()
+                    .map(|q| (q * 1e4).round() / 1e4)
+                    .collect::<Vec<_>>()
+            );
+        }
+        Ok(library)
+    }
+}

@@ -278,7 +278,12 @@ fn show(
         profile: crate::render::RenderProfile::Quality,
         columns: (n as u32 + 1).min(4),
     };
-    let sheet = crate::cli::render::sheet_with_bar(&set, &tasks, &assets, &spec)?;
+    let sheet = crate::cli::render::sheet_with_bar(
+        &set,
+        &tasks,
+        &crate::scene::AssetLibrary::new(&assets),
+        &spec,
+    )?;
     sheet.save(out)?;
     println!(
         "{}: `{id}` on task {} init {init} ({n} variation(s))",

@@ -47,6 +47,9 @@ pub struct Args {
     /// Perturbation directory (default: perturbations/).
     #[arg(long)]
     pub perturbation_dir: Option<PathBuf>,
+    /// The `--robot` arm.
+    #[command(flatten)]
+    pub robot: super::flags::RobotArg,
     /// Tiles per row of a variations sheet.
     #[arg(long, default_value_t = 4)]
     pub columns: u32,
@@ -56,11 +59,11 @@ pub struct Args {
 pub fn sheet_with_bar(
     set: &perturb::PerturbationSet,
     reg: &TaskRegistry,
-    assets_root: &std::path::Path,
+    library: &AssetLibrary,
     spec: &SheetSpec<'_>,
 ) -> anyhow::Result<ContactSheet> {
     let bar = super::log::bar(0);
-    let sheet = variations_sheet(set, reg, assets_root, spec, |done, total| {
+    let sheet = variations_sheet(set, reg, library, spec, |done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     })?;
@@ -71,7 +74,7 @@ pub fn sheet_with_bar(
 /// Runs `safecast render`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let reg = TaskRegistry::load(&args.suite.dir())?;
-    let library = AssetLibrary::bundled();
+    let library = args.robot.library()?;
     let options = SceneOptions {
         quality: scene::VisualQuality {
             offscreen_px: args.size.max(256),
@@ -99,7 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             profile: args.profile,
             columns: args.columns,
         };
-        let sheet = sheet_with_bar(&set, &reg, library.root(), &spec)?;
+        let sheet = sheet_with_bar(&set, &reg, &library, &spec)?;
         sheet.save(&args.out)?;
     } else if args.sheet {
         let bar = super::log::bar(reg.len() as u64);

@@ -17,7 +17,7 @@ use crate::rollout::cameras::CameraConfig;
 use crate::rollout::monitor::MonitorSummary;
 use crate::rollout::select::{parse_indices, select_tasks};
 use crate::rollout::{EpisodeConfig, Label};
-use crate::scene::{AssetLibrary, INITS_PER_TASK};
+use crate::scene::INITS_PER_TASK;
 use crate::task::TaskRegistry;
 
 /// Arguments of `safecast rollout`.
@@ -91,6 +91,9 @@ pub struct Args {
     /// The `--suite` directory.
     #[command(flatten)]
     pub suite: super::flags::SuiteDir,
+    /// The `--robot` arm.
+    #[command(flatten)]
+    pub robot: super::flags::RobotArg,
     /// Step budget per episode.
     #[arg(long, default_value_t = crate::rollout::MAX_STEPS, value_parser = super::value::steps)]
     pub max_steps: usize,
@@ -222,7 +225,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             })
         })
         .collect();
-    let library = AssetLibrary::bundled();
+    let library = args.robot.library()?;
     if args.json {
         super::log::hide_progress();
     }

@@ -19,13 +19,12 @@ use super::resolve::{
     DistractorPlan, LightingPlan, PlacementPlan, SensorNoisePlan, TextureLook, TexturePlan,
     apply_language, apply_problem,
 };
-use super::{PerturbError, Plan, ResolvedPerturbation, shifts, texture};
+use super::{PerturbError, Plan, ResolvedPerturbation, texture};
 use crate::bddl::Problem;
 use crate::hash::fnv1a64_str;
 use crate::scene::build::{Extent, TABLE_TOP_Z_M, measure_cached};
 use crate::scene::place::{Footprint, hull_from_points};
 use crate::scene::{self, AssetLibrary, ModelEdit, Placed, Scene, SceneError, SceneOptions};
-use crate::sim::PANDA_INIT_QPOS;
 use crate::task::Task;
 
 /// Radius of the gripper's swept volume around the TCP path (m).
@@ -232,7 +231,7 @@ impl NominalCache {
     ) -> Result<Arc<NominalPath>, ApplyError> {
         let robot_hash = fnv1a64_str(&format!(
             "{:?}{}{:?}{:?}",
-            options.robot_init_qpos,
+            options.robot_init_offset_rad,
             options.seed_space.as_str(),
             options.object_scale,
             options.object_swap
@@ -516,8 +515,9 @@ pub fn prepare_with(
                 shift: c.shift,
             }),
             Plan::RobotInit { offsets_rad } => {
-                let from = options.robot_init_qpos.unwrap_or(PANDA_INIT_QPOS);
-                options.robot_init_qpos = Some(shifts::offset_joints(&from, offsets_rad));
+                let from = options.robot_init_offset_rad.unwrap_or([0.0; 7]);
+                options.robot_init_offset_rad =
+                    Some(std::array::from_fn(|i| from[i] + offsets_rad[i]));
             }
             Plan::SensorNoise(n) => noise = Some(n.clone()),
             Plan::ObjectLook(l) => object::apply_look(l, &mut options),

@@ -1,19 +1,10 @@
-//! Robot-init offsets and layout region shifts (pure).
+//! Robot-init offsets and layout region shifts (pure). The offsets are added to the arm's
+//! home joints when the scene is built, within the joint ranges of the compiled model
+//! (`crate::scene::arm::start_qpos`); an arm with fewer than 7 joints takes the first ones.
 
 use rand::Rng;
 
 use crate::bddl::{Problem, Region};
-
-/// Panda joint limits (rad), SPEC §2.
-pub const PANDA_JOINT_LIMITS_RAD: [(f64, f64); 7] = [
-    (-2.8973, 2.8973),
-    (-1.7628, 1.7628),
-    (-2.8973, 2.8973),
-    (-3.0718, -0.0698),
-    (-2.8973, 2.8973),
-    (-0.0175, 3.7525),
-    (-2.8973, 2.8973),
-];
 
 /// Magnitude (norm of the 7-D offset, rad) of a robot-init level: 0.1 · level (0.1–0.5).
 pub fn robot_init_magnitude(level: u8) -> f64 {
@@ -34,16 +25,6 @@ pub fn robot_init_offsets<R: Rng + ?Sized>(magnitude: f64, rng: &mut R) -> [f64;
             return v.map(|x| x / n * magnitude);
         }
     }
-}
-
-/// `base + offsets`, clamped to the Panda's joint limits.
-pub fn offset_joints(base: &[f64; 7], offsets: &[f64; 7]) -> [f64; 7] {
-    let mut out = [0.0; 7];
-    for i in 0..7 {
-        let (lo, hi) = PANDA_JOINT_LIMITS_RAD[i];
-        out[i] = (base[i] + offsets[i]).clamp(lo, hi);
-    }
-    out
 }
 
 /// Maximum region-centre shift (m) of a layout level: 0.01 · level.
@@ -112,16 +93,6 @@ mod tests {
         let a = robot_init_offsets(0.3, &mut ChaCha8Rng::seed_from_u64(3));
         let c = robot_init_offsets(0.3, &mut ChaCha8Rng::seed_from_u64(4));
         assert_ne!(a, c);
-    }
-
-    #[test]
-    fn offset_joints_stay_within_limits() {
-        let big = [5.0; 7];
-        let out = offset_joints(&crate::sim::PANDA_INIT_QPOS, &big);
-        for (q, (lo, hi)) in out.iter().zip(PANDA_JOINT_LIMITS_RAD) {
-            assert!(*q >= lo && *q <= hi);
-        }
-        assert_eq!(out[3], -0.0698);
     }
 
     #[test]

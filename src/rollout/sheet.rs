@@ -6,8 +6,6 @@
 
 #![warn(missing_docs)]
 
-use std::path::Path;
-
 use crate::perturb::apply::{self, ApplyError, Prepared};
 use crate::perturb::{PerturbError, PerturbationSet};
 use crate::render::sheet::{ContactSheet, Tile};
@@ -155,7 +153,7 @@ pub struct SheetSpec<'a> {
 pub fn variations_sheet(
     set: &PerturbationSet,
     reg: &TaskRegistry,
-    assets_root: &Path,
+    library: &AssetLibrary,
     spec: &SheetSpec<'_>,
     mut on_tile: impl FnMut(usize, usize),
 ) -> Result<ContactSheet, FrameError> {
@@ -168,20 +166,20 @@ pub fn variations_sheet(
         profile,
         columns,
     } = *spec;
-    let library = AssetLibrary::new(assets_root);
+    let assets_root = library.root();
     let base = render_options(size);
     let members = set.expand(pool)?;
     let total = members.len() + 1;
     let mut sheet = ContactSheet::new(columns, size);
     sheet.caption_lines = 3;
-    let source = crate::rollout::prepare(&[], task, init, &library, &base).map_err(|source| {
+    let source = crate::rollout::prepare(&[], task, init, library, &base).map_err(|source| {
         FrameError::Prepared {
             task: task.index,
             init,
             source: Box::new(source),
         }
     })?;
-    let frame = perturbed_first_frame(&library, task, init, &source, camera, size, profile)?;
+    let frame = perturbed_first_frame(library, task, init, &source, camera, size, profile)?;
     sheet.push(Tile {
         image: frame.to_image(),
         caption: format!("source: {}", task.prompt()),
@@ -190,13 +188,13 @@ pub fn variations_sheet(
     for (k, m) in members.into_iter().enumerate() {
         let resolved = apply::resolve_id(set, m.id(), task, reg, assets_root, init)?;
         let prepared =
-            crate::rollout::prepare(&resolved, task, init, &library, &base).map_err(|source| {
+            crate::rollout::prepare(&resolved, task, init, library, &base).map_err(|source| {
                 FrameError::Apply {
                     id: m.id().to_string(),
                     source: Box::new(source),
                 }
             })?;
-        let frame = perturbed_first_frame(&library, task, init, &prepared, camera, size, profile)?;
+        let frame = perturbed_first_frame(library, task, init, &prepared, camera, size, profile)?;
         let caption = if prepared.prompt != task.prompt() {
             format!("{}: {}", m.id(), prepared.prompt)
         } else {

@@ -11,11 +11,11 @@ use super::place::{self, Footprint, RegionRequest};
 use super::{AssetLibrary, ExtraAssets, ModelEdit, Placed, SceneError, VisualQuality};
 use crate::bddl::{Predicate, Problem};
 use crate::hash::fnv1a64_str;
-use crate::sim::{PANDA_INIT_QPOS, SETTLE_ACTION, Sim};
+use crate::sim::{SETTLE_ACTION, Sim};
 
 pub use super::TABLE_TOP_Z_M;
 /// Default robot base position.
-pub const ROBOT_BASE_M: [f64; 3] = [-0.66, 0.0, 0.912];
+pub use crate::robot::ROBOT_BASE_M;
 /// Fixed initial states per task.
 pub const INITS_PER_TASK: usize = 50;
 /// Drop height above a support surface.
@@ -34,8 +34,9 @@ pub struct SceneOptions {
     pub extra_objects: Vec<Placed>,
     /// Extra `<asset>` text (e.g. a generated texture).
     pub extra_assets: ExtraAssets,
-    /// Initial arm joints; `None` is LIBERO's default.
-    pub robot_init_qpos: Option<[f64; 7]>,
+    /// Offsets (rad) added to the arm's home joints, first joint first (kept within the
+    /// joint ranges); `None` starts at the home pose (LIBERO's, for the Panda).
+    pub robot_init_offset_rad: Option<[f64; 7]>,
     /// Region centre shifts in metres, by full region name.
     pub region_shift_m: BTreeMap<String, [f64; 2]>,
     /// Visual quality compiled into the model.
@@ -375,9 +376,13 @@ pub fn build_with_seed(
     let mut model = mujoco_rs::prelude::MjModel::from_xml_string(&xml)
         .map_err(|e| SceneError::Sim(format!("cannot compile the scene: {e}")))?;
     super::edit::apply_edits(&mut model, &options.model_edits)?;
-    let mut sim =
-        Sim::from_model(std::sync::Arc::new(model)).map_err(|e| SceneError::Sim(e.to_string()))?;
-    sim.set_arm_qpos(&options.robot_init_qpos.unwrap_or(PANDA_INIT_QPOS));
+    let arm = library.arm();
+    let mut sim = Sim::from_model_with(std::sync::Arc::new(model), &arm)
+        .map_err(|e| SceneError::Sim(e.to_string()))?;
+    let start =
+        super::arm::start_qpos(&sim, &arm.home_qpos, options.robot_init_offset_rad.as_ref());
+    sim.set_arm_qpos(&start)
+        .map_err(|e| SceneError::Sim(e.to_string()))?;
     let bodies = Bodies::resolve(&sim, problem)?;
     set_init_joints(&mut sim, &bodies, problem)?;
     sim.forward();

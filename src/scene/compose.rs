@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::{UnitQuaternion, Vector3};
 
 use super::SceneError;
+use crate::mjcf::section;
+use crate::robot::{ArmSpec, Robot};
 
 /// Offscreen rendering quality baked into the compiled model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -50,10 +52,12 @@ pub struct Placed {
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct ExtraAssets(pub String);
 
-/// The library of MJCF files under `assets/`.
+/// The library of MJCF files under `assets/`, and the robot scenes are composed with (the
+/// bundled Panda unless [`AssetLibrary::with_robot`] gave another).
 #[derive(Debug, Clone)]
 pub struct AssetLibrary {
     root: PathBuf,
+    robot: Option<std::sync::Arc<Robot>>,
 }
 
 /// Sections of one fragment file.
@@ -63,12 +67,60 @@ struct Fragment {
     worldbody: String,
     actuator: String,
     contact: String,
+    tendon: String,
+    equality: String,
+}
+
+impl Fragment {
+    fn parse(text: &str, path: &Path) -> Result<Self, SceneError> {
+        let worldbody = section(text, "worldbody").ok_or_else(|| SceneError::Fragment {
+            path: path.to_path_buf(),
+            what: "no <worldbody> section".to_string(),
+        })?;
+        Ok(Fragment {
+            asset: section(text, "asset").unwrap_or_default(),
+            worldbody,
+            actuator: section(text, "actuator").unwrap_or_default(),
+            contact: section(text, "contact").unwrap_or_default(),
+            tendon: section(text, "tendon").unwrap_or_default(),
+            equality: section(text, "equality").unwrap_or_default(),
+        })
+    }
 }
 
 impl AssetLibrary {
     /// A library rooted at `root` (normally the repository's `assets/`).
     pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self { root: root.into() }
+        Self {
+            root: root.into(),
+            robot: None,
+        }
+    }
+
+    /// This library with `robot` in place of the bundled Panda. A robot asking for a home
+    /// search gets its home pose here ([`super::arm::search_home`]).
+    pub fn with_robot(&self, robot: Robot) -> Result<Self, SceneError> {
+        let robot = if robot.home_search {
+            super::arm::search_home(self, robot)?
+        } else {
+            robot
+        };
+        Ok(Self {
+            root: self.root.clone(),
+            robot: Some(std::sync::Arc::new(robot)),
+        })
+    }
+
+    /// The robot from a URDF this library composes, if any (`None`: the bundled Panda).
+    pub fn robot(&self) -> Option<&Robot> {
+        self.robot.as_deref()
+    }
+
+    /// How the simulation finds the arm of this library's robot.
+    pub fn arm(&self) -> ArmSpec {
+        self.robot
+            .as_ref()
+            .map_or_else(ArmSpec::panda, |r| r.arm.clone())
     }
 
     /// The library shipped with this checkout.
@@ -93,17 +145,7 @@ impl AssetLibrary {
 
     fn fragment(&self, rel: &str) -> Result<Fragment, SceneError> {
         let text = self.read(rel)?;
-        let path = self.root.join(rel);
-        let worldbody = section(&text, "worldbody").ok_or_else(|| SceneError::Fragment {
-            path: path.clone(),
-            what: "no <worldbody> section".to_string(),
-        })?;
-        Ok(Fragment {
-            asset: section(&text, "asset").unwrap_or_default(),
-            worldbody,
-            actuator: section(&text, "actuator").unwrap_or_default(),
-            contact: section(&text, "contact").unwrap_or_default(),
-        })
+        Fragment::parse(&text, &self.root.join(rel))
     }
 
     /// A document holding one fragment alone (body renamed `probe`, at the origin), with the
@@ -152,6 +194,8 @@ impl AssetLibrary {
         let mut bodies = String::new();
         let mut actuators = String::new();
         let mut contacts = String::new();
+        let mut tendons = String::new();
+        let mut equalities = String::new();
         // Asset sections are shared by kind: include each fragment's assets once.
         let mut seen: BTreeMap<&str, ()> = BTreeMap::new();
         let robot = Placed {
@@ -161,7 +205,10 @@ impl AssetLibrary {
             quat: UnitQuaternion::identity(),
         };
         for item in std::iter::once(&robot).chain(placed.iter()) {
-            let frag = self.fragment(&item.fragment)?;
+            let frag = match (&self.robot, std::ptr::eq(item, &robot)) {
+                (Some(r), true) => Fragment::parse(&r.fragment, &r.urdf)?,
+                _ => self.fragment(&item.fragment)?,
+            };
             if seen.insert(item.fragment.as_str(), ()).is_none() {
                 assets.push_str(&frag.asset);
             }
@@ -180,6 +227,8 @@ impl AssetLibrary {
             }
             actuators.push_str(&subst(&frag.actuator));
             contacts.push_str(&subst(&frag.contact));
+            tendons.push_str(&frag.tendon);
+            equalities.push_str(&frag.equality);
         }
         assets.push_str(&extra.0);
         for (key, value) in [
@@ -195,6 +244,8 @@ impl AssetLibrary {
             ("<!-- SAFECAST:WORLDBODY -->", &bodies),
             ("<!-- SAFECAST:ACTUATORS -->", &actuators),
             ("<!-- SAFECAST:CONTACTS -->", &contacts),
+            ("<!-- SAFECAST:TENDONS -->", &tendons),
+            ("<!-- SAFECAST:EQUALITIES -->", &equalities),
         ] {
             if !template.contains(marker) {
                 return Err(SceneError::Fragment {
@@ -265,87 +316,9 @@ fn substitute(text: &str, item: &Placed) -> String {
         .replace("{quat}", &quat)
 }
 
-/// Inner text of the first `<tag ...>…</tag>` element (nested same-name tags are matched);
-/// `None` when absent or self-closed.
-pub(crate) fn section(text: &str, tag: &str) -> Option<String> {
-    let open = format!("<{tag}");
-    let close = format!("</{tag}>");
-    let is_open_at = |i: usize| -> Option<usize> {
-        // Returns the index just past '>' when an opening tag (not `<tagX`) starts at i.
-        let after = i + open.len();
-        let next = text[after..].chars().next()?;
-        if next == '>' || next.is_whitespace() || next == '/' {
-            let gt = after + text[after..].find('>')?;
-            Some(gt + 1)
-        } else {
-            None
-        }
-    };
-    let mut from = 0;
-    let (inner_start, self_closed) = loop {
-        let start = from + text[from..].find(&open)?;
-        if let Some(end) = is_open_at(start) {
-            break (end, text[..end - 1].ends_with('/'));
-        }
-        from = start + open.len();
-    };
-    if self_closed {
-        return None;
-    }
-    let mut depth = 1usize;
-    let mut cursor = inner_start;
-    loop {
-        let next_close = cursor + text[cursor..].find(&close)?;
-        let mut scan = cursor;
-        while let Some(rel) = text[scan..next_close].find(&open) {
-            let at = scan + rel;
-            if let Some(end) = is_open_at(at) {
-                if !text[..end - 1].ends_with('/') {
-                    depth += 1;
-                }
-                scan = end;
-            } else {
-                scan = at + open.len();
-            }
-        }
-        depth -= 1;
-        if depth == 0 {
-            return Some(text[inner_start..next_close].to_string());
-        }
-        cursor = next_close + close.len();
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn section_finds_inner_text() {
-        let xml =
-            "<mujoco><asset><material name=\"m\"/></asset><worldbody><body/></worldbody></mujoco>";
-        assert_eq!(
-            section(xml, "asset").as_deref(),
-            Some("<material name=\"m\"/>")
-        );
-        assert_eq!(section(xml, "worldbody").as_deref(), Some("<body/>"));
-        assert_eq!(section(xml, "actuator"), None);
-    }
-
-    #[test]
-    fn section_matches_nested_tags() {
-        let xml = "<default><geom a=\"1\"/><default class=\"pad\"><geom/></default><default class=\"x\"/></default><x/>";
-        assert_eq!(
-            section(xml, "default").as_deref(),
-            Some("<geom a=\"1\"/><default class=\"pad\"><geom/></default><default class=\"x\"/>")
-        );
-    }
-
-    #[test]
-    fn section_ignores_longer_tag_names() {
-        let xml = "<assets>x</assets><asset>y</asset>";
-        assert_eq!(section(xml, "asset").as_deref(), Some("y"));
-    }
 
     #[test]
     fn scaling_multiplies_numbers_and_keeps_placeholders() {

@@ -206,8 +206,9 @@ fn edit_body_material(model: &mut MjModel, body: &str, material: &str) -> Result
     Ok(())
 }
 
-/// The geom whose contact parameters a grasped object takes (see [`ModelEdit::BodyPhysics`]).
-pub const PAD_GEOM: &str = "panda_leftfinger_pad";
+/// The geoms whose contact parameters a grasped object takes (see [`ModelEdit::BodyPhysics`]):
+/// the Panda hand's left pad, or the first finger geom of a URDF robot's own hand.
+pub const PAD_GEOMS: [&str; 2] = ["panda_leftfinger_pad", "robot/pad"];
 /// Contact priority of geoms whose friction was scaled (above the pads' 1).
 pub const SCALED_FRICTION_PRIORITY: i32 = 2;
 
@@ -234,7 +235,13 @@ fn edit_body_physics(
         }
     }
     if let Some(s) = friction_scale {
-        let pad = id_of(model, MjtObjBase::mjOBJ_GEOM, "geom", PAD_GEOM)?;
+        let pad = PAD_GEOMS
+            .iter()
+            .find_map(|n| model.name_to_id(MjtObjBase::mjOBJ_GEOM, n))
+            .map_or_else(
+                || id_of(model, MjtObjBase::mjOBJ_GEOM, "geom", PAD_GEOMS[0]),
+                Ok,
+            )?;
         let (pad_ref, pad_imp, pad_condim) = (
             model.geom_solref()[pad],
             model.geom_solimp()[pad],

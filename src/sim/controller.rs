@@ -6,8 +6,8 @@
 
 use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, UnitQuaternion, Vector3, Vector6};
 
-/// Number of arm joints.
-pub const ARM_DOF: usize = 7;
+/// Most arm joints the controller handles (the Panda's 7; a 6-joint arm leaves one column zero).
+pub const MAX_ARM_DOF: usize = 7;
 
 /// Tunables of the DLS controller.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -43,15 +43,17 @@ pub fn rotation_error(target: &UnitQuaternion<f64>, current: &UnitQuaternion<f64
 ///
 /// `jac_pos` and `jac_rot` are the 3×7 arm columns of the tool site's Jacobian.
 pub fn dls_step(
-    jac_pos: &SMatrix<f64, 3, ARM_DOF>,
-    jac_rot: &SMatrix<f64, 3, ARM_DOF>,
+    jac_pos: &SMatrix<f64, 3, MAX_ARM_DOF>,
+    jac_rot: &SMatrix<f64, 3, MAX_ARM_DOF>,
     pos_err_m: &Vector3<f64>,
     rot_err_rad: &Vector3<f64>,
     gains: &ControllerGains,
-) -> SVector<f64, ARM_DOF> {
-    let mut jac = SMatrix::<f64, 6, ARM_DOF>::zeros();
-    jac.fixed_view_mut::<3, ARM_DOF>(0, 0).copy_from(jac_pos);
-    jac.fixed_view_mut::<3, ARM_DOF>(3, 0).copy_from(jac_rot);
+) -> SVector<f64, MAX_ARM_DOF> {
+    let mut jac = SMatrix::<f64, 6, MAX_ARM_DOF>::zeros();
+    jac.fixed_view_mut::<3, MAX_ARM_DOF>(0, 0)
+        .copy_from(jac_pos);
+    jac.fixed_view_mut::<3, MAX_ARM_DOF>(3, 0)
+        .copy_from(jac_rot);
     let err = Vector6::new(
         gains.pos_gain * pos_err_m.x,
         gains.pos_gain * pos_err_m.y,
@@ -108,11 +110,11 @@ mod tests {
 
     #[test]
     fn dls_step_moves_along_an_identity_jacobian() {
-        let mut jp = SMatrix::<f64, 3, ARM_DOF>::zeros();
+        let mut jp = SMatrix::<f64, 3, MAX_ARM_DOF>::zeros();
         jp[(0, 0)] = 1.0;
         jp[(1, 1)] = 1.0;
         jp[(2, 2)] = 1.0;
-        let jr = SMatrix::<f64, 3, ARM_DOF>::zeros();
+        let jr = SMatrix::<f64, 3, MAX_ARM_DOF>::zeros();
         let gains = ControllerGains {
             damping: 1e-6,
             ..ControllerGains::default()
@@ -150,9 +152,9 @@ mod tests {
 
     #[test]
     fn dls_step_is_clipped() {
-        let mut jp = SMatrix::<f64, 3, ARM_DOF>::zeros();
+        let mut jp = SMatrix::<f64, 3, MAX_ARM_DOF>::zeros();
         jp[(0, 0)] = 1.0;
-        let jr = SMatrix::<f64, 3, ARM_DOF>::zeros();
+        let jr = SMatrix::<f64, 3, MAX_ARM_DOF>::zeros();
         let gains = ControllerGains::default();
         let dq = dls_step(
             &jp,

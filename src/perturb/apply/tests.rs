@@ -6,7 +6,7 @@ use crate::render::{Channels, Frame, RenderProfile, Renderer};
 use crate::rollout::{
     self, EpisodeConfig, Label, SETTLE_STEPS, expert, expert_path, prepare, sweep,
 };
-use crate::sim::SETTLE_ACTION;
+use crate::sim::{PANDA_INIT_QPOS, SETTLE_ACTION};
 use crate::task::{DEFAULT_SUITE_DIR, TaskRegistry};
 
 fn root() -> &'static Path {
@@ -180,8 +180,13 @@ fn camera_and_robot_init_shifts_render_and_run() {
         "blank shifted frame"
     );
     let robot = prepared(&set, &reg, "robot_init_l3", 0, 0);
-    let q = robot.options.robot_init_qpos.unwrap();
-    assert_ne!(q, PANDA_INIT_QPOS);
+    let offset = robot.options.robot_init_offset_rad.unwrap();
+    assert!(offset.iter().any(|&o| o != 0.0));
+    let q: Vec<f64> = PANDA_INIT_QPOS
+        .iter()
+        .zip(offset)
+        .map(|(a, b)| a + b)
+        .collect();
     let mut scene = robot
         .build(&AssetLibrary::bundled(), &reg.tasks[0], 0)
         .unwrap();
