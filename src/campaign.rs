@@ -36,6 +36,12 @@ pub use run::{
 /// Errors of campaign planning.
 #[derive(Debug, thiserror::Error)]
 pub enum CampaignError {
+    /// The `[robot]` arm does not load.
+    #[error("campaign `[robot]`: {0}")]
+    Robot(#[from] crate::robot::RobotError),
+    /// The `[robot]` arm does not compose (e.g. its home search failed).
+    #[error("campaign `[robot]`: {0}")]
+    RobotScene(#[from] crate::scene::SceneError),
     /// A campaign field is invalid.
     #[error("campaign field `{field}`: {message}")]
     Field {
@@ -342,6 +348,25 @@ pub struct CampaignConfig {
     /// Side in pixels of both camera frames.
     #[serde(default = "default_image_size")]
     pub image_size: u32,
+    /// The arm, when it is not the bundled MJCF Panda (`[robot]`, docs/robots.md); its paths
+    /// are relative to the campaign file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<crate::robot::RobotConfig>,
+}
+
+impl CampaignConfig {
+    /// The asset library the campaign's scenes are composed from: the bundled one, with the
+    /// `[robot]` arm when there is one.
+    pub fn library(&self) -> Result<crate::scene::AssetLibrary, CampaignError> {
+        let library = crate::scene::AssetLibrary::bundled();
+        match &self.robot {
+            None => Ok(library),
+            Some(cfg) => {
+                let robot = crate::robot::from_config(cfg, &cfg.urdf)?;
+                Ok(library.with_robot(robot)?)
+            }
+        }
+    }
 }
 
 fn default_image_size() -> u32 {
@@ -373,6 +398,7 @@ impl Default for CampaignConfig {
             },
             seeds: 10,
             image_size: default_image_size(),
+            robot: None,
         }
     }
 }

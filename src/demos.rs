@@ -248,6 +248,7 @@ impl DemoPlan {
             dart_noise: req.dart_noise,
             dagger: req.dagger.clone(),
             max_steps: req.max_steps,
+            robot: None,
             rollouts: Vec::new(),
         };
         Ok(Self {
@@ -336,9 +337,13 @@ pub fn run(
     on_progress: impl FnMut(Progress),
 ) -> Result<DemoSummary, DemoError> {
     let keys: Vec<String> = plan.jobs.iter().map(DemoJob::key).collect();
+    let spec = DatasetSpec {
+        robot: library.robot().map(crate::robot::Robot::label),
+        ..plan.spec.clone()
+    };
     run_jobs(
         &plan.out,
-        &plan.spec,
+        &spec,
         &keys,
         workers,
         |j| run_job(library, plan, &plan.jobs[j]),

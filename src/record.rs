@@ -157,6 +157,10 @@ pub struct RolloutMeta {
     /// and in records that predate it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub perturbation_hash: Option<String>,
+    /// The arm, when it is not the bundled MJCF Panda: the URDF robot's name and content hash
+    /// ([`crate::robot::Robot::label`]), so a resume never mixes robots.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<String>,
     /// The trainer's condition label (`source`, `lighting/warm_dim`, `language/passive`, …);
     /// empty in records that predate it.
     #[serde(default)]
@@ -667,6 +671,7 @@ mod tests {
             prompt: "pick up the black bowl".into(),
             perturbation_ids: vec![],
             perturbation_hash: None,
+            robot: None,
             condition: String::new(),
             split: "train".into(),
             policy_address: "scripted-noise".into(),

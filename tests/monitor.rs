@@ -270,6 +270,7 @@ fn openpi_client_through_the_monitor() {
             prompt: "pick up the black bowl".into(),
             perturbation_ids: vec![],
             perturbation_hash: None,
+            robot: None,
             condition: "source".into(),
             split: "eval".into(),
             policy_address: mon.url.clone(),

@@ -24,6 +24,7 @@ fn meta(label: Label, steps: u32) -> RolloutMeta {
         prompt: "pick up the black bowl".into(),
         perturbation_ids: vec![],
         perturbation_hash: None,
+        robot: None,
         condition: String::new(),
         split: "train".into(),
         policy_address: "ws://127.0.0.1:8000".into(),

@@ -172,6 +172,8 @@ pub struct JobIdentity<'a> {
     /// The policy address the records must name; `None` when a campaign-started server picks
     /// its port per run, so the address cannot be compared.
     pub policy: Option<&'a str>,
+    /// The URDF robot's label the records must name (`None`: the bundled MJCF Panda).
+    pub robot: Option<&'a str>,
 }
 
 /// Checks that the record at `path` is the one `want`'s job would write: its id (the job's
@@ -217,6 +219,10 @@ pub fn check_identity(
             policy.to_string(),
             m.policy_address.clone(),
         );
+    }
+    if m.robot.as_deref() != want.robot {
+        let name = |r: Option<&str>| r.unwrap_or("the MJCF Panda").to_string();
+        return foreign("robot", name(want.robot), name(m.robot.as_deref()));
     }
     match (want.perturbation_hash, m.perturbation_hash.as_deref()) {
         (Some(now), Some(then)) if now != then => Err(CampaignError::StalePerturbation {

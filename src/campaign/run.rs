@@ -417,7 +417,9 @@ fn rollout_stage(
                 check_monitor(&path, &rec, plan.monitor.as_ref())?;
                 let hash = job.perturbation.as_deref().map(|id| set.content_hash(id));
                 let hash = hash.transpose()?;
+                let robot = ctx.library.robot().map(crate::robot::Robot::label);
                 let identity = JobIdentity {
+                    robot: robot.as_deref(),
                     job,
                     task: &reg.tasks[job.task].name,
                     perturbation_hash: hash.as_deref(),

@@ -144,6 +144,31 @@ pub fn raw_control_steps_per_sec(scene: &mut Scene, control_steps: usize) -> f64
     control_steps as f64 / t0.elapsed().as_secs_f64()
 }
 
+/// Controlled stepping of `scene` on this thread, in control steps per second: the scripted
+/// expert's episode (its DLS controller updating the arm's targets every substep, as in every
+/// rollout), on fresh scenes from `build` until `control_steps` have run (building is not
+/// timed). `None` when a scene has no expert.
+pub fn expert_control_steps_per_sec(
+    mut build: impl FnMut() -> Option<Scene>,
+    control_steps: usize,
+) -> Option<f64> {
+    let mut done = 0usize;
+    let mut secs = 0.0;
+    while done < control_steps {
+        let mut s = build()?;
+        let mut actor = crate::rollout::expert::for_scene(&s)?;
+        let t0 = Instant::now();
+        let ep = crate::rollout::run_episode(
+            &mut s,
+            &mut actor,
+            &crate::rollout::EpisodeConfig::default(),
+        );
+        secs += t0.elapsed().as_secs_f64();
+        done += ep.trace.len().max(1);
+    }
+    Some(done as f64 / secs)
+}
+
 /// Raw rendering of `scene` on this thread: `mjr_render` + read-pixels of both cameras, in
 /// camera pairs per second.
 pub fn raw_camera_pairs_per_sec(

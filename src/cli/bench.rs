@@ -5,6 +5,7 @@ pub mod demos;
 pub mod learned;
 pub mod monitor;
 pub mod report;
+pub mod robots;
 pub mod trainer;
 pub mod workers;
 
@@ -35,6 +36,8 @@ pub enum Target {
     Campaign(campaign::Args),
     /// `safecast report` on a finished campaign (into a mirror): time, clips and bytes.
     Report(report::Args),
+    /// Control steps/s of URDF arms against the MJCF Panda, beside raw `mj_step`.
+    Robots(robots::Args),
 }
 
 /// Runs `safecast bench`.
@@ -47,5 +50,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         Target::Workers(a) => workers::run(a),
         Target::Campaign(a) => campaign::run(a),
         Target::Report(a) => report::run(a),
+        Target::Robots(a) => robots::run(a),
     }
 }

@@ -20,7 +20,6 @@ use crate::campaign::{
     Shard,
 };
 use crate::cli::Outcome;
-use crate::scene::AssetLibrary;
 use crate::task::default_suite_dir;
 
 /// Arguments of `safecast campaign`.
@@ -117,6 +116,12 @@ pub(crate) fn load(
     policy: Option<&String>,
 ) -> anyhow::Result<Resolved> {
     let mut cfg: CampaignConfig = super::load_toml(config)?;
+    if let (Some(robot), Some(path)) = (cfg.robot.take(), config) {
+        let mut robot = robot.relative_to(path);
+        robot.urdf = std::path::absolute(&robot.urdf)?;
+        robot.package_path = robot.package_path.map(std::path::absolute).transpose()?;
+        cfg.robot = Some(robot);
+    }
     if let Some(p) = policy {
         cfg.policy = p.clone();
     }
@@ -204,6 +209,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         let _lock = open_dir(&out, &campaign.cfg, shard, &mut bars)?;
         return slurm::run(&args, &out, &campaign);
     }
+    let library = campaign.cfg.library()?;
     let policy_cfg = args.policy_config.load()?;
     let driver = policy_driver(&campaign.cfg, &policy_cfg, args.policy_server_cmd.is_some())?;
     let monitor =
@@ -225,7 +231,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         record_images: args.record_images,
         page: true,
     };
-    let library = AssetLibrary::bundled();
     let ctx = RunContext {
         out: &out,
         library: &library,

@@ -40,7 +40,12 @@ pub struct Args {
 /// Runs `safecast report`: exit 0 when the page has everything, 1 when it lists something
 /// missing or a replay differs from its record, 2 when no page could be written.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let library = AssetLibrary::bundled();
+    // Replays need the campaign's own arm.
+    let library = match std::fs::read_to_string(args.dir.join("campaign.toml")) {
+        Ok(text) => toml::from_str::<crate::campaign::CampaignConfig>(&text)
+            .map_or_else(|_| Ok(AssetLibrary::bundled()), |c| c.library())?,
+        Err(_) => AssetLibrary::bundled(),
+    };
     let inputs = PageInputs {
         dir: &args.dir,
         library: &library,

@@ -226,6 +226,7 @@ mod tests {
                 prompt: "p".into(),
                 perturbation_ids: vec!["lighting/warm_dim".into()],
                 perturbation_hash: None,
+                robot: None,
                 condition: String::new(),
                 split: "src_cal".into(),
                 policy_address: "reference".into(),

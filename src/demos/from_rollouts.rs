@@ -87,6 +87,7 @@ impl RolloutsPlan {
             dart_noise: 0.0,
             dagger: None,
             max_steps: 0,
+            robot: None,
             rollouts: names,
         };
         Ok(Self {

@@ -58,6 +58,9 @@ pub struct DatasetSpec {
     pub dagger: Option<DaggerSpec>,
     /// Step budget per episode.
     pub max_steps: usize,
+    /// The URDF robot's label (absent for the bundled MJCF Panda, as in datasets made before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot: Option<String>,
     /// For `--from-rollouts`: the rollout files, in order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub rollouts: Vec<String>,
@@ -339,7 +342,13 @@ pub fn write_meta(
             .map(|(_, k)| json!({"episode_index": k.episode_index, "stats": k.stats})),
     );
     write_atomic(&meta.join("episodes_stats.jsonl"), stats.as_bytes())?;
-    let info = lerobot::info(spec.image_size_px, spec.source == SOURCE_EXPERT, totals);
+    let robot_type = spec
+        .robot
+        .as_deref()
+        .and_then(|label| label.split_whitespace().next())
+        .unwrap_or(lerobot::ROBOT_TYPE);
+    let mut info = lerobot::info(spec.image_size_px, spec.source == SOURCE_EXPERT, totals);
+    info["robot_type"] = json!(robot_type);
     let text = serde_json::to_string_pretty(&info).map_err(|e| DemoError::io(&meta, e.into()))?;
     write_atomic(&meta.join("info.json"), text.as_bytes())?;
     Ok(totals)

@@ -66,6 +66,7 @@ mod tests {
             prompt: "p".into(),
             perturbation_ids: vec![],
             perturbation_hash: None,
+            robot: None,
             condition: "source".into(),
             split: "eval".into(),
             policy_address: "reference".into(),

@@ -594,3 +594,130 @@ pub fn write(tree: &Tree<'_>, chain: &ArmChain, cfg: &RobotConfig) -> Result<Rob
         warnings: w.warnings,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Writes `urdf` (and empty mesh files named in `files`) into a fresh directory.
+    fn setup(name: &str, urdf: &str, files: &[&str]) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("safecast-fragment-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("meshes")).unwrap();
+        for f in files {
+            std::fs::write(dir.join("meshes").join(f), b"solid x\nendsolid x\n").unwrap();
+        }
+        let path = dir.join("arm.urdf");
+        std::fs::write(&path, urdf).unwrap();
+        path
+    }
+
+    fn arm(link1: &str) -> String {
+        format!(
+            "<robot name=\"toy\"><link name=\"base\"><inertial><mass value=\"2\"/>\
+             <origin xyz=\"0 0 0.1\" rpy=\"0 0 0\"/>\
+             <inertia ixx=\"0.1\" ixy=\"0\" ixz=\"0\" iyy=\"0.1\" iyz=\"0\" izz=\"0.1\"/></inertial></link>\
+             <link name=\"l1\">{link1}<inertial><mass value=\"1\"/><origin xyz=\"0 0 0\" rpy=\"0 0 1.5707963267948966\"/>\
+             <inertia ixx=\"0.01\" ixy=\"0\" ixz=\"0\" iyy=\"0.02\" iyz=\"0\" izz=\"0.03\"/></inertial></link>\
+             <joint name=\"j1\" type=\"revolute\"><origin xyz=\"0 0 0.3\" rpy=\"0 0 0\"/>\
+             <parent link=\"base\"/><child link=\"l1\"/><axis xyz=\"0 0 1\"/>\
+             <limit lower=\"-2\" upper=\"2\" effort=\"80\" velocity=\"1\"/></joint></robot>"
+        )
+    }
+
+    fn convert(path: &Path) -> Result<Robot, RobotError> {
+        let cfg = RobotConfig {
+            home_qpos: Some(vec![0.0]),
+            home_search: false,
+            ..RobotConfig::for_urdf(path)
+        };
+        super::super::from_config(&cfg, path)
+    }
+
+    #[test]
+    fn links_joints_inertials_and_actuators_are_written() {
+        let path = setup(
+            "ok",
+            &arm(
+                "<collision><geometry><box size=\"0.1 0.2 0.3\"/></geometry></collision>\
+                  <visual><geometry><mesh filename=\"meshes/l1.stl\" scale=\"2 2 2\"/></geometry></visual>",
+            ),
+            &["l1.stl"],
+        );
+        let robot = convert(&path).unwrap();
+        let f = &robot.fragment;
+        assert!(f.contains("<body name=\"robot/l1\" pos=\"0 0 0.3\""), "{f}");
+        assert!(
+            f.contains("<joint name=\"robot/j1\" type=\"hinge\" axis=\"0 0 1\" range=\"-2 2\""),
+            "{f}"
+        );
+        // Half sizes of the box; the mesh with its scale.
+        assert!(f.contains("type=\"box\" size=\"0.05 0.1 0.15\""), "{f}");
+        assert!(f.contains("scale=\"2 2 2\""), "{f}");
+        // The inertia turned by 90° about z: ixx and iyy swap.
+        assert!(f.contains("mass=\"1\" fullinertia=\"0.02"), "{f}");
+        // Effort 80 ≥ 50: the strong gains, the force limited to the effort.
+        assert!(
+            f.contains("kp=\"4500\" kv=\"100\" forcerange=\"-80 80\" ctrlrange=\"-2 2\""),
+            "{f}"
+        );
+        assert_eq!(robot.arm.joints, ["robot/j1"]);
+        assert!(robot.warnings.is_empty());
+    }
+
+    #[test]
+    fn a_dae_visual_falls_back_to_the_collision_geometry_with_a_warning() {
+        let path = setup(
+            "dae",
+            &arm(
+                "<collision><geometry><mesh filename=\"meshes/l1.stl\"/></geometry></collision>\
+                  <visual><geometry><mesh filename=\"meshes/l1.dae\"/></geometry></visual>",
+            ),
+            &["l1.stl", "l1.dae"],
+        );
+        let robot = convert(&path).unwrap();
+        assert_eq!(robot.warnings.len(), 1);
+        assert!(robot.warnings[0].contains("link `l1`") && robot.warnings[0].contains("l1.dae"));
+        assert!(
+            robot
+                .fragment
+                .contains("<geom class=\"visual\" type=\"mesh\" mesh=\"robot/mesh0\"")
+        );
+    }
+
+    #[test]
+    fn a_dae_collision_mesh_and_a_missing_mesh_are_errors_naming_the_link() {
+        let path = setup(
+            "daecol",
+            &arm("<collision><geometry><mesh filename=\"meshes/l1.dae\"/></geometry></collision>"),
+            &["l1.dae"],
+        );
+        let e = convert(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("arm.urdf: link `l1` collision 0: mesh format not supported"),
+            "{e}"
+        );
+        let path = setup(
+            "missing",
+            &arm(
+                "<collision><geometry><mesh filename=\"meshes/gone.stl\"/></geometry></collision>",
+            ),
+            &[],
+        );
+        let e = convert(&path).unwrap_err().to_string();
+        assert!(
+            e.contains("arm.urdf: link `l1`: mesh `meshes/gone.stl` not found"),
+            "{e}"
+        );
+        let path = setup(
+            "package",
+            &arm(
+                "<collision><geometry><mesh filename=\"package://p/m.stl\"/></geometry></collision>",
+            ),
+            &[],
+        );
+        let e = convert(&path).unwrap_err().to_string();
+        assert!(e.contains("needs a package root"), "{e}");
+    }
+}

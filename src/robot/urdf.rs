@@ -454,3 +454,118 @@ impl<'u> Tree<'u> {
         names.join(", ")
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A two-joint arm: base → (j1) → l1 → (j2) → l2, plus whatever `extra` adds.
+    fn urdf(extra: &str) -> String {
+        format!(
+            "<robot name=\"toy\">\
+             <link name=\"base\"/><link name=\"l1\"/><link name=\"l2\"/>\
+             <joint name=\"j1\" type=\"revolute\"><parent link=\"base\"/><child link=\"l1\"/>\
+             <axis xyz=\"0 0 1\"/><limit lower=\"-1\" upper=\"1\" effort=\"10\" velocity=\"1\"/></joint>\
+             <joint name=\"j2\" type=\"revolute\"><parent link=\"l1\"/><child link=\"l2\"/>\
+             <axis xyz=\"0 1 0\"/><limit lower=\"-1\" upper=\"1\" effort=\"10\" velocity=\"1\"/></joint>\
+             {extra}</robot>"
+        )
+    }
+
+    fn tree_err(text: &str) -> String {
+        let robot = urdf_rs::read_from_string(text).unwrap();
+        Tree::new(&robot, Path::new("toy.urdf"))
+            .unwrap_err()
+            .to_string()
+    }
+
+    fn cfg() -> RobotConfig {
+        RobotConfig {
+            home_qpos: Some(vec![0.0, 0.0]),
+            ..RobotConfig::for_urdf(Path::new("toy.urdf"))
+        }
+    }
+
+    #[test]
+    fn the_arm_chain_runs_from_the_root_to_the_flange() {
+        let robot = urdf_rs::read_from_string(&urdf("")).unwrap();
+        let tree = Tree::new(&robot, Path::new("toy.urdf")).unwrap();
+        assert_eq!(tree.link_name(tree.root), "base");
+        let chain = tree.arm_chain(&cfg(), Path::new("toy.toml")).unwrap();
+        assert_eq!(tree.link_name(chain.ee_link), "l2");
+        let names: Vec<&str> = chain
+            .arm_joints
+            .iter()
+            .map(|&j| tree.joint_name(j))
+            .collect();
+        assert_eq!(names, ["j1", "j2"]);
+    }
+
+    #[test]
+    fn a_joint_naming_a_missing_link_is_named() {
+        let e = tree_err(&urdf(
+            "<joint name=\"j3\" type=\"fixed\"><parent link=\"l2\"/><child link=\"ghost\"/></joint>",
+        ));
+        assert!(e.starts_with("toy.urdf: joint `j3`"), "{e}");
+        assert!(e.contains("child link `ghost` is not declared"), "{e}");
+    }
+
+    #[test]
+    fn a_joint_cycle_is_named() {
+        // l3 ↔ l4 hang from each other and from nothing else.
+        let e = tree_err(&urdf(
+            "<link name=\"l3\"/><link name=\"l4\"/>\
+             <joint name=\"a\" type=\"fixed\"><parent link=\"l3\"/><child link=\"l4\"/></joint>\
+             <joint name=\"b\" type=\"fixed\"><parent link=\"l4\"/><child link=\"l3\"/></joint>",
+        ));
+        assert!(e.contains("cycle"), "{e}");
+        assert!(e.contains("l3") && e.contains("l4"), "{e}");
+    }
+
+    #[test]
+    fn a_link_with_two_parents_is_named() {
+        let e = tree_err(&urdf(
+            "<joint name=\"j9\" type=\"fixed\"><parent link=\"base\"/><child link=\"l2\"/></joint>",
+        ));
+        assert!(
+            e.contains("link `l2`") && e.contains("j2") && e.contains("j9"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn config_errors_name_the_field() {
+        let robot = urdf_rs::read_from_string(&urdf("")).unwrap();
+        let tree = Tree::new(&robot, Path::new("toy.urdf")).unwrap();
+        let origin = Path::new("toy.toml");
+        let unknown = RobotConfig {
+            ee_link: Some("tool9".into()),
+            ..cfg()
+        };
+        let e = tree.arm_chain(&unknown, origin).unwrap_err().to_string();
+        assert!(
+            e.starts_with("toy.toml: robot.ee_link: no link `tool9`"),
+            "{e}"
+        );
+        let short = RobotConfig {
+            home_qpos: Some(vec![0.0; 3]),
+            home_search: false,
+            ..cfg()
+        };
+        let e = tree.arm_chain(&short, origin).unwrap_err().to_string();
+        assert!(
+            e.contains("robot.home_qpos: has 3 values but the arm has 2 joints (j1, j2)"),
+            "{e}"
+        );
+        let fingers = RobotConfig {
+            gripper: GripperConfig::Urdf {
+                fingers: ["j1".into(), "nope".into()],
+                tcp_link: "l2".into(),
+                camera_link: None,
+            },
+            ..cfg()
+        };
+        let e = tree.arm_chain(&fingers, origin).unwrap_err().to_string();
+        assert!(e.contains("robot.gripper.fingers"), "{e}");
+    }
+}

@@ -443,6 +443,7 @@ pub fn run_job(library: &AssetLibrary, job: &BatchJob<'_>, plan: &BatchPlan) -> 
             prompt,
             perturbation_ids,
             perturbation_hash: perturbation_hash(plan, job),
+            robot: library.robot().map(crate::robot::Robot::label),
             condition,
             split: job.split.clone(),
             policy_address: plan.address.clone(),

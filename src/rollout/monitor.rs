@@ -355,6 +355,7 @@ mod tests {
             prompt: "p".into(),
             perturbation_ids: vec![],
             perturbation_hash: None,
+            robot: None,
             condition: String::new(),
             split: "eval".into(),
             policy_address: "p".into(),

@@ -23,6 +23,8 @@ pub struct EpisodeInfo {
     pub perturbation_ids: Vec<String>,
     /// The content hash of the perturbation applied (`None` for a source episode).
     pub perturbation_hash: Option<String>,
+    /// The URDF robot's label (`None`: the bundled MJCF Panda).
+    pub robot: Option<String>,
     /// The trainer's condition label (`source` for source rollouts).
     pub condition: String,
     /// Dataset split (`src_train`, `src_cal`, `cs_train`, `cs_cal`, `eval`).
@@ -55,6 +57,7 @@ pub fn rollout_meta(info: &EpisodeInfo, ep: &Episode) -> RolloutMeta {
         prompt: info.prompt.clone(),
         perturbation_ids: info.perturbation_ids.clone(),
         perturbation_hash: info.perturbation_hash.clone(),
+        robot: info.robot.clone(),
         condition: info.condition.clone(),
         split: info.split.clone(),
         policy_address: info.policy_address.clone(),
@@ -140,6 +143,7 @@ mod tests {
             prompt: "p".into(),
             perturbation_ids: vec![],
             perturbation_hash: None,
+            robot: None,
             condition: "source".into(),
             split: "src_train".into(),
             policy_address: "ws://x".into(),

@@ -1,0 +1,257 @@
+//! Arms from URDF (issue 27), end to end through the binary: the Panda and a UR5 from the
+//! example-robot-data package that `.ci/setup` unpacks under `target/robot-data`, and bad
+//! URDFs written here.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use common::{assert_ok, peer_missing, safecast};
+use serde_json::Value;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// The shipped robot file, or `None` after [`peer_missing`] when the package is not there.
+fn robot_file(name: &str) -> Option<PathBuf> {
+    let data = repo().join("target/robot-data/example-robot-data/robots");
+    if !data.is_dir() {
+        peer_missing(&format!("example-robot-data ({})", data.display()));
+        return None;
+    }
+    Some(repo().join("examples/robots").join(format!("{name}.toml")))
+}
+
+fn episodes(stdout: &str) -> Vec<Value> {
+    stdout
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter(|v| v.get("summary").is_none())
+        .collect()
+}
+
+fn rollout(robot: &Path, policy: &str, extra: &[&str]) -> Vec<Value> {
+    let out = safecast()
+        .args(["rollout", "--task", "0", "--init", "0", "--json", "-q"])
+        .args(["--policy", policy, "--image-size", "128", "--jobs", "1"])
+        .arg("--robot")
+        .arg(robot)
+        .args(extra)
+        .output()
+        .unwrap();
+    episodes(&assert_ok(&out))
+}
+
+#[test]
+fn the_urdf_panda_and_a_ur5_run_the_expert_and_the_learned_policy() {
+    let (Some(panda), Some(ur5)) = (robot_file("panda"), robot_file("ur5")) else {
+        return;
+    };
+    for robot in [&panda, &ur5] {
+        let eps = rollout(robot, "scripted", &["--no-images"]);
+        assert_eq!(eps.len(), 1);
+        assert_eq!(
+            eps[0]["label"],
+            "success",
+            "{}: {}",
+            robot.display(),
+            eps[0]
+        );
+    }
+    // The learned policy was trained on the MJCF Panda: whatever it scores, the episode
+    // runs to a label of its own, and the record names the robot.
+    let dir = tempfile_dir("learned-ur5");
+    let eps = rollout(&ur5, "learned", &["--out", dir.to_str().unwrap()]);
+    let label = eps[0]["label"].as_str().unwrap().to_string();
+    assert!(label == "success" || label == "failure", "{}", eps[0]);
+    let file = common::files_with_ext(&dir, "mcap")
+        .pop()
+        .expect("a record");
+    let rec = safecast::record::read_rollout(&file).unwrap();
+    let robot = rec.meta.robot.expect("the record names its robot");
+    assert!(robot.starts_with("ur5 ("), "{robot}");
+}
+
+#[test]
+fn demos_with_a_ur5_write_a_lerobot_dataset_with_its_robot_type() {
+    let Some(ur5) = robot_file("ur5") else {
+        return;
+    };
+    let dir = tempfile_dir("demos-ur5");
+    let out = safecast()
+        .args([
+            "demos",
+            "--task",
+            "0",
+            "--inits",
+            "0..1",
+            "--image-size",
+            "64",
+            "-q",
+        ])
+        .arg("--robot")
+        .arg(&ur5)
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert_ok(&out);
+    let info: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("meta/info.json")).unwrap())
+            .unwrap();
+    assert_eq!(info["robot_type"], "ur5");
+    assert!(info["total_episodes"].as_u64().unwrap() >= 1, "{info}");
+    assert!(info["total_frames"].as_u64().unwrap() > 20, "{info}");
+    assert!(!common::files_with_ext(&dir, "parquet").is_empty());
+}
+
+fn tempfile_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("safecast-robot-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A three-joint toy arm with box links, and a robot TOML naming it.
+fn toy(dir: &Path, extra_urdf: &str, toml_extra: &str) -> PathBuf {
+    let mut links = String::new();
+    let mut joints = String::new();
+    for i in 0..4 {
+        links.push_str(&format!(
+            "<link name=\"l{i}\"><inertial><mass value=\"1\"/><origin xyz=\"0 0 0.05\" rpy=\"0 0 0\"/>\
+             <inertia ixx=\"0.01\" ixy=\"0\" ixz=\"0\" iyy=\"0.01\" iyz=\"0\" izz=\"0.01\"/></inertial>\
+             <collision><geometry><box size=\"0.05 0.05 0.1\"/></geometry></collision></link>"
+        ));
+    }
+    for i in 1..4 {
+        joints.push_str(&format!(
+            "<joint name=\"j{i}\" type=\"revolute\"><origin xyz=\"0 0 0.1\" rpy=\"0 0 0\"/>\
+             <parent link=\"l{}\"/><child link=\"l{i}\"/><axis xyz=\"0 1 0\"/>\
+             <limit lower=\"-2\" upper=\"2\" effort=\"80\" velocity=\"1\"/></joint>",
+            i - 1
+        ));
+    }
+    std::fs::write(
+        dir.join("toy.urdf"),
+        format!("<robot name=\"toy\">{links}{joints}{extra_urdf}</robot>"),
+    )
+    .unwrap();
+    let toml = dir.join("toy.toml");
+    std::fs::write(&toml, format!("[robot]\nurdf = \"toy.urdf\"\n{toml_extra}")).unwrap();
+    toml
+}
+
+fn render_error(toml: &Path) -> String {
+    let out = safecast()
+        .args(["render", "--task", "0", "--size", "64", "--out"])
+        .arg(toml.with_extension("png"))
+        .arg("--robot")
+        .arg(toml)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn bad_urdfs_and_robot_files_fail_naming_the_file_and_the_element() {
+    let dir = tempfile_dir("bad");
+    let home = "ee_link = \"l3\"\nhome_qpos = [0.0, 0.5, 0.5]\n";
+    let cases: [(&str, &str, &str, &[&str]); 6] = [
+        (
+            "missing link",
+            "<joint name=\"j9\" type=\"fixed\"><parent link=\"l3\"/><child link=\"ghost\"/></joint>",
+            home,
+            &[
+                "toy.urdf",
+                "joint `j9`",
+                "child link `ghost` is not declared",
+            ],
+        ),
+        (
+            "joint cycle",
+            "<link name=\"a\"/><link name=\"b\"/>\
+             <joint name=\"ab\" type=\"fixed\"><parent link=\"a\"/><child link=\"b\"/></joint>\
+             <joint name=\"ba\" type=\"fixed\"><parent link=\"b\"/><child link=\"a\"/></joint>",
+            home,
+            &["toy.urdf", "cycle through links"],
+        ),
+        (
+            "missing mesh",
+            "<link name=\"m\"><collision><geometry><mesh filename=\"meshes/gone.stl\"/></geometry></collision></link>\
+             <joint name=\"jm\" type=\"fixed\"><parent link=\"l1\"/><child link=\"m\"/></joint>",
+            home,
+            &["toy.urdf", "link `m`", "meshes/gone.stl", "not found"],
+        ),
+        (
+            "unsupported mesh",
+            "<link name=\"m\"><collision><geometry><mesh filename=\"toy.urdf.dae\"/></geometry></collision></link>\
+             <joint name=\"jm\" type=\"fixed\"><parent link=\"l1\"/><child link=\"m\"/></joint>",
+            home,
+            &[
+                "toy.urdf",
+                "link `m` collision 0",
+                "mesh format not supported",
+            ],
+        ),
+        (
+            "unknown ee_link",
+            "",
+            "ee_link = \"flange\"\nhome_qpos = [0.0, 0.5, 0.5]\n",
+            &["toy.toml", "robot.ee_link", "no link `flange`"],
+        ),
+        (
+            "home of the wrong length",
+            "",
+            "ee_link = \"l3\"\nhome_qpos = [0.0, 0.5]\n",
+            &[
+                "toy.toml",
+                "robot.home_qpos",
+                "2 values but the arm has 3 joints",
+            ],
+        ),
+    ];
+    std::fs::write(dir.join("toy.urdf.dae"), "<COLLADA/>").unwrap();
+    for (what, urdf, toml_extra, needles) in cases {
+        let toml = toy(&dir, urdf, toml_extra);
+        let err = render_error(&toml);
+        for n in needles {
+            assert!(err.contains(n), "{what}: `{n}` not in: {err}");
+        }
+        assert!(!err.contains("panicked"), "{what}: {err}");
+    }
+}
+
+#[test]
+fn the_urdf_panda_starts_with_the_tool_where_the_mjcf_panda_does() {
+    let Some(panda) = robot_file("panda") else {
+        return;
+    };
+    // Same home joints: same first proprio state (tool pose and fingers), within 1 mm.
+    let state = |robot: Option<&Path>| -> Vec<f64> {
+        let mut cmd = safecast();
+        cmd.args([
+            "rollout", "--task", "0", "--init", "0", "--policy", "scripted",
+        ])
+        .args(["--no-images", "--max-steps", "1", "--json", "-q", "--out"]);
+        let dir = tempfile_dir(if robot.is_some() {
+            "state-urdf"
+        } else {
+            "state-mjcf"
+        });
+        cmd.arg(&dir);
+        if let Some(r) = robot {
+            cmd.arg("--robot").arg(r);
+        }
+        assert_ok(&cmd.output().unwrap());
+        let file = common::files_with_ext(&dir, "mcap").pop().unwrap();
+        let rec = safecast::record::read_rollout(&file).unwrap();
+        rec.steps[0].proprio.iter().map(|&v| f64::from(v)).collect()
+    };
+    let (mjcf, urdf) = (state(None), state(Some(&panda)));
+    assert_eq!(mjcf.len(), urdf.len());
+    for (i, (a, b)) in mjcf.iter().zip(&urdf).enumerate() {
+        assert!((a - b).abs() < 1e-3, "state[{i}]: MJCF {a} vs URDF {b}");
+    }
+}
