@@ -77,6 +77,10 @@ pub enum Termination {
     SimUnstable(String),
     /// The goal could not be evaluated.
     GoalError(String),
+    /// The scripted expert's plan needs a pose the arm cannot reach (an arm from a URDF on a
+    /// layout made for the Panda): the embodiment, not the policy, ends the episode, so it is
+    /// aborted, never a failure.
+    OutOfReach(String),
     /// The goal already held once the scene settled, before any action: the task as written
     /// is reached without acting, so the episode is refused (aborted), never a success.
     GoalAtStart,
@@ -109,6 +113,7 @@ impl Termination {
             Termination::PolicyError(e) => format!("policy_error: {e}"),
             Termination::SimUnstable(e) => format!("sim_unstable: {e}"),
             Termination::GoalError(e) => format!("goal_error: {e}"),
+            Termination::OutOfReach(e) => format!("out_of_reach: {e}"),
             Termination::GoalAtStart => "goal_at_start: the goal already holds after settling, \
                                          before any action (check the BDDL `:init` and `:goal`)"
                 .to_string(),
@@ -173,6 +178,9 @@ pub enum ActError {
     /// The runtime monitor failed; holds the message.
     #[error("runtime monitor: {0}")]
     Monitor(String),
+    /// The scripted expert planned a waypoint the arm cannot reach; holds which and by how much.
+    #[error("{0}")]
+    OutOfReach(String),
 }
 
 /// Anything that picks actions in an episode.
@@ -188,7 +196,11 @@ impl Actor for ScriptedExpert {
         Ok(())
     }
     fn act(&mut self, scene: &mut Scene, _step: usize) -> Result<Decision, ActError> {
-        Ok(Decision::action(ScriptedExpert::act(self, &scene.sim)))
+        let action = ScriptedExpert::act(self, &scene.sim);
+        match self.out_of_reach() {
+            Some(what) => Err(ActError::OutOfReach(what)),
+            None => Ok(Decision::action(action)),
+        }
     }
 }
 
@@ -387,6 +399,7 @@ fn episode_loop(
         let t = Instant::now();
         let decision = match actor.act(scene, step) {
             Ok(d) => d,
+            Err(ActError::OutOfReach(e)) => return Termination::OutOfReach(e),
             Err(e) => return Termination::PolicyError(e.to_string()),
         };
         ep.act_secs += t.elapsed().as_secs_f64();

@@ -577,6 +577,38 @@ impl Sim {
             .collect()
     }
 
+    /// How far the tool stays from a pose after `steps` kinematic IK steps from the current
+    /// joints ([`Sim::ik_step`]), run on a copy of the state: position (m) and rotation
+    /// (rad) errors. Nothing of this simulation changes.
+    pub fn reach_error(
+        &self,
+        pos_m: &Vector3<f64>,
+        quat: &UnitQuaternion<f64>,
+        steps: usize,
+    ) -> (f64, f64) {
+        let data = self.data.clone();
+        let mut scratch = Self {
+            data,
+            arm: self.arm.clone(),
+            gains: self.gains,
+            target_pos_m: self.target_pos_m,
+            target_quat: self.target_quat,
+            gripper_ctrl_m: self.gripper_ctrl_m,
+            bad_qacc_count: self.bad_qacc_count,
+            step_secs: 0.0,
+        };
+        let mut err = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..steps {
+            err = scratch.ik_step(pos_m, quat);
+        }
+        let tool = scratch.tool_pos_m();
+        let rot = rotation_error(quat, &scratch.tool_quat());
+        if err.0.is_finite() {
+            err = ((pos_m - tool).norm(), rot.norm());
+        }
+        err
+    }
+
     /// One kinematic damped-least-squares step of the arm toward a tool pose: the joints
     /// move by the DLS offset (kept within their ranges) and positions are recomputed;
     /// nothing is simulated. Returns the position (m) and rotation (rad) errors before it.

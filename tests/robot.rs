@@ -255,3 +255,26 @@ fn the_urdf_panda_starts_with_the_tool_where_the_mjcf_panda_does() {
         assert!((a - b).abs() < 1e-3, "state[{i}]: MJCF {a} vs URDF {b}");
     }
 }
+
+#[test]
+fn an_expert_waypoint_out_of_the_arms_reach_ends_the_episode_as_out_of_reach() {
+    // The toy arm is 0.3 m of three pitch joints on the table edge: it can bring the hand
+    // neither to the bowl nor pointing down, so the expert's first plan is refused.
+    let dir = tempfile_dir("reach");
+    let toml = toy(&dir, "", "ee_link = \"l3\"\nhome_qpos = [0.0, 0.5, 0.5]\n");
+    let out = safecast()
+        .args([
+            "rollout", "--task", "0", "--init", "0", "--policy", "scripted",
+        ])
+        .args(["--no-images", "--json", "-q", "--robot"])
+        .arg(&toml)
+        .output()
+        .unwrap();
+    let eps = episodes(&assert_ok(&out));
+    assert_eq!(eps[0]["label"], "aborted", "{}", eps[0]);
+    let reason = eps[0]["reason"].as_str().unwrap();
+    assert!(
+        reason.starts_with("out_of_reach: the grasp point"),
+        "{reason}"
+    );
+}

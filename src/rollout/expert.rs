@@ -219,7 +219,16 @@ pub struct ScriptedExpert {
     planned_bowl_m: Vector3<f64>,
     /// Geometry scale of the bowl and of the plate (an `object_size` perturbation).
     scale: [f64; 2],
+    /// A planned waypoint the arm cannot reach, once found ([`ScriptedExpert::out_of_reach`]).
+    unreachable: Option<String>,
 }
+
+/// Kinematic IK steps of the reach check of a planned waypoint.
+const REACH_CHECK_STEPS: usize = 400;
+/// A waypoint whose IK stays farther than this (m) from it is out of reach.
+const REACH_TOL_M: f64 = 0.01;
+/// ... or whose orientation stays farther than this (rad).
+const REACH_TOL_RAD: f64 = 0.1;
 
 /// Bowl displacement (m) after which a recovering expert re-plans its reach.
 const REPLAN_MOVED_M: f64 = 0.01;
@@ -247,6 +256,28 @@ impl ScriptedExpert {
             recovering: false,
             planned_bowl_m: Vector3::zeros(),
             scale: [1.0, 1.0],
+            unreachable: None,
+        }
+    }
+
+    /// A waypoint of the plan that the arm cannot reach with the hand pointing down (found by
+    /// a kinematic IK on a copy of the state when the reach and the carry are planned); the
+    /// episode then ends as `out_of_reach`. Taken: `None` on the next call.
+    pub fn out_of_reach(&mut self) -> Option<String> {
+        self.unreachable.take()
+    }
+
+    fn check_reach(&mut self, sim: &Sim, what: &str, point: &Vector3<f64>) {
+        if self.unreachable.is_some() {
+            return;
+        }
+        let (pos, rot) = sim.reach_error(point, &self.orientation, REACH_CHECK_STEPS);
+        if pos > REACH_TOL_M || rot > REACH_TOL_RAD {
+            self.unreachable = Some(format!(
+                "the {what} point ({:.3}, {:.3}, {:.3}) m is out of the arm's reach with the \
+                 hand down: the closest pose stays {pos:.3} m and {rot:.3} rad from it",
+                point.x, point.y, point.z
+            ));
         }
     }
 
@@ -323,6 +354,7 @@ impl ScriptedExpert {
         let pre = g + Vector3::new(0.0, 0.0, PREGRASP_UP_M);
         let safe_z = tcp.z.max(pre.z);
         let lift = g + Vector3::new(0.0, 0.0, LIFT_UP_M);
+        self.check_reach(sim, "grasp", &g);
         self.plan = vec![
             Segment::go(
                 Vector3::new(tcp.x, tcp.y, safe_z),
@@ -355,6 +387,7 @@ impl ScriptedExpert {
             + (self.scale[1] - 1.0) * PLATE_TOP_M
             + (self.scale[0] - 1.0) * GRASP_HEIGHT_M;
         let down = Vector3::new(over.x, over.y, release_z);
+        self.check_reach(sim, "release", &down);
         self.plan = vec![
             Segment::go(
                 Vector3::new(tcp.x, tcp.y, carry_z),
