@@ -12,6 +12,7 @@ pub mod config;
 pub mod learned;
 pub mod msgpack_numpy;
 pub mod openpi;
+pub mod resize;
 pub mod rest;
 pub mod scripted;
 pub mod server;
@@ -21,6 +22,7 @@ pub mod websocket;
 pub use crate::types::{Hidden, Image, Timing};
 pub use chunked::{ChunkStep, ChunkedPolicy, InferenceInfo};
 pub use config::{PolicyAddress, PolicyConfig, PolicyConfigFile};
+pub use resize::resize_with_pad;
 
 /// One observation sent to the policy (openpi LIBERO keys, SPEC §6).
 #[derive(Debug, Clone, PartialEq)]
@@ -376,80 +378,6 @@ pub fn rotate_180(img: &Image) -> Image {
         height: img.height,
         rgb,
     }
-}
-
-/// Bilinear (triangle-filter, antialiased when shrinking, as PIL does) resampling along one
-/// axis: returns, per output index, the first input index and normalised weights.
-fn resample_weights(in_len: usize, out_len: usize) -> Vec<(usize, Vec<f64>)> {
-    let scale = in_len as f64 / out_len as f64;
-    let filter_scale = scale.max(1.0);
-    let support = filter_scale;
-    (0..out_len)
-        .map(|x| {
-            let center = (x as f64 + 0.5) * scale;
-            let xmin = ((center - support + 0.5).floor().max(0.0)) as usize;
-            let xmax = ((center + support + 0.5).floor() as usize).min(in_len);
-            let mut w: Vec<f64> = (xmin..xmax)
-                .map(|i| {
-                    let t = ((i as f64 - center + 0.5) / filter_scale).abs();
-                    (1.0 - t).max(0.0)
-                })
-                .collect();
-            let total: f64 = w.iter().sum();
-            if total > 0.0 {
-                for v in &mut w {
-                    *v /= total;
-                }
-            }
-            (xmin, w)
-        })
-        .collect()
-}
-
-/// Resizes `img` to fit `width × height` keeping its aspect ratio, then pads with black
-/// (openpi `image_tools.resize_with_pad`). An image of the target size is returned as is.
-pub fn resize_with_pad(img: &Image, width: u32, height: u32) -> Image {
-    if img.width == width && img.height == height {
-        return img.clone();
-    }
-    if img.width == 0 || img.height == 0 || !img.is_consistent() {
-        return Image::black(width, height);
-    }
-    let ratio = (img.width as f64 / width as f64).max(img.height as f64 / height as f64);
-    let rw = ((img.width as f64 / ratio) as u32).clamp(1, width);
-    let rh = ((img.height as f64 / ratio) as u32).clamp(1, height);
-    let (iw, ih) = (img.width as usize, img.height as usize);
-    // Horizontal pass into f64 rows, then vertical pass.
-    let wx = resample_weights(iw, rw as usize);
-    let wy = resample_weights(ih, rh as usize);
-    let mut tmp = vec![0f64; ih * rw as usize * 3];
-    for y in 0..ih {
-        for (x, (start, ws)) in wx.iter().enumerate() {
-            for c in 0..3 {
-                let mut acc = 0.0;
-                for (k, w) in ws.iter().enumerate() {
-                    acc += w * f64::from(img.rgb[(y * iw + start + k) * 3 + c]);
-                }
-                tmp[(y * rw as usize + x) * 3 + c] = acc;
-            }
-        }
-    }
-    let mut out = Image::black(width, height);
-    let pad_x = ((width - rw) / 2) as usize;
-    let pad_y = ((height - rh) / 2) as usize;
-    for (y, (start, ws)) in wy.iter().enumerate() {
-        for x in 0..rw as usize {
-            for c in 0..3 {
-                let mut acc = 0.0;
-                for (k, w) in ws.iter().enumerate() {
-                    acc += w * tmp[((start + k) * rw as usize + x) * 3 + c];
-                }
-                let dst = ((y + pad_y) * width as usize + x + pad_x) * 3 + c;
-                out.rgb[dst] = acc.round().clamp(0.0, 255.0) as u8;
-            }
-        }
-    }
-    out
 }
 
 /// Opens a policy from an address: `ws://HOST:PORT[/path]` or `wss://…` (openpi websocket),

@@ -41,6 +41,17 @@ impl SmallImage {
     }
 }
 
+/// `v / 255 − 0.5` for every byte value: the patch values, looked up instead of divided.
+const UNIT: [f32; 256] = {
+    let mut t = [0f32; 256];
+    let mut i = 0;
+    while i < 256 {
+        t[i] = i as f32 / 255.0 - 0.5;
+        i += 1;
+    }
+    t
+};
+
 /// Writes the patches of `img` shifted by `(dx, dy)` pixels (edge pixels repeat) into `out`:
 /// `(side/patch)²` rows of `patch·patch·3` values in [-0.5, 0.5], patches row-major, pixels
 /// row-major inside a patch.
@@ -48,6 +59,7 @@ pub fn write_patches(img: &SmallImage, patch_px: usize, dx: i32, dy: i32, out: &
     let side = img.side_px;
     let per_row = side / patch_px.max(1);
     let clamp = |v: i32| v.clamp(0, side as i32 - 1) as usize;
+    out.reserve(per_row * per_row * patch_px * patch_px * 3);
     for py in 0..per_row {
         for px in 0..per_row {
             for y in 0..patch_px {
@@ -55,8 +67,8 @@ pub fn write_patches(img: &SmallImage, patch_px: usize, dx: i32, dy: i32, out: &
                 for x in 0..patch_px {
                     let sx = clamp((px * patch_px + x) as i32 + dx);
                     let base = (sy * side + sx) * 3;
-                    for c in 0..3 {
-                        out.push(f32::from(img.rgb[base + c]) / 255.0 - 0.5);
+                    for &v in &img.rgb[base..base + 3] {
+                        out.push(UNIT[usize::from(v)]);
                     }
                 }
             }
@@ -144,6 +156,14 @@ mod tests {
         let mut shifted = Vec::new();
         write_patches(&img, 8, 1, 0, &mut shifted);
         assert_eq!(shifted[0], out[3]);
+    }
+
+    #[test]
+    fn the_lookup_table_is_the_division() {
+        for v in 0..=255u8 {
+            let direct = f32::from(v) / 255.0 - 0.5;
+            assert_eq!(UNIT[usize::from(v)].to_bits(), direct.to_bits(), "{v}");
+        }
     }
 
     #[test]
