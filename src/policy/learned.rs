@@ -14,6 +14,7 @@
 pub mod bench;
 pub mod data;
 pub mod features;
+pub mod gelu;
 pub mod lerobot;
 pub mod model;
 pub mod optim;
@@ -515,6 +516,62 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("/nonexistent/dir"), "{e}");
+    }
+
+    /// The shipped weights on rendered frames (crops of `docs/contact_sheet.png`, at several
+    /// sizes and aspect ratios): the f32 resize and the fused GELU give the actions and hidden
+    /// states of the f64 resize and candle's `gelu`, bit for bit.
+    #[test]
+    fn the_shipped_weights_give_the_same_actions_as_before_the_f32_resize_and_fused_gelu() {
+        let m = Model::load(&shipped_dir()).unwrap();
+        let sheet_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/contact_sheet.png");
+        let sheet = image::open(sheet_path).unwrap().to_rgb8();
+        let crop = |x: u32, y: u32, w: u32, h: u32| Image {
+            width: w,
+            height: h,
+            rgb: image::imageops::crop_imm(&sheet, x, y, w, h)
+                .to_image()
+                .into_raw(),
+        };
+        let px = m.card.net.image_px as u32;
+        let cases = [
+            ((0, 0, 256, 256), (300, 400, 256, 256)),
+            ((10, 20, 224, 224), (170, 180, 224, 224)),
+            ((0, 300, 160, 160), (165, 300, 160, 160)),
+            ((50, 600, 320, 240), (200, 100, 128, 128)),
+            ((400, 500, 256, 200), (30, 700, 64, 64)),
+        ];
+        for (a, w) in cases {
+            let (agent, wrist) = (crop(a.0, a.1, a.2, a.3), crop(w.0, w.1, w.2, w.3));
+            let o = Observation {
+                agentview: Some(agent.clone()),
+                wrist: Some(wrist.clone()),
+                state: [-0.2, 0.05, 1.1, 3.1, 0.1, 0.0, 0.03, -0.03],
+                prompt: "pick up the black bowl between the plate and the ramekin and place it on the plate".into(),
+            };
+            let new = m.act(&o).unwrap();
+            let old_small = |img: &Image| SmallImage {
+                side_px: px as usize,
+                rgb: crate::policy::resize::reference_resize_with_pad(img, px, px).rgb,
+            };
+            model::CANDLE_GELU.with(|c| c.set(true));
+            let old = m
+                .act_small(&old_small(&agent), &old_small(&wrist), o.state, &o.prompt)
+                .unwrap();
+            model::CANDLE_GELU.with(|c| c.set(false));
+            let max_diff = new
+                .0
+                .iter()
+                .flatten()
+                .zip(old.0.iter().flatten())
+                .map(|(x, y)| (x - y).abs())
+                .fold(0f32, f32::max);
+            assert!(
+                max_diff <= 1e-5,
+                "{a:?}/{w:?}: actions differ by {max_diff}"
+            );
+            assert_eq!(new, old, "{a:?}/{w:?}: not bit for bit");
+        }
     }
 
     /// The learned policy sees observations only: no path of this module reaches the

@@ -204,6 +204,21 @@ fn shapes(s: &NetShape) -> Vec<(String, Vec<usize>)> {
     v
 }
 
+#[cfg(test)]
+thread_local! {
+    /// Tests set this to run candle's own `gelu` (the network before the fused op).
+    pub(crate) static CANDLE_GELU: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// The network's activation: the fused GELU ([`super::gelu`]), candle's values.
+fn act(x: &Tensor) -> candle_core::Result<Tensor> {
+    #[cfg(test)]
+    if CANDLE_GELU.with(std::cell::Cell::get) {
+        return x.gelu();
+    }
+    super::gelu::gelu(x)
+}
+
 fn grid(s: &NetShape) -> candle_core::Result<Tensor> {
     let n = s.image_px / s.patch_px;
     let mut g = Vec::with_capacity(n * n * 2);
@@ -303,9 +318,10 @@ impl Net {
         let film = self.linear(lang, &format!("{cam}.film"))?;
         let gamma = (film.narrow(1, 0, d)? + 1.0)?.unsqueeze(1)?;
         let beta = film.narrow(1, d, d)?.unsqueeze(1)?;
-        let x = x.broadcast_mul(&gamma)?.broadcast_add(&beta)?.gelu()?;
+        let x = x.broadcast_mul(&gamma)?.broadcast_add(&beta)?;
+        let x = act(&x)?;
         let x = x.reshape((b * t, d))?;
-        let h = self.linear(&x, &format!("{cam}.mlp1"))?.gelu()?;
+        let h = act(&self.linear(&x, &format!("{cam}.mlp1"))?)?;
         let x = (&x + self.linear(&h, &format!("{cam}.mlp2"))?)?;
         // Spatial softmax: K maps over the T patches, then expected patch coordinates.
         let logits = self.linear(&x, &format!("{cam}.kp"))?;
@@ -327,10 +343,10 @@ impl Net {
         let lang = self.linear(&input.prompt, "lang")?.tanh()?;
         let agent = self.camera(CAMERAS[0], &input.patches[0], &lang)?;
         let wrist = self.camera(CAMERAS[1], &input.patches[1], &lang)?;
-        let state = self.linear(&input.state, "state")?.gelu()?;
+        let state = act(&self.linear(&input.state, "state")?)?;
         let fused = Tensor::cat(&[&agent, &wrist, &lang, &state], 1)?;
-        let h = self.linear(&fused, "fuse1")?.gelu()?;
-        let hidden = self.linear(&h, "fuse2")?.gelu()?;
+        let h = act(&self.linear(&fused, "fuse1")?)?;
+        let hidden = act(&self.linear(&h, "fuse2")?)?;
         let actions = self.linear(&hidden, "act")?;
         let aux = self.linear(&hidden, "aux")?;
         Ok(NetOutput {
