@@ -164,19 +164,23 @@ impl ResizePlan {
         for (oy, row) in scratch.chunks_exact(row_len).enumerate() {
             let out_row = &mut out.rgb[((oy + pad_y) * width + pad_x) * 3..][..rw * 3];
             for (ox, px) in out_row.chunks_exact_mut(3).enumerate() {
-                let s = self.x.start[ox];
+                let ws = self.x.w32(ox);
+                let taps = &row[self.x.start[ox] * 3..][..ws.len() * 3];
                 let mut acc = [0f32; 3];
-                for (k, &w) in self.x.w32(ox).iter().enumerate() {
-                    let p = &row[(s + k) * 3..][..3];
+                for (&w, p) in ws.iter().zip(taps.chunks_exact(3)) {
                     acc[0] += w * p[0];
                     acc[1] += w * p[1];
                     acc[2] += w * p[2];
                 }
                 for (c, (dst, a)) in px.iter_mut().zip(acc).enumerate() {
-                    *dst = if (a - a.floor() - 0.5).abs() <= self.guard {
+                    // `a` is in [0, 256): truncation is the floor and the difference is exact
+                    // (and no libm `floorf`/`roundf` call on baseline x86-64).
+                    let whole = a as u32;
+                    let frac = a - whole as f32;
+                    *dst = if (frac - 0.5).abs() <= self.guard {
                         self.exact(img, ox, oy, c)
                     } else {
-                        a.round().clamp(0.0, 255.0) as u8
+                        (whole + u32::from(frac > 0.5)).min(255) as u8
                     };
                 }
             }
@@ -411,7 +415,7 @@ mod tests {
                     for (k, &w) in plan.x.w32(ox).iter().enumerate() {
                         a += w * row[(s + k) * 3 + c];
                     }
-                    if (a - a.floor() - 0.5).abs() <= plan.guard {
+                    if (a - (a as u32) as f32 - 0.5).abs() <= plan.guard {
                         n += 1;
                     }
                 }
