@@ -21,6 +21,11 @@ fn tensor_err(what: &'static str) -> impl Fn(candle_core::Error) -> LearnedError
     }
 }
 
+/// The state of the inference observations (also `benches/torch_peer.py`'s).
+const BENCH_STATE: [f32; 8] = [-0.2, 0.0, 1.1, 3.1, 0.0, 0.0, 0.04, -0.04];
+/// The prompt of the inference observations (also `benches/torch_peer.py`'s).
+const BENCH_PROMPT: &str = "pick up the black bowl on the stove and place it on the plate";
+
 /// Noise frames of the given side, so nothing is constant.
 fn noise_episode(px: usize, frames: usize, rng: &mut ChaCha8Rng) -> DemoEpisode {
     use rand::Rng;
@@ -104,8 +109,8 @@ pub fn inference_ms(
     let obs = Observation {
         agentview: Some(img()),
         wrist: Some(img()),
-        state: [-0.2, 0.0, 1.1, 3.1, 0.0, 0.0, 0.04, -0.04],
-        prompt: "pick up the black bowl on the stove and place it on the plate".into(),
+        state: BENCH_STATE,
+        prompt: BENCH_PROMPT.into(),
     };
     let mut out = Vec::with_capacity(n);
     for _ in 0..n + 3 {
@@ -116,4 +121,26 @@ pub fn inference_ms(
     out.drain(..3);
     out.sort_by(f64::total_cmp);
     Ok(out)
+}
+
+/// The actions of `model` on the check observation of the PyTorch peer bench: images at the
+/// input side (so no resize) with byte `i` of the agent image `(7i + 3) mod 256` and of the
+/// wrist image `(13i + 5) mod 256`, the state and prompt of [`inference_ms`].
+pub fn check_actions(model: &super::Model) -> Result<Vec<Vec<f32>>, LearnedError> {
+    let px = model.card.net.image_px as u32;
+    let img = |mul: u64, add: u64| Image {
+        width: px,
+        height: px,
+        rgb: (0..u64::from(px * px * 3))
+            .map(|i| ((i * mul + add) % 256) as u8)
+            .collect(),
+    };
+    let obs = Observation {
+        agentview: Some(img(7, 3)),
+        wrist: Some(img(13, 5)),
+        state: BENCH_STATE,
+        prompt: BENCH_PROMPT.into(),
+    };
+    let (actions, _) = model.act(&obs)?;
+    Ok(actions.iter().map(|a| a.to_vec()).collect())
 }
