@@ -158,30 +158,37 @@ impl ResizePlan {
                 }
             }
         }
-        // Horizontal pass into the padded output.
+        // Horizontal pass into one f32 row, then that row rounded into the padded output.
         let mut out = Image::black(width as u32, height as u32);
         let (pad_x, pad_y) = self.pad;
+        let mut vals = vec![0f32; rw * 3];
         for (oy, row) in scratch.chunks_exact(row_len).enumerate() {
-            let out_row = &mut out.rgb[((oy + pad_y) * width + pad_x) * 3..][..rw * 3];
-            for (ox, px) in out_row.chunks_exact_mut(3).enumerate() {
+            for (ox, acc) in vals.chunks_exact_mut(3).enumerate() {
                 let ws = self.x.w32(ox);
                 let taps = &row[self.x.start[ox] * 3..][..ws.len() * 3];
-                let mut acc = [0f32; 3];
+                let (mut r, mut g, mut b) = (0f32, 0f32, 0f32);
                 for (&w, p) in ws.iter().zip(taps.chunks_exact(3)) {
-                    acc[0] += w * p[0];
-                    acc[1] += w * p[1];
-                    acc[2] += w * p[2];
+                    r += w * p[0];
+                    g += w * p[1];
+                    b += w * p[2];
                 }
-                for (c, (dst, a)) in px.iter_mut().zip(acc).enumerate() {
-                    // `a` is in [0, 256): truncation is the floor and the difference is exact
-                    // (and no libm `floorf`/`roundf` call on baseline x86-64).
-                    let whole = a as u32;
-                    let frac = a - whole as f32;
-                    *dst = if (frac - 0.5).abs() <= self.guard {
-                        self.exact(img, ox, oy, c)
-                    } else {
-                        (whole + u32::from(frac > 0.5)).min(255) as u8
-                    };
+                acc.copy_from_slice(&[r, g, b]);
+            }
+            let out_row = &mut out.rgb[((oy + pad_y) * width + pad_x) * 3..][..rw * 3];
+            // Branch-free (vectorised): `a` is in [0, 256), so truncation is the floor and the
+            // difference is exact (no libm `floorf`/`roundf` call on baseline x86-64).
+            let mut near = false;
+            for (dst, &a) in out_row.iter_mut().zip(&vals) {
+                let whole = a as i32;
+                let frac = a - whole as f32;
+                near |= (frac - 0.5).abs() <= self.guard;
+                *dst = (whole + i32::from(frac > 0.5)).min(255) as u8;
+            }
+            if near {
+                for (i, (dst, &a)) in out_row.iter_mut().zip(&vals).enumerate() {
+                    if (a - (a as i32) as f32 - 0.5).abs() <= self.guard {
+                        *dst = self.exact(img, i / 3, oy, i % 3);
+                    }
                 }
             }
         }
@@ -415,7 +422,7 @@ mod tests {
                     for (k, &w) in plan.x.w32(ox).iter().enumerate() {
                         a += w * row[(s + k) * 3 + c];
                     }
-                    if (a - (a as u32) as f32 - 0.5).abs() <= plan.guard {
+                    if (a - (a as i32) as f32 - 0.5).abs() <= plan.guard {
                         n += 1;
                     }
                 }
