@@ -577,9 +577,10 @@ impl Sim {
             .collect()
     }
 
-    /// How far the tool stays from a pose after `steps` kinematic IK steps from the current
-    /// joints ([`Sim::ik_step`]), run on a copy of the state: position (m) and rotation
-    /// (rad) errors. Nothing of this simulation changes.
+    /// How far the tool stays from a pose after at most `steps` kinematic IK steps from the
+    /// current joints ([`Sim::ik_step`]; it stops once within 0.1 mm and 1 mrad), run on a
+    /// copy of the state: position (m) and rotation (rad) errors. Nothing of this simulation
+    /// changes.
     pub fn reach_error(
         &self,
         pos_m: &Vector3<f64>,
@@ -600,6 +601,9 @@ impl Sim {
         let mut err = (f64::INFINITY, f64::INFINITY);
         for _ in 0..steps {
             err = scratch.ik_step(pos_m, quat);
+            if err.0 < 1e-4 && err.1 < 1e-3 {
+                break;
+            }
         }
         let tool = scratch.tool_pos_m();
         let rot = rotation_error(quat, &scratch.tool_quat());
