@@ -278,3 +278,59 @@ fn an_expert_waypoint_out_of_the_arms_reach_ends_the_episode_as_out_of_reach() {
         "{reason}"
     );
 }
+
+#[test]
+fn a_campaign_runs_with_a_robot_table_and_its_resume_refuses_another_robot() {
+    let Some(_) = robot_file("ur5") else {
+        return;
+    };
+    let dir = tempfile_dir("campaign");
+    let data = repo().join("target/robot-data");
+    let base = "policy = \"learned\"\ntasks = \"0\"\nseeds = 1\nimage_size = 64\n\
+                [source]\ntrain_inits = \"0\"\ncal_inits = \"10\"\n\
+                [contrast]\nperturbations = [\"warm_dim\"]\ninits = \"15\"\n\
+                budget_success = 2\nbudget_failure = 2\ntau = 0.02\nradius = 1\ncal_every = 3\n\
+                [eval]\nperturbations = [\"source\", \"robot_init_l3\"]\ninits = \"40\"\n";
+    let robot = format!(
+        "[robot]\nurdf = \"{}\"\npackage_path = \"{}\"\nee_link = \"tool0\"\n\
+         home_qpos = [0.0, -1.2, 1.6, -1.9, -1.5708, 0.0]\nhome_search = true\n\
+         [robot.gripper]\nkind = \"panda_hand\"\n",
+        data.join("example-robot-data/robots/ur_description/urdf/ur5_robot.urdf")
+            .display(),
+        data.display()
+    );
+    std::fs::write(dir.join("ur5.toml"), format!("{base}{robot}")).unwrap();
+    std::fs::write(dir.join("panda.toml"), base).unwrap();
+    let out_dir = dir.join("out");
+    let run = |config: &str| {
+        safecast()
+            .arg("campaign")
+            .arg(dir.join(config))
+            .arg("--out")
+            .arg(&out_dir)
+            .args(["--no-experiment", "-q", "--jobs", "2"])
+            .output()
+            .unwrap()
+    };
+    assert_ok(&run("ur5.toml"));
+    let records = common::files_with_ext(&out_dir.join("rollouts"), "mcap");
+    assert!(records.len() >= 4, "{records:?}");
+    for r in &records {
+        let rec = safecast::record::read_rollout(r).unwrap();
+        assert!(
+            rec.meta
+                .robot
+                .as_deref()
+                .is_some_and(|l| l.starts_with("ur5 (")),
+            "{}: {:?}",
+            r.display(),
+            rec.meta.robot
+        );
+        assert_ne!(rec.meta.label.as_str(), "aborted", "{}", r.display());
+    }
+    // The same directory with the bundled Panda: every record is another robot's.
+    let out = run("panda.toml");
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("its `robot` is `ur5 ("), "{err}");
+}
