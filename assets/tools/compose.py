@@ -20,7 +20,7 @@ def fmt(v):
 
 def compose(objects, robot_pos=(-0.66, 0.0, 0.912), width=256, height=256, shadow=2048, samples=4):
     base = open(os.path.join(ASSETS, "scene_base.xml")).read()
-    assets, bodies, acts, contacts = [], [], [], []
+    assets, bodies, acts, contacts, tendons, equalities = [], [], [], [], [], []
     seen = set()
     items = [("robot/panda", "panda", robot_pos, (1, 0, 0, 0))] + list(objects)
     for kind, name, pos, quat in items:
@@ -28,7 +28,8 @@ def compose(objects, robot_pos=(-0.66, 0.0, 0.912), width=256, height=256, shado
         if kind not in seen:
             seen.add(kind)
             assets.append(section(text, "asset"))
-        for tag, dst in (("worldbody", bodies), ("actuator", acts), ("contact", contacts)):
+        for tag, dst in (("worldbody", bodies), ("actuator", acts), ("contact", contacts),
+                         ("tendon", tendons), ("equality", equalities)):
             s = section(text, tag)
             s = s.replace("{name}", name).replace("{pos}", fmt(pos)).replace("{quat}", fmt(quat))
             dst.append(s)
@@ -37,7 +38,9 @@ def compose(objects, robot_pos=(-0.66, 0.0, 0.912), width=256, height=256, shado
            .replace("<!-- SAFECAST:ASSETS -->", "\n".join(assets))
            .replace("<!-- SAFECAST:WORLDBODY -->", "\n".join(bodies))
            .replace("<!-- SAFECAST:ACTUATORS -->", "\n".join(acts))
-           .replace("<!-- SAFECAST:CONTACTS -->", "\n".join(contacts)))
+           .replace("<!-- SAFECAST:CONTACTS -->", "\n".join(contacts))
+           .replace("<!-- SAFECAST:TENDONS -->", "\n".join(tendons))
+           .replace("<!-- SAFECAST:EQUALITIES -->", "\n".join(equalities)))
     return out
 
 
