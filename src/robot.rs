@@ -86,8 +86,6 @@ pub struct Robot {
     pub arm: ArmSpec,
     /// Search a home pose that puts the tool where the Panda's home puts it.
     pub home_search: bool,
-    /// Joint ranges of the arm joints (`None` for an unlimited joint), radians or metres.
-    pub joint_ranges: Vec<Option<(f64, f64)>>,
     /// Files the fragment reads (meshes), for hashing and for error messages.
     pub meshes: Vec<PathBuf>,
     /// Warnings raised while converting (visual meshes replaced by collision geometry).

@@ -621,15 +621,26 @@ impl Sim {
         let pos_err = pos_m - self.tool_pos_m();
         let rot_err = rotation_error(quat, &self.tool_quat());
         let dq = dls_step(&jac_pos, &jac_rot, &pos_err, &rot_err, &self.gains);
-        let ranges = self.arm_joint_ranges();
-        let arm = self.arm.clone();
+        let arm = &self.arm;
+        let next: [f64; MAX_ARM_DOF] = {
+            let model = self.data.model();
+            let qpos = self.data.qpos();
+            std::array::from_fn(|i| {
+                if i >= arm.dof {
+                    return 0.0;
+                }
+                let (j, v) = (arm.joint[i], qpos[arm.qpos_adr[i]] + dq[i]);
+                let r = model.jnt_range()[j];
+                if model.jnt_limited()[j] {
+                    v.clamp(r[0], r[1])
+                } else {
+                    v
+                }
+            })
+        };
         let q = self.data.qpos_mut();
         for i in 0..arm.dof {
-            let v = q[arm.qpos_adr[i]] + dq[i];
-            q[arm.qpos_adr[i]] = match ranges[i] {
-                Some((lo, hi)) => v.clamp(lo, hi),
-                None => v,
-            };
+            q[arm.qpos_adr[i]] = next[i];
         }
         self.data.forward();
         (pos_err.norm(), rot_err.norm())

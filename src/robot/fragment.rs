@@ -264,16 +264,7 @@ impl Writer<'_, '_> {
             _ => "hinge",
         };
         let a = joint.axis.xyz.0;
-        let lim = &joint.limit;
-        let range = if joint.joint_type != JointType::Continuous
-            && lim.lower.is_finite()
-            && lim.upper.is_finite()
-            && lim.upper > lim.lower
-        {
-            format!(" range=\"{} {}\"", lim.lower, lim.upper)
-        } else {
-            String::new()
-        };
+        let range = limits(joint).map_or(String::new(), |(lo, hi)| format!(" range=\"{lo} {hi}\""));
         let finger = self
             .chain
             .hand
@@ -466,6 +457,17 @@ fn gripper_sections(tree: &Tree<'_>, chain: &ArmChain) -> Result<GripperParts, R
     }
 }
 
+/// A joint's range, when the URDF limits it (a continuous joint, or missing or empty limits,
+/// leaves it unlimited).
+fn limits(joint: &urdf_rs::Joint) -> Option<(f64, f64)> {
+    let l = &joint.limit;
+    (joint.joint_type != JointType::Continuous
+        && l.lower.is_finite()
+        && l.upper.is_finite()
+        && l.upper > l.lower)
+        .then_some((l.lower, l.upper))
+}
+
 fn arm_actuators(tree: &Tree<'_>, chain: &ArmChain) -> (String, Vec<String>) {
     let mut text = String::new();
     let mut names = Vec::new();
@@ -483,16 +485,9 @@ fn arm_actuators(tree: &Tree<'_>, chain: &ArmChain) -> (String, Vec<String>) {
         } else {
             String::new()
         };
-        let lim = &joint.limit;
-        let ctrl = if joint.joint_type != JointType::Continuous
-            && lim.lower.is_finite()
-            && lim.upper.is_finite()
-            && lim.upper > lim.lower
-        {
-            format!(" ctrlrange=\"{} {}\"", lim.lower, lim.upper)
-        } else {
-            String::new()
-        };
+        let ctrl = limits(joint).map_or(String::new(), |(lo, hi)| {
+            format!(" ctrlrange=\"{lo} {hi}\"")
+        });
         let _ = write!(
             text,
             "<position name=\"{name}\" joint=\"{PREFIX}{}\" kp=\"{kp}\" kv=\"{kv}\"{force}{ctrl}/>",
@@ -574,22 +569,12 @@ pub fn write(tree: &Tree<'_>, chain: &ArmChain, cfg: &RobotConfig) -> Result<Rob
         finger_open_m: open_m,
         home_qpos: chain.home_qpos.clone(),
     };
-    let joint_ranges = chain
-        .arm_joints
-        .iter()
-        .map(|&j| {
-            let l = &tree.robot().joints[j].limit;
-            (l.lower.is_finite() && l.upper.is_finite() && l.upper > l.lower)
-                .then_some((l.lower, l.upper))
-        })
-        .collect();
     Ok(Robot {
         name: tree.robot().name.clone(),
         urdf: cfg.urdf.clone(),
         fragment,
         arm,
         home_search: cfg.home_search,
-        joint_ranges,
         meshes: meshes.into_iter().map(|(_, p, _)| p).collect(),
         warnings: w.warnings,
     })
