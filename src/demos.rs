@@ -197,6 +197,11 @@ impl DemoPlan {
                     "--dart-noise and --dagger are exclusive: the learner makes the errors".into(),
                 ));
             }
+            if let Some(e) = &d.ensemble
+                && let Err(why) = e.parse::<crate::policy::config::Ensemble>()
+            {
+                return Err(DemoError::Empty(format!("--ensemble {e}: {why}")));
+            }
             if let Some(k) = d.replan_every
                 && !(1..=crate::policy::MAX_CHUNK_ROWS).contains(&k)
             {
@@ -612,12 +617,16 @@ fn run_job(library: &AssetLibrary, plan: &DemoPlan, job: &DemoJob) -> Finished {
         Some(d) => {
             let cfg = crate::policy::PolicyConfig {
                 replan_every: d.replan_every,
+                ensemble: d.ensemble.as_deref().and_then(|e| e.parse().ok()),
                 ..crate::policy::PolicyConfig::default()
             };
             match crate::policy::connect(&d.policy, &cfg) {
                 Ok(learner) => capture::Driver::Dagger(Box::new(capture::Dagger::new(
                     d.beta,
-                    cfg.replan_for(&learner.metadata()),
+                    (
+                        cfg.replan_for(&learner.metadata()),
+                        cfg.ensemble_for(&learner.metadata()),
+                    ),
                     learner,
                     (&job.task.name, &task_text),
                     scene.seed,

@@ -407,7 +407,7 @@ fn open_policy(address: &str, cfg: &PolicyConfig) -> Result<Box<dyn Policy>, Pol
             Ok(Box::new(websocket::WebSocketPolicy::connect(address, cfg)?))
         }
         PolicyAddress::Rest { url } => Ok(Box::new(rest::RestPolicy::new(&url, cfg)?)),
-        PolicyAddress::InProcess { name } if name == "learned" || name.starts_with("learned:") => {
+        PolicyAddress::InProcess { name } if learned::is_learned_name(&name) => {
             Ok(Box::new(learned::LearnedPolicy::open(&name)?))
         }
         PolicyAddress::InProcess { name } => scripted::by_name(&name, cfg),

@@ -393,6 +393,19 @@ fn dagger_keeps_the_learners_episodes_with_the_experts_labels() {
     assert_eq!(jobs[0]["kept"]["length"], 30, "{:?}", jobs[0]);
     // The learner moved the robot, so the frames differ from the expert's own episode.
     assert!(episode(&learner) != episode(&plain));
+    // By default the learner drives as deployed, with its chunks ensembled (its metadata's
+    // `temporal_ensemble`); `--ensemble off` plays each chunk's first actions instead, and
+    // from the second chunk on the two move the robot differently.
+    let off = dir.path().join("beta0_off");
+    let args_off: Vec<&str> = args.iter().copied().chain(["--ensemble", "off"]).collect();
+    assert_ok(&demos(&args_off, &off));
+    assert!(episode(&off) != episode(&learner));
+    let spec_of = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("meta/safecast.json")).unwrap())
+            .unwrap()
+    };
+    assert_eq!(spec_of(&off)["dagger"]["ensemble"], "off");
+    assert!(spec_of(&learner)["dagger"].get("ensemble").is_none());
 
     // DART and DAgger exclude each other; β outside [0, 1] is refused.
     let out = demos(

@@ -426,8 +426,8 @@ fn card_html(meta: &serde_json::Value) -> String {
     // this directory is elsewhere.
     let named = Path::new(weights).join(crate::policy::learned::CARD_FILE);
     let mut path = named.clone();
-    if !path.is_file() && Path::new(weights) == Path::new(crate::policy::learned::SHIPPED_DIR) {
-        path = crate::policy::learned::shipped_dir().join(crate::policy::learned::CARD_FILE);
+    if !path.is_file() && weights.starts_with("models/") {
+        path = crate::policy::learned::shipped(weights).join(crate::policy::learned::CARD_FILE);
     }
     let card: Option<serde_json::Value> = std::fs::read_to_string(&path)
         .ok()

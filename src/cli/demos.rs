@@ -61,6 +61,10 @@ pub struct Args {
     /// learner's own `replan_every`, else 5).
     #[arg(long, requires = "dagger", value_parser = super::value::replan)]
     pub replan: Option<usize>,
+    /// DAgger: temporal ensembling of the learner's chunks, a decay m or `off` (default: the
+    /// learner's own `temporal_ensemble`, so the learned policy drives ensembled, as deployed).
+    #[arg(long, requires = "dagger")]
+    pub ensemble: Option<crate::policy::config::Ensemble>,
     /// Run under a perturbation id or pool (each member is its own episode; its prompt is the
     /// task text).
     #[arg(long)]
@@ -143,6 +147,7 @@ fn request(args: &Args) -> anyhow::Result<DemoRequest> {
                 policy: p.clone(),
                 beta: args.dagger_beta,
                 replan_every: args.replan,
+                ensemble: args.ensemble.map(|e| e.to_string()),
             }),
         max_steps: args.max_steps,
         out: args.out.clone(),

@@ -5,7 +5,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::policy::{Image, Observation, Policy, PolicyError, PreprocessConfig};
+use crate::policy::{ChunkedPolicy, Image, Observation, Policy, PolicyError, PreprocessConfig};
 use crate::rollout::cameras::{CameraConfig, Cameras, client_image};
 use crate::rollout::{ActError, Actor, Decision, EpisodeConfig, ScriptedExpert, run_episode};
 use crate::scene::Scene;
@@ -66,17 +66,32 @@ impl Dart {
 
 /// DAgger (Ross et al., 2011): a learner drives the episode, the expert labels every state it
 /// leads to. At each chunk boundary one draw decides who plays the next `replan_every` steps:
-/// the expert with probability `beta`, else the learner's chunk (inferred on exactly the frames
-/// stored for training). The stored label is always the expert's action at the visited state,
-/// so the data show the expert recovering from the learner's own mistakes.
+/// the expert with probability `beta`, else the learner (inferred on exactly the frames stored
+/// for training). The stored label is always the expert's action at the visited state, so the
+/// data show the expert recovering from the learner's own mistakes.
+///
+/// With a temporal-ensemble decay the learner runs as it is deployed: a [`ChunkedPolicy`]
+/// that infers every `replan_every` steps, all through the episode, and plays the ensembled
+/// action of its chunks; the expert's segments override what it plays, not what it predicts.
+/// Without one, each learner segment plays the first `replan_every` actions of one chunk.
 pub struct Dagger {
-    learner: Box<dyn Policy>,
+    learner: Learner,
     beta: f64,
     replan_every: usize,
     rng: ChaCha8Rng,
     plan: Vec<[f32; 7]>,
+    /// Ensembled: the expert plays the current segment.
+    expert_segment: bool,
     task: String,
     prompt: String,
+}
+
+/// How the DAgger learner's chunks are played.
+enum Learner {
+    /// One chunk per learner segment, its first `replan_every` actions.
+    Chunks(Box<dyn Policy>),
+    /// Temporal ensembling, inferring every `replan_every` steps whoever plays.
+    Ensembled(Box<ChunkedPolicy>),
 }
 
 impl std::fmt::Debug for Dagger {
@@ -84,26 +99,36 @@ impl std::fmt::Debug for Dagger {
         f.debug_struct("Dagger")
             .field("beta", &self.beta)
             .field("replan_every", &self.replan_every)
+            .field("ensembled", &matches!(self.learner, Learner::Ensembled(_)))
             .finish_non_exhaustive()
     }
 }
 
 impl Dagger {
     /// A learner sharing control with the expert (`beta` in [0, 1] is the expert's share),
-    /// seeded; the learner is reset with `task` and `prompt` (what it is told).
+    /// seeded; the learner is reset with `task` and `prompt` (what it is told). `ensemble` is
+    /// the temporal-ensemble decay the learner is played with (`None`: chunks as they come).
     pub fn new(
         beta: f64,
-        replan_every: usize,
+        (replan_every, ensemble): (usize, Option<f32>),
         learner: Box<dyn Policy>,
         (task, prompt): (&str, &str),
         seed: u64,
     ) -> Self {
+        let replan_every = replan_every.max(1);
+        let learner = match ensemble {
+            Some(m) => Learner::Ensembled(Box::new(
+                ChunkedPolicy::new(learner, replan_every).with_ensemble(Some(m)),
+            )),
+            None => Learner::Chunks(learner),
+        };
         Self {
             learner,
             beta: beta.clamp(0.0, 1.0),
-            replan_every: replan_every.max(1),
+            replan_every,
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0xDA66_E200_0000_0000),
             plan: Vec::new(),
+            expert_segment: false,
             task: task.to_string(),
             prompt: prompt.to_string(),
         }
@@ -111,7 +136,11 @@ impl Dagger {
 
     fn begin(&mut self) -> Result<(), PolicyError> {
         self.plan.clear();
-        self.learner.reset(&self.task, &self.prompt)
+        self.expert_segment = false;
+        match &mut self.learner {
+            Learner::Chunks(p) => p.reset(&self.task, &self.prompt),
+            Learner::Ensembled(c) => c.reset(&self.task, &self.prompt),
+        }
     }
 
     fn applied(
@@ -121,21 +150,28 @@ impl Dagger {
         state: [f32; 8],
         label: [f64; 7],
     ) -> Result<[f64; 7], ActError> {
-        if step.is_multiple_of(self.replan_every) {
-            self.plan.clear();
-            if !self.rng.gen_bool(self.beta) {
-                let obs = Observation {
-                    agentview: Some(frame.image.clone()),
-                    wrist: Some(frame.wrist_image.clone()),
-                    state,
-                    prompt: self.prompt.clone(),
-                };
-                let inf = self.learner.infer(&obs)?;
-                self.plan = inf.actions.into_iter().take(self.replan_every).collect();
-                self.plan.reverse();
+        let boundary = step.is_multiple_of(self.replan_every);
+        let action = match &mut self.learner {
+            Learner::Chunks(p) => {
+                if boundary {
+                    self.plan.clear();
+                    if !self.rng.gen_bool(self.beta) {
+                        let inf = p.infer(&observation(frame, state, &self.prompt))?;
+                        self.plan = inf.actions.into_iter().take(self.replan_every).collect();
+                        self.plan.reverse();
+                    }
+                }
+                self.plan.pop()
             }
-        }
-        match self.plan.pop() {
+            Learner::Ensembled(c) => {
+                if boundary {
+                    self.expert_segment = self.rng.gen_bool(self.beta);
+                }
+                let played = c.step(&observation(frame, state, &self.prompt))?.action;
+                (!self.expert_segment).then_some(played)
+            }
+        };
+        match action {
             Some(a) if a.iter().all(|v| v.is_finite()) => {
                 Ok(a.map(|v| f64::from(v).clamp(-1.0, 1.0)))
             }
@@ -145,6 +181,16 @@ impl Dagger {
             })),
             None => Ok(label),
         }
+    }
+}
+
+/// What the learner is shown at a step: the stored frame, the state and the prompt.
+fn observation(frame: &Frame, state: [f32; 8], prompt: &str) -> Observation {
+    Observation {
+        agentview: Some(frame.image.clone()),
+        wrist: Some(frame.wrist_image.clone()),
+        state,
+        prompt: prompt.to_string(),
     }
 }
 

@@ -77,6 +77,11 @@ pub struct DaggerSpec {
     /// Steps per chunk (`None`: the learner's own `replan_every`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub replan_every: Option<usize>,
+    /// Temporal ensembling of the learner's chunks as given to `--ensemble` (`off` or a decay;
+    /// `None`: the learner's own `temporal_ensemble`). Datasets made before it have none and
+    /// played chunks as they came.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ensemble: Option<String>,
 }
 
 /// A kept episode, as the ledger records it.

@@ -368,6 +368,16 @@ impl Ensemble {
     }
 }
 
+impl std::fmt::Display for Ensemble {
+    /// `off`, or the decay as written back by [`Ensemble::from_str`](std::str::FromStr).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Off => f.write_str("off"),
+            Self::Decay(m) => write!(f, "{m}"),
+        }
+    }
+}
+
 fn out_of_range(value: &str) -> String {
     format!(
         "`{value}` is neither `off` nor a decay between -{MAX_ENSEMBLE_DECAY} and {MAX_ENSEMBLE_DECAY}"

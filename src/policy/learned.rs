@@ -11,6 +11,7 @@
 //! shape, normalisation, training settings and provenance). `--policy learned` loads
 //! [`SHIPPED_DIR`]; `--policy learned:DIR` loads another.
 
+pub mod augment;
 pub mod bench;
 pub mod data;
 pub mod features;
@@ -234,6 +235,43 @@ impl Model {
         })
     }
 
+    /// A seeded, untrained network of `shape` with identity normalisation: what `bench
+    /// learned --shape` times (never a policy anyone should run).
+    pub fn untrained(shape: NetShape) -> Result<Self, LearnedError> {
+        let net = Net::init(shape, 0).map_err(|e| LearnedError::Tensor {
+            what: "initialising an untrained network",
+            detail: e.to_string(),
+        })?;
+        let identity = |dim: usize| data::Stats {
+            mean: vec![0.0; dim],
+            std: vec![1.0; dim],
+        };
+        let card = Card {
+            format: CARD_FORMAT.to_string(),
+            net: shape,
+            norm: Normaliser {
+                state: identity(features::STATE_FEATURES),
+                action: identity(7),
+                aux: identity(model::AUX_DIM),
+            },
+            train: train::TrainConfig::default(),
+            parameters: net.parameter_count(),
+            hidden_layer: HIDDEN_LAYER.to_string(),
+            train_samples: 0,
+            val_samples: 0,
+            final_train_loss: None,
+            final_val_loss: None,
+            wall_secs: 0.0,
+            provenance: serde_json::Value::Null,
+            evaluation: serde_json::Value::Null,
+        };
+        Ok(Self {
+            dir: PathBuf::from("(untrained)"),
+            card,
+            net,
+        })
+    }
+
     /// Action chunk `[H][7]` (clamped to [-1, 1]) and hidden state of one observation.
     pub fn act(&self, obs: &Observation) -> Result<(Vec<[f32; 7]>, Vec<f32>), LearnedError> {
         let shape = &self.card.net;
@@ -304,11 +342,26 @@ impl Model {
 /// Where `learned` (no directory) loads from: `models/learned` under the working directory
 /// if it exists there, else under the source tree.
 pub fn shipped_dir() -> PathBuf {
-    let local = PathBuf::from(SHIPPED_DIR);
+    shipped(SHIPPED_DIR)
+}
+
+/// Where the shipped weights of session 7 load from (`--policy learned-noaug`): behaviour
+/// cloning with a ±2 px shift and no colour augmentation, kept as the colour-brittle policy.
+pub const NOAUG_DIR: &str = "models/learned-noaug";
+
+/// A shipped model directory (`models/…`): under the working directory if it is there, else
+/// under the source tree.
+pub fn shipped(rel: &str) -> PathBuf {
+    let local = PathBuf::from(rel);
     if local.join(CARD_FILE).is_file() {
         return local;
     }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED_DIR)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+/// The in-process names of the learned policy: `learned`, `learned-noaug` and `learned:DIR`.
+pub fn is_learned_name(name: &str) -> bool {
+    name == "learned" || name == "learned-noaug" || name.starts_with("learned:")
 }
 
 /// Loads a model once per directory per process (workers share it).
@@ -348,10 +401,12 @@ impl LearnedPolicy {
         Self { model }
     }
 
-    /// Opens `learned` (the shipped weights) or `learned:DIR`.
+    /// Opens `learned` (the shipped weights), `learned-noaug` (the session-7 weights,
+    /// trained without colour augmentation) or `learned:DIR`.
     pub fn open(name: &str) -> Result<Self, PolicyError> {
         let dir = match name.strip_prefix("learned:") {
             Some(d) if !d.is_empty() => PathBuf::from(d),
+            _ if name == "learned-noaug" => shipped(NOAUG_DIR),
             _ => shipped_dir(),
         };
         let model = cached_model(&dir).map_err(|e| PolicyError::InProcess {
@@ -456,6 +511,45 @@ mod tests {
             state: [-0.2, 0.0, 1.1, 3.1, 0.0, 0.0, 0.04, -0.04],
             prompt: prompt.into(),
         }
+    }
+
+    #[test]
+    fn augmentation_is_off_at_inference() {
+        // Weights trained with openpi's augmentation answer an observation the same every
+        // time, and the same as the same weights whose card says no augmentation.
+        let dir = tempfile::tempdir().unwrap();
+        let eps = train::training_tests::synthetic(2, 8, 32);
+        let file = train::TrainFile {
+            train: train::TrainConfig {
+                epochs: 1,
+                batch_size: 8,
+                val_every: 0,
+                shift_px: 0,
+                augment: augment::AugmentConfig::openpi(),
+                ..train::TrainConfig::default()
+            },
+            net: NetShape {
+                image_px: 32,
+                hidden_dim: 64,
+                prompt_buckets: 64,
+                ..NetShape::default()
+            },
+        };
+        train::train(
+            &eps,
+            &file,
+            dir.path(),
+            serde_json::json!({}),
+            &mut train::Quiet,
+        )
+        .unwrap();
+        let mut m = Model::load(dir.path()).unwrap();
+        assert_eq!(m.card.train.augment, augment::AugmentConfig::openpi());
+        let o = obs("pick up the bowl");
+        let first = m.act(&o).unwrap();
+        assert_eq!(first, m.act(&o).unwrap());
+        m.card.train.augment = augment::AugmentConfig::default();
+        assert_eq!(first, m.act(&o).unwrap());
     }
 
     #[test]

@@ -7,6 +7,7 @@ use std::process::Command;
 use anyhow::{Context, bail};
 
 use crate::cli::Outcome;
+use crate::policy::learned::augment::AugmentConfig;
 use crate::policy::learned::bench::{check_actions, inference_ms, training_samples_per_sec};
 use crate::policy::learned::model::NetShape;
 use crate::policy::learned::{Model, shipped_dir};
@@ -41,6 +42,28 @@ pub struct Args {
     /// With `--peer`: the tiny version (one round, 2 steps, 5 inferences).
     #[arg(long)]
     pub quick: bool,
+    /// Time an untrained network of this input side and patch side instead of `--model`'s,
+    /// `IMAGE_PX/PATCH_PX` (e.g. `96/8`): how candidate shapes compare in cost.
+    #[arg(long, value_parser = parse_shape, conflicts_with = "peer")]
+    pub shape: Option<(usize, usize)>,
+    /// Time the training step with openpi's image augmentation (`[train.augment]` of the
+    /// shipped `train.toml`) as well as without it.
+    #[arg(long)]
+    pub augment: bool,
+}
+
+fn parse_shape(s: &str) -> Result<(usize, usize), String> {
+    let (a, b) = s
+        .split_once('/')
+        .ok_or_else(|| format!("`{s}` is not IMAGE_PX/PATCH_PX"))?;
+    let num = |v: &str| v.trim().parse::<usize>().map_err(|e| format!("`{v}`: {e}"));
+    let shape = NetShape {
+        image_px: num(a)?,
+        patch_px: num(b)?,
+        ..NetShape::default()
+    };
+    shape.check()?;
+    Ok((shape.image_px, shape.patch_px))
 }
 
 /// Runs `safecast bench learned`.
@@ -54,7 +77,15 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         "threads".into(),
         candle_core::utils::get_num_threads().into(),
     );
-    let shape = match Model::load(&dir) {
+    let loaded = match args.shape {
+        Some((image_px, patch_px)) => Ok(Model::untrained(NetShape {
+            image_px,
+            patch_px,
+            ..NetShape::default()
+        })?),
+        None => Model::load(&dir),
+    };
+    let shape = match loaded {
         Ok(m) => {
             let mut inference = serde_json::Map::new();
             for &px in &args.sizes {
@@ -81,15 +112,45 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             NetShape::default()
         }
     };
-    let sps = training_samples_per_sec(shape, args.batch, args.steps)?;
+    let none = AugmentConfig::default();
+    let openpi = AugmentConfig::openpi();
+    let mut variants = vec![("train_samples_per_sec", "", &none)];
+    if args.augment {
+        variants.push((
+            "train_samples_per_sec_augmented",
+            ", openpi augmentation",
+            &openpi,
+        ));
+    }
+    let mut figures = Vec::new();
+    // Interleaved in three rounds, so the machine's drift hits both alike.
+    for _round in 0..if args.augment { 3 } else { 1 } {
+        for (i, (_, _, aug)) in variants.iter().enumerate() {
+            let sps = training_samples_per_sec(shape, args.batch, args.steps, aug)?;
+            figures.push((i, sps));
+        }
+    }
+    for (i, (key, what, _)) in variants.iter().enumerate() {
+        let mut runs: Vec<f64> = figures.iter().filter(|f| f.0 == i).map(|f| f.1).collect();
+        runs.sort_by(f64::total_cmp);
+        let sps = runs[runs.len() / 2];
+        if args.json {
+            json.insert((*key).into(), sps.into());
+        } else {
+            println!(
+                "training, batch {}{what}: {sps:.0} samples/s (median of {} steps, {} round(s); \
+                 {}/{} px inputs/patches, {} tokens per camera)",
+                args.batch,
+                args.steps,
+                runs.len(),
+                shape.image_px,
+                shape.patch_px,
+                shape.tokens()
+            );
+        }
+    }
     if args.json {
-        json.insert("train_samples_per_sec".into(), sps.into());
         println!("{}", serde_json::Value::Object(json));
-    } else {
-        println!(
-            "training, batch {}: {sps:.0} samples/s (median of {} steps; {} px inputs)",
-            args.batch, args.steps, shape.image_px
-        );
     }
     Ok(Outcome::Ok)
 }

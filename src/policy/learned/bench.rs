@@ -8,7 +8,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::LearnedError;
-use super::data::{DemoEpisode, DemoFrame, Normaliser, SampleRef, episode_prompts, make_batch};
+use super::augment::AugmentConfig;
+use super::data::{
+    BatchAugment, DemoEpisode, DemoFrame, Normaliser, SampleRef, episode_prompts, make_batch,
+};
 use super::features::SmallImage;
 use super::model::{AUX_DIM, Net, NetShape};
 use super::optim::{AdamW, AdamWParams};
@@ -54,6 +57,7 @@ pub fn training_samples_per_sec(
     shape: NetShape,
     batch: usize,
     steps: usize,
+    augment: &AugmentConfig,
 ) -> Result<f64, LearnedError> {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let eps = vec![noise_episode(shape.image_px, batch.max(1), &mut rng)];
@@ -70,8 +74,23 @@ pub fn training_samples_per_sec(
     let mut times = Vec::new();
     for i in 0..steps + 2 {
         let t0 = Instant::now();
-        let b = make_batch(&eps, &prompts, &samples, &shape, &norm, 2, &mut rng)
-            .map_err(tensor_err("batch"))?;
+        let aug = BatchAugment {
+            config: augment,
+            seed: 0,
+            epoch: i,
+        };
+        let shift = if augment.is_identity() { 2 } else { 0 };
+        let b = make_batch(
+            &eps,
+            &prompts,
+            &samples,
+            &shape,
+            &norm,
+            shift,
+            Some(&aug),
+            &mut rng,
+        )
+        .map_err(tensor_err("batch"))?;
         let out = net.forward(&b.input).map_err(tensor_err("forward"))?;
         let loss = (out.actions - &b.actions)
             .and_then(|d| d.abs())

@@ -5,7 +5,10 @@ use candle_core::{Device, Tensor};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
-use super::features::{STATE_FEATURES, SmallImage, prompt_features, state_features, write_patches};
+use super::augment::{AugmentConfig, sample_seed};
+use super::features::{
+    STATE_FEATURES, SmallImage, prompt_features, state_features, write_patches, write_unit_patches,
+};
 use super::model::{AUX_DIM, NetInput, NetShape};
 
 /// One demonstration step.
@@ -155,29 +158,128 @@ pub fn net_input(
     rows: &[(&SmallImage, &SmallImage, [f32; 8], &[f32])],
     shifts: &[[i32; 4]],
 ) -> candle_core::Result<NetInput> {
-    let b = rows.len();
-    let per = shape.tokens() * shape.patch_len();
-    let mut agent = Vec::with_capacity(b * per);
-    let mut wrist = Vec::with_capacity(b * per);
-    let mut state = Vec::with_capacity(b * STATE_FEATURES);
-    let mut prompt = Vec::with_capacity(b * shape.prompt_buckets);
+    let mut parts = InputParts::with_capacity(shape, rows.len());
     for (i, (a, w, s, p)) in rows.iter().enumerate() {
         let sh = shifts.get(i).copied().unwrap_or([0; 4]);
-        write_patches(a, shape.patch_px, sh[0], sh[1], &mut agent);
-        write_patches(w, shape.patch_px, sh[2], sh[3], &mut wrist);
-        norm.state.normalise(&state_features(s), &mut state);
-        prompt.extend_from_slice(p);
+        write_patches(a, shape.patch_px, sh[0], sh[1], &mut parts.agent);
+        write_patches(w, shape.patch_px, sh[2], sh[3], &mut parts.wrist);
+        parts.push_state_and_prompt(norm, s, p);
     }
-    let dev = Device::Cpu;
-    let rows_t = b * shape.tokens();
-    Ok(NetInput {
-        patches: [
-            Tensor::from_vec(agent, (rows_t, shape.patch_len()), &dev)?,
-            Tensor::from_vec(wrist, (rows_t, shape.patch_len()), &dev)?,
-        ],
-        prompt: Tensor::from_vec(prompt, (b, shape.prompt_buckets), &dev)?,
-        state: Tensor::from_vec(state, (b, STATE_FEATURES), &dev)?,
-    })
+    parts.into_input(shape, rows.len())
+}
+
+/// The flat buffers a [`NetInput`] is made of, filled row by row.
+struct InputParts {
+    agent: Vec<f32>,
+    wrist: Vec<f32>,
+    state: Vec<f32>,
+    prompt: Vec<f32>,
+}
+
+impl InputParts {
+    fn with_capacity(shape: &NetShape, b: usize) -> Self {
+        let per = shape.tokens() * shape.patch_len();
+        Self {
+            agent: Vec::with_capacity(b * per),
+            wrist: Vec::with_capacity(b * per),
+            state: Vec::with_capacity(b * STATE_FEATURES),
+            prompt: Vec::with_capacity(b * shape.prompt_buckets),
+        }
+    }
+
+    fn push_state_and_prompt(&mut self, norm: &Normaliser, state: &[f32; 8], prompt: &[f32]) {
+        norm.state
+            .normalise(&state_features(state), &mut self.state);
+        self.prompt.extend_from_slice(prompt);
+    }
+
+    fn into_input(self, shape: &NetShape, b: usize) -> candle_core::Result<NetInput> {
+        let dev = Device::Cpu;
+        let rows_t = b * shape.tokens();
+        Ok(NetInput {
+            patches: [
+                Tensor::from_vec(self.agent, (rows_t, shape.patch_len()), &dev)?,
+                Tensor::from_vec(self.wrist, (rows_t, shape.patch_len()), &dev)?,
+            ],
+            prompt: Tensor::from_vec(self.prompt, (b, shape.prompt_buckets), &dev)?,
+            state: Tensor::from_vec(self.state, (b, STATE_FEATURES), &dev)?,
+        })
+    }
+}
+
+/// openpi's augmentation of one training batch: the transforms and what seeds each sample's
+/// draw (the training seed and the epoch; the sample itself adds its episode and frame).
+#[derive(Debug, Clone, Copy)]
+pub struct BatchAugment<'a> {
+    /// The transforms.
+    pub config: &'a AugmentConfig,
+    /// The training seed.
+    pub seed: u64,
+    /// The epoch.
+    pub epoch: usize,
+}
+
+/// Network inputs of training samples augmented per sample (the agentview camera gets the
+/// crop, rotation and colour jitter, the wrist camera the colour jitter only), then shifted.
+/// The samples are split between the threads candle trains with; each sample's draw depends
+/// on its own seed only, so the batch is the same whatever the split.
+fn augmented_input(
+    shape: &NetShape,
+    norm: &Normaliser,
+    rows: &[(&SmallImage, &SmallImage, [f32; 8], &[f32])],
+    shifts: &[[i32; 4]],
+    samples: &[SampleRef],
+    aug: &BatchAugment<'_>,
+) -> candle_core::Result<NetInput> {
+    let threads = candle_core::utils::get_num_threads().clamp(1, 8);
+    let per = rows.len().div_ceil(threads).max(1);
+    let cameras = |lo: usize| {
+        let mut agent = Vec::new();
+        let mut wrist = Vec::new();
+        let mut buf = Vec::new();
+        let hi = (lo + per).min(rows.len());
+        for i in lo..hi {
+            let (a, w, _, _) = rows[i];
+            let sh = shifts.get(i).copied().unwrap_or([0; 4]);
+            let at = samples[i];
+            let mut rng = <ChaCha8Rng as rand::SeedableRng>::seed_from_u64(sample_seed(
+                aug.seed, aug.epoch, at.episode, at.frame,
+            ));
+            aug.config
+                .draw(a.side_px, true, &mut rng)
+                .apply(a, &mut buf);
+            write_unit_patches(&buf, a.side_px, shape.patch_px, sh[0], sh[1], &mut agent);
+            aug.config
+                .draw(w.side_px, false, &mut rng)
+                .apply(w, &mut buf);
+            write_unit_patches(&buf, w.side_px, shape.patch_px, sh[2], sh[3], &mut wrist);
+        }
+        (agent, wrist)
+    };
+    let starts: Vec<usize> = (0..rows.len()).step_by(per).collect();
+    let pieces: Vec<(Vec<f32>, Vec<f32>)> = if starts.len() <= 1 {
+        starts.iter().map(|&lo| cameras(lo)).collect()
+    } else {
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = starts
+                .iter()
+                .map(|&lo| scope.spawn(move || cameras(lo)))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+                .collect()
+        })
+    };
+    let mut parts = InputParts::with_capacity(shape, rows.len());
+    for (agent, wrist) in pieces {
+        parts.agent.extend_from_slice(&agent);
+        parts.wrist.extend_from_slice(&wrist);
+    }
+    for (_, _, s, p) in rows {
+        parts.push_state_and_prompt(norm, s, p);
+    }
+    parts.into_input(shape, rows.len())
 }
 
 /// Prompt features of every episode, computed once.
@@ -188,8 +290,10 @@ pub fn episode_prompts(episodes: &[DemoEpisode], shape: &NetShape) -> Vec<Vec<f3
         .collect()
 }
 
-/// Builds a batch. With `shift_px > 0` each camera of each sample is shifted by a random
-/// whole number of pixels in `[-shift_px, shift_px]` (pad-and-crop augmentation).
+/// Builds a batch. With `augment` (and not the identity) each sample's images get openpi's
+/// augmentation ([`BatchAugment`]); then, with `shift_px > 0`, each camera of each sample is
+/// shifted by a random whole number of pixels in `[-shift_px, shift_px]` (pad-and-crop).
+#[allow(clippy::too_many_arguments)]
 pub fn make_batch(
     episodes: &[DemoEpisode],
     prompts: &[Vec<f32>],
@@ -197,6 +301,7 @@ pub fn make_batch(
     shape: &NetShape,
     norm: &Normaliser,
     shift_px: i32,
+    augment: Option<&BatchAugment<'_>>,
     rng: &mut ChaCha8Rng,
 ) -> candle_core::Result<Batch> {
     let mut rows = Vec::with_capacity(samples.len());
@@ -221,7 +326,12 @@ pub fn make_batch(
         }
         norm.aux.normalise(&f.aux, &mut aux);
     }
-    let input = net_input(shape, norm, &rows, &shifts)?;
+    let input = match augment {
+        Some(aug) if !aug.config.is_identity() => {
+            augmented_input(shape, norm, &rows, &shifts, samples, aug)?
+        }
+        _ => net_input(shape, norm, &rows, &shifts)?,
+    };
     let b = samples.len();
     let dev = Device::Cpu;
     Ok(Batch {
@@ -229,4 +339,97 @@ pub fn make_batch(
         actions: Tensor::from_vec(actions, (b, shape.horizon * 7), &dev)?,
         aux: Tensor::from_vec(aux, (b, AUX_DIM), &dev)?,
     })
+}
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    use crate::policy::learned::train::training_tests::synthetic;
+
+    fn batch_patches(
+        eps: &[DemoEpisode],
+        samples: &[SampleRef],
+        cfg: Option<&AugmentConfig>,
+        epoch: usize,
+    ) -> [Vec<f32>; 2] {
+        let shape = NetShape {
+            image_px: 16,
+            patch_px: 4,
+            ..NetShape::default()
+        };
+        let norm = Normaliser::fit(eps, false);
+        let prompts = episode_prompts(eps, &shape);
+        let aug = cfg.map(|config| BatchAugment {
+            config,
+            seed: 5,
+            epoch,
+        });
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let b = make_batch(
+            eps,
+            &prompts,
+            samples,
+            &shape,
+            &norm,
+            0,
+            aug.as_ref(),
+            &mut rng,
+        )
+        .expect("batch");
+        let rows = |t: &Tensor| {
+            t.flatten_all()
+                .and_then(|t| t.to_vec1::<f32>())
+                .expect("values")
+        };
+        [rows(&b.input.patches[0]), rows(&b.input.patches[1])]
+    }
+
+    fn refs(frames: &[usize]) -> Vec<SampleRef> {
+        frames
+            .iter()
+            .map(|&f| SampleRef {
+                episode: 1,
+                frame: f,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn geometric_transforms_leave_the_wrist_camera_alone() {
+        let eps = synthetic(2, 8, 16);
+        let samples = refs(&[0, 3, 5]);
+        let geometric = AugmentConfig {
+            crop_scale: 0.8,
+            rotate_deg: 20.0,
+            ..AugmentConfig::default()
+        };
+        let [agent0, wrist0] = batch_patches(&eps, &samples, None, 0);
+        let [agent, wrist] = batch_patches(&eps, &samples, Some(&geometric), 0);
+        assert_ne!(agent, agent0, "the agentview camera is cropped and rotated");
+        assert_eq!(wrist, wrist0, "the wrist camera is not");
+        let colour = AugmentConfig {
+            brightness: 0.3,
+            ..AugmentConfig::default()
+        };
+        let [_, wrist] = batch_patches(&eps, &samples, Some(&colour), 0);
+        assert_ne!(wrist, wrist0, "the wrist camera gets the colour jitter");
+    }
+
+    #[test]
+    fn a_sample_is_augmented_the_same_in_any_batch_and_anew_each_epoch() {
+        let eps = synthetic(2, 8, 16);
+        let cfg = AugmentConfig::openpi();
+        let [a, _] = batch_patches(&eps, &refs(&[2, 6]), Some(&cfg), 1);
+        let [b, _] = batch_patches(&eps, &refs(&[6, 2, 4]), Some(&cfg), 1);
+        let per = a.len() / 2;
+        assert_eq!(a[..per], b[per..2 * per], "frame 2 alike in both batches");
+        assert_eq!(a[per..], b[..per], "frame 6 alike in both batches");
+        let [c, _] = batch_patches(&eps, &refs(&[2, 6]), Some(&cfg), 2);
+        assert_ne!(a, c, "another epoch draws anew");
+        // The identity config is the unaugmented batch, to the bit.
+        let [d, _] = batch_patches(&eps, &refs(&[2, 6]), Some(&AugmentConfig::default()), 1);
+        let [e, _] = batch_patches(&eps, &refs(&[2, 6]), None, 1);
+        assert_eq!(d, e);
+    }
 }

@@ -56,7 +56,33 @@ const UNIT: [f32; 256] = {
 /// `(side/patch)²` rows of `patch·patch·3` values in [-0.5, 0.5], patches row-major, pixels
 /// row-major inside a patch.
 pub fn write_patches(img: &SmallImage, patch_px: usize, dx: i32, dy: i32, out: &mut Vec<f32>) {
-    let side = img.side_px;
+    patches_of(img.side_px, patch_px, dx, dy, out, |i| {
+        UNIT[usize::from(img.rgb[i])]
+    });
+}
+
+/// [`write_patches`] of an image already in [0, 1] (an augmented one, H×W×3 of side
+/// `side_px`): the values are `x − 0.5`.
+pub fn write_unit_patches(
+    rgb: &[f32],
+    side_px: usize,
+    patch_px: usize,
+    dx: i32,
+    dy: i32,
+    out: &mut Vec<f32>,
+) {
+    patches_of(side_px, patch_px, dx, dy, out, |i| rgb[i] - 0.5);
+}
+
+#[inline(always)]
+fn patches_of(
+    side: usize,
+    patch_px: usize,
+    dx: i32,
+    dy: i32,
+    out: &mut Vec<f32>,
+    value: impl Fn(usize) -> f32,
+) {
     let per_row = side / patch_px.max(1);
     let clamp = |v: i32| v.clamp(0, side as i32 - 1) as usize;
     out.reserve(per_row * per_row * patch_px * patch_px * 3);
@@ -67,8 +93,8 @@ pub fn write_patches(img: &SmallImage, patch_px: usize, dx: i32, dy: i32, out: &
                 for x in 0..patch_px {
                     let sx = clamp((px * patch_px + x) as i32 + dx);
                     let base = (sy * side + sx) * 3;
-                    for &v in &img.rgb[base..base + 3] {
-                        out.push(UNIT[usize::from(v)]);
+                    for i in base..base + 3 {
+                        out.push(value(i));
                     }
                 }
             }

@@ -16,7 +16,8 @@ use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
 
-use super::data::{DemoEpisode, Normaliser, SampleRef, episode_prompts, make_batch};
+use super::augment::AugmentConfig;
+use super::data::{BatchAugment, DemoEpisode, Normaliser, SampleRef, episode_prompts, make_batch};
 use super::model::{Net, NetShape};
 use super::optim::{AdamW, AdamWParams};
 use super::{CARD_FILE, Card, LearnedError, MODEL_FILE};
@@ -39,8 +40,11 @@ pub struct TrainConfig {
     pub warmup_steps: usize,
     /// AdamW weight decay.
     pub weight_decay: f64,
-    /// Random shift of each camera, in input pixels (±).
+    /// Random shift of each camera, in input pixels (±), after any `augment`.
     pub shift_px: i32,
+    /// openpi's image augmentation (`[train.augment]`; absent: none).
+    #[serde(skip_serializing_if = "AugmentConfig::is_identity")]
+    pub augment: AugmentConfig,
     /// Weight of the auxiliary object-position loss.
     pub aux_weight: f64,
     /// Every n-th episode is held out for the validation loss (0: none).
@@ -69,6 +73,7 @@ impl Default for TrainConfig {
             warmup_steps: 200,
             weight_decay: 1e-4,
             shift_px: 2,
+            augment: AugmentConfig::default(),
             aux_weight: 0.5,
             val_every: 25,
             frame_stride: 1,
@@ -155,6 +160,7 @@ impl TrainFile {
                 format!("{} is outside 0..=16", t.shift_px),
             ));
         }
+        t.augment.check().map_err(|(f, why)| bad(f, why))?;
         if !(1..=1000).contains(&t.frame_stride) {
             return Err(bad(
                 "train.frame_stride",
@@ -300,7 +306,7 @@ fn validation_loss(
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let (mut sum, mut n) = (0.0, 0.0);
     for chunk in val.chunks(file.train.batch_size) {
-        let b = make_batch(episodes, prompts, chunk, &file.net, norm, 0, &mut rng)?;
+        let b = make_batch(episodes, prompts, chunk, &file.net, norm, 0, None, &mut rng)?;
         let l = loss(net, &b, file.train.aux_weight)?.to_scalar::<f32>()?;
         sum += f64::from(l) * chunk.len() as f64;
         n += chunk.len() as f64;
@@ -582,6 +588,11 @@ pub fn train(
         let mut order = train_set.clone();
         order.shuffle(&mut rng);
         progress.epoch(epoch, cfg.epochs, steps_per_epoch as usize);
+        let augment = BatchAugment {
+            config: &cfg.augment,
+            seed: cfg.seed,
+            epoch,
+        };
         let (mut sum, mut log_sum, mut log_n) = (0.0, 0.0, 0u64);
         for chunk in order.chunks(cfg.batch_size) {
             let t0 = Instant::now();
@@ -592,6 +603,7 @@ pub fn train(
                 &file.net,
                 &state.norm,
                 cfg.shift_px,
+                Some(&augment),
                 &mut rng,
             )
             .map_err(ctx("making a batch"))?;
