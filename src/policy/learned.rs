@@ -29,7 +29,7 @@ use std::time::Instant;
 use candle_core::Device;
 
 use super::{Hidden, Inference, Observation, Policy, PolicyError, Timing};
-use data::{Normaliser, net_input};
+use data::{Normaliser, eval_input};
 use features::{SmallImage, prompt_features};
 use model::{Net, NetShape};
 
@@ -302,11 +302,12 @@ impl Model {
                 detail: e.to_string(),
             }
         };
-        let input = net_input(
+        // Weights trained on random crops see the centred crop (their evaluation view).
+        let input = eval_input(
             shape,
             &self.card.norm,
             &[(agent, wrist, state, prompt.as_slice())],
-            &[],
+            &self.card.train.augment,
         )
         .map_err(err("featurising"))?;
         let out = self.net.forward(&input).map_err(err("inference"))?;
@@ -548,8 +549,15 @@ mod tests {
         let o = obs("pick up the bowl");
         let first = m.act(&o).unwrap();
         assert_eq!(first, m.act(&o).unwrap());
-        m.card.train.augment = augment::AugmentConfig::default();
+        // No rotation and no colour jitter at inference: a card without them acts the same.
+        m.card.train.augment = augment::AugmentConfig {
+            crop_scale: 0.95,
+            ..augment::AugmentConfig::default()
+        };
         assert_eq!(first, m.act(&o).unwrap());
+        // The crop is the centred evaluation view: without it the network sees another image.
+        m.card.train.augment = augment::AugmentConfig::default();
+        assert_ne!(first.1, m.act(&o).unwrap().1);
     }
 
     #[test]

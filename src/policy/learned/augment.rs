@@ -81,6 +81,27 @@ impl AugmentConfig {
         finite_in("train.augment.saturation", self.saturation, 0.0, 1.0)
     }
 
+    /// The evaluation view of a non-wrist camera: the centre crop of the training crop's size,
+    /// resized back, with no rotation and no colour change. It is the mean of what training
+    /// showed, as Diffusion Policy and robomimic pair a random training crop with a centre
+    /// crop at test time: every training image is a 95% crop, so the full frame would be a
+    /// 5% zoom the network never saw. Deterministic; the identity when `crop_scale` is 1.
+    pub fn eval_view(&self, side_px: usize) -> CameraDraw {
+        let crop = ((side_px as f64 * self.crop_scale).floor() as usize).clamp(1, side_px);
+        let offset = (side_px - crop) as f64 / 2.0;
+        CameraDraw {
+            crop_px: crop,
+            crop_x: offset,
+            crop_y: offset,
+            ..CameraDraw::identity(side_px)
+        }
+    }
+
+    /// True when the evaluation view changes the image (a crop below the full side).
+    pub fn has_eval_view(&self, side_px: usize) -> bool {
+        ((side_px as f64 * self.crop_scale).floor() as usize) < side_px
+    }
+
     /// Draws one camera's transform for an image of `side_px`; `geometric` is false for the
     /// wrist camera, which gets the colour jitter only.
     pub fn draw(&self, side_px: usize, geometric: bool, rng: &mut ChaCha8Rng) -> CameraDraw {
@@ -90,8 +111,8 @@ impl AugmentConfig {
             let crop = ((side_px as f64 * self.crop_scale).floor() as usize).clamp(1, side_px);
             d.crop_px = crop;
             if crop < side_px {
-                d.crop_x = rng.gen_range(0..=side_px - crop);
-                d.crop_y = rng.gen_range(0..=side_px - crop);
+                d.crop_x = rng.gen_range(0..=side_px - crop) as f64;
+                d.crop_y = rng.gen_range(0..=side_px - crop) as f64;
             }
             if self.rotate_deg > 0.0 {
                 d.angle_rad = rng
@@ -120,10 +141,10 @@ pub struct CameraDraw {
     pub side_px: usize,
     /// Side of the crop, pixels (`side_px`: no crop).
     pub crop_px: usize,
-    /// Left column of the crop.
-    pub crop_x: usize,
+    /// Left column of the crop (a whole number when drawn; half-way for the evaluation view).
+    pub crop_x: f64,
     /// Top row of the crop.
-    pub crop_y: usize,
+    pub crop_y: f64,
     /// Rotation of the content, counter-clockwise as displayed (torchvision's sense), radians.
     pub angle_rad: f64,
     /// Brightness factor.
@@ -140,8 +161,8 @@ impl CameraDraw {
         Self {
             side_px,
             crop_px: side_px,
-            crop_x: 0,
-            crop_y: 0,
+            crop_x: 0.0,
+            crop_y: 0.0,
             angle_rad: 0.0,
             brightness: 1.0,
             contrast: 1.0,
@@ -161,8 +182,8 @@ impl CameraDraw {
         let qy = c + s * dx + co * dy;
         let k = self.crop_px as f64 / self.side_px as f64;
         (
-            self.crop_x as f64 + (qx + 0.5) * k - 0.5,
-            self.crop_y as f64 + (qy + 0.5) * k - 0.5,
+            self.crop_x + (qx + 0.5) * k - 0.5,
+            self.crop_y + (qy + 0.5) * k - 0.5,
         )
     }
 
@@ -310,9 +331,9 @@ mod tests {
         for _ in 0..500 {
             let d = cfg.draw(64, true, &mut rng);
             assert_eq!(d.crop_px, 60, "int(0.95 · 64)");
-            assert!(d.crop_x <= 4 && d.crop_y <= 4);
-            min_x = min_x.min(d.crop_x);
-            max_x = max_x.max(d.crop_x);
+            assert!(d.crop_x <= 4.0 && d.crop_y <= 4.0 && d.crop_x.fract() == 0.0);
+            min_x = min_x.min(d.crop_x as usize);
+            max_x = max_x.max(d.crop_x as usize);
         }
         assert_eq!((min_x, max_x), (0, 4), "every offset is drawn");
         assert_eq!(cfg.draw(128, true, &mut rng).crop_px, 121);
@@ -326,8 +347,8 @@ mod tests {
         let img = image(side, |x, _, ch| if ch == 0 { (x * 4) as u8 } else { 0 });
         let d = CameraDraw {
             crop_px: 60,
-            crop_x: 3,
-            crop_y: 1,
+            crop_x: 3.0,
+            crop_y: 1.0,
             ..CameraDraw::identity(side)
         };
         let mut out = Vec::new();
@@ -445,7 +466,7 @@ mod tests {
             let d = cfg.draw(64, false, &mut rng);
             assert_eq!(
                 (d.crop_px, d.crop_x, d.crop_y, d.angle_rad),
-                (64, 0, 0, 0.0)
+                (64, 0.0, 0.0, 0.0)
             );
             assert!(d.geometry_is_identity());
         }
@@ -469,6 +490,34 @@ mod tests {
         for (o, &v) in out.iter().zip(&img.rgb) {
             assert_eq!(*o, f32::from(v) / 255.0);
         }
+    }
+
+    #[test]
+    fn the_evaluation_view_is_the_centred_training_crop() {
+        let cfg = AugmentConfig::openpi();
+        let d = cfg.eval_view(96);
+        assert_eq!((d.crop_px, d.crop_x, d.crop_y), (91, 2.5, 2.5));
+        assert_eq!(
+            (d.angle_rad, d.brightness, d.contrast, d.saturation),
+            (0.0, 1.0, 1.0, 1.0)
+        );
+        // The centre pixel samples the centre.
+        let (sx, sy) = d.source_of(47.5, 47.5);
+        assert!((sx - 47.5).abs() < 1e-9 && (sy - 47.5).abs() < 1e-9);
+        // Its crop box is the mean of the drawn ones.
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let n = 4000;
+        let mean: f64 = (0..n)
+            .map(|_| cfg.draw(96, true, &mut rng).crop_x)
+            .sum::<f64>()
+            / n as f64;
+        assert!((mean - 2.5).abs() < 0.1, "{mean}");
+        assert!(cfg.has_eval_view(96));
+        assert!(!AugmentConfig::default().has_eval_view(96));
+        assert_eq!(
+            AugmentConfig::default().eval_view(96),
+            CameraDraw::identity(96)
+        );
     }
 
     #[test]

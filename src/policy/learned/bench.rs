@@ -78,6 +78,7 @@ pub fn training_samples_per_sec(
             config: augment,
             seed: 0,
             epoch: i,
+            eval: false,
         };
         let shift = if augment.is_identity() { 2 } else { 0 };
         let b = make_batch(

@@ -217,6 +217,9 @@ pub struct BatchAugment<'a> {
     pub seed: u64,
     /// The epoch.
     pub epoch: usize,
+    /// No random draw: every agentview image gets the evaluation view
+    /// ([`AugmentConfig::eval_view`]) and the wrist image nothing (the held-out loss).
+    pub eval: bool,
 }
 
 /// Network inputs of training samples augmented per sample (the agentview camera gets the
@@ -282,6 +285,29 @@ fn augmented_input(
     parts.into_input(shape, rows.len())
 }
 
+/// [`net_input`] of observations for a network trained with `augment`: the agentview image
+/// in its evaluation view ([`AugmentConfig::eval_view`]), everything else as is. The same as
+/// [`net_input`] when the training did not crop.
+pub fn eval_input(
+    shape: &NetShape,
+    norm: &Normaliser,
+    rows: &[(&SmallImage, &SmallImage, [f32; 8], &[f32])],
+    augment: &AugmentConfig,
+) -> candle_core::Result<NetInput> {
+    if !augment.has_eval_view(shape.image_px) {
+        return net_input(shape, norm, rows, &[]);
+    }
+    let mut parts = InputParts::with_capacity(shape, rows.len());
+    let mut buf = Vec::new();
+    for (a, w, s, p) in rows {
+        augment.eval_view(a.side_px).apply(a, &mut buf);
+        write_unit_patches(&buf, a.side_px, shape.patch_px, 0, 0, &mut parts.agent);
+        write_patches(w, shape.patch_px, 0, 0, &mut parts.wrist);
+        parts.push_state_and_prompt(norm, s, p);
+    }
+    parts.into_input(shape, rows.len())
+}
+
 /// Prompt features of every episode, computed once.
 pub fn episode_prompts(episodes: &[DemoEpisode], shape: &NetShape) -> Vec<Vec<f32>> {
     episodes
@@ -327,6 +353,9 @@ pub fn make_batch(
         norm.aux.normalise(&f.aux, &mut aux);
     }
     let input = match augment {
+        Some(aug) if aug.eval && !aug.config.has_eval_view(shape.image_px) => {
+            net_input(shape, norm, &rows, &shifts)?
+        }
         Some(aug) if !aug.config.is_identity() => {
             augmented_input(shape, norm, &rows, &shifts, samples, aug)?
         }
@@ -364,6 +393,7 @@ mod tests {
             config,
             seed: 5,
             epoch,
+            eval: false,
         });
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let b = make_batch(

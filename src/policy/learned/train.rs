@@ -306,7 +306,23 @@ fn validation_loss(
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let (mut sum, mut n) = (0.0, 0.0);
     for chunk in val.chunks(file.train.batch_size) {
-        let b = make_batch(episodes, prompts, chunk, &file.net, norm, 0, None, &mut rng)?;
+        // The held-out frames are seen as at inference: the evaluation view, no draw.
+        let view = BatchAugment {
+            config: &file.train.augment,
+            seed: 0,
+            epoch: 0,
+            eval: true,
+        };
+        let b = make_batch(
+            episodes,
+            prompts,
+            chunk,
+            &file.net,
+            norm,
+            0,
+            Some(&view),
+            &mut rng,
+        )?;
         let l = loss(net, &b, file.train.aux_weight)?.to_scalar::<f32>()?;
         sum += f64::from(l) * chunk.len() as f64;
         n += chunk.len() as f64;
@@ -592,6 +608,7 @@ pub fn train(
             config: &cfg.augment,
             seed: cfg.seed,
             epoch,
+            eval: false,
         };
         let (mut sum, mut log_sum, mut log_n) = (0.0, 0.0, 0u64);
         for chunk in order.chunks(cfg.batch_size) {
