@@ -768,6 +768,34 @@ pub(crate) mod training_tests {
     }
 
     #[test]
+    fn augmented_training_gives_the_same_weights_for_the_same_seed_and_others_for_another() {
+        let eps = synthetic(6, 24, 16);
+        let mut file = tiny();
+        file.train.epochs = 2;
+        file.train.shift_px = 0;
+        file.train.val_every = 3;
+        file.train.augment = AugmentConfig::openpi();
+        let run = |file: &TrainFile| {
+            let dir = tempfile::tempdir().unwrap();
+            let r = train(&eps, file, dir.path(), serde_json::json!({}), &mut Quiet).unwrap();
+            (r, std::fs::read(dir.path().join(MODEL_FILE)).unwrap())
+        };
+        let (r1, w1) = run(&file);
+        let (r2, w2) = run(&file);
+        assert_eq!(w1, w2, "same config and seed: bit-identical weights");
+        assert_eq!(r1.state.epoch_train_loss, r2.state.epoch_train_loss);
+        // The held-out loss is computed on the evaluation view, with no draw.
+        assert!(r1.state.epoch_val_loss.iter().all(|v| v.is_some()));
+        let mut other = file.clone();
+        other.train.seed = 1;
+        assert_ne!(run(&other).1, w1, "another seed gives other weights");
+        // Without the augmentation the weights differ too: it was applied.
+        let mut plain = file.clone();
+        plain.train.augment = AugmentConfig::default();
+        assert_ne!(run(&plain).1, w1);
+    }
+
+    #[test]
     fn training_on_a_tiny_subset_lowers_the_loss_and_resumes() {
         let eps = synthetic(8, 40, 16);
         let dir = tempfile::tempdir().unwrap();
