@@ -10,12 +10,13 @@ use crate::cli::Outcome;
 use crate::policy::learned::augment::AugmentConfig;
 use crate::policy::learned::bench::{check_actions, inference_ms, training_samples_per_sec};
 use crate::policy::learned::model::NetShape;
-use crate::policy::learned::{Model, shipped_dir};
+use crate::policy::learned::{Model, NOAUG_DIR, shipped, shipped_dir};
 
 /// Arguments of `safecast bench learned`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Model directory for the inference figure (default: the shipped weights).
+    /// Model directory for the inference figure (default: the shipped weights; with `--peer`,
+    /// `models/learned-noaug`, whose featurisation the peer mirrors).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Batch size of the training figure.
@@ -68,7 +69,12 @@ fn parse_shape(s: &str) -> Result<(usize, usize), String> {
 
 /// Runs `safecast bench learned`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    let dir = args.model.clone().unwrap_or_else(shipped_dir);
+    // The PyTorch peer mirrors the featurisation of weights trained without a crop, so its
+    // default is `learned-noaug`; the shipped weights see a centred crop it does not make.
+    let dir = args.model.clone().unwrap_or_else(|| match args.peer {
+        Some(_) => shipped(NOAUG_DIR),
+        None => shipped_dir(),
+    });
     if args.peer.is_some() {
         return run_torch_peer(&args, &dir);
     }
