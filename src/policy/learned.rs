@@ -470,17 +470,13 @@ mod tests {
     use super::*;
     use crate::policy::Image;
 
-    /// A model directory with fresh (untrained) weights of a small shape.
-    fn fresh_model() -> (tempfile::TempDir, Arc<Model>) {
+    /// A model directory with fresh (one-epoch) weights of a small shape, trained with `train`
+    /// on top of the small test defaults.
+    fn small_model_with(train: train::TrainConfig) -> (tempfile::TempDir, Model) {
         let dir = tempfile::tempdir().unwrap();
         let eps = train::training_tests::synthetic(2, 8, 32);
         let file = train::TrainFile {
-            train: train::TrainConfig {
-                epochs: 1,
-                batch_size: 8,
-                val_every: 0,
-                ..train::TrainConfig::default()
-            },
+            train,
             net: NetShape {
                 image_px: 32,
                 hidden_dim: 64,
@@ -496,8 +492,23 @@ mod tests {
             &mut train::Quiet,
         )
         .unwrap();
-        let m = Arc::new(Model::load(dir.path()).unwrap());
+        let m = Model::load(dir.path()).unwrap();
         (dir, m)
+    }
+
+    fn small_train() -> train::TrainConfig {
+        train::TrainConfig {
+            epochs: 1,
+            batch_size: 8,
+            val_every: 0,
+            ..train::TrainConfig::default()
+        }
+    }
+
+    /// A model directory with fresh (untrained) weights of a small shape.
+    fn fresh_model() -> (tempfile::TempDir, Arc<Model>) {
+        let (dir, m) = small_model_with(small_train());
+        (dir, Arc::new(m))
     }
 
     fn obs(prompt: &str) -> Observation {
@@ -518,33 +529,11 @@ mod tests {
     fn augmentation_is_off_at_inference() {
         // Weights trained with openpi's augmentation answer an observation the same every
         // time, and the same as the same weights whose card says no augmentation.
-        let dir = tempfile::tempdir().unwrap();
-        let eps = train::training_tests::synthetic(2, 8, 32);
-        let file = train::TrainFile {
-            train: train::TrainConfig {
-                epochs: 1,
-                batch_size: 8,
-                val_every: 0,
-                shift_px: 0,
-                augment: augment::AugmentConfig::openpi(),
-                ..train::TrainConfig::default()
-            },
-            net: NetShape {
-                image_px: 32,
-                hidden_dim: 64,
-                prompt_buckets: 64,
-                ..NetShape::default()
-            },
-        };
-        train::train(
-            &eps,
-            &file,
-            dir.path(),
-            serde_json::json!({}),
-            &mut train::Quiet,
-        )
-        .unwrap();
-        let mut m = Model::load(dir.path()).unwrap();
+        let (_dir, mut m) = small_model_with(train::TrainConfig {
+            shift_px: 0,
+            augment: augment::AugmentConfig::openpi(),
+            ..small_train()
+        });
         assert_eq!(m.card.train.augment, augment::AugmentConfig::openpi());
         let o = obs("pick up the bowl");
         let first = m.act(&o).unwrap();
