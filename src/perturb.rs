@@ -17,6 +17,7 @@ pub mod language;
 pub use crate::render::noise;
 pub mod resolve;
 pub mod shifts;
+pub mod space;
 pub mod spec;
 pub mod texture;
 
@@ -69,6 +70,9 @@ pub enum PerturbError {
     /// An id names no perturbation or pool of the set.
     #[error("unknown perturbation or pool `{0}` (see `safecast perturb list`)")]
     UnknownId(String),
+    /// A parametric point id does not parse; holds why.
+    #[error("point id: {0}")]
+    BadPoint(String),
     /// A pool includes itself; holds the pool's id and the chain of ids that leads back to it.
     #[error("pool `{0}` contains itself (through {1})")]
     PoolCycle(String, String),
@@ -196,11 +200,10 @@ pub fn parse_perturbation(src: &str, file: &Path) -> Result<Perturbation, Pertur
 fn check_shape(p: &Perturbation, prefix: &str) -> Result<(), PerturbError> {
     let spec = &p.spec;
     let id = spec.id.get_ref();
-    if id.is_empty()
-        || !id
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.')
-    {
+    let plain = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '-' || c == '.';
+    // A parametric point's id also has `@`, `=` and `,` (`docs/adaptive.md`).
+    let point = space::Point::is_point_id(id) && space::Point::parse_id(id).is_ok();
+    if id.is_empty() || !id.chars().all(|c| plain(c) || point && "@=,".contains(c)) {
         return Err(p.error(
             spec.id.span(),
             &format!("{prefix}id"),
@@ -357,6 +360,17 @@ impl PerturbationSet {
             }
         }
         Ok(())
+    }
+
+    /// Adds the parametric point `id` ([`space::Point`]) unless the set has it; `Ok(false)`
+    /// when `id` is not a point id. A bad point id is an error naming why.
+    pub fn ensure_point(&mut self, id: &str) -> Result<bool, PerturbError> {
+        if self.by_id.contains_key(id) || !space::Point::is_point_id(id) {
+            return Ok(false);
+        }
+        let point = space::Point::parse_id(id).map_err(PerturbError::BadPoint)?;
+        self.by_id.insert(id.to_string(), point.perturbation()?);
+        Ok(true)
     }
 
     /// The perturbation or pool with this id.

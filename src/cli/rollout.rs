@@ -196,7 +196,9 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         None => vec![None],
         Some(id) => {
             let dir = args.perturbations.dir();
-            let set = crate::perturb::PerturbationSet::load_dir(&dir)?;
+            let mut set = crate::perturb::PerturbationSet::load_dir(&dir)?;
+            set.ensure_point(id)
+                .with_context(|| format!("--perturb {id}"))?;
             let ids: Vec<Option<String>> = set
                 .expand(id)
                 .with_context(|| format!("--perturb {id}"))?
