@@ -8,6 +8,7 @@
 
 #![warn(missing_docs)]
 
+pub mod adaptive;
 pub mod gallery;
 pub mod output;
 pub mod page;
@@ -303,7 +304,12 @@ pub struct SourceConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ContrastConfig {
-    /// Perturbation ids or pools whose members are run.
+    /// How the contrast set is chosen: the listed perturbations (`fixed`, the default) or a
+    /// search of `box` (`adaptive`, `random`; `docs/adaptive.md`).
+    #[serde(default, skip_serializing_if = "adaptive::Strategy::is_fixed")]
+    pub strategy: adaptive::Strategy,
+    /// Perturbation ids or pools whose members are run (`fixed` only).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub perturbations: Vec<String>,
     /// Inits each member is run on.
     pub inits: String,
@@ -317,6 +323,18 @@ pub struct ContrastConfig {
     pub radius: usize,
     /// Every k-th accepted rollout of a pool goes to `cs_cal`, the rest to `cs_train`.
     pub cal_every: usize,
+    /// Search rounds (`adaptive`, `random`; default [`adaptive::DEFAULT_ROUNDS`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rounds: Option<adaptive::AtLeastOne>,
+    /// Points proposed and rolled out per round (default [`adaptive::DEFAULT_PER_ROUND`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub per_round: Option<adaptive::AtLeastOne>,
+    /// Seed of the search's draws (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// The parametric box searched (default: every family at its documented range).
+    #[serde(rename = "box", default, skip_serializing_if = "Option::is_none")]
+    pub search_box: Option<crate::perturb::space::BoxConfig>,
 }
 
 /// The evaluation rollouts.
@@ -391,6 +409,11 @@ impl Default for CampaignConfig {
                 tau: 0.02,
                 radius: 1,
                 cal_every: 3,
+                strategy: adaptive::Strategy::Fixed,
+                rounds: None,
+                per_round: None,
+                seed: None,
+                search_box: None,
             },
             eval: EvalConfig {
                 perturbations: vec!["source".to_string(), "eval_suite".to_string()],
@@ -538,6 +561,7 @@ impl CampaignConfig {
             }
         }
         self.check_numbers()?;
+        self.check_search()?;
         let expand_all = |ids: &[String]| -> Result<Vec<Option<String>>, CampaignError> {
             let mut out = Vec::new();
             for id in ids {
@@ -551,11 +575,12 @@ impl CampaignConfig {
         };
         let cs = expand_all(&self.contrast.perturbations)?;
         let ev = expand_all(&self.eval.perturbations)?;
+        let searched = !self.contrast.strategy.is_fixed();
         for (field, ids, expanded) in [
             ("contrast.perturbations", &self.contrast.perturbations, &cs),
             ("eval.perturbations", &self.eval.perturbations, &ev),
         ] {
-            if ids.is_empty() {
+            if ids.is_empty() && !(searched && field == "contrast.perturbations") {
                 return Err(CampaignError::Field {
                     field,
                     message: "is empty; list at least one perturbation, pool or `source`".into(),
@@ -675,6 +700,17 @@ impl CampaignConfig {
             (
                 "contrast.perturbations",
                 a.contrast.perturbations == b.contrast.perturbations,
+            ),
+            (
+                "contrast.strategy",
+                a.contrast.strategy == b.contrast.strategy,
+            ),
+            (
+                "contrast.rounds, per_round, seed or box",
+                a.contrast.rounds == b.contrast.rounds
+                    && a.contrast.per_round == b.contrast.per_round
+                    && a.contrast.seed == b.contrast.seed
+                    && a.contrast.search_box == b.contrast.search_box,
             ),
             ("contrast.inits", a.contrast.inits == b.contrast.inits),
             ("eval", a.eval == b.eval),

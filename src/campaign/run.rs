@@ -301,10 +301,33 @@ pub fn run(
     let _lock = open_dir(ctx.out, cfg, plan.shard, reporter)?;
     let mut secs = serde_json::Map::new();
     timed(&mut secs, "rollouts", || rollout_stage(plan, ctx, reporter))?;
+    let mut all_jobs = plan.campaign.jobs.clone();
+    let mut search_summary = None;
+    let mut search = None;
+    if !cfg.contrast.strategy.is_fixed() {
+        match timed(&mut secs, "search", || super::adaptive::run_search(plan, ctx, reporter))? {
+            super::adaptive::SearchOutcome::Done(done) => {
+                all_jobs.extend(done.jobs.iter().cloned());
+                search = Some(done);
+            }
+            super::adaptive::SearchOutcome::Waiting { round } => {
+                let Some(s) = plan.shard else {
+                    return Err(CampaignError::Field {
+                        field: "contrast.rounds",
+                        message: format!("round {round} is incomplete after the run"),
+                    });
+                };
+                reporter.message(&format!(
+                    "search: round {round} waits for the other shards' rollouts"
+                ));
+                return Ok(RunOutcome::ShardDone(s));
+            }
+        }
+    }
     if let Some(s) = plan.shard {
         return Ok(RunOutcome::ShardDone(s));
     }
-    let jobs = &plan.campaign.jobs;
+    let jobs = &all_jobs;
     let records = timed(&mut secs, "records", || {
         read_records(jobs, &rollouts_dir(ctx.out))
     })?;
@@ -316,8 +339,14 @@ pub fn run(
         dataset_stage(cfg, jobs, &records, &verdicts, ctx.out, reporter)
     })?;
 
+    if let Some(done) = &search {
+        let value = super::adaptive::finish(plan, ctx, done, &verdicts, reporter)?;
+        secs.insert("search_outputs".into(), json!(value.get("outputs_secs")));
+        search_summary = Some(value);
+    }
     let accepted = verdicts.iter().filter(|v| v.split.is_some()).count();
     let mut summary = json!({
+        "search": search_summary,
         "jobs": jobs.len(),
         "policy": cfg.policy,
         "stages": by_stage.iter().map(|(s, c)| (s.as_str().to_string(), json!({
@@ -381,7 +410,7 @@ fn write_file(path: &Path, text: &str) -> Result<(), CampaignError> {
 }
 
 /// The end-effector path of a record, minus its first point (DTW compares shapes).
-fn relative_path(rec: &RolloutRecord) -> Vec<[f64; 3]> {
+pub(super) fn relative_path(rec: &RolloutRecord) -> Vec<[f64; 3]> {
     let path: Vec<[f64; 3]> = rec.steps.iter().map(|s| s.ee_pos_m).collect();
     crate::dtw::relative_trajectory(&path)
 }
@@ -394,40 +423,15 @@ fn rollout_stage(
     ctx: &RunContext<'_>,
     reporter: &mut dyn Reporter,
 ) -> Result<(), CampaignError> {
-    let Resolved {
-        cfg,
-        jobs,
-        reg,
-        set,
-        ..
-    } = &plan.campaign;
+    let Resolved { cfg, jobs, set, .. } = &plan.campaign;
     let shard = plan.shard;
     if shard.is_none_or(|s| s.index == 0) {
         write_sheets(&plan.campaign, ctx, reporter)?;
     }
-    let rollouts = rollouts_dir(ctx.out);
     let mut todo: Vec<&Job> = Vec::new();
     for (k, job) in jobs.iter().enumerate() {
-        if !shard.is_none_or(|s| s.owns(k)) {
-            continue;
-        }
-        let path = record_path(&rollouts, job);
-        match crate::record::read_rollout(&path) {
-            Ok(rec) if rec.meta.label != Label::Aborted => {
-                check_monitor(&path, &rec, plan.monitor.as_ref())?;
-                let hash = job.perturbation.as_deref().map(|id| set.content_hash(id));
-                let hash = hash.transpose()?;
-                let robot = ctx.library.robot().map(crate::robot::Robot::label);
-                let identity = JobIdentity {
-                    robot: robot.as_deref(),
-                    job,
-                    task: &reg.tasks[job.task].name,
-                    perturbation_hash: hash.as_deref(),
-                    policy: plan.policy_server.is_none().then_some(cfg.policy.as_str()),
-                };
-                check_identity(&path, &rec, &identity)?;
-            }
-            _ => todo.push(job),
+        if shard.is_none_or(|s| s.owns(k)) && needs_run(plan, ctx, job, set)? {
+            todo.push(job);
         }
     }
     reporter.message(&format!(
@@ -440,7 +444,7 @@ fn rollout_stage(
         )),
         cfg.policy
     ));
-    let ran = run_rollouts(plan, ctx, &todo, reporter)?;
+    let ran = run_rollouts(plan, ctx, &todo, set, reporter)?;
     for (stage, c) in &ran {
         reporter.message(&format!(
             "ran {:<9} {} success, {} failure, {} aborted, {} stopped",
@@ -454,6 +458,37 @@ fn rollout_stage(
     Ok(())
 }
 
+/// Whether `job` has no finished, non-aborted record yet. A finished record made under another
+/// monitor setting, or that is not this job's (task, perturbation content, policy, arm), stops
+/// the run.
+pub(super) fn needs_run(
+    plan: &RunPlan,
+    ctx: &RunContext<'_>,
+    job: &Job,
+    set: &PerturbationSet,
+) -> Result<bool, CampaignError> {
+    let Resolved { cfg, reg, .. } = &plan.campaign;
+    let path = record_path(&rollouts_dir(ctx.out), job);
+    match crate::record::read_rollout(&path) {
+        Ok(rec) if rec.meta.label != Label::Aborted => {
+            check_monitor(&path, &rec, plan.monitor.as_ref())?;
+            let hash = job.perturbation.as_deref().map(|id| set.content_hash(id));
+            let hash = hash.transpose()?;
+            let robot = ctx.library.robot().map(crate::robot::Robot::label);
+            let identity = JobIdentity {
+                robot: robot.as_deref(),
+                job,
+                task: &reg.tasks[job.task].name,
+                perturbation_hash: hash.as_deref(),
+                policy: plan.policy_server.is_none().then_some(cfg.policy.as_str()),
+            };
+            check_identity(&path, &rec, &identity)?;
+            Ok(false)
+        }
+        _ => Ok(true),
+    }
+}
+
 /// The batch settings of a campaign's rollouts against the policy at `address`, written to
 /// `rollouts_dir` (also what [`super::replay`] replays with).
 pub fn batch_plan(
@@ -461,7 +496,17 @@ pub fn batch_plan(
     address: String,
     rollouts_dir: &Path,
 ) -> Result<BatchPlan, CampaignError> {
-    let Resolved { cfg, reg, set, .. } = &plan.campaign;
+    batch_plan_with(plan, address, rollouts_dir, &plan.campaign.set)
+}
+
+/// [`batch_plan`] with the perturbations of `set` (the campaign's plus a search's points).
+pub fn batch_plan_with(
+    plan: &RunPlan,
+    address: String,
+    rollouts_dir: &Path,
+    set: &PerturbationSet,
+) -> Result<BatchPlan, CampaignError> {
+    let Resolved { cfg, reg, .. } = &plan.campaign;
     Ok(BatchPlan {
         monitor: plan.monitor.clone(),
         driver: Driver::parse(&address, &plan.policy_cfg)?,
@@ -497,10 +542,11 @@ pub fn batch_plan(
 
 /// Runs the rollouts of `todo` (starting the policy server first when there is one) and
 /// counts their labels per stage.
-fn run_rollouts(
+pub(super) fn run_rollouts(
     plan: &RunPlan,
     ctx: &RunContext<'_>,
     todo: &[&Job],
+    set: &PerturbationSet,
     reporter: &mut dyn Reporter,
 ) -> Result<BTreeMap<Stage, Counts>, CampaignError> {
     let Resolved { cfg, reg, .. } = &plan.campaign;
@@ -535,7 +581,7 @@ fn run_rollouts(
     let address = server
         .as_ref()
         .map_or_else(|| cfg.policy.clone(), |s| s.address.clone());
-    let batch_plan = batch_plan(plan, address, &rollouts_dir(ctx.out))?;
+    let batch_plan = batch_plan_with(plan, address, &rollouts_dir(ctx.out), set)?;
     reporter.stage_start(Phase::Rollouts, batch.len());
     let mut done = 0;
     let results = run_batch(ctx.library, &batch, &batch_plan, plan.workers, |i, r| {
@@ -555,7 +601,7 @@ fn run_rollouts(
 }
 
 /// Stage 2: every planned job's record, in plan order; the plan must be complete.
-fn read_records(jobs: &[Job], rollouts_dir: &Path) -> Result<Vec<RolloutRecord>, CampaignError> {
+pub(super) fn read_records(jobs: &[Job], rollouts_dir: &Path) -> Result<Vec<RolloutRecord>, CampaignError> {
     let mut records = Vec::with_capacity(jobs.len());
     for job in jobs {
         let path = record_path(rollouts_dir, job);
@@ -616,28 +662,42 @@ fn rejection_stage(
     Ok(verdicts)
 }
 
-/// Stage 4: the dataset, one row per labelled rollout with hidden states; written to
-/// `dataset/`.
-fn dataset_stage(
-    cfg: &CampaignConfig,
+/// The dataset rows of a campaign's records, and what could not become one.
+pub(super) struct Rows<'a> {
+    /// One row per labelled rollout with hidden states.
+    pub ds: Dataset,
+    /// The rollouts aborted by the policy.
+    pub aborted: Vec<&'a RolloutRecord>,
+    /// Labelled rollouts without hidden states.
+    pub no_hidden: usize,
+    /// Rollouts stopped by the monitor.
+    pub stopped: usize,
+}
+
+/// The rows of the source rollouts, the accepted contrast rollouts (split by `verdicts`) and,
+/// with `with_eval`, the evaluation rollouts.
+pub(super) fn rows<'a>(
     jobs: &[Job],
-    records: &[RolloutRecord],
+    records: &'a [RolloutRecord],
     verdicts: &[Verdict],
-    out: &Path,
-    reporter: &mut dyn Reporter,
-) -> Result<Dataset, CampaignError> {
+    with_eval: bool,
+) -> Result<Rows<'a>, CampaignError> {
     let split_of: BTreeMap<&Job, &'static str> = verdicts
         .iter()
         .filter_map(|v| v.split.map(|s| (&v.job, s)))
         .collect();
-    let mut ds = Dataset::new();
-    let (mut no_hidden, mut stopped) = (0usize, 0usize);
-    let mut aborted: Vec<&RolloutRecord> = Vec::new();
+    let mut out = Rows {
+        ds: Dataset::new(),
+        aborted: Vec::new(),
+        no_hidden: 0,
+        stopped: 0,
+    };
     for (job, rec) in jobs.iter().zip(records) {
         let split = match job.stage {
             Stage::SrcTrain => Split::SrcTrain,
             Stage::SrcCal => Split::SrcCal,
-            Stage::Eval => Split::Eval,
+            Stage::Eval if with_eval => Split::Eval,
+            Stage::Eval => continue,
             Stage::Contrast => match split_of.get(job) {
                 Some(&"cs_cal") => Split::CsCal,
                 Some(_) => Split::CsTrain,
@@ -650,15 +710,34 @@ fn dataset_stage(
                 source: Box::new(source),
             })?;
         match converted {
-            Conversion::Row(row) => ds.push(*row).map_err(|source| CampaignError::AddRow {
+            Conversion::Row(row) => out.ds.push(*row).map_err(|source| CampaignError::AddRow {
                 stem: job.stem(),
                 source: Box::new(source),
             })?,
-            Conversion::Aborted => aborted.push(rec),
-            Conversion::Stopped => stopped += 1,
-            Conversion::NoHidden => no_hidden += 1,
+            Conversion::Aborted => out.aborted.push(rec),
+            Conversion::Stopped => out.stopped += 1,
+            Conversion::NoHidden => out.no_hidden += 1,
         }
     }
+    Ok(out)
+}
+
+/// Stage 4: the dataset, one row per labelled rollout with hidden states; written to
+/// `dataset/`.
+fn dataset_stage(
+    cfg: &CampaignConfig,
+    jobs: &[Job],
+    records: &[RolloutRecord],
+    verdicts: &[Verdict],
+    out: &Path,
+    reporter: &mut dyn Reporter,
+) -> Result<Dataset, CampaignError> {
+    let Rows {
+        ds,
+        aborted,
+        no_hidden,
+        stopped,
+    } = rows(jobs, records, verdicts, true)?;
     let count = |f: fn(&Verdict) -> bool| verdicts.iter().filter(|v| f(v)).count();
     reporter.message(&format!(
         "contrast: {} candidates, {} accepted ({} too close, {} over budget)",

@@ -208,3 +208,47 @@ pub fn variations_sheet(
     }
     Ok(sheet)
 }
+
+/// One tile of [`first_frames_sheet`]: a perturbation on a task and init, with its caption.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameItem<'a> {
+    /// Perturbation id (not a pool).
+    pub id: &'a str,
+    /// The task.
+    pub task: &'a Task,
+    /// The init.
+    pub init: usize,
+    /// Caption under the tile.
+    pub caption: &'a str,
+}
+
+/// A sheet of first frames, one per item, from `camera`; `on_tile(done, total)` follows them.
+pub fn first_frames_sheet(
+    set: &PerturbationSet,
+    reg: &TaskRegistry,
+    library: &AssetLibrary,
+    items: &[FrameItem<'_>],
+    (camera, size, profile, columns): (&str, u32, RenderProfile, u32),
+    mut on_tile: impl FnMut(usize, usize),
+) -> Result<ContactSheet, FrameError> {
+    let base = render_options(size);
+    let mut sheet = ContactSheet::new(columns, size);
+    sheet.caption_lines = 3;
+    for (k, item) in items.iter().enumerate() {
+        let resolved =
+            apply::resolve_id(set, item.id, item.task, reg, library.root(), item.init)?;
+        let prepared = crate::rollout::prepare(&resolved, item.task, item.init, library, &base)
+            .map_err(|source| FrameError::Apply {
+                id: item.id.to_string(),
+                source: Box::new(source),
+            })?;
+        let frame =
+            perturbed_first_frame(library, item.task, item.init, &prepared, camera, size, profile)?;
+        sheet.push(Tile {
+            image: frame.to_image(),
+            caption: item.caption.to_string(),
+        });
+        on_tile(k + 1, items.len());
+    }
+    Ok(sheet)
+}
