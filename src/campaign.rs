@@ -9,6 +9,7 @@
 #![warn(missing_docs)]
 
 pub mod adaptive;
+pub mod compare;
 pub mod gallery;
 pub mod output;
 pub mod page;
@@ -711,6 +712,16 @@ impl CampaignConfig {
                     && a.contrast.per_round == b.contrast.per_round
                     && a.contrast.seed == b.contrast.seed
                     && a.contrast.search_box == b.contrast.search_box,
+            ),
+            (
+                // A search's later rounds depend on what earlier rounds accepted.
+                "contrast budgets, tau, radius or cal_every (they steer a search's rounds)",
+                a.contrast.strategy.is_fixed()
+                    || a.contrast.budget_success == b.contrast.budget_success
+                        && a.contrast.budget_failure == b.contrast.budget_failure
+                        && a.contrast.tau == b.contrast.tau
+                        && a.contrast.radius == b.contrast.radius
+                        && a.contrast.cal_every == b.contrast.cal_every,
             ),
             ("contrast.inits", a.contrast.inits == b.contrast.inits),
             ("eval", a.eval == b.eval),

@@ -55,12 +55,11 @@ pub const EXIT_ERROR: u8 = 2;
 pub fn load_toml<T: serde::de::DeserializeOwned + Default>(
     path: Option<&std::path::PathBuf>,
 ) -> anyhow::Result<T> {
-    use anyhow::Context;
     let Some(p) = path else {
         return Ok(T::default());
     };
     let text = crate::files::read_to_string_capped(p, crate::files::MAX_META_BYTES)?;
-    toml::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+    Ok(crate::files::parse_toml(&text, p)?)
 }
 
 /// The command line: the global `-v`/`-q` and one subcommand.

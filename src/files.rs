@@ -255,6 +255,53 @@ impl LineIndex {
     }
 }
 
+/// A TOML file that does not parse into its config type, located at the offending value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}:{line}:{col}: field `{field}`: {message}", file.display())]
+pub struct TomlFieldError {
+    /// The file.
+    pub file: std::path::PathBuf,
+    /// 1-based line.
+    pub line: usize,
+    /// 1-based column.
+    pub col: usize,
+    /// The field's path (`contrast.rounds`; `(file)` for the whole file).
+    pub field: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+/// Parses `text` (the contents of `file`) as `T`, an error naming the file, line, column and
+/// field.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(
+    text: &str,
+    file: &Path,
+) -> Result<T, TomlFieldError> {
+    let de = toml::Deserializer::new(text);
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let field = e
+            .path()
+            .to_string()
+            .split('.')
+            .filter(|seg| !seg.starts_with("$__serde_spanned"))
+            .collect::<Vec<_>>()
+            .join(".");
+        let inner = e.into_inner();
+        let (line, col) = LineIndex::new(text).line_col(inner.span().map_or(0, |s| s.start));
+        TomlFieldError {
+            file: file.to_path_buf(),
+            line,
+            col,
+            field: if field == "." || field.is_empty() {
+                "(file)".into()
+            } else {
+                field
+            },
+            message: inner.message().trim().to_string(),
+        }
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

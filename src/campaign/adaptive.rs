@@ -33,10 +33,10 @@ use serde::{Deserialize, Deserializer, Serialize, de::Error as _};
 pub use output::finish;
 
 use super::output::DETECTOR_ALPHA;
-use super::run::{RunContext, RunPlan, needs_run, read_records, relative_path, rows, run_rollouts};
+use super::run::{RunContext, RunPlan, needs_run, read_records, relative_path, run_rollouts};
 use super::{CampaignConfig, CampaignError, Candidate, Job, Reporter, Stage, reject};
-use crate::dataset::Split;
 use crate::dataset::from_record::{Conversion, convert};
+use crate::dataset::{Dataset, RolloutData, Split};
 use crate::eval::experiment::ExperimentPlan;
 use crate::perturb::PerturbationSet;
 use crate::perturb::space::SearchSpace;
@@ -94,7 +94,9 @@ impl<'de> Deserialize<'de> for AtLeastOne {
         }
         let v = v as usize;
         if v > MAX_PER_ROUND {
-            return Err(D::Error::custom(format!("{v} is over the limit of {MAX_PER_ROUND}")));
+            return Err(D::Error::custom(format!(
+                "{v} is over the limit of {MAX_PER_ROUND}"
+            )));
         }
         Ok(AtLeastOne(v))
     }
@@ -104,7 +106,8 @@ impl CampaignConfig {
     /// The search fields agree with the strategy (plan time).
     pub(super) fn check_search(&self) -> Result<(), CampaignError> {
         let c = &self.contrast;
-        let field = |field: &'static str, message: String| Err(CampaignError::Field { field, message });
+        let field =
+            |field: &'static str, message: String| Err(CampaignError::Field { field, message });
         if c.strategy.is_fixed() {
             for (name, given) in [
                 ("contrast.rounds", c.rounds.is_some()),
@@ -131,7 +134,10 @@ impl CampaignConfig {
             );
         }
         if c.rounds.is_some_and(|r| r.0 > MAX_ROUNDS) {
-            return field("contrast.rounds", format!("is over the limit of {MAX_ROUNDS}"));
+            return field(
+                "contrast.rounds",
+                format!("is over the limit of {MAX_ROUNDS}"),
+            );
         }
         Ok(())
     }
@@ -158,7 +164,10 @@ pub struct SearchPlan {
 
 impl SearchPlan {
     /// The search of `cfg` (`None` for the fixed strategy).
-    pub fn of(cfg: &CampaignConfig, task_count: usize) -> Result<Option<SearchPlan>, CampaignError> {
+    pub fn of(
+        cfg: &CampaignConfig,
+        task_count: usize,
+    ) -> Result<Option<SearchPlan>, CampaignError> {
         let c = &cfg.contrast;
         if c.strategy.is_fixed() {
             return Ok(None);
@@ -186,7 +195,11 @@ impl SearchPlan {
     fn slot(&self, g: usize) -> (usize, usize) {
         let t = self.tasks.len().max(1);
         let task = self.tasks.get(g % t).copied().unwrap_or(0);
-        let init = self.inits.get((g / t) % self.inits.len().max(1)).copied().unwrap_or(0);
+        let init = self
+            .inits
+            .get((g / t) % self.inits.len().max(1))
+            .copied()
+            .unwrap_or(0);
         (task, init)
     }
 
@@ -309,7 +322,9 @@ pub struct ScoreFile {
     /// Wall time of this round's rollouts in the process that scored it (`None`: they ran in
     /// another process or another shard).
     pub rollout_secs: Option<f64>,
-    /// Wall time of reading the records, fitting and scoring.
+    /// Wall time of the detector's training and calibration.
+    pub fit_secs: f64,
+    /// Wall time of reading the records, fitting and scoring (fitting included).
     pub score_secs: f64,
 }
 
@@ -406,7 +421,12 @@ pub fn run_search(
     let dir = search_dir(ctx.out);
     std::fs::create_dir_all(&dir).map_err(|source| CampaignError::io("creating", &dir, source))?;
     let exp_plan = detector_plan(plan)?;
-    let dims: Vec<usize> = search.space.families.iter().map(|f| f.ranges.len()).collect();
+    let dims: Vec<usize> = search
+        .space
+        .families
+        .iter()
+        .map(|f| f.ranges.len())
+        .collect();
     let mut mixture = Mixture::new(&dims);
     let mut set = plan.campaign.set.clone();
     let mut history: Vec<Scored> = Vec::new();
@@ -476,8 +496,7 @@ pub fn run_search(
         if search.strategy == Strategy::Adaptive {
             mixture.update(&history);
         }
-        state.jobs.extend(round_jobs);
-        state.records.extend(round_records);
+        state.add(round_jobs, &round_records)?;
         rounds.push((round, scores));
     }
     Ok(SearchOutcome::Done(SearchDone {
@@ -491,7 +510,11 @@ pub fn run_search(
 /// One status line per round: its mean error and error rates.
 fn round_line(search: &SearchPlan, round: &RoundFile, scores: &ScoreFile) -> String {
     let e: Vec<f64> = scores.scores.iter().filter_map(|s| s.error).collect();
-    let mean = if e.is_empty() { f64::NAN } else { e.iter().sum::<f64>() / e.len() as f64 };
+    let mean = if e.is_empty() {
+        f64::NAN
+    } else {
+        e.iter().sum::<f64>() / e.len() as f64
+    };
     let wrong = e.iter().filter(|&&x| x >= 1.0).count();
     format!(
         "search round {} of {} ({}): {} points, detector {} on {} rollouts ({} contrast); mean error {mean:.3}, {wrong} wrong of {}",
@@ -506,15 +529,116 @@ fn round_line(search: &SearchPlan, round: &RoundFile, scores: &ScoreFile) -> Str
     )
 }
 
-/// The contrast rollouts so far and the source records (read once).
+/// The search so far, each record converted once: the contrast jobs with their rejection
+/// candidates and dataset rows, and the source rows.
 #[derive(Debug, Default)]
 struct Fitted {
     jobs: Vec<Job>,
-    records: Vec<RolloutRecord>,
-    source: Option<(Vec<Job>, Vec<RolloutRecord>)>,
+    candidates: Vec<Option<Candidate>>,
+    rows: Vec<Option<RolloutData>>,
+    source: Option<Vec<RolloutData>>,
+}
+
+/// A record's dataset row under `split` (`None`: aborted, stopped or without hidden states).
+fn row_of(
+    job: &Job,
+    rec: &RolloutRecord,
+    split: Split,
+) -> Result<Option<RolloutData>, CampaignError> {
+    let converted = convert(rec, Some(split), None).map_err(|source| CampaignError::Convert {
+        stem: job.stem(),
+        source: Box::new(source),
+    })?;
+    Ok(match converted {
+        Conversion::Row(row) => Some(*row),
+        _ => None,
+    })
 }
 
 impl Fitted {
+    /// Adds a round's jobs and records.
+    fn add(&mut self, jobs: Vec<Job>, records: &[RolloutRecord]) -> Result<(), CampaignError> {
+        for (job, rec) in jobs.iter().zip(records) {
+            let labelled = matches!(rec.meta.label, Label::Success | Label::Failure);
+            self.candidates.push(labelled.then(|| Candidate {
+                job: job.clone(),
+                success: rec.meta.label == Label::Success,
+                trajectory: relative_path(rec),
+            }));
+            self.rows.push(row_of(job, rec, Split::CsTrain)?);
+        }
+        self.jobs.extend(jobs);
+        Ok(())
+    }
+
+    /// The source rows, read on first use.
+    fn source_rows(
+        &mut self,
+        plan: &RunPlan,
+        ctx: &RunContext<'_>,
+    ) -> Result<&[RolloutData], CampaignError> {
+        if self.source.is_none() {
+            let jobs: Vec<Job> = plan
+                .campaign
+                .jobs
+                .iter()
+                .filter(|j| matches!(j.stage, Stage::SrcTrain | Stage::SrcCal))
+                .cloned()
+                .collect();
+            let records = read_records(&jobs, &super::run::rollouts_dir(ctx.out))?;
+            let mut rows = Vec::with_capacity(jobs.len());
+            for (job, rec) in jobs.iter().zip(&records) {
+                let split = if job.stage == Stage::SrcTrain {
+                    Split::SrcTrain
+                } else {
+                    Split::SrcCal
+                };
+                rows.extend(row_of(job, rec, split)?);
+            }
+            self.source = Some(rows);
+        }
+        Ok(self.source.as_deref().unwrap_or_default())
+    }
+
+    /// The dataset a round's detector is fitted on: the source rows and the contrast rows
+    /// accepted so far, split as the final rejection splits them; and how many were accepted.
+    fn dataset(
+        &mut self,
+        plan: &RunPlan,
+        ctx: &RunContext<'_>,
+    ) -> Result<(Dataset, usize), CampaignError> {
+        let cfg = &plan.campaign.cfg;
+        let candidates: Vec<Candidate> = self.candidates.iter().flatten().cloned().collect();
+        let verdicts = reject(&candidates, cfg.rejection(), cfg.contrast.cal_every)?;
+        let split_of: std::collections::BTreeMap<&Job, &str> = verdicts
+            .iter()
+            .filter_map(|v| v.split.map(|s| (&v.job, s)))
+            .collect();
+        let mut ds = Dataset::new();
+        let add = |ds: &mut Dataset, row: RolloutData| {
+            let id = row.id.clone();
+            ds.push(row).map_err(|source| CampaignError::AddRow {
+                stem: id,
+                source: Box::new(source),
+            })
+        };
+        for row in self.source_rows(plan, ctx)?.to_vec() {
+            add(&mut ds, row)?;
+        }
+        for (job, row) in self.jobs.iter().zip(&self.rows) {
+            if let (Some(split), Some(row)) = (split_of.get(job), row) {
+                let mut row = row.clone();
+                row.split = if *split == "cs_cal" {
+                    Split::CsCal
+                } else {
+                    Split::CsTrain
+                };
+                add(&mut ds, row)?;
+            }
+        }
+        Ok((ds, split_of.len()))
+    }
+
     /// Fits the detector on the source plus the contrast rollouts accepted so far and scores
     /// the round's records by its error.
     fn score(
@@ -526,43 +650,17 @@ impl Fitted {
         round: usize,
         round_records: &[RolloutRecord],
     ) -> Result<ScoreFile, CampaignError> {
-        let cfg = &plan.campaign.cfg;
-        if self.source.is_none() {
-            let jobs: Vec<Job> = plan
-                .campaign
-                .jobs
-                .iter()
-                .filter(|j| matches!(j.stage, Stage::SrcTrain | Stage::SrcCal))
-                .cloned()
-                .collect();
-            let records = read_records(&jobs, &super::run::rollouts_dir(ctx.out))?;
-            self.source = Some((jobs, records));
-        }
-        let (src_jobs, src_records) = self.source.as_ref().map(|(j, r)| (j, r)).ok_or_else(|| {
-            CampaignError::Field {
-                field: "source",
-                message: "the source rollouts were not read".into(),
-            }
-        })?;
-        let candidates: Vec<Candidate> = self
-            .jobs
-            .iter()
-            .zip(&self.records)
-            .filter(|(_, r)| matches!(r.meta.label, Label::Success | Label::Failure))
-            .map(|(j, r)| Candidate {
-                job: j.clone(),
-                success: r.meta.label == Label::Success,
-                trajectory: relative_path(r),
-            })
-            .collect();
-        let verdicts = reject(&candidates, cfg.rejection(), cfg.contrast.cal_every)?;
-        let accepted = verdicts.iter().filter(|v| v.split.is_some()).count();
-        let jobs: Vec<Job> = src_jobs.iter().chain(&self.jobs).cloned().collect();
-        let records: Vec<RolloutRecord> = src_records.iter().chain(&self.records).cloned().collect();
-        let ds = rows(&jobs, &records, &verdicts, false)?.ds;
+        let (ds, accepted) = self.dataset(plan, ctx)?;
         let names: Vec<&str> = exp_plan.configs.iter().map(|c| c.name.as_str()).collect();
-        let config = names.iter().find(|&&n| n == "C4").or(names.last()).copied().unwrap_or("C4");
+        let config = names
+            .iter()
+            .find(|&&n| n == "C4")
+            .or(names.last())
+            .copied()
+            .unwrap_or("C4");
+        let fit_started = Instant::now();
         let fitted = crate::detector::fit(&ds, exp_plan, config, seed, DETECTOR_ALPHA, |_| {});
+        let fit_secs = fit_started.elapsed().as_secs_f64();
         let det = match fitted {
             Ok(d) => Some(d),
             Err(
@@ -580,11 +678,15 @@ impl Fitted {
         }
         Ok(ScoreFile {
             round,
-            detector: det.as_ref().map_or_else(|| "none (one class or no data)".to_string(), |_| config.to_string()),
+            detector: det.as_ref().map_or_else(
+                || "none (one class or no data)".to_string(),
+                |_| config.to_string(),
+            ),
             train_rollouts: det.as_ref().map_or(0, |d| d.info().train_rollouts),
             contrast_accepted: accepted,
             scores,
             rollout_secs: None,
+            fit_secs,
             score_secs: 0.0,
         })
     }
@@ -608,13 +710,14 @@ fn score_one(
         let labelled = matches!(label, Label::Success | Label::Failure);
         return Ok(unscored(labelled.then_some(0.5)));
     };
-    let row = match convert(rec, Some(Split::CsTrain), None).map_err(|source| CampaignError::Convert {
-        stem: rec.meta.id.clone(),
-        source: Box::new(source),
-    })? {
-        Conversion::Row(row) => row,
-        _ => return Ok(unscored(None)),
-    };
+    let row =
+        match convert(rec, Some(Split::CsTrain), None).map_err(|source| CampaignError::Convert {
+            stem: rec.meta.id.clone(),
+            source: Box::new(source),
+        })? {
+            Conversion::Row(row) => row,
+            _ => return Ok(unscored(None)),
+        };
     let curve = det.scores(&row)?;
     let cut = det
         .horizon()
@@ -637,7 +740,11 @@ fn score_one(
         label: label.as_str().to_string(),
         alarm: Some(margin >= 0.0),
         margin: margin.is_finite().then_some(margin),
-        error: Some(if margin.is_finite() { error_score(failure, margin, scale) } else { 0.5 }),
+        error: Some(if margin.is_finite() {
+            error_score(failure, margin, scale)
+        } else {
+            0.5
+        }),
     })
 }
 

@@ -305,7 +305,9 @@ pub fn run(
     let mut search_summary = None;
     let mut search = None;
     if !cfg.contrast.strategy.is_fixed() {
-        match timed(&mut secs, "search", || super::adaptive::run_search(plan, ctx, reporter))? {
+        match timed(&mut secs, "search", || {
+            super::adaptive::run_search(plan, ctx, reporter)
+        })? {
             super::adaptive::SearchOutcome::Done(done) => {
                 all_jobs.extend(done.jobs.iter().cloned());
                 search = Some(done);
@@ -601,7 +603,10 @@ pub(super) fn run_rollouts(
 }
 
 /// Stage 2: every planned job's record, in plan order; the plan must be complete.
-pub(super) fn read_records(jobs: &[Job], rollouts_dir: &Path) -> Result<Vec<RolloutRecord>, CampaignError> {
+pub(super) fn read_records(
+    jobs: &[Job],
+    rollouts_dir: &Path,
+) -> Result<Vec<RolloutRecord>, CampaignError> {
     let mut records = Vec::with_capacity(jobs.len());
     for job in jobs {
         let path = record_path(rollouts_dir, job);

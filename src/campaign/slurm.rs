@@ -130,6 +130,9 @@ pub struct SlurmSetup {
     pub sbatch_args: Vec<String>,
     /// Campaign options forwarded to every job.
     pub forwarded: Forwarded,
+    /// Arrays after the first for an adaptive or random contrast search: one per round past
+    /// round 0, each depending on the one before (`rounds − 1`; 0 for a fixed contrast set).
+    pub search_rounds: usize,
 }
 
 /// Single-quotes `s` for `sh` when it has anything but safe characters.
@@ -226,10 +229,11 @@ impl SlurmSetup {
         if let Some(t) = f.policy_server_timeout_secs {
             lines.push(format!("--policy-server-timeout {t}"));
         }
+        // Shards of a search fit the per-round detector with the experiment's probe settings.
+        if let Some(p) = &f.experiment {
+            lines.push(format!("--experiment {}", path_arg(p)));
+        }
         if finalize {
-            if let Some(p) = &f.experiment {
-                lines.push(format!("--experiment {}", path_arg(p)));
-            }
             if let Some(s) = f.seeds {
                 lines.push(format!("--seeds {s}"));
             }
@@ -338,6 +342,9 @@ pub struct Submission {
     pub array_job: Option<String>,
     /// The array indices submitted (`0-2`, `1`, …).
     pub array: Option<String>,
+    /// The array jobs of a search's rounds after round 0, in order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub round_jobs: Vec<String>,
     /// The finalize job's id.
     pub finalize_job: String,
     /// Submission time, Unix seconds.
@@ -406,8 +413,22 @@ pub fn submit(setup: &SlurmSetup, shards: Option<&[usize]>) -> Result<Submission
             Some(sbatch(&first)?)
         }
     };
+    // A search's later rounds: the whole array again, each after the one before.
+    let mut round_jobs = Vec::new();
+    let mut last = array_job.clone();
+    for _ in 0..setup.search_rounds {
+        let mut args = vec!["sbatch".to_string(), "--parsable".to_string()];
+        if let Some(a) = &last {
+            args.push(format!("--dependency=afterok:{a}"));
+            args.push("--kill-on-invalid-dep=yes".to_string());
+        }
+        args.push(setup.array_path().display().to_string());
+        let id = sbatch(&args)?;
+        round_jobs.push(id.clone());
+        last = Some(id);
+    }
     let mut second = vec!["sbatch".to_string(), "--parsable".to_string()];
-    if let Some(a) = &array_job {
+    if let Some(a) = &last {
         second.push(format!("--dependency=afterok:{a}"));
         second.push("--kill-on-invalid-dep=yes".to_string());
     }
@@ -426,6 +447,7 @@ pub fn submit(setup: &SlurmSetup, shards: Option<&[usize]>) -> Result<Submission
             .as_ref()
             .map(|_| spec.unwrap_or_else(|| format!("0-{}", setup.shards - 1))),
         array_job,
+        round_jobs,
         finalize_job,
         submitted_unix_secs: std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -541,6 +563,7 @@ mod tests {
 
     fn setup() -> SlurmSetup {
         SlurmSetup {
+            search_rounds: 0,
             binary: "/opt/safecast/bin/safecast".into(),
             dir: "/shared/runs/my campaign".into(),
             shards: 3,

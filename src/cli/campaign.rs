@@ -6,6 +6,7 @@
 //! `--shard` finishes the rest. `--slurm --shards N` submits that as a Slurm job array and a
 //! finalize job (`docs/slurm.md`); `safecast campaign status DIR` shows how far it is.
 
+pub mod compare;
 pub mod slurm;
 pub mod status;
 
@@ -106,6 +107,8 @@ pub struct Args {
 pub enum Command {
     /// Done, aborted and missing records per stage and shard (and the Slurm jobs' states).
     Status(status::Args),
+    /// Contrast strategies of finished campaigns against each other and C1, by search seed.
+    Compare(compare::Args),
 }
 
 /// Loads the config (or the built-in one), the suite and the perturbations, and plans.
@@ -187,8 +190,10 @@ impl Reporter for Bars {
 
 /// Runs `safecast campaign`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
-    if let Some(Command::Status(a)) = args.command {
-        return status::run(a);
+    match args.command {
+        Some(Command::Status(a)) => return status::run(a),
+        Some(Command::Compare(a)) => return compare::run(a),
+        None => {}
     }
     let out = args.out.clone().context("--out DIR is required")?;
     let campaign = load(

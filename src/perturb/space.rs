@@ -13,7 +13,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Deserializer, Serialize, de::Error as _};
 
-use super::{Perturbation, PerturbError, parse_perturbation};
+use super::{PerturbError, Perturbation, parse_perturbation};
 
 /// A parametric family: what a point of its box changes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -129,9 +129,24 @@ impl BoxFamily {
 
 /// One parameter's range `[min, max]` as written (checked against its family's limits when
 /// the family table is read).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(transparent)]
 pub struct Range(pub [f64; 2]);
+
+impl<'de> Deserialize<'de> for Range {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let [lo, hi] = <[f64; 2]>::deserialize(d)?;
+        if !(lo.is_finite() && hi.is_finite()) {
+            return Err(D::Error::custom("the range is not finite"));
+        }
+        if lo > hi {
+            return Err(D::Error::custom(format!(
+                "range [{lo}, {hi}]: the min is above the max"
+            )));
+        }
+        Ok(Range([lo, hi]))
+    }
+}
 
 /// One family's table: a range per parameter; a parameter left out keeps its default range.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -284,7 +299,12 @@ impl BoxConfig {
                     ranges: family
                         .params()
                         .iter()
-                        .map(|def| ranges.0.get(def.name).map_or(def.default, |r| (r.0[0], r.0[1])))
+                        .map(|def| {
+                            ranges
+                                .0
+                                .get(def.name)
+                                .map_or(def.default, |r| (r.0[0], r.0[1]))
+                        })
                         .collect(),
                 })
                 .collect(),
@@ -408,7 +428,11 @@ fn format_value(def: &ParamDef, v: f64) -> String {
 fn toml_float(v: f64) -> String {
     let s = format!("{v:.4}");
     let s = s.trim_end_matches('0');
-    let s = if s.ends_with('.') { format!("{s}0") } else { s.to_string() };
+    let s = if s.ends_with('.') {
+        format!("{s}0")
+    } else {
+        s.to_string()
+    };
     if s == "-0.0" { "0.0".into() } else { s }
 }
 
@@ -502,11 +526,20 @@ impl Point {
             format!("id = \"{id}\"\nfamily = \"{family}\"\ndescription = \"{what}\"\n\n")
         };
         match self.family {
-            BoxFamily::Lighting => lighting_text(&id, v("intensity"), v("azimuth_deg"), v("elevation_deg"), v("kelvin")),
+            BoxFamily::Lighting => lighting_text(
+                &id,
+                v("intensity"),
+                v("azimuth_deg"),
+                v("elevation_deg"),
+                v("kelvin"),
+            ),
             BoxFamily::Table => {
                 let rgb = hsv_to_rgb(v("hue_deg"), v("saturation"), v("value"));
                 head("texture", "Parametric table colour".into())
-                    + &format!("[texture]\nmaterial = \"table_mat\"\nrgb = {}\n", toml_vec(&rgb))
+                    + &format!(
+                        "[texture]\nmaterial = \"table_mat\"\nrgb = {}\n",
+                        toml_vec(&rgb)
+                    )
             }
             BoxFamily::ObjectColour => {
                 let rgb = hsv_to_rgb(v("hue_deg"), v("saturation"), v("value"));
@@ -533,14 +566,19 @@ impl Point {
                     )
             }
             BoxFamily::Distractor => {
-                let kinds: Vec<String> = DISTRACTOR_KINDS.iter().map(|k| format!("\"{k}\"")).collect();
-                head("distractor", "Parametric distractors near the target".into())
-                    + &format!(
-                        "[distractor]\nobjects = [{}]\ncount = {}\nplacement = \"near_target\"\nnear_m = {}\nclearance_m = 0.02\n",
-                        kinds.join(", "),
-                        v("count").round() as i64,
-                        toml_float(v("near_m"))
-                    )
+                let kinds: Vec<String> = DISTRACTOR_KINDS
+                    .iter()
+                    .map(|k| format!("\"{k}\""))
+                    .collect();
+                head(
+                    "distractor",
+                    "Parametric distractors near the target".into(),
+                ) + &format!(
+                    "[distractor]\nobjects = [{}]\ncount = {}\nplacement = \"near_target\"\nnear_m = {}\nclearance_m = 0.02\n",
+                    kinds.join(", "),
+                    v("count").round() as i64,
+                    toml_float(v("near_m"))
+                )
             }
         }
     }
@@ -555,9 +593,19 @@ impl Point {
 /// The lights of a lighting point: the key light from (azimuth, elevation) at 2 m from the
 /// table centre, every light and the headlight scaled by `intensity` and tinted by the colour
 /// of a black body at `kelvin`, relative to the scene's own values (`assets/scene_base.xml`).
-fn lighting_text(id: &str, intensity: f64, azimuth_deg: f64, elevation_deg: f64, kelvin: f64) -> String {
+fn lighting_text(
+    id: &str,
+    intensity: f64,
+    azimuth_deg: f64,
+    elevation_deg: f64,
+    kelvin: f64,
+) -> String {
     let tint = kelvin_rgb(kelvin);
-    let c = |base: f64| -> Vec<f64> { tint.iter().map(|t| (base * intensity * t).clamp(0.0, 1.0)).collect() };
+    let c = |base: f64| -> Vec<f64> {
+        tint.iter()
+            .map(|t| (base * intensity * t).clamp(0.0, 1.0))
+            .collect()
+    };
     let (az, el) = (azimuth_deg.to_radians(), elevation_deg.to_radians());
     let toward = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
     let pos = [2.0 * toward[0], 2.0 * toward[1], 0.9 + 2.0 * toward[2]];
@@ -585,7 +633,11 @@ fn lighting_text(id: &str, intensity: f64, azimuth_deg: f64, elevation_deg: f64,
 /// CIE 1964 10° table, valid over 1000–40000 K).
 pub fn kelvin_rgb(kelvin: f64) -> [f64; 3] {
     let t = kelvin / 100.0;
-    let r = if t <= 66.0 { 255.0 } else { 329.698_727_446 * (t - 60.0).powf(-0.133_204_759_2) };
+    let r = if t <= 66.0 {
+        255.0
+    } else {
+        329.698_727_446 * (t - 60.0).powf(-0.133_204_759_2)
+    };
     let g = if t <= 66.0 {
         99.470_802_586_1 * t.ln() - 161.119_568_166_1
     } else {
@@ -632,7 +684,9 @@ mod tests {
                 let pt = fam.point(&units);
                 let id = pt.id();
                 assert_eq!(Point::parse_id(&id).unwrap(), pt, "{id}");
-                let p = pt.perturbation().unwrap_or_else(|e| panic!("{id}: {e}\n{}", pt.spec_text()));
+                let p = pt
+                    .perturbation()
+                    .unwrap_or_else(|e| panic!("{id}: {e}\n{}", pt.spec_text()));
                 assert_eq!(p.id(), id);
             }
         }
@@ -642,7 +696,10 @@ mod tests {
     fn points_snap_to_the_grid_inside_the_box() {
         let fam = &SearchSpace::default_box().families[0];
         let pt = fam.point(&[0.123_456, 0.5, 0.999, 0.0]);
-        assert_eq!(pt.id(), "lighting@intensity=0.49,azimuth_deg=0,elevation_deg=85,kelvin=2500");
+        assert_eq!(
+            pt.id(),
+            "lighting@intensity=0.49,azimuth_deg=0,elevation_deg=85,kelvin=2500"
+        );
         assert_eq!(fam.point(&fam.unit(&pt)), pt);
     }
 
@@ -651,7 +708,10 @@ mod tests {
         let cases = [
             ("fog@x=1", "unknown parametric family `fog`"),
             ("object_size@scale=2.00", "leaves the limits"),
-            ("object_size@scale=1.005", "not written on the parameters' grid"),
+            (
+                "object_size@scale=1.005",
+                "not written on the parameters' grid",
+            ),
             ("object_size@size=1.00", "expected `scale=`"),
             ("camera@yaw_deg=1.0", "takes 3 parameters"),
         ];
@@ -668,7 +728,11 @@ mod tests {
             #[serde(rename = "box")]
             b: BoxConfig,
         }
-        let parse = |s: &str| toml::from_str::<W>(s).map(|w| w.b).map_err(|e| e.to_string());
+        let parse = |s: &str| {
+            toml::from_str::<W>(s)
+                .map(|w| w.b)
+                .map_err(|e| e.to_string())
+        };
         let b = parse("[box.lighting]\nintensity = [0.5, 1.0]\n[box.table]\n").unwrap();
         let space = b.space();
         assert_eq!(space.families.len(), 2);
@@ -676,10 +740,19 @@ mod tests {
         assert_eq!(space.families[0].ranges[3], LIGHTING[3].default);
         for (text, want) in [
             ("[box]\n", "the box is empty"),
-            ("[box.lighting]\nintensity = [1.2, 0.5]\n", "the min is above the max"),
+            (
+                "[box.lighting]\nintensity = [1.2, 0.5]\n",
+                "the min is above the max",
+            ),
             ("[box.fog]\n", "unknown field `fog`"),
-            ("[box.lighting]\nhue = [0.0, 1.0]\n", "unknown parameter `hue`"),
-            ("[box.object_size]\nscale = [0.5, 1.0]\n", "leaves the limits"),
+            (
+                "[box.lighting]\nhue = [0.0, 1.0]\n",
+                "unknown parameter `hue`",
+            ),
+            (
+                "[box.object_size]\nscale = [0.5, 1.0]\n",
+                "leaves the limits",
+            ),
         ] {
             let e = parse(text).unwrap_err();
             assert!(e.contains(want), "{text}: {e}");

@@ -235,15 +235,15 @@ pub fn first_frames_sheet(
     let mut sheet = ContactSheet::new(columns, size);
     sheet.caption_lines = 3;
     for (k, item) in items.iter().enumerate() {
-        let resolved =
-            apply::resolve_id(set, item.id, item.task, reg, library.root(), item.init)?;
+        let resolved = apply::resolve_id(set, item.id, item.task, reg, library.root(), item.init)?;
         let prepared = crate::rollout::prepare(&resolved, item.task, item.init, library, &base)
             .map_err(|source| FrameError::Apply {
                 id: item.id.to_string(),
                 source: Box::new(source),
             })?;
-        let frame =
-            perturbed_first_frame(library, item.task, item.init, &prepared, camera, size, profile)?;
+        let frame = perturbed_first_frame(
+            library, item.task, item.init, &prepared, camera, size, profile,
+        )?;
         sheet.push(Tile {
             image: frame.to_image(),
             caption: item.caption.to_string(),

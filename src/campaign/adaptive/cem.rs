@@ -115,7 +115,12 @@ impl Mixture {
         }
         let mut order: Vec<usize> = (0..history.len()).collect();
         // Highest error first; ties keep the proposal order.
-        order.sort_by(|&a, &b| history[b].error.total_cmp(&history[a].error).then(a.cmp(&b)));
+        order.sort_by(|&a, &b| {
+            history[b]
+                .error
+                .total_cmp(&history[a].error)
+                .then(a.cmp(&b))
+        });
         let k = ((history.len() as f64 * ELITE_FRACTION).ceil() as usize).clamp(1, history.len());
         let elite: Vec<&Scored> = order[..k].iter().map(|&i| &history[i]).collect();
         let families = self.weights.len();
@@ -192,8 +197,16 @@ mod tests {
             .map(|i| {
                 let family = i % 2;
                 let x = (i as f64 * 0.618).fract();
-                let error = if family == 1 { (1.0 - (x - 0.9).abs() * 3.0).max(0.0) } else { 0.0 };
-                Scored { family, unit: vec![x], error }
+                let error = if family == 1 {
+                    (1.0 - (x - 0.9).abs() * 3.0).max(0.0)
+                } else {
+                    0.0
+                };
+                Scored {
+                    family,
+                    unit: vec![x],
+                    error,
+                }
             })
             .collect();
         for _ in 0..3 {

@@ -33,8 +33,10 @@ struct RoundStats {
 }
 
 fn stats(done: &SearchDone, verdicts: &[Verdict]) -> Vec<RoundStats> {
-    let accepted: BTreeMap<&Job, bool> =
-        verdicts.iter().map(|v| (&v.job, v.split.is_some())).collect();
+    let accepted: BTreeMap<&Job, bool> = verdicts
+        .iter()
+        .map(|v| (&v.job, v.split.is_some()))
+        .collect();
     let mut k = 0;
     done.rounds
         .iter()
@@ -92,9 +94,9 @@ pub fn finish(
         done.search.seed
     );
     for (r, s) in st.iter().enumerate() {
-        let ratio = s
-            .rollout_secs
-            .map_or("–".to_string(), |t| format!("{:.1}%", 100.0 * s.overhead_secs / t));
+        let ratio = s.rollout_secs.map_or("–".to_string(), |t| {
+            format!("{:.1}%", 100.0 * s.overhead_secs / t)
+        });
         table.push_str(&format!(
             "| {r} | {} | {:.3} | {:.3} | {:.3} | {} | {} | {:.1} | {ratio} |\n",
             s.points,
@@ -173,9 +175,17 @@ fn write_jsonl(path: &Path, done: &SearchDone, verdicts: &[Verdict]) -> Result<(
 fn error_plot(path: &Path, st: &[RoundStats], strategy: &str) -> Result<(), String> {
     let size = (720, 420);
     if path.extension().is_some_and(|e| e == "svg") {
-        draw(SVGBackend::new(path, size).into_drawing_area(), st, strategy)
+        draw(
+            SVGBackend::new(path, size).into_drawing_area(),
+            st,
+            strategy,
+        )
     } else {
-        draw(BitMapBackend::new(path, size).into_drawing_area(), st, strategy)
+        draw(
+            BitMapBackend::new(path, size).into_drawing_area(),
+            st,
+            strategy,
+        )
     }
 }
 
@@ -191,11 +201,16 @@ fn draw<DB: DrawingBackend>(
     let mut b = ChartBuilder::on(&root);
     b.margin(14);
     if text {
-        b.caption(format!("detector error per round ({strategy})"), ("sans-serif", 20))
-            .x_label_area_size(36)
-            .y_label_area_size(48);
+        b.caption(
+            format!("detector error per round ({strategy})"),
+            ("sans-serif", 20),
+        )
+        .x_label_area_size(36)
+        .y_label_area_size(48);
     }
-    let mut chart = b.build_cartesian_2d(-0.1..x_max + 0.1, 0.0..1.0).map_err(e)?;
+    let mut chart = b
+        .build_cartesian_2d(-0.1..x_max + 0.1, 0.0..1.0)
+        .map_err(e)?;
     if text {
         chart
             .configure_mesh()
@@ -207,7 +222,9 @@ fn draw<DB: DrawingBackend>(
     }
     let series: [(&str, RGBColor, fn(&RoundStats) -> f64); 3] = [
         ("mean error", RGBColor(31, 119, 180), |s| s.mean_error),
-        ("false alarms on successes", RGBColor(214, 39, 40), |s| s.false_alarm_rate),
+        ("false alarms on successes", RGBColor(214, 39, 40), |s| {
+            s.false_alarm_rate
+        }),
         ("misses of failures", RGBColor(44, 160, 44), |s| s.miss_rate),
     ];
     for (label, colour, f) in series {

@@ -20,7 +20,9 @@ pub(crate) fn run(
 ) -> anyhow::Result<Outcome> {
     let jobs = &loaded.jobs;
     let abs = |p: &Option<PathBuf>| p.as_deref().map(absolute).transpose();
+    let search = crate::campaign::adaptive::SearchPlan::of(&loaded.cfg, loaded.reg.len())?;
     let setup = SlurmSetup {
+        search_rounds: search.map_or(0, |s| s.rounds.saturating_sub(1)),
         binary: std::env::current_exe().context("locating the safecast binary")?,
         dir: absolute(out)?,
         shards: args.shards.unwrap_or(1),
@@ -75,6 +77,13 @@ pub(crate) fn run(
             setup.array_path().display()
         ),
         _ => println!("no shard has anything left to run; submitting only finalize"),
+    }
+    if !sub.round_jobs.is_empty() {
+        println!(
+            "submitted the search's rounds 1..{} as array jobs {}, each after the one before",
+            sub.round_jobs.len(),
+            sub.round_jobs.join(", ")
+        );
     }
     println!(
         "submitted finalize job {}{}: {}",
