@@ -64,7 +64,7 @@ fn read(path: &Path) -> String {
 }
 
 #[test]
-fn the_same_seed_replays_the_search_and_a_kill_mid_round_resumes_to_the_same_result() {
+fn the_same_seed_replays_the_search_and_kill_9_or_shards_give_the_same_result() {
     let tmp = tempfile::tempdir().unwrap();
     let cfg = write_config(tmp.path(), CONFIG);
     let (a, b, killed) = (
@@ -138,6 +138,27 @@ fn the_same_seed_replays_the_search_and_a_kill_mid_round_resumes_to_the_same_res
     assert_eq!(
         read(&a.join("rejection.jsonl")),
         read(&killed.join("rejection.jsonl"))
+    );
+
+    // Two shards taking turns (each does its share of every round it can reach), then a
+    // final run, give the same search.
+    let sharded = tmp.path().join("s");
+    for shard in ["0/2", "1/2", "0/2", "1/2"] {
+        let out = campaign(&cfg, &sharded)
+            .args(["--shard", shard])
+            .output()
+            .unwrap();
+        assert_ok(&out);
+    }
+    assert!(
+        sharded.join("adaptive/scores_001.json").exists(),
+        "the shards did not finish the rounds"
+    );
+    assert_ok(&campaign(&cfg, &sharded).output().unwrap());
+    assert_eq!(
+        jsonl,
+        read(&sharded.join("adaptive.jsonl")),
+        "the shards proposed otherwise"
     );
 
     // A point replays by its id alone.

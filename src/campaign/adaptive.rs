@@ -450,37 +450,55 @@ pub fn run_search(
                 todo.push(job);
             }
         }
-        let ran_secs = if todo.is_empty() {
-            None
+        let rollouts = super::run::rollouts_dir(ctx.out);
+        let have = |j: &Job| super::run::record_path(&rollouts, j).exists();
+        let scores_path = dir.join(format!("scores_{r:03}.json"));
+        // The round's detector reads only earlier rounds, so it trains while this round's
+        // rollouts run (when the source is complete and the round is not scored yet).
+        let prep = Instant::now();
+        let early = if !scores_path.exists() && source_jobs(plan).all(|j| have(&j)) {
+            Some(state.dataset(plan, ctx)?)
         } else {
+            None
+        };
+        let prep_secs = prep.elapsed().as_secs_f64();
+        if !todo.is_empty() {
             reporter.message(&format!(
                 "search round {r} of {}: {} of {} rollouts to run",
                 search.rounds,
                 todo.len(),
                 round_jobs.len()
             ));
-            let started = Instant::now();
-            run_rollouts(plan, ctx, &todo, &set, reporter)?;
-            (todo.len() == round_jobs.len()).then(|| started.elapsed().as_secs_f64())
-        };
-        let rollouts = super::run::rollouts_dir(ctx.out);
-        let have = |j: &Job| super::run::record_path(&rollouts, j).exists();
-        let sources_done = plan
-            .campaign
-            .jobs
-            .iter()
-            .filter(|j| matches!(j.stage, Stage::SrcTrain | Stage::SrcCal))
-            .all(have);
-        if !(sources_done && round_jobs.iter().all(have)) {
+        }
+        let fit_in = early.as_ref().map(|(ds, _)| ds);
+        let ran = rollouts_with_fit(
+            plan,
+            ctx,
+            &todo,
+            &set,
+            fit_in,
+            &exp_plan,
+            search.seed,
+            reporter,
+        )?;
+        let ran_secs =
+            (!todo.is_empty() && todo.len() == round_jobs.len()).then_some(ran.rollout_secs);
+        if !(source_jobs(plan).all(|j| have(&j)) && round_jobs.iter().all(have)) {
             return Ok(SearchOutcome::Waiting { round: r });
         }
-        let scores_path = dir.join(format!("scores_{r:03}.json"));
         let round_records = read_records(&round_jobs, &rollouts)?;
         let scores = create_or_read(&scores_path, || {
             let started = Instant::now();
-            let mut s = state.score(plan, ctx, &exp_plan, search.seed, r, &round_records)?;
+            let (fit, accepted) = match (ran.fit, &early) {
+                (Some(fit), Some((_, accepted))) => (fit?, *accepted),
+                _ => {
+                    let (ds, accepted) = state.dataset(plan, ctx)?;
+                    (fit_detector(&ds, &exp_plan, search.seed)?, accepted)
+                }
+            };
+            let mut s = score_round(&fit, accepted, r, &round_records)?;
             s.rollout_secs = ran_secs;
-            s.score_secs = started.elapsed().as_secs_f64();
+            s.score_secs = prep_secs + ran.fit_wait_secs + started.elapsed().as_secs_f64();
             Ok(s)
         })?;
         reporter.message(&round_line(&search, &round, &scores));
@@ -638,58 +656,124 @@ impl Fitted {
         }
         Ok((ds, split_of.len()))
     }
+}
 
-    /// Fits the detector on the source plus the contrast rollouts accepted so far and scores
-    /// the round's records by its error.
-    fn score(
-        &mut self,
-        plan: &RunPlan,
-        ctx: &RunContext<'_>,
-        exp_plan: &ExperimentPlan,
-        seed: u64,
-        round: usize,
-        round_records: &[RolloutRecord],
-    ) -> Result<ScoreFile, CampaignError> {
-        let (ds, accepted) = self.dataset(plan, ctx)?;
-        let names: Vec<&str> = exp_plan.configs.iter().map(|c| c.name.as_str()).collect();
-        let config = names
-            .iter()
-            .find(|&&n| n == "C4")
-            .or(names.last())
-            .copied()
-            .unwrap_or("C4");
-        let fit_started = Instant::now();
-        let fitted = crate::detector::fit(&ds, exp_plan, config, seed, DETECTOR_ALPHA, |_| {});
-        let fit_secs = fit_started.elapsed().as_secs_f64();
-        let det = match fitted {
-            Ok(d) => Some(d),
-            Err(
-                e @ (crate::detector::DetectorError::OneClass { .. }
-                | crate::detector::DetectorError::NoData { .. }),
-            ) => {
-                tracing::warn!(round, "search: no detector for round {round}: {e}");
-                None
-            }
-            Err(e) => return Err(e.into()),
-        };
-        let mut scores = Vec::with_capacity(round_records.len());
-        for (index, rec) in round_records.iter().enumerate() {
-            scores.push(score_one(det.as_ref(), index, rec)?);
+/// The source jobs of a campaign.
+fn source_jobs(plan: &RunPlan) -> impl Iterator<Item = Job> + '_ {
+    plan.campaign
+        .jobs
+        .iter()
+        .filter(|j| matches!(j.stage, Stage::SrcTrain | Stage::SrcCal))
+        .cloned()
+}
+
+/// A round's fitted detector (`None`: one class or too little data) and its configuration.
+struct Fit {
+    det: Option<crate::detector::Detector>,
+    config: String,
+    secs: f64,
+}
+
+/// Fits the C4 detector (or the plan's last configuration) at α = 0.2 on `ds`.
+fn fit_detector(ds: &Dataset, exp_plan: &ExperimentPlan, seed: u64) -> Result<Fit, CampaignError> {
+    let names: Vec<&str> = exp_plan.configs.iter().map(|c| c.name.as_str()).collect();
+    let config = names
+        .iter()
+        .find(|&&n| n == "C4")
+        .or(names.last())
+        .copied()
+        .unwrap_or("C4")
+        .to_string();
+    let started = Instant::now();
+    let det = match crate::detector::fit(ds, exp_plan, &config, seed, DETECTOR_ALPHA, |_| {}) {
+        Ok(d) => Some(d),
+        Err(
+            e @ (crate::detector::DetectorError::OneClass { .. }
+            | crate::detector::DetectorError::NoData { .. }),
+        ) => {
+            tracing::warn!("search: no detector: {e}");
+            None
         }
-        Ok(ScoreFile {
-            round,
-            detector: det.as_ref().map_or_else(
-                || "none (one class or no data)".to_string(),
-                |_| config.to_string(),
-            ),
-            train_rollouts: det.as_ref().map_or(0, |d| d.info().train_rollouts),
-            contrast_accepted: accepted,
-            scores,
-            rollout_secs: None,
-            fit_secs,
-            score_secs: 0.0,
-        })
+        Err(e) => return Err(e.into()),
+    };
+    Ok(Fit {
+        det,
+        config,
+        secs: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// Scores a round's records under its fitted detector.
+fn score_round(
+    fit: &Fit,
+    accepted: usize,
+    round: usize,
+    round_records: &[RolloutRecord],
+) -> Result<ScoreFile, CampaignError> {
+    let mut scores = Vec::with_capacity(round_records.len());
+    for (index, rec) in round_records.iter().enumerate() {
+        scores.push(score_one(fit.det.as_ref(), index, rec)?);
     }
+    Ok(ScoreFile {
+        round,
+        detector: match &fit.det {
+            Some(_) => fit.config.clone(),
+            None => "none (one class or no data)".to_string(),
+        },
+        train_rollouts: fit.det.as_ref().map_or(0, |d| d.info().train_rollouts),
+        contrast_accepted: accepted,
+        scores,
+        rollout_secs: None,
+        fit_secs: fit.secs,
+        score_secs: 0.0,
+    })
+}
+
+/// What [`rollouts_with_fit`] did.
+struct Ran {
+    rollout_secs: f64,
+    fit: Option<Result<Fit, CampaignError>>,
+    fit_wait_secs: f64,
+}
+
+/// Runs `todo`'s rollouts while, when `fit_on` is given, the round's detector trains on it in
+/// another thread; the fit is joined after the rollouts (its extra wait is timed).
+#[allow(clippy::too_many_arguments)]
+fn rollouts_with_fit(
+    plan: &RunPlan,
+    ctx: &RunContext<'_>,
+    todo: &[&Job],
+    set: &PerturbationSet,
+    fit_on: Option<&Dataset>,
+    exp_plan: &ExperimentPlan,
+    seed: u64,
+    reporter: &mut dyn Reporter,
+) -> Result<Ran, CampaignError> {
+    std::thread::scope(|s| {
+        let fit = fit_on.map(|ds| s.spawn(move || fit_detector(ds, exp_plan, seed)));
+        let started = Instant::now();
+        let ran = if todo.is_empty() {
+            Ok(Default::default())
+        } else {
+            run_rollouts(plan, ctx, todo, set, reporter)
+        };
+        let rollout_secs = started.elapsed().as_secs_f64();
+        let waited = Instant::now();
+        let fit = fit.map(|h| {
+            h.join().unwrap_or_else(|_| {
+                Err(CampaignError::Field {
+                    field: "contrast",
+                    message: "the round's detector fit panicked".into(),
+                })
+            })
+        });
+        ran?;
+        Ok(Ran {
+            rollout_secs,
+            fit,
+            fit_wait_secs: waited.elapsed().as_secs_f64(),
+        })
+    })
 }
 
 /// Scores one rollout under `det` (`None`: unscored, error 0.5 for a labelled rollout).

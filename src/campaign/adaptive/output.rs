@@ -189,6 +189,9 @@ fn error_plot(path: &Path, st: &[RoundStats], strategy: &str) -> Result<(), Stri
     }
 }
 
+/// A plotted line: its label, colour and value per round.
+type Series = (&'static str, RGBColor, fn(&RoundStats) -> f64);
+
 fn draw<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     st: &[RoundStats],
@@ -220,7 +223,7 @@ fn draw<DB: DrawingBackend>(
             .draw()
             .map_err(e)?;
     }
-    let series: [(&str, RGBColor, fn(&RoundStats) -> f64); 3] = [
+    let series: [Series; 3] = [
         ("mean error", RGBColor(31, 119, 180), |s| s.mean_error),
         ("false alarms on successes", RGBColor(214, 39, 40), |s| {
             s.false_alarm_rate
