@@ -6,7 +6,8 @@
 //! α-sweep ROC-AUC from `summary.csv`, averaged over the trainer's seeds; the false-alarm rate
 //! at α = 0.2 from `metrics.csv`) for the compared configuration (C4) under the directory's
 //! strategy, and C1 and the clock once per seed. Arms are paired by search seed; every pair
-//! of arms is t-tested on each metric, Bonferroni-corrected over all those tests.
+//! of probe arms (the clock is shown, not tested) is t-tested on each metric,
+//! Bonferroni-corrected over all those tests.
 //! [`compare`] is pure; [`read_dir`] reads one directory.
 
 use std::collections::BTreeMap;
@@ -34,6 +35,78 @@ pub struct DirFigures {
     pub config: Figures,
     /// Baseline name → figures (`C1`, `Clock`).
     pub baselines: BTreeMap<String, Figures>,
+    /// A search's per-round (mean detector error, share of rollouts the detector got wrong)
+    /// from `adaptive.jsonl`; empty for a fixed set.
+    pub rounds: Vec<(f64, f64)>,
+}
+
+/// Per strategy, per round: the mean over seeds of the mean error and the wrong share.
+pub fn rounds_by_strategy(dirs: &[DirFigures]) -> BTreeMap<String, Vec<(f64, f64)>> {
+    let mut by: BTreeMap<String, Vec<Vec<(f64, f64)>>> = BTreeMap::new();
+    for d in dirs.iter().filter(|d| !d.rounds.is_empty()) {
+        by.entry(d.strategy.clone())
+            .or_default()
+            .push(d.rounds.clone());
+    }
+    by.into_iter()
+        .map(|(k, runs)| {
+            let n = runs.iter().map(Vec::len).min().unwrap_or(0);
+            let avg = (0..n)
+                .map(|r| {
+                    let e: Vec<f64> = runs.iter().map(|x| x[r].0).collect();
+                    let w: Vec<f64> = runs.iter().map(|x| x[r].1).collect();
+                    (mean(&e), mean(&w))
+                })
+                .collect();
+            (k, avg)
+        })
+        .collect()
+}
+
+/// The per-round table of [`rounds_by_strategy`] as Markdown.
+pub fn rounds_markdown(by: &BTreeMap<String, Vec<(f64, f64)>>) -> String {
+    let mut s = String::from(
+        "Detector error on each round's new rollouts (under that round's C4 detector), mean over seeds: mean error / share wrong (false alarm or miss).\n\n| strategy |",
+    );
+    let n = by.values().map(Vec::len).max().unwrap_or(0);
+    for r in 0..n {
+        s.push_str(&format!(" round {r} |"));
+    }
+    s.push_str("\n|---|");
+    s.push_str(&"---|".repeat(n));
+    s.push('\n');
+    for (k, v) in by {
+        s.push_str(&format!("| {k} |"));
+        for (e, w) in v {
+            s.push_str(&format!(" {e:.3} / {w:.3} |"));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// Reads a search's per-round figures from `dir/adaptive.jsonl` (none when absent).
+fn read_rounds(dir: &Path) -> Result<Vec<(f64, f64)>, CampaignError> {
+    let path = dir.join("adaptive.jsonl");
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let text = std::fs::read_to_string(&path)
+        .map_err(|source| CampaignError::io("reading", &path, source))?;
+    let mut by: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
+    for line in text.lines() {
+        let v: serde_json::Value = serde_json::from_str(line)?;
+        if let (Some(r), Some(e)) = (v["round"].as_u64(), v["error"].as_f64()) {
+            by.entry(r).or_default().push(e);
+        }
+    }
+    Ok(by
+        .values()
+        .map(|e| {
+            let wrong = e.iter().filter(|&&x| x >= 1.0).count();
+            (mean(e), wrong as f64 / e.len().max(1) as f64)
+        })
+        .collect())
 }
 
 /// One row of the comparison: an arm, its seeds and the mean ± sd of each metric.
@@ -76,8 +149,17 @@ pub fn compare(dirs: &[DirFigures], config: &str) -> (Vec<ArmRow>, Vec<Test>) {
                 .or_insert_with(|| f.clone());
         }
     }
-    let rows: Vec<ArmRow> = arms
+    // The compared configuration's arms first, then C1, then the clock.
+    let rank = |name: &str| match name {
+        crate::eval::experiment::CLOCK => 2,
+        "C1" => 1,
+        _ => 0,
+    };
+    let mut names: Vec<&String> = arms.keys().collect();
+    names.sort_by_key(|n| (rank(n), (*n).clone()));
+    let rows: Vec<ArmRow> = names
         .iter()
+        .map(|&arm| (arm, &arms[arm]))
         .map(|(arm, by_seed)| ArmRow {
             arm: arm.clone(),
             seeds: by_seed.keys().copied().collect(),
@@ -90,10 +172,11 @@ pub fn compare(dirs: &[DirFigures], config: &str) -> (Vec<ArmRow>, Vec<Test>) {
                 .collect(),
         })
         .collect();
-    let names: Vec<&String> = arms.keys().collect();
+    // The clock is shown beside the arms, not tested: every probe is compared with the others.
+    let tested: Vec<&String> = names.iter().copied().filter(|n| rank(n) < 2).collect();
     let mut tests = Vec::new();
-    for (i, a) in names.iter().enumerate() {
-        for b in &names[i + 1..] {
+    for (i, a) in tested.iter().enumerate() {
+        for b in &tested[i + 1..] {
             let seeds: Vec<u64> = arms[*a]
                 .keys()
                 .filter(|s| arms[*b].contains_key(s))
@@ -203,7 +286,7 @@ pub fn read_dir(dir: &Path, config: &str) -> Result<DirFigures, CampaignError> {
     let figures = |name: &str| -> Result<Figures, CampaignError> {
         let row = summary
             .iter()
-            .find(|r| r.get("Method").map(String::as_str) == Some(name))
+            .find(|r| r.get("method").map(String::as_str) == Some(name))
             .ok_or_else(|| bad(&summary_path, format!("no `{name}` row")))?;
         let num = |k: &str| -> Result<f64, CampaignError> {
             row.get(k)
@@ -240,6 +323,7 @@ pub fn read_dir(dir: &Path, config: &str) -> Result<DirFigures, CampaignError> {
         seed: cfg.contrast.seed.unwrap_or(0),
         config: figures(config)?,
         baselines,
+        rounds: read_rounds(dir)?,
     })
 }
 
@@ -265,19 +349,21 @@ mod tests {
                         seed: s,
                         config: figs(0.7 + s as f64 * 0.01),
                         baselines: c1.clone(),
+                        rounds: vec![(0.5, 0.2), (0.7, 0.4)],
                     },
                     DirFigures {
                         strategy: "random".into(),
                         seed: s,
                         config: figs(0.6 + s as f64 * 0.02),
                         baselines: c1,
+                        rounds: vec![(0.5, 0.2), (0.4 + s as f64 * 0.01, 0.2)],
                     },
                 ]
             })
             .collect();
         let (rows, tests) = compare(&dirs, "C4");
         let arms: Vec<&str> = rows.iter().map(|r| r.arm.as_str()).collect();
-        assert_eq!(arms, ["C1", "C4-adaptive", "C4-random"]);
+        assert_eq!(arms, ["C4-adaptive", "C4-random", "C1"]);
         assert!(rows.iter().all(|r| r.seeds.len() == 5));
         assert_eq!(tests.len(), 3 * METRICS.len());
         let t = tests
@@ -290,5 +376,9 @@ mod tests {
         assert_eq!(same.test.p, 1.0);
         assert!(!same.significant);
         assert!(markdown(&rows, &tests).contains("| C4-adaptive − C4-random | f1 | 5 |"));
+        let by = rounds_by_strategy(&dirs);
+        assert_eq!(by["adaptive"], vec![(0.5, 0.2), (0.7, 0.4)]);
+        assert!((by["random"][1].0 - 0.42).abs() < 1e-12);
+        assert!(rounds_markdown(&by).contains("| adaptive | 0.500 / 0.200 | 0.700 / 0.400 |"));
     }
 }

@@ -220,6 +220,7 @@ fn draw<DB: DrawingBackend>(
             .x_desc("round")
             .y_desc("rate / mean error")
             .x_labels(st.len().max(2))
+            .x_label_formatter(&|x| format!("{x:.0}"))
             .draw()
             .map_err(e)?;
     }
@@ -285,7 +286,12 @@ fn accepted_sheet(
                 "t{} i{}: {}",
                 v.job.task,
                 v.job.init,
-                v.job.perturbation.as_deref().unwrap_or("source")
+                // Spaces let the caption wrap between parameters.
+                v.job
+                    .perturbation
+                    .as_deref()
+                    .unwrap_or("source")
+                    .replace(['@', ','], " ")
             )
         })
         .collect();

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::campaign::compare::{compare, markdown, read_dir};
+use crate::campaign::compare::{compare, markdown, read_dir, rounds_by_strategy, rounds_markdown};
 use crate::cli::Outcome;
 
 /// Arguments of `safecast campaign compare`.
@@ -30,7 +30,12 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             .push(read_dir(d, &args.config).with_context(|| format!("campaign {}", d.display()))?);
     }
     let (rows, tests) = compare(&figures, &args.config);
-    let text = markdown(&rows, &tests);
+    let mut text = markdown(&rows, &tests);
+    let by = rounds_by_strategy(&figures);
+    if !by.is_empty() {
+        text.push('\n');
+        text.push_str(&rounds_markdown(&by));
+    }
     print!("{text}");
     if let Some(out) = &args.out {
         std::fs::write(out, &text).with_context(|| format!("writing {}", out.display()))?;
