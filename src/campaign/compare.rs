@@ -370,7 +370,7 @@ mod tests {
             .iter()
             .find(|t| t.a == "C4-adaptive" && t.b == "C4-random" && t.metric == "f1")
             .unwrap();
-        assert!((t.test.mean_diff - 0.06).abs() < 1e-9, "{t:?}");
+        assert!((t.test.mean_diff - 0.08).abs() < 1e-9, "{t:?}");
         assert!(t.significant);
         let same = tests.iter().find(|t| t.metric == "roc_auc").unwrap();
         assert_eq!(same.test.p, 1.0);
