@@ -96,3 +96,32 @@ fn rejection_drops_near_duplicates_and_fills_budgets() {
     // Failures have their own pool: the same path as an accepted success is fine.
     assert_eq!(v[4].split, Some("cs_train"));
 }
+
+#[test]
+fn a_search_plans_no_fixed_contrast_jobs_and_its_fields_must_match_the_strategy() {
+    let mut cfg = CampaignConfig::default();
+    cfg.contrast.rounds = Some(adaptive::AtLeastOne(2));
+    let err = cfg.plan(10, &expand).unwrap_err();
+    assert!(err.to_string().contains("contrast.rounds"), "{err}");
+    cfg.contrast.strategy = adaptive::Strategy::Adaptive;
+    let err = cfg.plan(10, &expand).unwrap_err();
+    assert!(err.to_string().contains("contrast.perturbations"), "{err}");
+    cfg.contrast.perturbations.clear();
+    let jobs = cfg.plan(10, &expand).unwrap();
+    assert!(jobs.iter().all(|j| j.stage != Stage::Contrast));
+    let search = adaptive::SearchPlan::of(&cfg, 10).unwrap().unwrap();
+    assert_eq!(
+        (search.rounds, search.per_round),
+        (2, adaptive::DEFAULT_PER_ROUND)
+    );
+    assert_eq!(search.space.families.len(), 6, "the default box");
+    // A resume may not change what steers later rounds.
+    let mut other = cfg.clone();
+    other.contrast.tau = 0.05;
+    assert!(!cfg.rollout_fields_differing(&other).is_empty());
+    other.contrast.strategy = adaptive::Strategy::Random;
+    assert!(
+        cfg.rollout_fields_differing(&other)
+            .contains(&"contrast.strategy")
+    );
+}
