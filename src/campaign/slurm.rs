@@ -105,7 +105,7 @@ pub struct Forwarded {
     pub suite: PathBuf,
     /// `--jobs`; default: the CPUs Slurm gave the job (`SLURM_CPUS_PER_TASK`, else 1).
     pub jobs: Option<usize>,
-    /// `--experiment` (absolute), finalize only.
+    /// `--experiment` (absolute), every job (a search's shards fit per-round detectors).
     pub experiment: Option<PathBuf>,
     /// `--seeds`, finalize only.
     pub seeds: Option<usize>,
