@@ -264,3 +264,34 @@ fn bad_search_configs_fail_at_plan_time_with_file_line_column_and_field() {
         assert!(!out_dir.join("rollouts").exists(), "{to}: the run started");
     }
 }
+
+#[test]
+fn a_search_on_slurm_is_one_array_per_round_then_finalize() {
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = write_config(tmp.path(), CONFIG);
+    let exp = tmp.path().join("exp.toml");
+    std::fs::write(&exp, "seeds = 1\n").unwrap();
+    let dir = tmp.path().join("run");
+    let out = common::safecast()
+        .arg("campaign")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&dir)
+        .args(["--slurm", "--shards", "2", "--dry-run", "--experiment"])
+        .arg(&exp)
+        .output()
+        .unwrap();
+    let text = assert_ok(&out);
+    // Round 0 goes with the first array; rounds = 2 adds one more, then finalize after it.
+    assert_eq!(text.matches("(search round ").count(), 1, "{text}");
+    assert!(text.contains("(search round 1)"), "{text}");
+    assert!(
+        text.contains("--dependency=afterok:<last round's array id>"),
+        "{text}"
+    );
+    let array = read(&dir.join("slurm/array.sbatch"));
+    assert!(
+        array.contains("--experiment"),
+        "shards fit the rounds' detectors: {array}"
+    );
+}

@@ -66,6 +66,22 @@ pub(crate) fn run(
             Some("") => println!("dry run: no shard has anything left; would submit"),
             _ => println!("dry run: would submit\n  {}", first.join(" ")),
         }
+        for round in 1..=setup.search_rounds {
+            println!(
+                "  sbatch --parsable --dependency=afterok:<previous array id> --kill-on-invalid-dep=yes {}   (search round {round})",
+                setup.array_path().display()
+            );
+        }
+        let second: Vec<String> = second
+            .into_iter()
+            .map(|a| {
+                if setup.search_rounds > 0 {
+                    a.replace("<array id>", "<last round's array id>")
+                } else {
+                    a
+                }
+            })
+            .collect();
         println!("  {}", second.join(" "));
         return Ok(Outcome::Ok);
     }
