@@ -158,26 +158,14 @@ impl Perturbation {
 /// that exactly the family's parameter table is present.
 pub fn parse_perturbation(src: &str, file: &Path) -> Result<Perturbation, PerturbError> {
     let lines = LineIndex::new(src);
-    let de = toml::Deserializer::new(src);
-    let spec: PerturbationSpec = serde_path_to_error::deserialize(de).map_err(|e| {
-        // Spanned values show up as a private segment in the path; drop it.
-        let field = e
-            .path()
-            .to_string()
-            .split('.')
-            .filter(|seg| !seg.starts_with("$__serde_spanned"))
-            .collect::<Vec<_>>()
-            .join(".");
-        let inner = e.into_inner();
-        let (line, col) = lines.line_col(inner.span().map_or(0, |s| s.start));
-        PerturbError::Field {
-            file: file.to_path_buf(),
-            line,
-            col,
-            field: if field == "." { "(file)".into() } else { field },
-            message: inner.message().trim().to_string(),
-        }
-    })?;
+    let spec: PerturbationSpec =
+        crate::files::parse_toml(src, file).map_err(|e| PerturbError::Field {
+            file: e.file,
+            line: e.line,
+            col: e.col,
+            field: e.field,
+            message: e.message,
+        })?;
     let p = Perturbation {
         spec,
         file: file.to_path_buf(),

@@ -733,7 +733,7 @@ pub fn unseen_texture<R: Rng + ?Sized>(material: String, level: u8, rng: &mut R)
 }
 
 /// HSV (all in [0, 1]) to RGB.
-fn hsv(h: f64, s: f64, v: f64) -> [f64; 3] {
+pub(crate) fn hsv(h: f64, s: f64, v: f64) -> [f64; 3] {
     let h6 = (h.rem_euclid(1.0)) * 6.0;
     let c = v * s;
     let x = c * (1.0 - ((h6 % 2.0) - 1.0).abs());

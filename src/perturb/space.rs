@@ -657,19 +657,7 @@ pub fn kelvin_rgb(kelvin: f64) -> [f64; 3] {
 
 /// HSV (hue in degrees, saturation and value in [0, 1]) to RGB in [0, 1].
 pub fn hsv_to_rgb(hue_deg: f64, saturation: f64, value: f64) -> [f64; 3] {
-    let h = hue_deg.rem_euclid(360.0) / 60.0;
-    let c = value * saturation;
-    let x = c * (1.0 - (h % 2.0 - 1.0).abs());
-    let (r, g, b) = match h as u32 {
-        0 => (c, x, 0.0),
-        1 => (x, c, 0.0),
-        2 => (0.0, c, x),
-        3 => (0.0, x, c),
-        4 => (x, 0.0, c),
-        _ => (c, 0.0, x),
-    };
-    let m = value - c;
-    [r + m, g + m, b + m].map(|v| v.clamp(0.0, 1.0))
+    super::resolve::hsv(hue_deg / 360.0, saturation, value).map(|v| v.clamp(0.0, 1.0))
 }
 
 #[cfg(test)]
