@@ -275,10 +275,11 @@ def check_image(px, mul, add):
 
 
 def torch_training(net, s, batch, steps, gen):
-    """Median step time (s) of featurise + forward + L1 + backward + AdamW at `batch`."""
+    """Median step time (s) of featurise + forward + L1 (+ 0.5 aux) + backward + AdamW."""
     px, p = s["image_px"], s["patch_px"]
     frames = torch.randint(0, 256, (batch, 2, px, px, 3), dtype=torch.uint8, generator=gen)
     targets = torch.randn(batch, s["horizon"] * 7, generator=gen)
+    aux_targets = torch.randn(batch, AUX_DIM, generator=gen)
     prompt = prompt_features(PROMPT, s["prompt_buckets"]).repeat(batch, 1)
     state = torch.randn(batch, STATE_FEATURES, generator=gen)
     decay = [q for n, q in net.named_parameters() if n.endswith(".w")]
@@ -301,8 +302,10 @@ def torch_training(net, s, batch, steps, gen):
             img = frames[:, cam]
             img = img[torch.arange(batch)[:, None, None], rows[:, :, None], cols[:, None, :]]
             cams.append(patches(img, p))
-        _, actions, _ = net(cams[0], cams[1], prompt, state)
-        loss = (actions - targets).abs().mean()
+        _, actions, aux = net(cams[0], cams[1], prompt, state)
+        # The loss of `safecast train` (and of its bench): L1 on the actions, plus 0.5 × L1
+        # on the auxiliary head.
+        loss = (actions - targets).abs().mean() + 0.5 * (aux - aux_targets).abs().mean()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -351,6 +354,8 @@ def main():
     ap.add_argument("--inferences", type=int, default=100, help="inferences timed per round")
     ap.add_argument("--obs-px", type=int, default=256, help="observation side for inference")
     ap.add_argument("--threads", default="1,2")
+    ap.add_argument("--train-model", help="also time training at this model's shape (both "
+                    "sides; its weights load into the PyTorch net as --model's do)")
     ap.add_argument("--quick", action="store_true", help="tiny run (CI): 1 round, 2 steps, 5 calls")
     args = ap.parse_args()
     if args.quick:
@@ -371,17 +376,35 @@ def main():
         fail(f"PyTorch and safecast actions differ by {diff} on the check observation")
     print(f"check observation: actions agree within {diff:.1e}")
 
+    extra = None
+    if args.train_model:
+        net2, card2, count2 = load_net(args.train_model)
+        s2 = card2["net"]
+        print(f"training also at {args.train_model}'s shape ({s2['image_px']}/{s2['patch_px']} px "
+              f"inputs/patches): {count2:,} parameters, names and shapes match")
+        extra = (net2, card2)
+
     gen = torch.Generator().manual_seed(0)
     rows = []
+    extra_rows = []
     for threads in [int(t) for t in args.threads.split(",")]:
         torch.set_num_threads(threads)
-        sc_sps, pt_sps, sc_inf, pt_inf = [], [], [], []
+        sc_sps, pt_sps, sc_inf, pt_inf, x_sc, x_pt = [], [], [], [], [], []
         for _ in range(args.rounds):
             r = safecast_run(args.safecast, args.model, threads, args)
             sc_sps.append(r["train_samples_per_sec"])
             sc_inf += r["inference_ms"][str(args.obs_px)]
             pt_sps.append(args.batch / torch_training(net, card["net"], args.batch, args.steps, gen))
             pt_inf += torch_inference(net, card, args.obs_px, args.inferences, gen)
+            if extra:
+                r2 = safecast_run(args.safecast, args.train_model, threads,
+                                  argparse.Namespace(obs_px=args.obs_px, batch=args.batch,
+                                                     steps=args.steps, inferences=1))
+                x_sc.append(r2["train_samples_per_sec"])
+                x_pt.append(args.batch / torch_training(extra[0], extra[1]["net"], args.batch,
+                                                        args.steps, gen))
+        if extra:
+            extra_rows.append((threads, statistics.median(x_sc), statistics.median(x_pt)))
         sc_inf.sort()
         pt_inf.sort()
         rows.append((threads, statistics.median(sc_sps), statistics.median(pt_sps),
@@ -397,6 +420,14 @@ def main():
     print(f"\nbatch {args.batch}, {args.rounds} rounds of {args.steps} steps and {args.inferences} "
           f"inferences ({args.obs_px} px observations) per thread count; training ratio > 1: "
           f"safecast faster; latency ratio < 1: safecast faster")
+    if extra_rows:
+        s2 = extra[1]["net"]
+        print(f"\ntraining at {args.train_model}'s shape ({s2['image_px']}/{s2['patch_px']} px), "
+              f"interleaved in the same rounds:\n")
+        print("| threads | train samples/s safecast | PyTorch | ratio |")
+        print("|---|---|---|---|")
+        for t, ss, ps in extra_rows:
+            print(f"| {t} | {ss:.0f} | {ps:.0f} | {ss / ps:.2f} |")
     load = os.getloadavg()
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 

@@ -15,6 +15,7 @@ pub mod augment;
 pub mod bench;
 pub mod data;
 pub mod features;
+pub mod fused;
 pub mod gelu;
 pub mod lerobot;
 pub mod model;
@@ -203,6 +204,24 @@ impl Card {
     }
 }
 
+thread_local! {
+    /// A one-thread pool per calling thread, for [`on_one_thread`] (`None` if the thread could
+    /// not be made; the forward pass then runs on the caller's pool).
+    static ONE_THREAD: Option<rayon::ThreadPool> =
+        rayon::ThreadPoolBuilder::new().num_threads(1).build().ok();
+}
+
+/// Runs `f` where rayon (and so candle's matmuls) sees one thread.
+fn on_one_thread<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    if rayon::current_num_threads() <= 1 {
+        return f();
+    }
+    ONE_THREAD.with(|pool| match pool {
+        Some(pool) => pool.install(f),
+        None => f(),
+    })
+}
+
 /// Loaded weights: the network and its card. Shared read-only between policies.
 #[derive(Debug)]
 pub struct Model {
@@ -287,6 +306,11 @@ impl Model {
     }
 
     /// [`Model::act`] on images already at the input side.
+    ///
+    /// The forward pass runs on one thread: at batch 1 candle's matmuls split into pieces
+    /// too small for a second thread to pay (issue 29: at 2 threads the p90 latency was above
+    /// PyTorch's), and rollouts that run side by side keep to their own cores. gemm splits
+    /// over output tiles only, so the values are the same bits either way (tested).
     pub fn act_small(
         &self,
         agent: &SmallImage,
@@ -310,7 +334,7 @@ impl Model {
             &self.card.train.augment,
         )
         .map_err(err("featurising"))?;
-        let out = self.net.forward(&input).map_err(err("inference"))?;
+        let out = on_one_thread(|| self.net.forward(&input)).map_err(err("inference"))?;
         let hidden: Vec<f32> = out
             .hidden
             .flatten_all()

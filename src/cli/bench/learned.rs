@@ -8,7 +8,9 @@ use anyhow::{Context, bail};
 
 use crate::cli::Outcome;
 use crate::policy::learned::augment::AugmentConfig;
-use crate::policy::learned::bench::{check_actions, inference_ms, training_samples_per_sec};
+use crate::policy::learned::bench::{
+    TrainPath, check_actions, inference_ms, training_samples_per_sec,
+};
 use crate::policy::learned::model::NetShape;
 use crate::policy::learned::{Model, NOAUG_DIR, shipped, shipped_dir};
 
@@ -51,6 +53,10 @@ pub struct Args {
     /// shipped `train.toml`) as well as without it.
     #[arg(long)]
     pub augment: bool,
+    /// Time the training step through candle's autograd and tensor AdamW as well (the path
+    /// before the fused one), interleaved with it.
+    #[arg(long)]
+    pub autograd: bool,
 }
 
 fn parse_shape(s: &str) -> Result<(usize, usize), String> {
@@ -120,23 +126,32 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
     };
     let none = AugmentConfig::default();
     let openpi = AugmentConfig::openpi();
-    let mut variants = vec![("train_samples_per_sec", "", &none)];
+    let mut variants = vec![("train_samples_per_sec", "", &none, TrainPath::Fused)];
     if args.augment {
         variants.push((
             "train_samples_per_sec_augmented",
             ", openpi augmentation",
             &openpi,
+            TrainPath::Fused,
+        ));
+    }
+    if args.autograd {
+        variants.push((
+            "train_samples_per_sec_autograd",
+            ", candle autograd",
+            &none,
+            TrainPath::Candle,
         ));
     }
     let mut figures = Vec::new();
-    // Interleaved in three rounds, so the machine's drift hits both alike.
-    for _round in 0..if args.augment { 3 } else { 1 } {
-        for (i, (_, _, aug)) in variants.iter().enumerate() {
-            let sps = training_samples_per_sec(shape, args.batch, args.steps, aug)?;
+    // Interleaved in three rounds, so the machine's drift hits every variant alike.
+    for _round in 0..if variants.len() > 1 { 3 } else { 1 } {
+        for (i, (_, _, aug, path)) in variants.iter().enumerate() {
+            let sps = training_samples_per_sec(shape, args.batch, args.steps, aug, *path)?;
             figures.push((i, sps));
         }
     }
-    for (i, (key, what, _)) in variants.iter().enumerate() {
+    for (i, (key, what, _, _)) in variants.iter().enumerate() {
         let mut runs: Vec<f64> = figures.iter().filter(|f| f.0 == i).map(|f| f.1).collect();
         runs.sort_by(f64::total_cmp);
         let sps = runs[runs.len() / 2];
@@ -210,6 +225,10 @@ fn run_torch_peer(args: &Args, model: &Path) -> anyhow::Result<Outcome> {
         .args(["--inferences", &args.inferences.min(100).to_string()]);
     if args.quick {
         cmd.arg("--quick");
+    }
+    if args.model.is_none() {
+        // What `safecast train` trains is the shipped shape: time training there too.
+        cmd.arg("--train-model").arg(shipped_dir());
     }
     let st = cmd.status().context("running benches/torch_peer.py")?;
     if !st.success() {

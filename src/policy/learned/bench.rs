@@ -51,13 +51,24 @@ fn noise_episode(px: usize, frames: usize, rng: &mut ChaCha8Rng) -> DemoEpisode 
     }
 }
 
+/// How a training step runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TrainPath {
+    /// [`super::fused::FusedNet`]: what `safecast train` runs.
+    Fused,
+    /// candle's autograd and [`AdamW`] on tensors (the path before the fused one).
+    Candle,
+}
+
 /// Training throughput (samples/s, median over `steps` optimiser steps after 2 warm-up
-/// steps) of a network of `shape` at batch size `batch`.
+/// steps, each from featurising the batch to the updated weights) of a network of `shape`
+/// at batch size `batch`.
 pub fn training_samples_per_sec(
     shape: NetShape,
     batch: usize,
     steps: usize,
     augment: &AugmentConfig,
+    path: TrainPath,
 ) -> Result<f64, LearnedError> {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let eps = vec![noise_episode(shape.image_px, batch.max(1), &mut rng)];
@@ -65,6 +76,7 @@ pub fn training_samples_per_sec(
     let prompts = episode_prompts(&eps, &shape);
     let net = Net::init(shape, 0).map_err(tensor_err("init"))?;
     let mut opt = AdamW::new(&net.params, AdamWParams::default()).map_err(tensor_err("opt"))?;
+    let mut fused = super::fused::FusedNet::new(&net, &opt)?;
     let samples: Vec<SampleRef> = (0..batch)
         .map(|f| SampleRef {
             episode: 0,
@@ -92,14 +104,22 @@ pub fn training_samples_per_sec(
             &mut rng,
         )
         .map_err(tensor_err("batch"))?;
-        let out = net.forward(&b.input).map_err(tensor_err("forward"))?;
-        let loss = (out.actions - &b.actions)
-            .and_then(|d| d.abs())
-            .and_then(|d| d.mean_all())
-            .map_err(tensor_err("loss"))?;
-        let g = loss.backward().map_err(tensor_err("backward"))?;
-        opt.step(&net.params, &g, 1e-4)
-            .map_err(tensor_err("step"))?;
+        match path {
+            TrainPath::Fused => {
+                fused.step(&b, 0.5, 1e-4)?;
+            }
+            TrainPath::Candle => {
+                let out = net.forward(&b.input).map_err(tensor_err("forward"))?;
+                let act = (out.actions - &b.actions).and_then(|d| d.abs()?.mean_all());
+                let aux = (out.aux - &b.aux).and_then(|d| d.abs()?.mean_all());
+                let loss = act
+                    .and_then(|a| a + (aux? * 0.5)?)
+                    .map_err(tensor_err("loss"))?;
+                let g = loss.backward().map_err(tensor_err("backward"))?;
+                opt.step(&net.params, &g, 1e-4)
+                    .map_err(tensor_err("step"))?;
+            }
+        }
         if i >= 2 {
             times.push(t0.elapsed().as_secs_f64());
         }

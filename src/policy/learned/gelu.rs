@@ -26,9 +26,9 @@ use candle_core::{CpuStorage, CustomOp1, CustomOp2, DType, Layout, Shape, Tensor
 
 /// candle 0.11's `SQRT_TWO_OVER_PI_F32` (`op.rs`), literally.
 #[allow(clippy::excessive_precision)]
-const SQRT_TWO_OVER_PI: f32 = 0.797_884_560_802_865_355_879_892_119_868_763_73;
+pub(super) const SQRT_TWO_OVER_PI: f32 = 0.797_884_560_802_865_355_879_892_119_868_763_73;
 /// The cubic coefficient of the tanh approximation.
-const CUBIC: f32 = 0.044715;
+pub(super) const CUBIC: f32 = 0.044715;
 
 /// The forward value and the `tanh` it used, exactly as candle's `Gelu::f32` computes it.
 #[inline(always)]
@@ -39,7 +39,7 @@ fn forward_one(v: f32) -> (f32, f32) {
 
 /// The derivative at `x` given `t = tanh(...)` of the forward pass.
 #[inline(always)]
-fn derivative(x: f32, t: f32) -> f32 {
+pub(super) fn derivative(x: f32, t: f32) -> f32 {
     0.5 * (1.0 + t) + 0.5 * x * (1.0 - t * t) * SQRT_TWO_OVER_PI * (1.0 + 3.0 * CUBIC * x * x)
 }
 

@@ -18,6 +18,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::augment::AugmentConfig;
 use super::data::{BatchAugment, DemoEpisode, Normaliser, SampleRef, episode_prompts, make_batch};
+use super::fused::FusedNet;
 use super::model::{Net, NetShape};
 use super::optim::{AdamW, AdamWParams};
 use super::{CARD_FILE, Card, LearnedError, MODEL_FILE};
@@ -587,6 +588,8 @@ pub fn train(
         });
     }
     let (net, mut opt, mut state, resumed_from) = start(episodes, file, out)?;
+    // The steps run on the fused network; `net` and `opt` are written back each epoch.
+    let mut fused = FusedNet::new(&net, &opt)?;
     if !state.norm.is_valid() {
         return Err(LearnedError::NoData {
             detail: "the demonstrations give non-finite normalisation statistics".into(),
@@ -624,23 +627,19 @@ pub fn train(
                 &mut rng,
             )
             .map_err(ctx("making a batch"))?;
-            let l = loss(&net, &batch, cfg.aux_weight).map_err(ctx("forward"))?;
-            let grads = l.backward().map_err(ctx("backward"))?;
-            let lr = learning_rate(cfg, opt.step, total_steps);
-            opt.step(&net.params, &grads, lr)
-                .map_err(ctx("optimiser step"))?;
-            let lv = f64::from(l.to_scalar::<f32>().map_err(ctx("loss"))?);
+            let lr = learning_rate(cfg, fused.step, total_steps);
+            let lv = fused.step(&batch, cfg.aux_weight, lr)?;
             if !lv.is_finite() {
                 return Err(LearnedError::Diverged {
                     epoch,
-                    step: opt.step,
+                    step: fused.step,
                 });
             }
             sum += lv * chunk.len() as f64;
             log_sum += lv;
             log_n += 1;
-            if opt.step % LOG_EVERY == 0 {
-                state.step_loss.push((opt.step, log_sum / log_n as f64));
+            if fused.step % LOG_EVERY == 0 {
+                state.step_loss.push((fused.step, log_sum / log_n as f64));
                 (log_sum, log_n) = (0.0, 0);
             }
             progress.step(
@@ -649,6 +648,7 @@ pub fn train(
             );
         }
         let train_loss = sum / train_set.len() as f64;
+        fused.write_back(&net, &mut opt)?;
         let val_loss = validation_loss(&net, episodes, &prompts, &val_set, file, &state.norm)
             .map_err(ctx("validation"))?;
         state.epochs_done = epoch + 1;
