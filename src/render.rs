@@ -13,6 +13,8 @@ pub mod noise;
 pub mod sheet;
 pub mod threads;
 
+use std::mem::ManuallyDrop;
+
 use mujoco_rs::mujoco_c::mjtRndFlag;
 use mujoco_rs::prelude::{
     MjData, MjModel, MjrContext, MjrRectangle, MjtObjBase, MjvCamera, MjvOption, MjvPerturb,
@@ -178,12 +180,13 @@ impl Frame {
 
 /// An offscreen renderer bound to one model, at one square size. Not `Send`: one per thread.
 pub struct Renderer {
-    // Field order matters: MuJoCo's context must be freed while the GL context is alive.
-    mjr: MjrContext,
+    // MuJoCo's context must be freed while the GL context is alive and current: `Drop` frees
+    // `mjr`, then recycles `gl` (`gl::ReuseScope`).
+    mjr: ManuallyDrop<MjrContext>,
     scene: MjvScene,
     opt: MjvOption,
     perturb: MjvPerturb,
-    gl: GlContext,
+    gl: ManuallyDrop<GlContext>,
     size_px: u32,
     profile: RenderProfile,
     near_m: f64,
@@ -205,7 +208,16 @@ impl std::fmt::Debug for Renderer {
 impl Drop for Renderer {
     fn drop(&mut self) {
         // mjr_freeContext needs the GL context current.
-        let _ = self.gl.make_current();
+        let current = self.gl.make_current().is_ok();
+        // SAFETY: `mjr` and `gl` are taken here, once, and never used again; `mjr` is freed
+        // first, with its GL context current (when making it current failed, the context is
+        // dropped, not recycled).
+        unsafe { ManuallyDrop::drop(&mut self.mjr) };
+        // SAFETY: as above.
+        let gl = unsafe { ManuallyDrop::take(&mut self.gl) };
+        if current {
+            gl.recycle();
+        }
     }
 }
 
@@ -224,7 +236,7 @@ impl Renderer {
                 offscreen_px,
             });
         }
-        let gl = GlContext::new(size_px, size_px)?;
+        let gl = GlContext::reuse_or_new(size_px, size_px)?;
         // The context reads multisampling, shadow and tessellation settings from the model
         // when it is created.
         let mut tuned = model.clone();
@@ -250,11 +262,11 @@ impl Renderer {
         let far_m = model.vis().map.zfar as f64 * extent;
         let n = (size_px * size_px) as usize;
         Ok(Self {
-            mjr,
+            mjr: ManuallyDrop::new(mjr),
             scene,
             opt: MjvOption::default(),
             perturb: MjvPerturb::default(),
-            gl,
+            gl: ManuallyDrop::new(gl),
             size_px,
             profile,
             near_m,
@@ -406,6 +418,53 @@ fn flip_rows<T: Copy>(buf: &[T], row_len: usize) -> Vec<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A recycled GL context renders the bytes a fresh one does, after another model's
+    /// renderer used it; outside a scope nothing is kept.
+    #[test]
+    fn a_reused_gl_context_renders_what_a_fresh_one_does() {
+        use crate::scene::{AssetLibrary, SceneOptions, build};
+        use crate::task::TaskRegistry;
+        let reg = TaskRegistry::load_default().unwrap();
+        let scene = |task: usize| {
+            let t = &reg.tasks[task];
+            build(
+                &AssetLibrary::bundled(),
+                &t.name,
+                &t.problem,
+                1,
+                &SceneOptions::default(),
+            )
+            .unwrap()
+        };
+        let frame = |s: &mut crate::scene::Scene, camera: &str| {
+            let model = s.sim.model_arc();
+            let mut r = Renderer::new(&model, 96, RenderProfile::Fast).unwrap();
+            let cam = Renderer::camera_id(&model, camera).unwrap();
+            let channels = Channels {
+                depth: true,
+                segmentation: false,
+            };
+            let f = r.render(s.sim.data_mut(), cam, channels).unwrap();
+            (f.rgb.clone(), f.depth_m.clone())
+        };
+        let (mut a, mut b) = (scene(0), scene(7));
+        let fresh_a = frame(&mut a, "agentview");
+        assert!(!GlContext::has_spare());
+        let scope = gl::ReuseScope::open();
+        let first = frame(&mut b, "eye_in_hand");
+        assert!(GlContext::has_spare());
+        let reused_a = frame(&mut a, "agentview");
+        let reused_b = frame(&mut b, "eye_in_hand");
+        assert!(
+            fresh_a == reused_a,
+            "the reused context rendered other bytes"
+        );
+        assert!(first == reused_b);
+        assert!(fresh_a != first);
+        drop(scope);
+        assert!(!GlContext::has_spare());
+    }
 
     /// Every task's first frame is not blank, and the target bowl is where the camera model
     /// projects it: the pixel at its projected centre is dark.

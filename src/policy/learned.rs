@@ -494,6 +494,49 @@ mod tests {
     use super::*;
     use crate::policy::Image;
 
+    #[test]
+    fn the_forward_pass_on_one_thread_gives_the_bits_of_candles_threaded_one() {
+        let m = Model::untrained(NetShape::default()).unwrap();
+        let img = |k: u32| Image {
+            width: 80,
+            height: 60,
+            rgb: (0..80 * 60 * 3)
+                .map(|i| ((i * k + 7) % 251) as u8)
+                .collect(),
+        };
+        let obs = Observation {
+            agentview: Some(img(3)),
+            wrist: Some(img(5)),
+            state: [0.1, -0.2, 1.0, 3.0, 0.1, 0.0, 0.04, -0.04],
+            prompt: "put the bowl on the plate".into(),
+        };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        // Inside a 2-thread pool `act` moves the forward pass to its one-thread pool; the
+        // network called directly there splits candle's matmuls over both threads.
+        let (actions, hidden) = pool.install(|| m.act(&obs)).unwrap();
+        let shape = &m.card.net;
+        let agent = SmallImage::from_image(obs.agentview.as_ref().unwrap(), shape.image_px);
+        let wrist = SmallImage::from_image(obs.wrist.as_ref().unwrap(), shape.image_px);
+        let prompt = prompt_features(&obs.prompt, shape.prompt_buckets);
+        let input = eval_input(
+            shape,
+            &m.card.norm,
+            &[(&agent, &wrist, obs.state, prompt.as_slice())],
+            &m.card.train.augment,
+        )
+        .unwrap();
+        let threaded = pool.install(|| {
+            assert_eq!(rayon::current_num_threads(), 2);
+            m.net.forward(&input).unwrap()
+        });
+        let want: Vec<f32> = threaded.hidden.flatten_all().unwrap().to_vec1().unwrap();
+        assert_eq!(hidden, want);
+        assert_eq!(actions.len(), shape.horizon);
+    }
+
     /// A model directory with fresh (one-epoch) weights of a small shape, trained with `train`
     /// on top of the small test defaults.
     fn small_model_with(train: train::TrainConfig) -> (tempfile::TempDir, Model) {

@@ -1,5 +1,6 @@
 //! A headless OpenGL context over EGL (Mesa's llvmpipe on CPU machines).
 
+use std::cell::RefCell;
 use std::num::NonZero;
 use std::sync::Mutex;
 
@@ -18,8 +19,52 @@ use super::RenderError;
 pub struct GlContext {
     context: PossiblyCurrentContext,
     surface: Surface<PbufferSurface>,
+    /// The pbuffer's `(width, height)`.
+    size: (u32, u32),
     /// Which EGL device answered.
     pub device: String,
+}
+
+thread_local! {
+    /// Inside a [`ReuseScope`]: the context the thread's last renderer left, for the next.
+    /// `None` in the outer `Option`: no scope is open, so contexts are not kept.
+    static SPARE: RefCell<Option<Option<GlContext>>> = const { RefCell::new(None) };
+}
+
+/// While alive, renderers made and dropped on this thread hand their GL context on to the next
+/// renderer of the same size instead of making a new one ([`GlContext::reuse_or_new`]). Mesa's
+/// llvmpipe compiles its shaders per context, so a fresh context per episode spent about 9% of
+/// a campaign's CPU in LLVM (issue 29's profile). MuJoCo's context is still made per model;
+/// only the GL context under it is kept. Dropping the scope drops the spare context, so a
+/// rollout worker leaves none behind for [`shutdown`]. Scopes do not nest: an inner one is a
+/// no-op.
+#[derive(Debug)]
+pub struct ReuseScope {
+    opened: bool,
+}
+
+impl ReuseScope {
+    /// Opens the scope on this thread.
+    pub fn open() -> Self {
+        let opened = SPARE.with(|s| {
+            let mut s = s.borrow_mut();
+            if s.is_some() {
+                return false;
+            }
+            *s = Some(None);
+            true
+        });
+        Self { opened }
+    }
+}
+
+impl Drop for ReuseScope {
+    fn drop(&mut self) {
+        if self.opened {
+            let spare = SPARE.with(|s| s.borrow_mut().take());
+            drop(spare);
+        }
+    }
 }
 
 fn describe(device: &Device) -> String {
@@ -91,6 +136,7 @@ impl GlContext {
                     return Ok(Self {
                         context,
                         surface,
+                        size: (width, height),
                         device: describe(&device),
                     });
                 }
@@ -138,6 +184,39 @@ impl GlContext {
         let surface = unsafe { display.create_pbuffer_surface(&config, &surface_attrs)? };
         let context = not_current.make_current(&surface)?;
         Ok((context, surface))
+    }
+
+    /// The spare context of this thread's [`ReuseScope`] if it has this size (made current),
+    /// else a new one ([`GlContext::new`]).
+    pub fn reuse_or_new(width: u32, height: u32) -> Result<Self, RenderError> {
+        let spare = SPARE.with(|s| match &mut *s.borrow_mut() {
+            Some(slot) if slot.as_ref().is_some_and(|c| c.size == (width, height)) => slot.take(),
+            _ => None,
+        });
+        match spare {
+            Some(c) => {
+                c.make_current()?;
+                Ok(c)
+            }
+            None => Self::new(width, height),
+        }
+    }
+
+    /// Leaves this context to the next [`GlContext::reuse_or_new`] on this thread if a
+    /// [`ReuseScope`] is open (replacing any older spare), else drops it. Every object made in
+    /// it must have been freed.
+    pub fn recycle(self) {
+        let rest = SPARE.with(|s| match &mut *s.borrow_mut() {
+            Some(slot) => slot.replace(self),
+            None => Some(self),
+        });
+        drop(rest);
+    }
+
+    /// True when this thread has a spare context (tests).
+    #[cfg(test)]
+    pub(crate) fn has_spare() -> bool {
+        SPARE.with(|s| matches!(&*s.borrow(), Some(Some(_))))
     }
 
     /// Makes this context current on the calling thread.

@@ -216,6 +216,8 @@ pub fn run_batch(
             let spawned = std::thread::Builder::new()
                 .name(format!("rollout-worker-{k}"))
                 .spawn_scoped(s, move || {
+                    // One GL context for all of this worker's episodes (dropped at the end).
+                    let _contexts = crate::render::gl::ReuseScope::open();
                     loop {
                         let i = next.fetch_add(1, Ordering::SeqCst);
                         let Some(job) = jobs.get(i) else { break };
