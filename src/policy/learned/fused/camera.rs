@@ -2,7 +2,7 @@
 //! Linear + pos → FiLM → GELU → residual MLP → spatial-softmax keypoints and mean token
 //! (`model.rs`, `Net::camera`).
 
-use super::kernel::{self, Mat, Threads, matmul};
+use super::kernel::{self, Mat, Threads, input_grad, linear, linear_grads, matmul};
 use super::{Dims, Slot};
 
 /// The parameters of one camera (`<cam>.patch.w`, …), each with its gradient and moments.
@@ -147,7 +147,7 @@ pub(super) fn forward(
     threads: Threads,
 ) -> Result<(), String> {
     w.size(d);
-    let (b, t, dd, m, k) = (d.b, d.t, d.d, d.m, d.k);
+    let (b, t, dd, m) = (d.b, d.t, d.d, d.m);
     let bt = b * t;
     matmul(
         &mut w.z1,
@@ -156,14 +156,7 @@ pub(super) fn forward(
         false,
         threads,
     )?;
-    matmul(
-        &mut w.film,
-        Mat::new(lang, b, d.l),
-        Mat::new(&p.film_w.w, d.l, 2 * dd),
-        false,
-        threads,
-    )?;
-    kernel::add_rows(&mut w.film, &p.film_b.w);
+    linear(&mut w.film, lang, b, &p.film_w.w, &p.film_b.w, threads)?;
     for bi in 0..b {
         let film = &w.film[bi * 2 * dd..(bi + 1) * 2 * dd];
         let (gamma, beta) = film.split_at(dd);
@@ -181,14 +174,7 @@ pub(super) fn forward(
     }
     w.x.copy_from_slice(&w.u);
     kernel::gelu_rows(&mut w.x, &mut w.u, &mut w.u_tanh);
-    matmul(
-        &mut w.h,
-        Mat::new(&w.x, bt, dd),
-        Mat::new(&p.mlp1_w.w, dd, m),
-        false,
-        threads,
-    )?;
-    kernel::add_rows(&mut w.h, &p.mlp1_b.w);
+    linear(&mut w.h, &w.x, bt, &p.mlp1_w.w, &p.mlp1_b.w, threads)?;
     kernel::gelu_rows(&mut w.h, &mut w.h0, &mut w.h_tanh);
     w.y.copy_from_slice(&w.x);
     matmul(
@@ -199,14 +185,7 @@ pub(super) fn forward(
         threads,
     )?;
     kernel::add_rows(&mut w.y, &p.mlp2_b.w);
-    matmul(
-        &mut w.logits,
-        Mat::new(&w.y, bt, dd),
-        Mat::new(&p.kp_w.w, dd, k),
-        false,
-        threads,
-    )?;
-    kernel::add_rows(&mut w.logits, &p.kp_b.w);
+    linear(&mut w.logits, &w.y, bt, &p.kp_w.w, &p.kp_b.w, threads)?;
     keypoints(w, d, grid);
     Ok(())
 }
@@ -263,28 +242,15 @@ pub(super) fn backward(
     grid: &[f32],
     threads: Threads,
 ) -> Result<(), String> {
-    let (b, t, dd, m, k) = (d.b, d.t, d.d, d.m, d.k);
+    let (b, t, dd, k) = (d.b, d.t, d.d, d.k);
     let bt = b * t;
     let (dout, stride, offset) = dout;
     keypoints_backward(w, d, grid, |bi| {
         &dout[bi * stride + offset..][..d.cam_out()]
     });
     // w.logits now holds dL.
-    kernel::column_sums(&w.logits, &mut p.kp_b.g);
-    matmul(
-        &mut p.kp_w.g,
-        Mat::new(&w.y, bt, dd).t(),
-        Mat::new(&w.logits, bt, k),
-        false,
-        threads,
-    )?;
-    matmul(
-        &mut w.dy,
-        Mat::new(&w.logits, bt, k),
-        Mat::new(&p.kp_w.w, dd, k).t(),
-        false,
-        threads,
-    )?;
+    linear_grads(&mut p.kp_w.g, &mut p.kp_b.g, &w.y, &w.logits, bt, threads)?;
+    input_grad(&mut w.dy, &w.logits, &p.kp_w.w, bt, false, threads)?;
     for bi in 0..b {
         let dmean = &dout[bi * stride + offset + 2 * k..][..dd];
         for ti in 0..t {
@@ -294,63 +260,24 @@ pub(super) fn backward(
             }
         }
     }
-    kernel::column_sums(&w.dy, &mut p.mlp2_b.g);
-    matmul(
-        &mut p.mlp2_w.g,
-        Mat::new(&w.h, bt, m).t(),
-        Mat::new(&w.dy, bt, dd),
-        false,
-        threads,
-    )?;
-    matmul(
-        &mut w.dh,
-        Mat::new(&w.dy, bt, dd),
-        Mat::new(&p.mlp2_w.w, m, dd).t(),
-        false,
-        threads,
-    )?;
+    linear_grads(&mut p.mlp2_w.g, &mut p.mlp2_b.g, &w.h, &w.dy, bt, threads)?;
+    input_grad(&mut w.dh, &w.dy, &p.mlp2_w.w, bt, false, threads)?;
     kernel::gelu_backward(&mut w.dh, &w.h0, &w.h_tanh);
-    kernel::column_sums(&w.dh, &mut p.mlp1_b.g);
-    matmul(
-        &mut p.mlp1_w.g,
-        Mat::new(&w.x, bt, dd).t(),
-        Mat::new(&w.dh, bt, m),
-        false,
-        threads,
-    )?;
+    linear_grads(&mut p.mlp1_w.g, &mut p.mlp1_b.g, &w.x, &w.dh, bt, threads)?;
     // dy becomes the gradient of the tokens after the GELU: the residual plus the MLP's.
-    matmul(
-        &mut w.dy,
-        Mat::new(&w.dh, bt, m),
-        Mat::new(&p.mlp1_w.w, dd, m).t(),
-        true,
-        threads,
-    )?;
+    input_grad(&mut w.dy, &w.dh, &p.mlp1_w.w, bt, true, threads)?;
     kernel::gelu_backward(&mut w.dy, &w.u, &w.u_tanh);
     film_backward(p, w, d);
-    kernel::column_sums(&w.dy, &mut p.patch_b.g);
-    matmul(
+    linear_grads(
         &mut p.patch_w.g,
-        Mat::new(patches, bt, d.p).t(),
-        Mat::new(&w.dy, bt, dd),
-        false,
+        &mut p.patch_b.g,
+        patches,
+        &w.dy,
+        bt,
         threads,
     )?;
-    kernel::column_sums(&w.dfilm, &mut p.film_b.g);
-    matmul(
-        &mut p.film_w.g,
-        Mat::new(lang, b, d.l).t(),
-        Mat::new(&w.dfilm, b, 2 * dd),
-        false,
-        threads,
-    )?;
-    matmul(
-        &mut w.dlang,
-        Mat::new(&w.dfilm, b, 2 * dd),
-        Mat::new(&p.film_w.w, d.l, 2 * dd).t(),
-        false,
-        threads,
-    )
+    linear_grads(&mut p.film_w.g, &mut p.film_b.g, lang, &w.dfilm, b, threads)?;
+    input_grad(&mut w.dlang, &w.dfilm, &p.film_w.w, b, false, threads)
 }
 
 /// Through the mean token and the spatial softmax: the keypoint logits' gradient into

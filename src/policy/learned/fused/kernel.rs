@@ -131,6 +131,70 @@ pub(super) fn matmul(
     Ok(())
 }
 
+/// `dst = a · w + bias`, `a` being `rows × (w.len() / bias.len())`.
+pub(super) fn linear(
+    dst: &mut [f32],
+    a: &[f32],
+    rows: usize,
+    w: &[f32],
+    bias: &[f32],
+    threads: Threads,
+) -> Result<(), String> {
+    let cols = bias.len();
+    let inner = w.len() / cols.max(1);
+    matmul(
+        dst,
+        Mat::new(a, rows, inner),
+        Mat::new(w, inner, cols),
+        false,
+        threads,
+    )?;
+    add_rows(dst, bias);
+    Ok(())
+}
+
+/// The gradients of a linear layer `y = x · w + b` from `dy` (`rows × b.len()`):
+/// `w.g = xᵀ·dy`, `b.g = Σ dy`.
+pub(super) fn linear_grads(
+    wg: &mut [f32],
+    bg: &mut [f32],
+    x: &[f32],
+    dy: &[f32],
+    rows: usize,
+    threads: Threads,
+) -> Result<(), String> {
+    let cols = bg.len();
+    column_sums(dy, bg);
+    matmul(
+        wg,
+        Mat::new(x, rows, wg.len() / cols.max(1)).t(),
+        Mat::new(dy, rows, cols),
+        false,
+        threads,
+    )
+}
+
+/// The input gradient of a linear layer: `dx = dy · wᵀ` (`dx += …` with `accumulate`), `w`
+/// being `(dx.len() / rows) × (dy.len() / rows)`.
+pub(super) fn input_grad(
+    dx: &mut [f32],
+    dy: &[f32],
+    w: &[f32],
+    rows: usize,
+    accumulate: bool,
+    threads: Threads,
+) -> Result<(), String> {
+    let x_cols = dx.len() / rows.max(1);
+    let y_cols = w.len() / x_cols.max(1);
+    matmul(
+        dx,
+        Mat::new(dy, rows, y_cols),
+        Mat::new(w, x_cols, y_cols).t(),
+        accumulate,
+        threads,
+    )
+}
+
 /// Adds `bias` to every row of the row-major `dst` (`bias.len()` columns).
 pub(super) fn add_rows(dst: &mut [f32], bias: &[f32]) {
     for row in dst.chunks_exact_mut(bias.len()) {

@@ -2,59 +2,13 @@
 //! the two cameras ([`super::camera`]).
 
 use super::camera;
-use super::kernel::{self, Mat, matmul};
+use super::kernel::{self, Threads, input_grad, linear, linear_grads};
 use super::{FusedNet, Input, camera_threads};
 use crate::policy::learned::features::STATE_FEATURES;
 use crate::policy::learned::model::AUX_DIM;
 
 fn sized(v: &mut Vec<f32>, n: usize) {
     v.resize(n, 0.0);
-}
-
-/// `dst = a · w + bias`, `a` being `rows × w_rows`.
-fn linear(dst: &mut [f32], a: &[f32], rows: usize, w: &[f32], bias: &[f32]) -> Result<(), String> {
-    let cols = bias.len();
-    matmul(
-        dst,
-        Mat::new(a, rows, w.len() / cols.max(1)),
-        Mat::new(w, w.len() / cols.max(1), cols),
-        false,
-        kernel::Threads::One,
-    )?;
-    kernel::add_rows(dst, bias);
-    Ok(())
-}
-
-/// The gradients of a linear layer `y = x · w + b` given `dy` (`rows × cols`): `w.g = xᵀ·dy`,
-/// `b.g = Σ dy`.
-fn linear_grads(
-    wg: &mut [f32],
-    bg: &mut [f32],
-    x: &[f32],
-    dy: &[f32],
-    rows: usize,
-) -> Result<(), String> {
-    let cols = bg.len();
-    kernel::column_sums(dy, bg);
-    matmul(
-        wg,
-        Mat::new(x, rows, wg.len() / cols.max(1)).t(),
-        Mat::new(dy, rows, cols),
-        false,
-        kernel::Threads::One,
-    )
-}
-
-/// `dx (+)= dy · wᵀ`, `w` being `x_cols × dy_cols`.
-fn input_grad(dx: &mut [f32], dy: &[f32], w: &[f32], rows: usize, acc: bool) -> Result<(), String> {
-    let x_cols = dx.len() / rows.max(1);
-    matmul(
-        dx,
-        Mat::new(dy, rows, w.len() / x_cols.max(1)),
-        Mat::new(w, x_cols, w.len() / x_cols.max(1)).t(),
-        acc,
-        kernel::Threads::One,
-    )
 }
 
 impl FusedNet {
@@ -83,7 +37,14 @@ impl FusedNet {
             ));
         }
         sized(&mut w.lang, b * s.lang_dim);
-        linear(&mut w.lang, input.prompt, b, &top.lang_w.w, &top.lang_b.w)?;
+        linear(
+            &mut w.lang,
+            input.prompt,
+            b,
+            &top.lang_w.w,
+            &top.lang_b.w,
+            Threads::One,
+        )?;
         for v in &mut w.lang {
             *v = kernel::tanh(*v);
         }
@@ -100,7 +61,14 @@ impl FusedNet {
         for v in [&mut w.state, &mut w.state_arg, &mut w.state_tanh] {
             sized(v, b * s.state_dim);
         }
-        linear(&mut w.state, input.state, b, &top.state_w.w, &top.state_b.w)?;
+        linear(
+            &mut w.state,
+            input.state,
+            b,
+            &top.state_w.w,
+            &top.state_b.w,
+            Threads::One,
+        )?;
         kernel::gelu_rows(&mut w.state, &mut w.state_arg, &mut w.state_tanh);
         sized(&mut w.fused, b * fused_w);
         for bi in 0..b {
@@ -124,14 +92,42 @@ impl FusedNet {
         ] {
             sized(v, b * hd);
         }
-        linear(&mut w.f1, &w.fused, b, &top.fuse1_w.w, &top.fuse1_b.w)?;
+        linear(
+            &mut w.f1,
+            &w.fused,
+            b,
+            &top.fuse1_w.w,
+            &top.fuse1_b.w,
+            Threads::One,
+        )?;
         kernel::gelu_rows(&mut w.f1, &mut w.f1_arg, &mut w.f1_tanh);
-        linear(&mut w.hidden, &w.f1, b, &top.fuse2_w.w, &top.fuse2_b.w)?;
+        linear(
+            &mut w.hidden,
+            &w.f1,
+            b,
+            &top.fuse2_w.w,
+            &top.fuse2_b.w,
+            Threads::One,
+        )?;
         kernel::gelu_rows(&mut w.hidden, &mut w.f2_arg, &mut w.f2_tanh);
         sized(&mut w.actions, b * s.horizon * 7);
         sized(&mut w.aux, b * AUX_DIM);
-        linear(&mut w.actions, &w.hidden, b, &top.act_w.w, &top.act_b.w)?;
-        linear(&mut w.aux, &w.hidden, b, &top.aux_w.w, &top.aux_b.w)
+        linear(
+            &mut w.actions,
+            &w.hidden,
+            b,
+            &top.act_w.w,
+            &top.act_b.w,
+            Threads::One,
+        )?;
+        linear(
+            &mut w.aux,
+            &w.hidden,
+            b,
+            &top.aux_w.w,
+            &top.aux_b.w,
+            Threads::One,
+        )
     }
 
     /// The loss against the normalised targets, and its gradient with respect to the two
@@ -182,19 +178,68 @@ impl FusedNet {
             top,
             ..
         } = self;
-        linear_grads(&mut top.act_w.g, &mut top.act_b.g, &w.hidden, &w.dact, b)?;
-        linear_grads(&mut top.aux_w.g, &mut top.aux_b.g, &w.hidden, &w.daux, b)?;
+        linear_grads(
+            &mut top.act_w.g,
+            &mut top.act_b.g,
+            &w.hidden,
+            &w.dact,
+            b,
+            Threads::One,
+        )?;
+        linear_grads(
+            &mut top.aux_w.g,
+            &mut top.aux_b.g,
+            &w.hidden,
+            &w.daux,
+            b,
+            Threads::One,
+        )?;
         sized(&mut w.dhidden, b * hd);
-        input_grad(&mut w.dhidden, &w.dact, &top.act_w.w, b, false)?;
-        input_grad(&mut w.dhidden, &w.daux, &top.aux_w.w, b, true)?;
+        input_grad(
+            &mut w.dhidden,
+            &w.dact,
+            &top.act_w.w,
+            b,
+            false,
+            Threads::One,
+        )?;
+        input_grad(&mut w.dhidden, &w.daux, &top.aux_w.w, b, true, Threads::One)?;
         kernel::gelu_backward(&mut w.dhidden, &w.f2_arg, &w.f2_tanh);
-        linear_grads(&mut top.fuse2_w.g, &mut top.fuse2_b.g, &w.f1, &w.dhidden, b)?;
+        linear_grads(
+            &mut top.fuse2_w.g,
+            &mut top.fuse2_b.g,
+            &w.f1,
+            &w.dhidden,
+            b,
+            Threads::One,
+        )?;
         sized(&mut w.df1, b * hd);
-        input_grad(&mut w.df1, &w.dhidden, &top.fuse2_w.w, b, false)?;
+        input_grad(
+            &mut w.df1,
+            &w.dhidden,
+            &top.fuse2_w.w,
+            b,
+            false,
+            Threads::One,
+        )?;
         kernel::gelu_backward(&mut w.df1, &w.f1_arg, &w.f1_tanh);
-        linear_grads(&mut top.fuse1_w.g, &mut top.fuse1_b.g, &w.fused, &w.df1, b)?;
+        linear_grads(
+            &mut top.fuse1_w.g,
+            &mut top.fuse1_b.g,
+            &w.fused,
+            &w.df1,
+            b,
+            Threads::One,
+        )?;
         sized(&mut w.dfused, b * fused_w);
-        input_grad(&mut w.dfused, &w.df1, &top.fuse1_w.w, b, false)?;
+        input_grad(
+            &mut w.dfused,
+            &w.df1,
+            &top.fuse1_w.w,
+            b,
+            false,
+            Threads::One,
+        )?;
         // The state embedding's gradient, reusing its activation buffer (no longer needed).
         let sd = s.state_dim;
         for bi in 0..b {
@@ -208,6 +253,7 @@ impl FusedNet {
             input.state,
             &w.state,
             b,
+            Threads::One,
         )?;
         debug_assert_eq!(top.state_w.g.len(), STATE_FEATURES * sd);
         let cam_threads = camera_threads();
@@ -241,6 +287,7 @@ impl FusedNet {
             input.prompt,
             &w.dlang,
             b,
+            Threads::One,
         )
     }
 
