@@ -738,11 +738,20 @@ mod tests {
     fn the_module_does_not_depend_on_scene_sim_or_rollout() {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("src/policy");
         let mut files = vec![root.join("learned.rs")];
-        for e in std::fs::read_dir(root.join("learned")).unwrap() {
-            files.push(e.unwrap().path());
+        let mut dirs = vec![root.join("learned")];
+        while let Some(dir) = dirs.pop() {
+            for e in std::fs::read_dir(dir).unwrap() {
+                let path = e.unwrap().path();
+                if path.is_dir() {
+                    dirs.push(path);
+                } else {
+                    files.push(path);
+                }
+            }
         }
         files.sort();
         assert!(files.len() >= 5);
+        assert!(files.iter().any(|f| f.ends_with("learned/fused/camera.rs")));
         for f in files {
             let text = std::fs::read_to_string(&f).unwrap();
             // Spelled at run time, so this test's own text does not match.
