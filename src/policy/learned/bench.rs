@@ -109,12 +109,7 @@ pub fn training_samples_per_sec(
                 fused.step(&b, 0.5, 1e-4)?;
             }
             TrainPath::Candle => {
-                let out = net.forward(&b.input).map_err(tensor_err("forward"))?;
-                let act = (out.actions - &b.actions).and_then(|d| d.abs()?.mean_all());
-                let aux = (out.aux - &b.aux).and_then(|d| d.abs()?.mean_all());
-                let loss = act
-                    .and_then(|a| a + (aux? * 0.5)?)
-                    .map_err(tensor_err("loss"))?;
+                let loss = super::train::loss(&net, &b, 0.5).map_err(tensor_err("loss"))?;
                 let g = loss.backward().map_err(tensor_err("backward"))?;
                 opt.step(&net.params, &g, 1e-4)
                     .map_err(tensor_err("step"))?;

@@ -286,7 +286,11 @@ fn samples(episodes: &[DemoEpisode], cfg: &TrainConfig, val: bool) -> Vec<Sample
 }
 
 /// L1 loss of a batch: actions, plus `aux_weight` × auxiliary.
-fn loss(net: &Net, batch: &super::data::Batch, aux_weight: f64) -> candle_core::Result<Tensor> {
+pub(super) fn loss(
+    net: &Net,
+    batch: &super::data::Batch,
+    aux_weight: f64,
+) -> candle_core::Result<Tensor> {
     let out = net.forward(&batch.input)?;
     let act = (out.actions - &batch.actions)?.abs()?.mean_all()?;
     let aux = (out.aux - &batch.aux)?.abs()?.mean_all()?;

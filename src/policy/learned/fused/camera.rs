@@ -165,15 +165,16 @@ pub(super) fn forward(
             let pos = &p.pos.w[ti * dd..(ti + 1) * dd];
             let z1 = &mut w.z1[r.clone()];
             let u = &mut w.u[r.clone()];
+            let u_tanh = &mut w.u_tanh[r.clone()];
+            let x = &mut w.x[r];
             for j in 0..dd {
                 let z = z1[j] + p.patch_b.w[j] + pos[j];
                 z1[j] = z;
                 u[j] = z * (gamma[j] + 1.0) + beta[j];
+                (x[j], u_tanh[j]) = kernel::gelu(u[j]);
             }
         }
     }
-    w.x.copy_from_slice(&w.u);
-    kernel::gelu_rows(&mut w.x, &mut w.u, &mut w.u_tanh);
     linear(&mut w.h, &w.x, bt, &p.mlp1_w.w, &p.mlp1_b.w, threads)?;
     kernel::gelu_rows(&mut w.h, &mut w.h0, &mut w.h_tanh);
     w.y.copy_from_slice(&w.x);
