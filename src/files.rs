@@ -302,6 +302,26 @@ pub fn parse_toml<T: serde::de::DeserializeOwned>(
     })
 }
 
+/// Writes `rgb` (`width` × `height`, 8-bit RGB rows) to `path` as PNG: the plots draw into a
+/// buffer with plotters and are encoded here, with the PNG encoder the rest of the crate uses.
+pub fn write_rgb_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<(), String> {
+    if rgb.len() as u64 != u64::from(width) * u64::from(height) * 3 {
+        return Err(format!(
+            "{} bytes for a {width}x{height} RGB image",
+            rgb.len()
+        ));
+    }
+    image::save_buffer_with_format(
+        path,
+        rgb,
+        width,
+        height,
+        image::ExtendedColorType::Rgb8,
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| e.to_string())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -30,6 +30,7 @@ pub mod font;
 pub mod hash;
 pub mod mjcf;
 pub mod monitor;
+pub mod parquet;
 pub mod perturb;
 pub mod policy;
 pub mod probe;
@@ -50,6 +51,7 @@ pub const LAYERS: &[&str] = &[
     "hash",
     "font",
     "files",
+    "parquet",
     "mjcf",
     "bddl",
     "sim",

@@ -1,25 +1,21 @@
-//! One episode as a LeRobot parquet file, written with arrow-rs: the image columns are
-//! `struct<bytes: binary, path: string>` as `datasets.Image` stores them, the vectors
-//! fixed-size lists of float32 (`datasets.Sequence(length=n)`), the indices int64.
+//! One episode as a LeRobot parquet file (written by [`crate::parquet`]): the image columns are
+//! `struct<bytes: binary, path: string>` as `datasets.Image` stores them, the vectors lists of
+//! float32 (`datasets.Sequence(length=n)`), the indices int64, and the `huggingface` features
+//! metadata that `datasets` reads the types from.
 //!
 //! Files are written to `<name>.partial` and renamed when complete, so an interrupted run
 //! never leaves a half-written episode under its final name.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
-use arrow_array::builder::{BinaryBuilder, StringBuilder};
-use arrow_array::{
-    ArrayRef, FixedSizeListArray, Float32Array, Int64Array, RecordBatch, StructArray,
-};
-use arrow_schema::{DataType, Field, Fields, Schema};
-use parquet::arrow::ArrowWriter;
-use parquet::file::properties::{EnabledStatistics, WriterProperties};
-use parquet::schema::types::ColumnPath;
+use crate::parquet::write::{ColumnData, RowGroup};
+use crate::parquet::{Annotation, Node, Physical, Repetition, Values};
 
 use super::DemoError;
 use super::lerobot::{self, IMAGE_FEATURES, INDEX_FEATURES, VECTOR_FEATURES};
+
+/// Frames per row group: keeps reads light.
+pub const ROW_GROUP_FRAMES: usize = 64;
 
 /// One encoded row: PNG bytes of both cameras and the float vectors.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,76 +37,46 @@ pub struct EpisodePlace {
     pub task_index: usize,
 }
 
-fn image_fields() -> Fields {
-    Fields::from(vec![
-        Field::new("bytes", DataType::Binary, true),
-        Field::new("path", DataType::Utf8, true),
-    ])
-}
-
-fn vector_type(dim: usize) -> DataType {
-    DataType::FixedSizeList(
-        Arc::new(Field::new("item", DataType::Float32, true)),
-        dim as i32,
-    )
-}
-
-/// The arrow schema of an episode file (with the `huggingface` features metadata).
-pub fn schema(privileged: bool) -> Schema {
+/// The parquet schema of an episode file: its top-level fields.
+pub fn schema(privileged: bool) -> Vec<Node> {
     let mut fields = Vec::new();
     for name in IMAGE_FEATURES {
-        fields.push(Field::new(name, DataType::Struct(image_fields()), true));
+        fields.push(Node::group(
+            name,
+            Repetition::Optional,
+            vec![
+                Node::leaf("bytes", Repetition::Optional, Physical::ByteArray),
+                Node::leaf("path", Repetition::Optional, Physical::ByteArray)
+                    .annotated(Annotation::String),
+            ],
+        ));
     }
-    for &(name, dim) in lerobot::vector_features(privileged) {
-        fields.push(Field::new(name, vector_type(dim), true));
+    for &(name, _) in lerobot::vector_features(privileged) {
+        fields.push(Node::list(
+            name,
+            Node::leaf("element", Repetition::Optional, Physical::Float),
+        ));
     }
     for (name, dtype) in INDEX_FEATURES {
         let t = if dtype == "float32" {
-            DataType::Float32
+            Physical::Float
         } else {
-            DataType::Int64
+            Physical::Int64
         };
-        fields.push(Field::new(name, t, true));
+        fields.push(Node::leaf(name, Repetition::Optional, t));
     }
-    let meta = HashMap::from([(
-        "huggingface".to_string(),
-        lerobot::hf_features_metadata(privileged).to_string(),
-    )]);
-    Schema::new(fields).with_metadata(meta)
+    fields
 }
 
-fn arrow_err(path: &Path) -> impl Fn(String) -> DemoError + '_ {
-    move |detail| DemoError::Parquet {
-        path: path.to_path_buf(),
-        detail,
-    }
-}
-
-/// The record batch of one episode (with `privileged_objects` when the rows carry it).
-pub fn batch(rows: &[EncodedRow], place: EpisodePlace) -> Result<RecordBatch, String> {
+/// The row groups of one episode (with `privileged_objects` when the rows carry it), checked
+/// to have every vector at its width.
+pub fn row_groups(rows: &[EncodedRow], place: EpisodePlace) -> Result<Vec<RowGroup>, String> {
     let privileged = rows
         .first()
         .is_some_and(|r| r.vectors.len() == VECTOR_FEATURES.len());
     let features = lerobot::vector_features(privileged);
-    let mut columns: Vec<ArrayRef> = Vec::new();
-    for cam in 0..IMAGE_FEATURES.len() {
-        let mut bytes = BinaryBuilder::new();
-        let mut paths = StringBuilder::new();
-        for r in rows {
-            bytes.append_value(&r.png[cam]);
-            paths.append_null();
-        }
-        let s = StructArray::try_new(
-            image_fields(),
-            vec![Arc::new(bytes.finish()), Arc::new(paths.finish())],
-            None,
-        )
-        .map_err(|e| e.to_string())?;
-        columns.push(Arc::new(s));
-    }
-    for (k, (name, dim)) in features.iter().enumerate() {
-        let mut values = Vec::with_capacity(rows.len() * dim);
-        for r in rows {
+    for r in rows {
+        for (k, (name, dim)) in features.iter().enumerate() {
             let v = r.vectors.get(k).map(Vec::as_slice).unwrap_or_default();
             if v.len() != *dim || r.vectors.len() != features.len() {
                 return Err(format!(
@@ -119,35 +85,64 @@ pub fn batch(rows: &[EncodedRow], place: EpisodePlace) -> Result<RecordBatch, St
                     r.vectors.len()
                 ));
             }
-            values.extend_from_slice(v);
         }
-        let field = Arc::new(Field::new("item", DataType::Float32, true));
-        let list = FixedSizeListArray::try_new(
-            field,
-            *dim as i32,
-            Arc::new(Float32Array::from(values)),
-            None,
-        )
-        .map_err(|e| e.to_string())?;
-        columns.push(Arc::new(list));
     }
-    let n = rows.len();
-    columns.push(Arc::new(Float32Array::from_iter_values(
-        (0..n).map(lerobot::timestamp),
-    )));
-    columns.push(Arc::new(Int64Array::from_iter_values(
-        (0..n).map(|f| f as i64),
-    )));
-    columns.push(Arc::new(Int64Array::from_iter_values(
-        (0..n).map(|_| place.episode_index as i64),
-    )));
-    columns.push(Arc::new(Int64Array::from_iter_values(
-        (0..n).map(|f| (place.first_index + f) as i64),
-    )));
-    columns.push(Arc::new(Int64Array::from_iter_values(
-        (0..n).map(|_| place.task_index as i64),
-    )));
-    RecordBatch::try_new(Arc::new(schema(privileged)), columns).map_err(|e| e.to_string())
+    let leaves = crate::parquet::leaves(&schema(privileged));
+    let mut groups = Vec::new();
+    for (g, chunk) in rows.chunks(ROW_GROUP_FRAMES).enumerate() {
+        let first = g * ROW_GROUP_FRAMES;
+        let frames = first..first + chunk.len();
+        let mut columns = Vec::with_capacity(leaves.len());
+        let mut leaf = leaves.iter();
+        let mut next = || {
+            leaf.next()
+                .ok_or_else(|| "schema has too few leaves".to_string())
+        };
+        for cam in 0..IMAGE_FEATURES.len() {
+            let bytes = Values::bytes(chunk.iter().map(|r| r.png[cam].as_slice()));
+            columns.push(ColumnData::present(next()?, bytes));
+            // `path` is null in a present struct: definition level 1.
+            columns.push(ColumnData::nulls(next()?, chunk.len(), 1).map_err(|e| e.to_string())?);
+        }
+        for (k, (_, dim)) in features.iter().enumerate() {
+            let values: Vec<f32> = chunk.iter().flat_map(|r| r.vectors[k].clone()).collect();
+            columns.push(ColumnData::lists(
+                next()?,
+                Values::Float(values),
+                &vec![*dim; chunk.len()],
+            ));
+        }
+        let ints = |f: &dyn Fn(usize) -> usize| {
+            Values::Int64(frames.clone().map(|i| f(i) as i64).collect())
+        };
+        columns.push(ColumnData::present(
+            next()?,
+            Values::Float(frames.clone().map(lerobot::timestamp).collect()),
+        ));
+        columns.push(ColumnData::present(next()?, ints(&|f| f)));
+        columns.push(ColumnData::present(next()?, ints(&|_| place.episode_index)));
+        columns.push(ColumnData::present(
+            next()?,
+            ints(&|f| place.first_index + f),
+        ));
+        columns.push(ColumnData::present(next()?, ints(&|_| place.task_index)));
+        groups.push(RowGroup {
+            rows: chunk.len(),
+            columns,
+        });
+    }
+    Ok(groups)
+}
+
+/// The bytes of an episode file.
+pub fn episode_bytes(rows: &[EncodedRow], place: EpisodePlace) -> Result<Vec<u8>, String> {
+    let privileged = rows
+        .first()
+        .is_some_and(|r| r.vectors.len() == VECTOR_FEATURES.len());
+    let groups = row_groups(rows, place)?;
+    let meta = lerobot::hf_features_metadata(privileged).to_string();
+    crate::parquet::write::write_file(&schema(privileged), &groups, &[("huggingface", &meta)])
+        .map_err(|e| e.to_string())
 }
 
 /// Writes an episode to `path` (via `path.partial`, then a rename). Returns the bytes written.
@@ -156,29 +151,15 @@ pub fn write_episode(
     rows: &[EncodedRow],
     place: EpisodePlace,
 ) -> Result<u64, DemoError> {
-    let err = arrow_err(path);
-    let batch = batch(rows, place).map_err(&err)?;
+    let bytes = episode_bytes(rows, place).map_err(|detail| DemoError::Parquet {
+        path: path.to_path_buf(),
+        detail,
+    })?;
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| DemoError::io(dir, e))?;
     }
     let partial = partial_path(path);
-    let file = std::fs::File::create(&partial).map_err(|e| DemoError::io(&partial, e))?;
-    // PNG bytes neither compress nor repeat: no dictionary, and no min/max statistics over
-    // them. A row group of 64 frames keeps reads light.
-    let mut props = WriterProperties::builder()
-        .set_max_row_group_row_count(Some(64))
-        .set_dictionary_enabled(false);
-    for name in IMAGE_FEATURES {
-        props = props.set_column_statistics_enabled(
-            ColumnPath::from(vec![name.to_string(), "bytes".to_string()]),
-            EnabledStatistics::None,
-        );
-    }
-    let props = props.build();
-    let mut w =
-        ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(|e| err(e.to_string()))?;
-    w.write(&batch).map_err(|e| err(e.to_string()))?;
-    w.close().map_err(|e| err(e.to_string()))?;
+    std::fs::write(&partial, &bytes).map_err(|e| DemoError::io(&partial, e))?;
     let size = std::fs::metadata(&partial)
         .map_err(|e| DemoError::io(&partial, e))?
         .len();
@@ -220,7 +201,7 @@ pub fn encode_png(img: &crate::policy::Image) -> Result<Vec<u8>, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    use crate::parquet::read::File;
 
     #[test]
     fn an_episode_round_trips_through_parquet() {
@@ -241,28 +222,37 @@ mod tests {
             first_index: 100,
             task_index: 1,
         };
-        write_episode(&path, &[row(0.5), row(1.5)], place).unwrap();
+        // 70 frames: two row groups.
+        let rows: Vec<EncodedRow> = (0..70).map(|k| row(k as f32 / 2.0)).collect();
+        write_episode(&path, &rows, place).unwrap();
         assert!(!partial_path(&path).exists());
-        let f = std::fs::File::open(&path).unwrap();
-        let reader = ParquetRecordBatchReaderBuilder::try_new(f)
-            .unwrap()
-            .build()
+        let bytes = std::fs::read(&path).unwrap();
+        let f = File::parse(&bytes).unwrap();
+        assert_eq!(f.num_rows(), 70);
+        let index = f.column(f.leaf(&["index"]).unwrap()).unwrap();
+        let want: Vec<Option<i64>> = (100..170).map(Some).collect();
+        assert_eq!(index.int_rows().unwrap(), want);
+        let state = f.column(f.single_leaf("state").unwrap()).unwrap();
+        let lists = state.float_lists().unwrap();
+        assert_eq!(lists.len(), 70);
+        assert_eq!(lists[69], &[34.5; 8]);
+        let images = f
+            .column(f.leaf(&["wrist_image", "bytes"]).unwrap())
             .unwrap();
-        let batches: Vec<RecordBatch> = reader.map(|b| b.unwrap()).collect();
-        let b = &batches[0];
-        assert_eq!(b.num_rows(), 2);
-        let index = b
-            .column_by_name("index")
-            .unwrap()
-            .as_any()
-            .downcast_ref::<Int64Array>()
-            .unwrap();
-        assert_eq!(index.values(), &[100, 101]);
-        let state = b.column_by_name("state").unwrap();
-        assert_eq!(state.data_type(), &vector_type(8));
+        assert!(
+            images
+                .byte_rows()
+                .unwrap()
+                .iter()
+                .all(|b| *b == Some(&png[..]))
+        );
+        let meta = f.key_value();
+        assert!(meta.iter().any(
+            |(k, v)| k == "huggingface" && v.as_deref().is_some_and(|v| v.contains("Sequence"))
+        ));
         // A row with the wrong width is an error, not a panic.
         let mut bad = row(0.0);
         bad.vectors[1].pop();
-        assert!(batch(&[bad], place).unwrap_err().contains("actions"));
+        assert!(row_groups(&[bad], place).unwrap_err().contains("actions"));
     }
 }

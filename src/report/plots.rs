@@ -126,11 +126,13 @@ pub fn write_line_plot(plot: &LinePlot, base: &Path) -> Result<Vec<PathBuf>, Rep
     let png = base.with_extension("png");
     let svg = base.with_extension("svg");
     let size = (900, 560);
+    let mut rgb = vec![0u8; (size.0 * size.1 * 3) as usize];
     draw(
-        BitMapBackend::new(&png, size).into_drawing_area(),
+        BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area(),
         plot,
         text,
     )
+    .and_then(|()| crate::files::write_rgb_png(&png, size.0, size.1, &rgb))
     .map_err(|message| ReportError::Plot {
         path: png.clone(),
         message,

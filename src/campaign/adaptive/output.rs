@@ -181,11 +181,13 @@ fn error_plot(path: &Path, st: &[RoundStats], strategy: &str) -> Result<(), Stri
             strategy,
         )
     } else {
+        let mut rgb = vec![0u8; (size.0 * size.1 * 3) as usize];
         draw(
-            BitMapBackend::new(path, size).into_drawing_area(),
+            BitMapBackend::with_buffer(&mut rgb, size).into_drawing_area(),
             st,
             strategy,
-        )
+        )?;
+        crate::files::write_rgb_png(path, size.0, size.1, &rgb)
     }
 }
 

@@ -7,9 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use arrow_array::RecordBatch;
-use arrow_array::{Array, BinaryArray, FixedSizeListArray, Float32Array, ListArray, StructArray};
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use crate::parquet::read::{Column, File};
 
 use super::LearnedError;
 use super::data::{DemoEpisode, DemoFrame};
@@ -78,70 +76,91 @@ fn format_template(template: &str, chunk: usize, episode: usize) -> Option<Strin
     Some(out)
 }
 
-fn column<'a>(
-    batch: &'a RecordBatch,
+/// The column of leaf `leaf` (`path` for the error message).
+fn read_column(
+    f: &File<'_>,
+    leaf: Option<usize>,
     name: &str,
     path: &Path,
-) -> Result<&'a dyn Array, LearnedError> {
-    batch
-        .column_by_name(name)
-        .map(|c| c.as_ref())
-        .ok_or_else(|| demos_err(path, format!("no column `{name}`")))
+) -> Result<Column, LearnedError> {
+    let i = leaf.ok_or_else(|| demos_err(path, format!("no column `{name}`")))?;
+    f.column(i).map_err(|e| demos_err(path, e.to_string()))
 }
 
-/// Row `i` of a list column of float32 (fixed-size or variable), checked to have `dim` values.
-fn floats(
-    col: &dyn Array,
-    i: usize,
+/// Each row of a list-of-float32 column, checked to have `dim` finite values.
+fn float_rows(
+    col: &Column,
+    rows: usize,
     dim: usize,
     name: &str,
     path: &Path,
-) -> Result<Vec<f32>, LearnedError> {
-    let values = if let Some(l) = col.as_any().downcast_ref::<FixedSizeListArray>() {
-        l.value(i)
-    } else if let Some(l) = col.as_any().downcast_ref::<ListArray>() {
-        l.value(i)
-    } else {
-        return Err(demos_err(
-            path,
-            format!("column `{name}` is not a list of float32"),
-        ));
-    };
-    let f = values
-        .as_any()
-        .downcast_ref::<Float32Array>()
-        .ok_or_else(|| demos_err(path, format!("column `{name}` is not a list of float32")))?;
-    if f.len() != dim {
+) -> Result<Vec<Vec<f32>>, LearnedError> {
+    let lists = col
+        .float_lists()
+        .map_err(|_| demos_err(path, format!("column `{name}` is not a list of float32")))?;
+    if lists.len() != rows {
         return Err(demos_err(
             path,
             format!(
-                "column `{name}` row {i} has {} values; expected {dim}",
-                f.len()
+                "column `{name}` has {} rows; the file has {rows}",
+                lists.len()
             ),
         ));
     }
-    let v: Vec<f32> = f.values().to_vec();
-    if v.iter().any(|x| !x.is_finite()) {
-        return Err(demos_err(
-            path,
-            format!("column `{name}` row {i} is not finite"),
-        ));
-    }
-    Ok(v)
+    lists
+        .into_iter()
+        .enumerate()
+        .map(|(i, v)| {
+            if v.len() != dim {
+                return Err(demos_err(
+                    path,
+                    format!(
+                        "column `{name}` row {i} has {} values; expected {dim}",
+                        v.len()
+                    ),
+                ));
+            }
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(demos_err(
+                    path,
+                    format!("column `{name}` row {i} is not finite"),
+                ));
+            }
+            Ok(v.to_vec())
+        })
+        .collect()
 }
 
-fn png(col: &dyn Array, i: usize, name: &str, path: &Path) -> Result<Image, LearnedError> {
-    let s = col.as_any().downcast_ref::<StructArray>().ok_or_else(|| {
-        demos_err(
+/// Each row's PNG bytes of LeRobot's image struct `name`.
+fn png_rows<'c>(
+    col: &'c Column,
+    rows: usize,
+    name: &str,
+    path: &Path,
+) -> Result<Vec<&'c [u8]>, LearnedError> {
+    let bytes = col
+        .byte_rows()
+        .map_err(|_| demos_err(path, format!("column `{name}` has no binary `bytes` field")))?;
+    if bytes.len() != rows {
+        return Err(demos_err(
             path,
-            format!("column `{name}` is not LeRobot's image struct"),
-        )
-    })?;
-    let bytes = s
-        .column_by_name("bytes")
-        .and_then(|b| b.as_any().downcast_ref::<BinaryArray>())
-        .ok_or_else(|| demos_err(path, format!("column `{name}` has no binary `bytes` field")))?;
-    let img = image::load_from_memory(bytes.value(i))
+            format!(
+                "column `{name}` has {} rows; the file has {rows}",
+                bytes.len()
+            ),
+        ));
+    }
+    bytes
+        .into_iter()
+        .enumerate()
+        .map(|(i, b)| {
+            b.ok_or_else(|| demos_err(path, format!("column `{name}` row {i} has no image")))
+        })
+        .collect()
+}
+
+fn png(bytes: &[u8], i: usize, name: &str, path: &Path) -> Result<Image, LearnedError> {
+    let img = image::load_from_memory(bytes)
         .map_err(|e| demos_err(path, format!("column `{name}` row {i}: {e}")))?
         .to_rgb8();
     Ok(Image {
@@ -167,13 +186,24 @@ struct EpisodeRef {
 /// Frames reserved before any is read: a claimed length is never trusted for allocation.
 const RESERVE_FRAMES: usize = 1024;
 
+/// Largest episode file read.
+const MAX_EPISODE_BYTES: u64 = 4 << 30;
+
 fn read_episode(ep: &EpisodeRef, image_px: usize) -> Result<DemoEpisode, LearnedError> {
+    use std::io::Read as _;
     let (file, length) = (ep.file.as_path(), ep.length);
-    let f = crate::files::open_regular(file).map_err(|e| demos_err(file, e.to_string()))?;
-    let builder =
-        ParquetRecordBatchReaderBuilder::try_new(f).map_err(|e| demos_err(file, e.to_string()))?;
-    let rows = builder.metadata().file_metadata().num_rows();
-    if u64::try_from(rows).ok() != Some(length as u64) {
+    let mut bytes = Vec::new();
+    crate::files::open_regular(file)
+        .map_err(|e| demos_err(file, e.to_string()))?
+        .take(MAX_EPISODE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| demos_err(file, e.to_string()))?;
+    if bytes.len() as u64 > MAX_EPISODE_BYTES {
+        return Err(demos_err(file, format!("over {MAX_EPISODE_BYTES} bytes")));
+    }
+    let f = File::parse(&bytes).map_err(|e| demos_err(file, e.to_string()))?;
+    let rows = f.num_rows();
+    if rows != length as u64 {
         return Err(demos_err(
             &ep.line.0,
             format!(
@@ -183,49 +213,55 @@ fn read_episode(ep: &EpisodeRef, image_px: usize) -> Result<DemoEpisode, Learned
             ),
         ));
     }
-    let reader = builder
-        .build()
-        .map_err(|e| demos_err(file, e.to_string()))?;
-    let prompt = ep.prompt.clone();
-    let mut frames = Vec::with_capacity(length.min(RESERVE_FRAMES));
-    for batch in reader {
-        let batch = batch.map_err(|e| demos_err(file, e.to_string()))?;
-        let (image, wrist) = (
-            column(&batch, "image", file)?,
-            column(&batch, "wrist_image", file)?,
-        );
-        let (state, actions) = (
-            column(&batch, "state", file)?,
-            column(&batch, "actions", file)?,
-        );
-        let aux = batch.column_by_name("privileged_objects");
-        for i in 0..batch.num_rows() {
-            let s = floats(state, i, 8, "state", file)?;
-            let a = floats(actions, i, 7, "actions", file)?;
-            let x = match aux {
-                Some(c) => floats(c.as_ref(), i, AUX_DIM, "privileged_objects", file)?,
-                None => vec![0.0; AUX_DIM],
-            };
-            let mut frame = DemoFrame {
-                agent: SmallImage::from_image(&png(image, i, "image", file)?, image_px),
-                wrist: SmallImage::from_image(&png(wrist, i, "wrist_image", file)?, image_px),
-                state: [0.0; 8],
-                action: [0.0; 7],
-                aux: [0.0; AUX_DIM],
-            };
-            frame.state.copy_from_slice(&s);
-            frame.action.copy_from_slice(&a);
-            frame.aux.copy_from_slice(&x);
-            frames.push(frame);
-        }
-    }
-    if frames.len() != length {
-        return Err(demos_err(
+    let col = |leaf: Option<usize>, name: &str| read_column(&f, leaf, name, file);
+    let image = col(f.leaf(&["image", "bytes"]), "image")?;
+    let wrist = col(f.leaf(&["wrist_image", "bytes"]), "wrist_image")?;
+    let image = png_rows(&image, length, "image", file)?;
+    let wrist = png_rows(&wrist, length, "wrist_image", file)?;
+    let state = float_rows(
+        &col(f.single_leaf("state"), "state")?,
+        length,
+        8,
+        "state",
+        file,
+    )?;
+    let actions = float_rows(
+        &col(f.single_leaf("actions"), "actions")?,
+        length,
+        7,
+        "actions",
+        file,
+    )?;
+    let aux = match f.single_leaf("privileged_objects") {
+        Some(i) => Some(float_rows(
+            &col(Some(i), "privileged_objects")?,
+            length,
+            AUX_DIM,
+            "privileged_objects",
             file,
-            format!("{} rows; meta/episodes.jsonl says {length}", frames.len()),
-        ));
+        )?),
+        None => None,
+    };
+    let mut frames = Vec::with_capacity(length.min(RESERVE_FRAMES));
+    for i in 0..length {
+        let mut frame = DemoFrame {
+            agent: SmallImage::from_image(&png(image[i], i, "image", file)?, image_px),
+            wrist: SmallImage::from_image(&png(wrist[i], i, "wrist_image", file)?, image_px),
+            state: [0.0; 8],
+            action: [0.0; 7],
+            aux: [0.0; AUX_DIM],
+        };
+        frame.state.copy_from_slice(&state[i]);
+        frame.action.copy_from_slice(&actions[i]);
+        if let Some(x) = &aux {
+            frame.aux.copy_from_slice(&x[i]);
+        }
+        frames.push(frame);
     }
-    Ok(DemoEpisode { prompt, frames })
+    Ok(DemoEpisode {
+        prompt: ep.prompt.clone(),
+        frames,
+    })
 }
 
 fn read_meta(path: &Path) -> Result<String, LearnedError> {

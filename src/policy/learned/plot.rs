@@ -17,6 +17,21 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> LearnedError {
 
 /// Draws the loss curve of `state` to `path` (PNG, 800×480).
 pub fn loss_curve(state: &TrainState, path: &Path) -> Result<(), LearnedError> {
+    let (width, height) = (800u32, 480u32);
+    let mut rgb = vec![0u8; (width * height * 3) as usize];
+    draw(
+        BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area(),
+        state,
+        path,
+    )?;
+    crate::files::write_rgb_png(path, width, height, &rgb).map_err(|e| plot_err(path, e))
+}
+
+fn draw(
+    root: DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    state: &TrainState,
+    path: &Path,
+) -> Result<(), LearnedError> {
     let text = crate::font::font_available();
     let steps = &state.step_loss;
     let per_epoch = if state.epochs_done > 0 {
@@ -38,7 +53,6 @@ pub fn loss_curve(state: &TrainState, path: &Path) -> Result<(), LearnedError> {
         .fold(0.0f64, f64::max)
         .max(1e-6)
         * 1.05;
-    let root = BitMapBackend::new(path, (800, 480)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
     let mut b = ChartBuilder::on(&root);
     b.margin(12);
