@@ -407,10 +407,7 @@ fn npz_bases() -> Vec<&'static [u8]> {
 }
 
 fn npz(bytes: &[u8]) {
-    let Ok(archive) = npyz::npz::NpzArchive::new(std::io::Cursor::new(bytes)) else {
-        return;
-    };
-    let _ = crate::dataset::npz::read_rollout_npz_from(archive, Path::new("r.npz"));
+    let _ = crate::dataset::npz::read_rollout_npz_bytes(bytes, Path::new("r.npz"));
 }
 
 fn csv_bases() -> Vec<&'static [u8]> {

@@ -9,16 +9,20 @@
 
 use std::path::{Path, PathBuf};
 
-use npyz::WriterBuilder;
 use serde::{Deserialize, Serialize};
 
 use super::{Dataset, DatasetError, Hidden, Label, RolloutData, Split};
+
+pub mod npy;
+pub mod zip;
 
 /// Largest `index.jsonl` read.
 pub const MAX_INDEX_BYTES: u64 = 64 << 20;
 /// Most values one array of a rollout file may hold (512 MiB as float32), checked against the
 /// shape in its header before anything is read.
 pub const MAX_ARRAY_VALUES: u64 = 1 << 27;
+/// Largest `.npz` file read (it is read whole): twice the largest float64 array.
+pub const MAX_NPZ_BYTES: u64 = 2 * 8 * MAX_ARRAY_VALUES;
 
 /// One line of `index.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -131,29 +135,25 @@ pub fn import_dir_counted(dir: &Path) -> Result<(Dataset, usize), DatasetError> 
 
 type RolloutArrays = (Hidden, Option<Vec<f32>>, Option<Vec<f32>>);
 
-/// Reads the arrays of one rollout file.
+/// Reads the arrays of one rollout file (at most [`MAX_NPZ_BYTES`]).
 pub fn read_rollout_npz(file: &Path) -> Result<RolloutArrays, DatasetError> {
-    let f = crate::files::open_regular(file)?;
-    let npz = npyz::npz::NpzArchive::new(std::io::BufReader::new(f)).map_err(|source| {
-        DatasetError::Io {
-            path: file.to_path_buf(),
-            source,
-        }
-    })?;
-    read_rollout_npz_from(npz, file)
+    let bytes = crate::files::read_capped(file, MAX_NPZ_BYTES)?;
+    read_rollout_npz_bytes(&bytes, file)
 }
 
-/// Reads the arrays of one rollout from an open archive; `file` is used in error messages.
-pub fn read_rollout_npz_from<R: std::io::Read + std::io::Seek>(
-    mut npz: npyz::npz::NpzArchive<R>,
-    file: &Path,
-) -> Result<RolloutArrays, DatasetError> {
+/// Reads the arrays of one rollout from the bytes of an `.npz` file; `file` is used in error
+/// messages.
+pub fn read_rollout_npz_bytes(bytes: &[u8], file: &Path) -> Result<RolloutArrays, DatasetError> {
+    let npz = zip::Archive::new(bytes).map_err(|message| DatasetError::Io {
+        path: file.to_path_buf(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidData, message),
+    })?;
     let arr_err = |field: &'static str, message: String| DatasetError::Array {
         file: file.to_path_buf(),
         field,
         message,
     };
-    let (shape, data) = read_array(&mut npz, file, "hidden")?
+    let (shape, data) = read_array(&npz, file, "hidden")?
         .ok_or_else(|| arr_err("hidden", "missing array".into()))?;
     let hidden = match shape.as_slice() {
         [t, d] => Hidden::Steps {
@@ -178,8 +178,8 @@ pub fn read_rollout_npz_from<R: std::io::Read + std::io::Seek>(
         return Err(arr_err("hidden", format!("value {i} is NaN or infinite")));
     }
     let t_n = hidden.steps();
-    let mut side = |field: &'static str, width: usize| -> Result<Option<Vec<f32>>, DatasetError> {
-        match read_array(&mut npz, file, field)? {
+    let side = |field: &'static str, width: usize| -> Result<Option<Vec<f32>>, DatasetError> {
+        match read_array(&npz, file, field)? {
             None => Ok(None),
             Some((shape, data)) => {
                 if shape != [t_n, width] {
@@ -203,8 +203,11 @@ pub fn read_rollout_npz_from<R: std::io::Read + std::io::Seek>(
 /// An array's shape and its values as f32.
 type ShapedArray = (Vec<usize>, Vec<f32>);
 
-fn read_array<R: std::io::Read + std::io::Seek>(
-    npz: &mut npyz::npz::NpzArchive<R>,
+/// The array `field` (member `<field>.npy`) of `npz`, `None` when there is no such member.
+/// The shape in its header is checked against [`MAX_ARRAY_VALUES`] before the member is
+/// decompressed, and bounds how much of it is.
+fn read_array(
+    npz: &zip::Archive<'_>,
     file: &Path,
     field: &'static str,
 ) -> Result<Option<ShapedArray>, DatasetError> {
@@ -213,67 +216,95 @@ fn read_array<R: std::io::Read + std::io::Seek>(
         field,
         message,
     };
-    let Some(npy) = npz.by_name(field).map_err(|e| err(e.to_string()))? else {
+    let name = format!("{field}.npy");
+    let Some(entry) = npz.find(&name).map_err(err)? else {
         return Ok(None);
     };
-    if npy.order() != npyz::Order::C {
+    let head = npz
+        .prefix(&entry, &name, npy::MAX_PREAMBLE_BYTES + npy::MAX_HEADER_BYTES)
+        .map_err(err)?;
+    let header = npy::parse_header(&head).map_err(err)?;
+    drop(head);
+    if header.fortran_order {
         return Err(err("Fortran-ordered arrays are not supported".into()));
     }
-    let values = npy
-        .shape()
-        .iter()
-        .try_fold(1u64, |acc, &s| acc.checked_mul(s));
-    if values.is_none_or(|n| n > MAX_ARRAY_VALUES) {
-        return Err(err(format!(
+    let too_many = || {
+        err(format!(
             "shape {:?} in the header holds more than {MAX_ARRAY_VALUES} values",
-            npy.shape()
-        )));
-    }
-    let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
-    let dtype = npy.dtype().descr();
-    let data: Vec<f32> = match dtype.trim_matches('\'') {
-        "<f4" => npy.into_vec::<f32>().map_err(|e| err(e.to_string()))?,
-        "<f8" => npy
-            .into_vec::<f64>()
-            .map_err(|e| err(e.to_string()))?
-            .into_iter()
-            .map(|v| v as f32)
-            .collect(),
-        other => return Err(err(format!("dtype {other} is not float32 or float64"))),
+            header.shape
+        ))
     };
+    if header.values().is_none_or(|n| n > MAX_ARRAY_VALUES) {
+        return Err(too_many());
+    }
+    let total = npy::total_len(&header).ok_or_else(too_many)?;
+    let bytes = npz.read(&entry, &name, total).map_err(err)?;
+    let data = npy::decode_f32(&bytes, &header).map_err(err)?;
+    let shape = header
+        .shape
+        .iter()
+        .map(|&s| usize::try_from(s))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|_| too_many())?;
     Ok(Some((shape, data)))
 }
 
-/// Writes one rollout as `.npz` (float32 arrays `hidden`, optional `ee_pos`, `actions`).
+/// Writes one rollout as `.npz` (float32 arrays `hidden`, optional `ee_pos`, `actions`; a
+/// stored zip of NPY 1.0 members, as `np.savez` writes). The file is written as
+/// `<file>.partial` and renamed when complete, so `file` is never half-written.
 pub fn write_rollout_npz(file: &Path, r: &RolloutData) -> Result<(), DatasetError> {
+    let partial = crate::record::partial_path(file);
+    let written = write_members(&partial, file, r).and_then(|()| {
+        std::fs::rename(&partial, file).map_err(|source| DatasetError::Io {
+            path: file.to_path_buf(),
+            source,
+        })
+    });
+    if written.is_err() {
+        let _ = std::fs::remove_file(&partial);
+    }
+    written
+}
+
+/// Writes the arrays of `r` to `path`; `file` (the final name) is named in array errors.
+fn write_members(path: &Path, file: &Path, r: &RolloutData) -> Result<(), DatasetError> {
     let io = |source: std::io::Error| DatasetError::Io {
-        path: file.to_path_buf(),
+        path: path.to_path_buf(),
         source,
     };
-    let mut npz = npyz::npz::NpzWriter::create(file).map_err(io)?;
     let h = &r.hidden;
-    let hshape: Vec<u64> = match h.tokens() {
-        None => vec![h.steps() as u64, h.dim() as u64],
-        Some(k) => vec![h.steps() as u64, k as u64, h.dim() as u64],
+    let hshape = match h.tokens() {
+        None => vec![h.steps(), h.dim()],
+        Some(k) => vec![h.steps(), k, h.dim()],
     };
-    let mut arrays: Vec<(&str, Vec<u64>, &[f32])> = vec![("hidden", hshape, h.data())];
+    let mut arrays: Vec<(&'static str, Vec<usize>, &[f32])> = vec![("hidden", hshape, h.data())];
     if let Some(e) = &r.ee_pos_m {
-        arrays.push(("ee_pos", vec![h.steps() as u64, 3], e));
+        arrays.push(("ee_pos", vec![h.steps(), 3], e));
     }
     if let Some(a) = &r.actions {
-        arrays.push(("actions", vec![h.steps() as u64, 7], a));
+        arrays.push(("actions", vec![h.steps(), 7], a));
     }
-    for (name, shape, data) in arrays {
-        let mut w = npz
-            .array::<f32>(name, Default::default())
-            .map_err(io)?
-            .default_dtype()
-            .shape(&shape)
-            .begin_nd()
-            .map_err(io)?;
-        w.extend(data.iter().copied()).map_err(io)?;
-        w.finish().map_err(io)?;
+    let out = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
+    let mut npz = zip::StoredWriter::new(out);
+    let zip_err = |field: &'static str, e: zip::WriteError| match e {
+        zip::WriteError::Io(source) => io(source),
+        zip::WriteError::TooLarge(message) => DatasetError::Array {
+            file: file.to_path_buf(),
+            field,
+            message,
+        },
+    };
+    for (field, shape, data) in arrays {
+        let bytes = npy::encode_f32(&shape, data).map_err(|message| DatasetError::Array {
+            file: file.to_path_buf(),
+            field,
+            message,
+        })?;
+        npz.add(&format!("{field}.npy"), &bytes)
+            .map_err(|e| zip_err(field, e))?;
     }
+    let out = npz.finish().map_err(|e| zip_err("hidden", e))?;
+    out.into_inner().map_err(|e| io(e.into_error()))?;
     Ok(())
 }
 
@@ -406,16 +437,11 @@ mod tests {
         assert!(e.contains("b.npz") && e.contains("NaN"), "{e}");
         // Missing array.
         {
-            let mut npz = npyz::npz::NpzWriter::create(dir.path().join("b.npz")).unwrap();
-            let mut w = npz
-                .array::<f32>("ee_pos", Default::default())
-                .unwrap()
-                .default_dtype()
-                .shape(&[1, 3])
-                .begin_nd()
-                .unwrap();
-            w.extend([0.0f32; 3]).unwrap();
-            w.finish().unwrap();
+            let f = std::fs::File::create(dir.path().join("b.npz")).unwrap();
+            let mut npz = zip::StoredWriter::new(f);
+            let ee = npy::encode_f32(&[1, 3], &[0.0; 3]).unwrap();
+            npz.add("ee_pos.npy", &ee).unwrap();
+            npz.finish().unwrap();
         }
         let e = import_dir(dir.path()).unwrap_err().to_string();
         assert!(
