@@ -449,4 +449,170 @@ mod tests {
             "{e}"
         );
     }
+
+    /// A zip of `members` (name, NPY bytes), deflated or stored, built with the writer's
+    /// format but compressing by hand.
+    fn npz_of(members: &[(&str, Vec<u8>)], deflate: bool) -> Vec<u8> {
+        if !deflate {
+            let mut w = zip::StoredWriter::new(Vec::new());
+            for (name, data) in members {
+                w.add(name, data).unwrap();
+            }
+            return w.finish().unwrap();
+        }
+        // Rewrite a stored archive member by member: method 8 and the compressed bytes.
+        let (mut out, mut cd) = (Vec::new(), Vec::new());
+        for (name, data) in members {
+            let packed = miniz_oxide::deflate::compress_to_vec(data, 6);
+            let mut local = Vec::new();
+            local.extend_from_slice(&0x0403_4b50u32.to_le_bytes());
+            for v in [20u16, 0, 8, 0, 0x21] {
+                local.extend_from_slice(&v.to_le_bytes());
+            }
+            for v in [crc32fast::hash(data), packed.len() as u32, data.len() as u32] {
+                local.extend_from_slice(&v.to_le_bytes());
+            }
+            local.extend_from_slice(&(name.len() as u16).to_le_bytes());
+            local.extend_from_slice(&0u16.to_le_bytes());
+            cd.extend_from_slice(&0x0201_4b50u32.to_le_bytes());
+            cd.extend_from_slice(&20u16.to_le_bytes());
+            cd.extend_from_slice(&local[4..28]);
+            cd.extend_from_slice(&[0; 12]);
+            cd.extend_from_slice(&(out.len() as u32).to_le_bytes());
+            cd.extend_from_slice(name.as_bytes());
+            out.extend_from_slice(&local);
+            out.extend_from_slice(name.as_bytes());
+            out.extend_from_slice(&packed);
+        }
+        let at = out.len() as u32;
+        out.extend_from_slice(&0x0605_4b50u32.to_le_bytes());
+        let n = members.len() as u16;
+        for v in [0u16, 0, n, n] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out.extend_from_slice(&(cd.len() as u32).to_le_bytes());
+        out.extend_from_slice(&at.to_le_bytes());
+        out.extend_from_slice(&0u16.to_le_bytes());
+        [&out[..at as usize], &cd, &out[at as usize..]].concat()
+    }
+
+    fn npy_f8(shape: &str, values: &[f64]) -> Vec<u8> {
+        npy_as("<f8", "False", shape, values)
+    }
+
+    /// An NPY file whose header says `descr`, `fortran` and `shape`, holding `values`.
+    fn npy_as(descr: &str, fortran: &str, shape: &str, values: &[f64]) -> Vec<u8> {
+        let dict =
+            format!("{{'descr': '{descr}', 'fortran_order': {fortran}, 'shape': {shape}, }}\n");
+        let mut out = b"\x93NUMPY\x01\x00".to_vec();
+        out.extend_from_slice(&(dict.len() as u16).to_le_bytes());
+        out.extend_from_slice(dict.as_bytes());
+        for v in values {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        out
+    }
+
+    #[test]
+    fn write_then_read_round_trips_steps_and_tokens() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut r = sample("r", Split::Eval, 4);
+        let file = dir.path().join("r.npz");
+        write_rollout_npz(&file, &r).unwrap();
+        assert!(!crate::record::partial_path(&file).exists());
+        let (h, ee, act) = read_rollout_npz(&file).unwrap();
+        assert_eq!((h, ee, act), (r.hidden.clone(), r.ee_pos_m.clone(), r.actions.clone()));
+        r.hidden = Hidden::Tokens {
+            steps: 3,
+            tokens: 2,
+            dim: 5,
+            data: (0..30).map(|x| (x as f32).sin()).collect(),
+        };
+        r.ee_pos_m = None;
+        write_rollout_npz(&file, &r).unwrap();
+        let (h, ee, act) = read_rollout_npz(&file).unwrap();
+        assert_eq!((h, ee, act), (r.hidden.clone(), None, r.actions.clone()));
+        // A failed write leaves neither the final file nor the partial one.
+        let missing = dir.path().join("no/such/dir/x.npz");
+        assert!(write_rollout_npz(&missing, &r).is_err());
+        assert!(!crate::record::partial_path(&missing).exists());
+    }
+
+    #[test]
+    fn stored_and_deflated_float64_archives_read() {
+        let hidden: Vec<f64> = (0..24).map(|x| x as f64 / 3.0).collect();
+        let members = [
+            ("hidden.npy", npy_f8("(2, 3, 4)", &hidden)),
+            ("ee_pos.npy", npy_f8("(2, 3)", &[0.5; 6])),
+            ("other.npy", b"not an array at all".to_vec()),
+        ];
+        for deflate in [false, true] {
+            let bytes = npz_of(&members, deflate);
+            let (h, ee, act) = read_rollout_npz_bytes(&bytes, Path::new("x.npz")).unwrap();
+            let want: Vec<f32> = hidden.iter().map(|&v| v as f32).collect();
+            assert_eq!(
+                h,
+                Hidden::Tokens {
+                    steps: 2,
+                    tokens: 3,
+                    dim: 4,
+                    data: want
+                }
+            );
+            assert_eq!((ee, act), (Some(vec![0.5; 6]), None));
+        }
+    }
+
+    #[test]
+    fn malformed_archives_name_the_file_and_array() {
+        let file = Path::new("bad.npz");
+        let err = |bytes: &[u8]| read_rollout_npz_bytes(bytes, file).unwrap_err().to_string();
+        let e = err(b"PK\x03\x04 garbage");
+        assert!(e.contains("bad.npz") && e.contains("not a zip"), "{e}");
+        let good = npz_of(&[("hidden.npy", npy_f8("(2, 2)", &[1.0; 4]))], true);
+        for cut in 0..good.len() {
+            let _ = err(&good[..cut]);
+        }
+        // The stored archive with a flipped data byte: the CRC names the member.
+        let mut bad = npz_of(&[("hidden.npy", npy_f8("(2, 2)", &[1.0; 4]))], false);
+        let last = bad.len() - 22 - 46 - 10 - 1;
+        bad[last] ^= 0x40;
+        let e = err(&bad);
+        assert!(e.contains("bad.npz") && e.contains("`hidden`") && e.contains("CRC-32"), "{e}");
+        // Fortran order, a dtype we do not read, data shorter than the shape.
+        let fortran = npy_as("<f8", "True", "(2, 2)", &[1.0; 4]);
+        let e = err(&npz_of(&[("hidden.npy", fortran)], false));
+        assert!(e.contains("Fortran-ordered"), "{e}");
+        let int = npy_as("<i8", "False", "(2, 2)", &[0.0; 4]);
+        let e = err(&npz_of(&[("hidden.npy", int)], true));
+        assert!(e.contains("`hidden`") && e.contains("\"<i8\" is not float32"), "{e}");
+        let e = err(&npz_of(&[("hidden.npy", npy_f8("(2, 3)", &[1.0; 4]))], false));
+        assert!(e.contains("`hidden`") && e.contains("needs 48"), "{e}");
+        let e = err(&npz_of(
+            &[("hidden.npy", npy_f8("(2, 2)", &[1.0; 4])), ("actions.npy", npy_f8("(2, 7)", &[]))],
+            true,
+        ));
+        assert!(e.contains("`actions`") && e.contains("needs 112"), "{e}");
+    }
+
+    #[test]
+    fn a_deflated_bomb_is_refused_from_its_header() {
+        let file = Path::new("bomb.npz");
+        // A header claiming 2^40 × 4096 values over a few bytes: refused before inflating.
+        let e = read_rollout_npz_bytes(
+            &npz_of(&[("hidden.npy", npy_f8("(1099511627776, 4096)", &[0.0]))], true),
+            file,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("bomb.npz") && e.contains("holds more than 134217728 values"), "{e}");
+        // A member of 64 MiB of zeros behind a header claiming 2 × 2 values: inflating stops
+        // at the header's size (and the directory's size must agree with it).
+        let mut npy = npy_f8("(2, 2)", &[0.0; 4]);
+        npy.resize(64 << 20, 0);
+        let bytes = npz_of(&[("hidden.npy", npy)], true);
+        assert!(bytes.len() < 1 << 20);
+        let e = read_rollout_npz_bytes(&bytes, file).unwrap_err().to_string();
+        assert!(e.contains("`hidden`") && e.contains("at most 102 accepted"), "{e}");
+    }
 }

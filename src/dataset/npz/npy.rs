@@ -395,7 +395,7 @@ mod tests {
             ("{'descr': '<f4', 'fortran_order': 0, 'shape': ()}", "unsupported value"),
             ("{'descr': '<f4', 'fortran_order': False, 'shape': (-1,)}", "expected a dimension"),
             ("{'descr': '<f4', 'fortran_order': False, 'shape': (99999999999999999999999,)}", "too large"),
-            ("{'descr': '<f4', 'fortran_order': False, 'shape': (), 'x': 1}", "unexpected key"),
+            ("{'descr': '<f4', 'fortran_order': False, 'shape': (), 'x': ''}", "unexpected key"),
             ("{'descr': '<f4', 'fortran_order': False, 'shape': ()} x", "after the dict"),
             ("{'descr': '<f4\\'', 'fortran_order': False, 'shape': ()}", "escapes"),
             ("{'descr': '<f4", "unterminated"),
