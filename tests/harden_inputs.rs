@@ -227,7 +227,6 @@ fn csv_of(dir: &Path, name: &str, points: usize) -> PathBuf {
 
 /// A `.npz` whose `hidden` header claims a shape of 2^40 × 4096 over 8 bytes of data.
 fn npz_claiming_a_huge_shape(path: &Path) {
-    use std::io::Write as _;
     let dict = "{'descr': '<f4', 'fortran_order': False, 'shape': (1099511627776, 4096), }";
     let mut header = format!("{dict}{}", " ".repeat(117 - dict.len()));
     header.push('\n');
@@ -235,12 +234,9 @@ fn npz_claiming_a_huge_shape(path: &Path) {
     npy.extend_from_slice(&(header.len() as u16).to_le_bytes());
     npy.extend_from_slice(header.as_bytes());
     npy.extend_from_slice(&[0u8; 8]);
-    let mut z = zip::ZipWriter::new(std::fs::File::create(path).unwrap());
-    let opts =
-        zip::write::FileOptions::default().compression_method(zip::CompressionMethod::Stored);
-    z.start_file("hidden.npy", opts).unwrap();
-    z.write_all(&npy).unwrap();
-    z.finish().unwrap();
+    let mut z = safecast::dataset::npz::zip::StoredWriter::new(Vec::new());
+    z.add("hidden.npy", &npy).unwrap();
+    std::fs::write(path, z.finish().unwrap()).unwrap();
 }
 
 #[test]
