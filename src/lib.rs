@@ -1,11 +1,11 @@
 //! safecast: contrast sets for VLA failure detectors.
 //!
 //! The modules are layered along the pipeline ([`LAYERS`], leaves first): shared types and the
-//! stable hash, then the building blocks (`mjcf`, `bddl`, `sim`, `render`, `dtw`, `conformal`), then the
-//! stages that compose them (`task` → `robot` → `scene` → `perturb` → `policy` → `record` → `rollout` →
-//! `dataset` → `probe` → `eval` → `detector` → `report` → `campaign`), then `monitor`, `demos`
-//! and the CLI. A module uses only modules before it; `tests/layers.rs` checks that on the
-//! sources.
+//! stable hash, then the building blocks (`parquet`, `mjcf`, `bddl`, `sim`, `render`, `dtw`,
+//! `conformal`), then the stages that compose them (`task` → `robot` → `scene` → `perturb` →
+//! `policy` → `record` → `rollout` → `dataset` → `probe` → `eval` → `detector` → `report` →
+//! `campaign`), then `monitor`, `demos` and the CLI. A module uses only modules before it;
+//! `tests/layers.rs` checks that on the sources.
 //!
 //! The pure core (`bddl`, `dtw`, `conformal`, `eval`, …) does no I/O; MuJoCo, sockets and
 //! files stay at the edges.

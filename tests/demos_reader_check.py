@@ -72,6 +72,13 @@ def main():
             fail(f"episode {e}: {len(ds)} rows, episodes.jsonl says {ep['length']}")
         if set(ds.column_names) != set(features):
             fail(f"episode {e}: columns {sorted(ds.column_names)} vs features {sorted(features)}")
+        # The vectors are plain parquet lists; the `huggingface` metadata makes them fixed-length
+        # sequences of float32, as LeRobot's features ask.
+        for key in ("state", "actions", "privileged_objects"):
+            if key in features:
+                ft, n = ds.features[key], features[key]["shape"][0]
+                if getattr(ft, "length", None) != n or str(getattr(ft, "feature", "")).find("float32") < 0:
+                    fail(f"episode {e}: {key} is {ft!r}, not a float32 sequence of length {n}")
         # datasets decodes the image columns as PIL images (Image feature from the metadata).
         first = ds[0]
         for cam in ("image", "wrist_image"):

@@ -221,7 +221,11 @@ fn read_array(
         return Ok(None);
     };
     let head = npz
-        .prefix(&entry, &name, npy::MAX_PREAMBLE_BYTES + npy::MAX_HEADER_BYTES)
+        .prefix(
+            &entry,
+            &name,
+            npy::MAX_PREAMBLE_BYTES + npy::MAX_HEADER_BYTES,
+        )
         .map_err(err)?;
     let header = npy::parse_header(&head).map_err(err)?;
     drop(head);
@@ -469,7 +473,11 @@ mod tests {
             for v in [20u16, 0, 8, 0, 0x21] {
                 local.extend_from_slice(&v.to_le_bytes());
             }
-            for v in [crc32fast::hash(data), packed.len() as u32, data.len() as u32] {
+            for v in [
+                crc32fast::hash(data),
+                packed.len() as u32,
+                data.len() as u32,
+            ] {
                 local.extend_from_slice(&v.to_le_bytes());
             }
             local.extend_from_slice(&(name.len() as u16).to_le_bytes());
@@ -521,7 +529,10 @@ mod tests {
         write_rollout_npz(&file, &r).unwrap();
         assert!(!crate::record::partial_path(&file).exists());
         let (h, ee, act) = read_rollout_npz(&file).unwrap();
-        assert_eq!((h, ee, act), (r.hidden.clone(), r.ee_pos_m.clone(), r.actions.clone()));
+        assert_eq!(
+            (h, ee, act),
+            (r.hidden.clone(), r.ee_pos_m.clone(), r.actions.clone())
+        );
         r.hidden = Hidden::Tokens {
             steps: 3,
             tokens: 2,
@@ -578,18 +589,30 @@ mod tests {
         let last = bad.len() - 22 - 46 - 10 - 1;
         bad[last] ^= 0x40;
         let e = err(&bad);
-        assert!(e.contains("bad.npz") && e.contains("`hidden`") && e.contains("CRC-32"), "{e}");
+        assert!(
+            e.contains("bad.npz") && e.contains("`hidden`") && e.contains("CRC-32"),
+            "{e}"
+        );
         // Fortran order, a dtype we do not read, data shorter than the shape.
         let fortran = npy_as("<f8", "True", "(2, 2)", &[1.0; 4]);
         let e = err(&npz_of(&[("hidden.npy", fortran)], false));
         assert!(e.contains("Fortran-ordered"), "{e}");
         let int = npy_as("<i8", "False", "(2, 2)", &[0.0; 4]);
         let e = err(&npz_of(&[("hidden.npy", int)], true));
-        assert!(e.contains("`hidden`") && e.contains("\"<i8\" is not float32"), "{e}");
-        let e = err(&npz_of(&[("hidden.npy", npy_f8("(2, 3)", &[1.0; 4]))], false));
+        assert!(
+            e.contains("`hidden`") && e.contains("\"<i8\" is not float32"),
+            "{e}"
+        );
+        let e = err(&npz_of(
+            &[("hidden.npy", npy_f8("(2, 3)", &[1.0; 4]))],
+            false,
+        ));
         assert!(e.contains("`hidden`") && e.contains("needs 48"), "{e}");
         let e = err(&npz_of(
-            &[("hidden.npy", npy_f8("(2, 2)", &[1.0; 4])), ("actions.npy", npy_f8("(2, 7)", &[]))],
+            &[
+                ("hidden.npy", npy_f8("(2, 2)", &[1.0; 4])),
+                ("actions.npy", npy_f8("(2, 7)", &[])),
+            ],
             true,
         ));
         assert!(e.contains("`actions`") && e.contains("needs 112"), "{e}");
@@ -600,19 +623,30 @@ mod tests {
         let file = Path::new("bomb.npz");
         // A header claiming 2^40 × 4096 values over a few bytes: refused before inflating.
         let e = read_rollout_npz_bytes(
-            &npz_of(&[("hidden.npy", npy_f8("(1099511627776, 4096)", &[0.0]))], true),
+            &npz_of(
+                &[("hidden.npy", npy_f8("(1099511627776, 4096)", &[0.0]))],
+                true,
+            ),
             file,
         )
         .unwrap_err()
         .to_string();
-        assert!(e.contains("bomb.npz") && e.contains("holds more than 134217728 values"), "{e}");
+        assert!(
+            e.contains("bomb.npz") && e.contains("holds more than 134217728 values"),
+            "{e}"
+        );
         // A member of 64 MiB of zeros behind a header claiming 2 × 2 values: inflating stops
         // at the header's size (and the directory's size must agree with it).
         let mut npy = npy_f8("(2, 2)", &[0.0; 4]);
         npy.resize(64 << 20, 0);
         let bytes = npz_of(&[("hidden.npy", npy)], true);
         assert!(bytes.len() < 1 << 20);
-        let e = read_rollout_npz_bytes(&bytes, file).unwrap_err().to_string();
-        assert!(e.contains("`hidden`") && e.contains("at most 102 accepted"), "{e}");
+        let e = read_rollout_npz_bytes(&bytes, file)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("`hidden`") && e.contains("at most 102 accepted"),
+            "{e}"
+        );
     }
 }

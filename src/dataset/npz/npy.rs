@@ -59,7 +59,9 @@ pub struct Header {
 impl Header {
     /// The number of values the shape holds, or `None` when the product overflows u64.
     pub fn values(&self) -> Option<u64> {
-        self.shape.iter().try_fold(1u64, |acc, &s| acc.checked_mul(s))
+        self.shape
+            .iter()
+            .try_fold(1u64, |acc, &s| acc.checked_mul(s))
     }
 }
 
@@ -229,9 +231,7 @@ impl<'a> Cursor<'a> {
             _ => return Err(format!("expected a string at {:?}", self.near())),
         };
         let body = &self.rest[quote.len_utf8()..];
-        let end = body
-            .find([quote, '\\'])
-            .ok_or("unterminated string")?;
+        let end = body.find([quote, '\\']).ok_or("unterminated string")?;
         if body[end..].starts_with('\\') {
             return Err("escapes in strings are not supported".into());
         }
@@ -355,19 +355,34 @@ mod tests {
             &[],
         ))
         .unwrap();
-        assert_eq!((h.dtype, h.fortran_order, h.shape.clone()), (Dtype::F4, false, vec![3, 4]));
+        assert_eq!(
+            (h.dtype, h.fortran_order, h.shape.clone()),
+            (Dtype::F4, false, vec![3, 4])
+        );
         assert_eq!(h.values(), Some(12));
         // Version 2 (u32 length), double quotes, another key order, no trailing comma.
         let dict = r#"{"shape": (5,), "fortran_order": True, "descr": "<f8"}"#;
         let h = parse_header(&npy(2, dict, &[])).unwrap();
-        assert_eq!((h.dtype, h.fortran_order, h.shape.clone()), (Dtype::F8, true, vec![5]));
+        assert_eq!(
+            (h.dtype, h.fortran_order, h.shape.clone()),
+            (Dtype::F8, true, vec![5])
+        );
         assert_eq!(h.data_offset, 12 + dict.len());
         // A scalar, version 3, whitespace inside the tuple.
-        let h = parse_header(&npy(3, "{ 'descr':'f4','fortran_order':False,'shape':( ) }\n", &[]))
-            .unwrap();
+        let h = parse_header(&npy(
+            3,
+            "{ 'descr':'f4','fortran_order':False,'shape':( ) }\n",
+            &[],
+        ))
+        .unwrap();
         assert!(h.shape.is_empty());
         assert_eq!(h.values(), Some(1));
-        let h = parse_header(&npy(1, "{'descr': '<f4', 'fortran_order': False, 'shape': ( 2 , 3 , ), }", &[])).unwrap();
+        let h = parse_header(&npy(
+            1,
+            "{'descr': '<f4', 'fortran_order': False, 'shape': ( 2 , 3 , ), }",
+            &[],
+        ))
+        .unwrap();
         assert_eq!(h.shape, vec![2, 3]);
     }
 
@@ -386,18 +401,54 @@ mod tests {
             assert!(e.contains(want), "{bytes:?}: {e}");
         }
         let dicts = [
-            ("{'descr': '<i8', 'fortran_order': False, 'shape': (3,), }", "\"<i8\" is not float32"),
-            ("{'descr': '>f4', 'fortran_order': False, 'shape': (3,), }", "\">f4\""),
-            ("{'descr': [('a', '<f4')], 'fortran_order': False, 'shape': (3,), }", "unsupported value"),
-            ("{'descr': '<f4', 'fortran_order': False, 'shape': (3), }", "not a tuple"),
-            ("{'descr': '<f4', 'fortran_order': False}", "'shape' is missing"),
-            ("{'descr': '<f4', 'descr': '<f4', 'fortran_order': False, 'shape': ()}", "twice"),
-            ("{'descr': '<f4', 'fortran_order': 0, 'shape': ()}", "unsupported value"),
-            ("{'descr': '<f4', 'fortran_order': False, 'shape': (-1,)}", "expected a dimension"),
-            ("{'descr': '<f4', 'fortran_order': False, 'shape': (99999999999999999999999,)}", "too large"),
-            ("{'descr': '<f4', 'fortran_order': False, 'shape': (), 'x': ''}", "unexpected key"),
-            ("{'descr': '<f4', 'fortran_order': False, 'shape': ()} x", "after the dict"),
-            ("{'descr': '<f4\\'', 'fortran_order': False, 'shape': ()}", "escapes"),
+            (
+                "{'descr': '<i8', 'fortran_order': False, 'shape': (3,), }",
+                "\"<i8\" is not float32",
+            ),
+            (
+                "{'descr': '>f4', 'fortran_order': False, 'shape': (3,), }",
+                "\">f4\"",
+            ),
+            (
+                "{'descr': [('a', '<f4')], 'fortran_order': False, 'shape': (3,), }",
+                "unsupported value",
+            ),
+            (
+                "{'descr': '<f4', 'fortran_order': False, 'shape': (3), }",
+                "not a tuple",
+            ),
+            (
+                "{'descr': '<f4', 'fortran_order': False}",
+                "'shape' is missing",
+            ),
+            (
+                "{'descr': '<f4', 'descr': '<f4', 'fortran_order': False, 'shape': ()}",
+                "twice",
+            ),
+            (
+                "{'descr': '<f4', 'fortran_order': 0, 'shape': ()}",
+                "unsupported value",
+            ),
+            (
+                "{'descr': '<f4', 'fortran_order': False, 'shape': (-1,)}",
+                "expected a dimension",
+            ),
+            (
+                "{'descr': '<f4', 'fortran_order': False, 'shape': (99999999999999999999999,)}",
+                "too large",
+            ),
+            (
+                "{'descr': '<f4', 'fortran_order': False, 'shape': (), 'x': ''}",
+                "unexpected key",
+            ),
+            (
+                "{'descr': '<f4', 'fortran_order': False, 'shape': ()} x",
+                "after the dict",
+            ),
+            (
+                "{'descr': '<f4\\'', 'fortran_order': False, 'shape': ()}",
+                "escapes",
+            ),
             ("{'descr': '<f4", "unterminated"),
             ("garbage", "expected `{`"),
             ("{'descr' '<f4'}", "expected `:`"),
@@ -433,7 +484,11 @@ mod tests {
     #[test]
     fn data_must_match_the_shape_exactly() {
         let dict = "{'descr': '<f8', 'fortran_order': False, 'shape': (2,), }";
-        let good = npy(1, dict, &[1.5f64.to_le_bytes(), (-2.0f64).to_le_bytes()].concat());
+        let good = npy(
+            1,
+            dict,
+            &[1.5f64.to_le_bytes(), (-2.0f64).to_le_bytes()].concat(),
+        );
         let h = parse_header(&good).unwrap();
         assert_eq!(decode_f32(&good, &h).unwrap(), vec![1.5, -2.0]);
         for cut in [1, 8] {
@@ -443,7 +498,11 @@ mod tests {
         let mut long = good.clone();
         long.push(0);
         assert!(decode_f32(&long, &h).unwrap_err().contains("17 bytes"));
-        let huge = npy(1, "{'descr': '<f8', 'fortran_order': False, 'shape': (4294967296, 4294967296), }", &[]);
+        let huge = npy(
+            1,
+            "{'descr': '<f8', 'fortran_order': False, 'shape': (4294967296, 4294967296), }",
+            &[],
+        );
         let h = parse_header(&huge).unwrap();
         assert_eq!((h.values(), total_len(&h)), (None, None));
         assert!(decode_f32(&huge, &h).unwrap_err().contains("overflows"));

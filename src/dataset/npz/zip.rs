@@ -488,7 +488,10 @@ mod tests {
             (true, true, &[0u8; 65535][..]),
         ] {
             let bytes = hand_built(
-                &[member("a.npy", b"first", deflate), member("hidden.npy", &data, deflate)],
+                &[
+                    member("a.npy", b"first", deflate),
+                    member("hidden.npy", &data, deflate),
+                ],
                 zip64,
                 comment,
             );
@@ -498,7 +501,11 @@ mod tests {
             let a = Archive::new(&bytes).unwrap();
             assert_eq!(a.find("ee_pos.npy").unwrap(), None, "{tag}");
             let e = a.find("hidden.npy").unwrap().unwrap();
-            assert_eq!(&a.prefix(&e, "hidden.npy", 7).unwrap()[..], &data[..7], "{tag}");
+            assert_eq!(
+                &a.prefix(&e, "hidden.npy", 7).unwrap()[..],
+                &data[..7],
+                "{tag}"
+            );
         }
     }
 
@@ -526,7 +533,11 @@ mod tests {
         // A flipped data byte fails the CRC, stored or deflated.
         let mut bad = good.clone();
         bad[100] ^= 1;
-        assert!(whole(&bad, "hidden.npy").unwrap_err().contains("CRC-32 mismatch in hidden.npy"));
+        assert!(
+            whole(&bad, "hidden.npy")
+                .unwrap_err()
+                .contains("CRC-32 mismatch in hidden.npy")
+        );
         let mut m = member("hidden.npy", &data, true);
         m.crc ^= 1;
         let e = whole(&hand_built(&[m], false, b""), "hidden.npy").unwrap_err();
@@ -543,7 +554,11 @@ mod tests {
         // A local header that names another member.
         let mut bad = good.clone();
         bad[30] = b'H';
-        assert!(whole(&bad, "hidden.npy").unwrap_err().contains("does not name"));
+        assert!(
+            whole(&bad, "hidden.npy")
+                .unwrap_err()
+                .contains("does not name")
+        );
     }
 
     #[test]
@@ -556,7 +571,10 @@ mod tests {
         let a = Archive::new(&bytes).unwrap();
         let e = a.find("hidden.npy").unwrap().unwrap();
         let err = a.read(&e, "hidden.npy", 1 << 20).unwrap_err();
-        assert!(err.contains("16777216 bytes decompressed; at most 1048576"), "{err}");
+        assert!(
+            err.contains("16777216 bytes decompressed; at most 1048576"),
+            "{err}"
+        );
         // The entry claims 1 KiB: decompressing stops there.
         let mut m = member("hidden.npy", &zeros, true);
         m.size = 1024;
@@ -574,7 +592,10 @@ mod tests {
         let cd = bytes.len() - EOCD_LEN - CENTRAL_LEN - "hidden.npy".len();
         bytes[cd + 20..cd + 24].copy_from_slice(&u32::MAX.to_le_bytes());
         let err = whole(&bytes, "hidden.npy").unwrap_err();
-        assert!(err.contains("ZIP64 extra field") || err.contains("extra field"), "{err}");
+        assert!(
+            err.contains("ZIP64 extra field") || err.contains("extra field"),
+            "{err}"
+        );
         bytes[cd + 20..cd + 24].copy_from_slice(&1_000_000u32.to_le_bytes());
         let err = whole(&bytes, "hidden.npy").unwrap_err();
         assert!(err.contains("runs past the end"), "{err}");
