@@ -11,6 +11,7 @@
 //! Malformed input is a [`ParquetError`], never a panic, and no allocation is sized by a
 //! number in the file before that number is checked against the bytes or a limit.
 
+pub mod arrow;
 pub mod levels;
 pub mod read;
 pub mod thrift;

@@ -18,13 +18,14 @@ import numpy as np
 
 
 def cases():
-    # (name, saver, dtype, hidden shape, with ee_pos and actions)
-    yield "stored_f32_steps", np.savez, np.float32, (5, 6), True
+    # (name, saver, dtype, hidden shape, with ee_pos and actions); one D, so that the files
+    # also import as one dataset.
+    yield "stored_f32_steps", np.savez, np.float32, (5, 4), True
     yield "deflated_f32_steps", np.savez_compressed, np.float32, (9, 4), False
-    yield "stored_f64_tokens", np.savez, np.float64, (3, 2, 5), True
-    yield "deflated_f64_tokens", np.savez_compressed, np.float64, (4, 3, 2), True
+    yield "stored_f64_tokens", np.savez, np.float64, (3, 2, 4), True
+    yield "deflated_f64_tokens", np.savez_compressed, np.float64, (4, 3, 4), True
     # Long enough that deflate emits several blocks.
-    yield "deflated_f32_long", np.savez_compressed, np.float32, (300, 64), True
+    yield "deflated_f32_long", np.savez_compressed, np.float32, (3000, 4), True
 
 
 def write(out):

@@ -141,8 +141,14 @@ fn pyarrow_reads_the_episodes_safecast_writes() {
     write_episode(&path, &rows, place).unwrap();
     let got: Value = serde_json::from_str(&run(&py, &["read".as_ref(), path.as_os_str()])).unwrap();
     assert_eq!(got["rows"], 130);
-    assert_eq!(got["types"]["state"], "list<element: float>");
-    assert_eq!(got["types"]["index"], "int64");
+    // The `ARROW:schema` metadata gives back the types `datasets` writes: parquet alone would
+    // read the vectors as `list<element: float>`.
+    let types = &got["types"];
+    assert_eq!(types["state"], "fixed_size_list<element: float>[8]");
+    assert_eq!(types["actions"], "fixed_size_list<element: float>[7]");
+    assert_eq!(types["image"], "struct<bytes: binary, path: string>");
+    assert_eq!(types["timestamp"], "float");
+    assert_eq!(types["index"], "int64");
     let v = &got["values"];
     assert_eq!(
         floats(&v["state"]),

@@ -1,13 +1,15 @@
 //! One episode as a LeRobot parquet file (written by [`crate::parquet`]): the image columns are
 //! `struct<bytes: binary, path: string>` as `datasets.Image` stores them, the vectors lists of
-//! float32 (`datasets.Sequence(length=n)`), the indices int64, and the `huggingface` features
-//! metadata that `datasets` reads the types from.
+//! float32 (`datasets.Sequence(length=n)`), the indices int64; the metadata carries the Arrow
+//! schema (`ARROW:schema`, which makes the vectors fixed-size lists again) and the
+//! `huggingface` features that `datasets` reads the types from.
 //!
 //! Files are written to `<name>.partial` and renamed when complete, so an interrupted run
 //! never leaves a half-written episode under its final name.
 
 use std::path::{Path, PathBuf};
 
+use crate::parquet::arrow::{ArrowField, ArrowType};
 use crate::parquet::write::{ColumnData, RowGroup};
 use crate::parquet::{Annotation, Node, Physical, Repetition, Values};
 
@@ -141,8 +143,49 @@ pub fn episode_bytes(rows: &[EncodedRow], place: EpisodePlace) -> Result<Vec<u8>
         .is_some_and(|r| r.vectors.len() == VECTOR_FEATURES.len());
     let groups = row_groups(rows, place)?;
     let meta = lerobot::hf_features_metadata(privileged).to_string();
-    crate::parquet::write::write_file(&schema(privileged), &groups, &[("huggingface", &meta)])
-        .map_err(|e| e.to_string())
+    let arrow = crate::parquet::arrow::schema_metadata(
+        &arrow_schema(privileged),
+        &[("huggingface", &meta)],
+    );
+    crate::parquet::write::write_file(
+        &schema(privileged),
+        &groups,
+        &[("ARROW:schema", &arrow), ("huggingface", &meta)],
+    )
+    .map_err(|e| e.to_string())
+}
+
+/// The Arrow types of [`schema`]'s columns, as pyarrow gives them when `datasets` writes the
+/// same features: the vectors are `fixed_size_list<element: float>[n]`, which parquet alone
+/// cannot say.
+pub fn arrow_schema(privileged: bool) -> Vec<ArrowField> {
+    let mut fields = Vec::new();
+    for name in IMAGE_FEATURES {
+        fields.push(ArrowField::new(
+            name,
+            ArrowType::Struct(vec![
+                ArrowField::new("bytes", ArrowType::Binary),
+                ArrowField::new("path", ArrowType::Utf8),
+            ]),
+        ));
+    }
+    for &(name, dim) in lerobot::vector_features(privileged) {
+        let item = ArrowField::new("item", ArrowType::Float32);
+        let n = i32::try_from(dim).unwrap_or(i32::MAX);
+        fields.push(ArrowField::new(
+            name,
+            ArrowType::FixedSizeList(Box::new(item), n),
+        ));
+    }
+    for (name, dtype) in INDEX_FEATURES {
+        let t = if dtype == "float32" {
+            ArrowType::Float32
+        } else {
+            ArrowType::Int64
+        };
+        fields.push(ArrowField::new(name, t));
+    }
+    fields
 }
 
 /// Writes an episode to `path` (via `path.partial`, then a rename). Returns the bytes written.

@@ -51,6 +51,28 @@ fn sample() -> Vec<u8> {
     write_file(&fields, &[group(0, 3), group(3, 2)], &[("k", "v")]).unwrap()
 }
 
+/// Reads `n` values of `leaf` from the column chunk `chunk` into `values`: the values and the
+/// definition and repetition levels.
+fn read_chunk(
+    leaf: &Leaf,
+    codec: i64,
+    chunk: &[u8],
+    n: usize,
+    mut values: Values,
+) -> Result<(Values, Vec<u16>, Vec<u16>), ParquetError> {
+    let (mut def, mut rep) = (Vec::new(), Vec::new());
+    ChunkReader {
+        leaf,
+        codec,
+        dict: None,
+        values: &mut values,
+        def: &mut def,
+        rep: &mut rep,
+    }
+    .read(chunk, n)?;
+    Ok((values, def, rep))
+}
+
 #[test]
 fn written_files_read_back_row_for_row() {
     let bytes = sample();
@@ -118,17 +140,14 @@ fn dictionary_pages_v2_pages_and_snappy_decode() {
     }));
     chunk.extend_from_slice(&def);
     chunk.extend_from_slice(&idx);
-    let mut values = Values::Int32(Vec::new());
-    let (mut d, mut r) = (Vec::new(), Vec::new());
-    let mut reader = ChunkReader {
+    let (values, d, _) = read_chunk(
         leaf,
-        codec: code::UNCOMPRESSED,
-        dict: None,
-        values: &mut values,
-        def: &mut d,
-        rep: &mut r,
-    };
-    reader.read(&chunk, 4).unwrap();
+        code::UNCOMPRESSED,
+        &chunk,
+        4,
+        Values::Int32(Vec::new()),
+    )
+    .unwrap();
     assert_eq!(values, Values::Int32(vec![9, 7, 9]));
     assert_eq!(d, vec![1, 0, 1, 1]);
 
@@ -147,30 +166,13 @@ fn dictionary_pages_v2_pages_and_snappy_decode() {
     h.end();
     let mut chunk = h.finish();
     chunk.extend_from_slice(&packed);
-    let mut values = Values::Int32(Vec::new());
-    let (mut d, mut r) = (Vec::new(), Vec::new());
-    let mut reader = ChunkReader {
-        leaf,
-        codec: code::SNAPPY,
-        dict: None,
-        values: &mut values,
-        def: &mut d,
-        rep: &mut r,
-    };
-    reader.read(&chunk, 4).unwrap();
+    let (values, _, _) =
+        read_chunk(leaf, code::SNAPPY, &chunk, 4, Values::Int32(Vec::new())).unwrap();
     assert_eq!(values, Values::Int32(vec![3, 4, 5]));
     // The same page with another codec is refused by name.
-    let mut values = Values::Int32(Vec::new());
-    let (mut d, mut r) = (Vec::new(), Vec::new());
-    let mut reader = ChunkReader {
-        leaf,
-        codec: 4,
-        dict: None,
-        values: &mut values,
-        def: &mut d,
-        rep: &mut r,
-    };
-    let e = reader.read(&chunk, 4).unwrap_err().to_string();
+    let e = read_chunk(leaf, 4, &chunk, 4, Values::Int32(Vec::new()))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("BROTLI"), "{e}");
 }
 
@@ -213,16 +215,14 @@ fn a_page_claiming_more_values_than_allowed_is_refused() {
     h.i32(1, i32::MAX);
     h.end();
     let chunk = h.finish();
-    let mut values = Values::Int64(Vec::new());
-    let (mut d, mut r) = (Vec::new(), Vec::new());
-    let mut reader = ChunkReader {
+    let e = read_chunk(
         leaf,
-        codec: code::UNCOMPRESSED,
-        dict: None,
-        values: &mut values,
-        def: &mut d,
-        rep: &mut r,
-    };
-    let e = reader.read(&chunk, 10).unwrap_err().to_string();
+        code::UNCOMPRESSED,
+        &chunk,
+        10,
+        Values::Int64(Vec::new()),
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("values in one page"), "{e}");
 }
