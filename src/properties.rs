@@ -1,7 +1,8 @@
 //! Property tests of every reader of user input (issue 14): the BDDL parser, perturbation,
-//! campaign and policy TOML, the msgpack-numpy decoder, the MCAP reader, NPZ import and the
-//! DTW CSV reader; and (issue 28, [`claims`]) the readers of files that claim sizes: the
-//! dataset manifest, LeRobot's `meta/` and `detector.json`. Inputs are arbitrary bytes and structured mutations of the shipped files;
+//! campaign and policy TOML, the msgpack-numpy decoder, the MCAP reader, NPZ import, the
+//! parquet reader and the DTW CSV reader; and (issue 28, [`claims`]) the readers of files that
+//! claim sizes: the dataset manifest, LeRobot's `meta/` and `detector.json`. Inputs are
+//! arbitrary bytes and structured mutations of the shipped files;
 //! the property is that each returns a `Result`, never panics, and allocates at most
 //! [`MEMORY_BOUND`] plus a small multiple of the input on the way.
 //!
@@ -410,6 +411,49 @@ fn npz(bytes: &[u8]) {
     let _ = crate::dataset::npz::read_rollout_npz_bytes(bytes, Path::new("r.npz"));
 }
 
+fn parquet_bases() -> Vec<&'static [u8]> {
+    use crate::demos::parquet::{EncodedRow, EpisodePlace, encode_png, episode_bytes};
+    let png = encode_png(&crate::policy::Image::black(2, 2)).unwrap();
+    let place = EpisodePlace {
+        episode_index: 0,
+        first_index: 0,
+        task_index: 0,
+    };
+    [false, true]
+        .into_iter()
+        .map(|privileged| {
+            let widths = crate::demos::lerobot::vector_features(privileged);
+            let rows: Vec<EncodedRow> = (0..3)
+                .map(|r| EncodedRow {
+                    png: [png.clone(), png.clone()],
+                    vectors: widths
+                        .iter()
+                        .map(|&(_, n)| (0..n).map(|k| (r * n + k) as f32).collect())
+                        .collect(),
+                })
+                .collect();
+            leak(episode_bytes(&rows, place).unwrap())
+        })
+        .collect()
+}
+
+/// Every column of the file, read into rows as the LeRobot reader reads them.
+fn parquet(bytes: &[u8]) {
+    let Ok(f) = crate::parquet::read::File::parse(bytes) else {
+        return;
+    };
+    let _ = f.key_value();
+    for i in 0..f.leaves().len() {
+        if let Ok(c) = f.column(i) {
+            let _ = c.scalar_rows();
+            let _ = c.list_rows();
+            let _ = c.float_lists();
+            let _ = c.byte_rows();
+            let _ = c.int_rows();
+        }
+    }
+}
+
 fn csv_bases() -> Vec<&'static [u8]> {
     vec![b"# x,y,z\n0,0,0\n0.01,0.02,0.9\n0.02,0.05,0.95\n-0.1,0.2,1.0\n0.3,-0.4,1.1\n"]
 }
@@ -449,6 +493,7 @@ targets! {
     msgpack_numpy_never_panics, msgpack_numpy_long, msgpack_bases, msgpack, 0;
     mcap_reader_never_panics, mcap_reader_long, mcap_bases, mcap, MCAP_STRING_RESERVE;
     npz_import_never_panics, npz_import_long, npz_bases, npz, 0;
+    parquet_reader_never_panics, parquet_reader_long, parquet_bases, parquet, 0;
     dtw_csv_never_panics, dtw_csv_long, csv_bases, csv, 0;
 }
 
