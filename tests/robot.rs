@@ -61,7 +61,8 @@ fn the_urdf_panda_and_a_ur5_run_the_expert_and_the_learned_policy() {
     }
     // The learned policy was trained on the MJCF Panda: whatever it scores, the episode
     // runs to a label of its own, and the record names the robot.
-    let dir = tempfile_dir("learned-ur5");
+    let tmp = tempfile_dir("learned-ur5");
+    let dir = tmp.path().to_path_buf();
     let eps = rollout(&ur5, "learned", &["--out", dir.to_str().unwrap()]);
     let label = eps[0]["label"].as_str().unwrap().to_string();
     assert!(label == "success" || label == "failure", "{}", eps[0]);
@@ -78,7 +79,8 @@ fn demos_with_a_ur5_write_a_lerobot_dataset_with_its_robot_type() {
     let Some(ur5) = robot_file("ur5") else {
         return;
     };
-    let dir = tempfile_dir("demos-ur5");
+    let tmp = tempfile_dir("demos-ur5");
+    let dir = tmp.path().to_path_buf();
     let out = safecast()
         .args([
             "demos",
@@ -106,11 +108,12 @@ fn demos_with_a_ur5_write_a_lerobot_dataset_with_its_robot_type() {
     assert!(!common::files_with_ext(&dir, "parquet").is_empty());
 }
 
-fn tempfile_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("safecast-robot-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh directory named after `name`, removed when the guard drops.
+fn tempfile_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("safecast-robot-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 /// A three-joint toy arm with box links, and a robot TOML naming it.
@@ -156,7 +159,8 @@ fn render_error(toml: &Path) -> String {
 
 #[test]
 fn bad_urdfs_and_robot_files_fail_naming_the_file_and_the_element() {
-    let dir = tempfile_dir("bad");
+    let tmp = tempfile_dir("bad");
+    let dir = tmp.path().to_path_buf();
     let home = "ee_link = \"l3\"\nhome_qpos = [0.0, 0.5, 0.5]\n";
     let cases: [(&str, &str, &str, &[&str]); 6] = [
         (
@@ -235,11 +239,12 @@ fn the_urdf_panda_starts_with_the_tool_where_the_mjcf_panda_does() {
             "rollout", "--task", "0", "--init", "0", "--policy", "scripted",
         ])
         .args(["--no-images", "--max-steps", "1", "--json", "-q", "--out"]);
-        let dir = tempfile_dir(if robot.is_some() {
+        let tmp = tempfile_dir(if robot.is_some() {
             "state-urdf"
         } else {
             "state-mjcf"
         });
+        let dir = tmp.path().to_path_buf();
         cmd.arg(&dir);
         if let Some(r) = robot {
             cmd.arg("--robot").arg(r);
@@ -260,7 +265,8 @@ fn the_urdf_panda_starts_with_the_tool_where_the_mjcf_panda_does() {
 fn an_expert_waypoint_out_of_the_arms_reach_ends_the_episode_as_out_of_reach() {
     // The toy arm is 0.3 m of three pitch joints on the table edge: it can bring the hand
     // neither to the bowl nor pointing down, so the expert's first plan is refused.
-    let dir = tempfile_dir("reach");
+    let tmp = tempfile_dir("reach");
+    let dir = tmp.path().to_path_buf();
     let toml = toy(&dir, "", "ee_link = \"l3\"\nhome_qpos = [0.0, 0.5, 0.5]\n");
     let out = safecast()
         .args([
@@ -284,7 +290,8 @@ fn a_campaign_runs_with_a_robot_table_and_its_resume_refuses_another_robot() {
     let Some(_) = robot_file("ur5") else {
         return;
     };
-    let dir = tempfile_dir("campaign");
+    let tmp = tempfile_dir("campaign");
+    let dir = tmp.path().to_path_buf();
     let data = repo().join("target/robot-data");
     let base = "policy = \"learned\"\ntasks = \"0\"\nseeds = 1\nimage_size = 64\n\
                 [source]\ntrain_inits = \"0\"\ncal_inits = \"10\"\n\

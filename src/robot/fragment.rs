@@ -584,18 +584,21 @@ pub fn write(tree: &Tree<'_>, chain: &ArmChain, cfg: &RobotConfig) -> Result<Rob
 mod tests {
     use super::*;
 
-    /// Writes `urdf` (and empty mesh files named in `files`) into a fresh directory.
-    fn setup(name: &str, urdf: &str, files: &[&str]) -> PathBuf {
-        let dir =
-            std::env::temp_dir().join(format!("safecast-fragment-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
+    /// Writes `urdf` (and empty mesh files named in `files`) into a fresh directory, which is
+    /// removed when the returned guard drops.
+    fn setup(name: &str, urdf: &str, files: &[&str]) -> (tempfile::TempDir, PathBuf) {
+        let tmp = tempfile::Builder::new()
+            .prefix(&format!("safecast-fragment-{name}-"))
+            .tempdir()
+            .unwrap();
+        let dir = tmp.path();
         std::fs::create_dir_all(dir.join("meshes")).unwrap();
         for f in files {
             std::fs::write(dir.join("meshes").join(f), b"solid x\nendsolid x\n").unwrap();
         }
         let path = dir.join("arm.urdf");
         std::fs::write(&path, urdf).unwrap();
-        path
+        (tmp, path)
     }
 
     fn arm(link1: &str) -> String {
@@ -622,7 +625,7 @@ mod tests {
 
     #[test]
     fn links_joints_inertials_and_actuators_are_written() {
-        let path = setup(
+        let (_tmp, path) = setup(
             "ok",
             &arm(
                 "<collision><geometry><box size=\"0.1 0.2 0.3\"/></geometry></collision>\
@@ -653,7 +656,7 @@ mod tests {
 
     #[test]
     fn a_dae_visual_falls_back_to_the_collision_geometry_with_a_warning() {
-        let path = setup(
+        let (_tmp, path) = setup(
             "dae",
             &arm(
                 "<collision><geometry><mesh filename=\"meshes/l1.stl\"/></geometry></collision>\
@@ -673,7 +676,7 @@ mod tests {
 
     #[test]
     fn a_dae_collision_mesh_and_a_missing_mesh_are_errors_naming_the_link() {
-        let path = setup(
+        let (_tmp, path) = setup(
             "daecol",
             &arm("<collision><geometry><mesh filename=\"meshes/l1.dae\"/></geometry></collision>"),
             &["l1.dae"],
@@ -683,7 +686,7 @@ mod tests {
             e.contains("arm.urdf: link `l1` collision 0: mesh format not supported"),
             "{e}"
         );
-        let path = setup(
+        let (_tmp, path) = setup(
             "missing",
             &arm(
                 "<collision><geometry><mesh filename=\"meshes/gone.stl\"/></geometry></collision>",
@@ -695,7 +698,7 @@ mod tests {
             e.contains("arm.urdf: link `l1`: mesh `meshes/gone.stl` not found"),
             "{e}"
         );
-        let path = setup(
+        let (_tmp, path) = setup(
             "package",
             &arm(
                 "<collision><geometry><mesh filename=\"package://p/m.stl\"/></geometry></collision>",
