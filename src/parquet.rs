@@ -67,6 +67,42 @@ impl ParquetError {
     }
 }
 
+/// Why a ULEB128 varint could not be read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum VarintError {
+    /// The bytes ended inside it.
+    Truncated,
+    /// It runs past ten bytes or its value past 64 bits.
+    TooLong,
+}
+
+/// Reads the ULEB128 varint at `*pos` of `buf` (thrift's compact integers and the RLE run
+/// headers both use it) and moves `*pos` past it.
+pub(crate) fn read_varint(buf: &[u8], pos: &mut usize) -> Result<u64, VarintError> {
+    let mut out = 0u64;
+    for shift in (0..70).step_by(7) {
+        let b = *buf.get(*pos).ok_or(VarintError::Truncated)?;
+        *pos += 1;
+        if shift == 63 && b > 1 {
+            break;
+        }
+        out |= u64::from(b & 0x7f) << shift;
+        if b & 0x80 == 0 {
+            return Ok(out);
+        }
+    }
+    Err(VarintError::TooLong)
+}
+
+/// Appends `v` to `out` as a ULEB128 varint.
+pub(crate) fn write_varint(out: &mut Vec<u8>, mut v: u64) {
+    while v >= 0x80 {
+        out.push((v as u8) | 0x80);
+        v >>= 7;
+    }
+    out.push(v as u8);
+}
+
 /// A physical (storage) type.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Physical {
@@ -345,6 +381,26 @@ impl Values {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn varints_round_trip_and_bad_ones_are_named() {
+        for v in [0, 1, 127, 128, 300, u64::from(u32::MAX), u64::MAX] {
+            let mut buf = Vec::new();
+            write_varint(&mut buf, v);
+            let mut pos = 0;
+            assert_eq!(read_varint(&buf, &mut pos), Ok(v));
+            assert_eq!(pos, buf.len());
+        }
+        assert_eq!(
+            read_varint(&[0x80, 0x80], &mut 0),
+            Err(VarintError::Truncated)
+        );
+        // u64::MAX is nine 0xff and a final 0x01; a final 0x02 would overflow.
+        let mut over = vec![0xff; 9];
+        over.push(0x02);
+        assert_eq!(read_varint(&over, &mut 0), Err(VarintError::TooLong));
+        assert_eq!(read_varint(&[0x80; 11], &mut 0), Err(VarintError::TooLong));
+    }
 
     #[test]
     fn levels_follow_the_schema() {

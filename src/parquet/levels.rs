@@ -1,26 +1,11 @@
 //! Parquet's RLE / bit-packed hybrid encoding, used for repetition and definition levels and
 //! for dictionary indices.
 
-use super::ParquetError;
+use super::{ParquetError, VarintError, read_varint, write_varint};
 
 /// Bits needed to store values up to `max`.
 pub fn bit_width(max: u32) -> u8 {
     (32 - max.leading_zeros()) as u8
-}
-
-fn varint(buf: &[u8], pos: &mut usize) -> Result<u64, ParquetError> {
-    let mut out = 0u64;
-    for shift in (0..64).step_by(7) {
-        let b = *buf
-            .get(*pos)
-            .ok_or_else(|| ParquetError::page("RLE run header ends early"))?;
-        *pos += 1;
-        out |= u64::from(b & 0x7f) << shift;
-        if b & 0x80 == 0 {
-            return Ok(out);
-        }
-    }
-    Err(ParquetError::page("RLE run header too long"))
 }
 
 /// Decodes `n` values of `width` bits (at most 32) from `buf`.
@@ -32,7 +17,10 @@ pub fn decode(buf: &[u8], width: u8, n: usize) -> Result<Vec<u32>, ParquetError>
     let mut pos = 0;
     let value_bytes = usize::from(width).div_ceil(8);
     while out.len() < n {
-        let header = varint(buf, &mut pos)?;
+        let header = read_varint(buf, &mut pos).map_err(|e| match e {
+            VarintError::Truncated => ParquetError::page("RLE run header ends early"),
+            VarintError::TooLong => ParquetError::page("RLE run header too long"),
+        })?;
         if header & 1 == 0 {
             // An RLE run: a count, then one value in `value_bytes` little-endian bytes.
             let count = usize::try_from(header >> 1).unwrap_or(usize::MAX);
@@ -94,12 +82,7 @@ pub fn encode(values: &[u16], width: u8) -> Vec<u8> {
     while i < values.len() {
         let v = values[i];
         let run = values[i..].iter().take_while(|&&x| x == v).count();
-        let mut header = (run as u64) << 1;
-        while header >= 0x80 {
-            out.push((header as u8) | 0x80);
-            header >>= 7;
-        }
-        out.push(header as u8);
+        write_varint(&mut out, (run as u64) << 1);
         out.extend_from_slice(&u32::from(v).to_le_bytes()[..value_bytes]);
         i += run;
     }

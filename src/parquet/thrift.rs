@@ -2,7 +2,7 @@
 //! decoder into a tree of [`Value`]s (every field kept by id, unknown ones included, so readers
 //! pick what they need), and an encoder that writes fields as it is told.
 
-use super::ParquetError;
+use super::{ParquetError, VarintError, read_varint, write_varint};
 
 /// Compact-protocol type codes.
 mod code {
@@ -129,21 +129,12 @@ impl<'a> Decoder<'a> {
     }
 
     fn varint(&mut self) -> Result<u64, ParquetError> {
-        let mut out = 0u64;
-        for shift in (0..70).step_by(7) {
-            let b = self.byte()?;
-            if shift == 63 && b > 1 {
-                break;
+        read_varint(self.buf, &mut self.pos).map_err(|e| match e {
+            VarintError::Truncated => self.eof(),
+            VarintError::TooLong => {
+                ParquetError::meta(format!("thrift varint too long (at byte {})", self.pos))
             }
-            out |= u64::from(b & 0x7f) << shift;
-            if b & 0x80 == 0 {
-                return Ok(out);
-            }
-        }
-        Err(ParquetError::meta(format!(
-            "thrift varint too long (at byte {})",
-            self.pos
-        )))
+        })
     }
 
     fn zigzag(&mut self) -> Result<i64, ParquetError> {
@@ -290,12 +281,8 @@ impl Encoder {
         self.buf
     }
 
-    fn varint(&mut self, mut v: u64) {
-        while v >= 0x80 {
-            self.buf.push((v as u8) | 0x80);
-            v >>= 7;
-        }
-        self.buf.push(v as u8);
+    fn varint(&mut self, v: u64) {
+        write_varint(&mut self.buf, v);
     }
 
     fn zigzag(&mut self, v: i64) {
