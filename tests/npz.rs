@@ -4,8 +4,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
 use common::{assert_ok, python_with, safecast};
 use safecast::dataset::npz::{read_rollout_npz, write_rollout_npz};
@@ -13,14 +12,7 @@ use safecast::dataset::{Hidden, Label, RolloutData, Split};
 use serde_json::Value;
 
 fn run(py: &Path, args: &[&std::ffi::OsStr]) -> String {
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/npz_peer.py");
-    let out = Command::new(py).arg(script).args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "npz_peer.py failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
+    common::run_py_script(py, "npz_peer.py", args)
 }
 
 fn f32s(v: &Value) -> Vec<f32> {

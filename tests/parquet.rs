@@ -4,25 +4,14 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 
 use common::python_with;
 use safecast::parquet::read::File;
 use serde_json::Value;
 
-fn script() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/parquet_peer.py")
-}
-
 fn run(py: &Path, args: &[&std::ffi::OsStr]) -> String {
-    let out = Command::new(py).arg(script()).args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "parquet_peer.py failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout).unwrap()
+    common::run_py_script(py, "parquet_peer.py", args)
 }
 
 fn hex(b: &[u8]) -> String {

@@ -160,6 +160,21 @@ pub fn python_with(modules: &[&str]) -> Option<PathBuf> {
     }
 }
 
+/// Runs `tests/<script>` with the venv's Python `py` and `args`; its stdout, or a panic with
+/// its stderr when it fails.
+pub fn run_py_script(py: &Path, script: &str, args: &[&std::ffi::OsStr]) -> String {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests")
+        .join(script);
+    let out = Command::new(py).arg(path).args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{script} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
 /// A private CA (`ca.pem`) and a server certificate it signed for localhost / 127.0.0.1
 /// (`cert.pem`, `key.pem`), made with `openssl` (`.ci/setup` installs it when missing).
 pub fn private_ca(dir: &Path) -> Option<(PathBuf, PathBuf)> {

@@ -190,17 +190,9 @@ const RESERVE_FRAMES: usize = 1024;
 const MAX_EPISODE_BYTES: u64 = 4 << 30;
 
 fn read_episode(ep: &EpisodeRef, image_px: usize) -> Result<DemoEpisode, LearnedError> {
-    use std::io::Read as _;
     let (file, length) = (ep.file.as_path(), ep.length);
-    let mut bytes = Vec::new();
-    crate::files::open_regular(file)
-        .map_err(|e| demos_err(file, e.to_string()))?
-        .take(MAX_EPISODE_BYTES + 1)
-        .read_to_end(&mut bytes)
+    let bytes = crate::files::read_capped(file, MAX_EPISODE_BYTES)
         .map_err(|e| demos_err(file, e.to_string()))?;
-    if bytes.len() as u64 > MAX_EPISODE_BYTES {
-        return Err(demos_err(file, format!("over {MAX_EPISODE_BYTES} bytes")));
-    }
     let f = File::parse(&bytes).map_err(|e| demos_err(file, e.to_string()))?;
     let rows = f.num_rows();
     if rows != length as u64 {
