@@ -51,6 +51,24 @@ impl Outcome {
 /// Exit code for an error.
 pub const EXIT_ERROR: u8 = 2;
 
+/// `err` and its causes joined by `: `, as `{:#}` prints them, but with a cause left out when
+/// the message before it already ends with it: library errors such as `DatasetError::Io` say
+/// their source in their own text and also return it as their `source()`.
+pub fn error_chain(err: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in err.chain() {
+        let text = cause.to_string();
+        if out.ends_with(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
+}
+
 /// Reads and parses a TOML config file, or gives the defaults when there is none.
 pub fn load_toml<T: serde::de::DeserializeOwned + Default>(
     path: Option<&std::path::PathBuf>,
@@ -145,5 +163,31 @@ impl Cli {
             Command::Report(a) => report::run(a),
             Command::Video(a) => video::run(a),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cause_the_message_already_ends_with_is_printed_once() {
+        let io = std::io::Error::new(std::io::ErrorKind::NotFound, "no such file");
+        let lib = crate::dataset::DatasetError::Io {
+            path: "x/index.jsonl".into(),
+            source: io,
+        };
+        let err = anyhow::Error::new(lib).context("importing x");
+        assert_eq!(
+            format!("{err:#}"),
+            "importing x: x/index.jsonl: no such file: no such file"
+        );
+        assert_eq!(
+            error_chain(&err),
+            "importing x: x/index.jsonl: no such file"
+        );
+        // Causes that add something are all kept.
+        let err = anyhow::anyhow!("inner").context("middle").context("outer");
+        assert_eq!(error_chain(&err), "outer: middle: inner");
     }
 }

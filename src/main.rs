@@ -1,7 +1,7 @@
 use std::process::ExitCode;
 
 use clap::Parser;
-use safecast::cli::{Cli, EXIT_ERROR};
+use safecast::cli::{Cli, EXIT_ERROR, error_chain};
 
 fn main() -> ExitCode {
     pin_compute_threads();
@@ -12,7 +12,7 @@ fn main() -> ExitCode {
     match result {
         Ok(outcome) => ExitCode::from(outcome.exit_code()),
         Err(err) => {
-            eprintln!("error: {err:#}");
+            eprintln!("error: {}", error_chain(&err));
             ExitCode::from(EXIT_ERROR)
         }
     }
