@@ -3,6 +3,8 @@
 
 #![warn(missing_docs)]
 
+pub mod tree;
+
 /// Inner text of the first `<tag ...>…</tag>` element (nested same-name tags are matched);
 /// `None` when absent or self-closed.
 pub fn section(text: &str, tag: &str) -> Option<String> {

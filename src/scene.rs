@@ -8,6 +8,7 @@ pub mod camera;
 pub mod compose;
 pub mod edit;
 pub mod goal;
+pub mod libero;
 pub mod place;
 
 use std::path::PathBuf;

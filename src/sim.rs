@@ -10,6 +10,8 @@
 #![warn(missing_docs)]
 
 pub mod controller;
+mod drive;
+pub mod osc;
 
 use std::sync::Arc;
 
@@ -92,6 +94,14 @@ pub enum SimError {
         /// The limit ([`MAX_ARM_DOF`]).
         max: usize,
     },
+    /// A full state vector has the wrong length.
+    #[error("a state has {got} values, but the model needs 1 + nq + nv = {expected}")]
+    StateLength {
+        /// 1 + nq + nv.
+        expected: usize,
+        /// The values given.
+        got: usize,
+    },
     /// The body was expected to have a free joint (a movable object) but has none.
     #[error("body `{name}` has no free joint")]
     NotFree {
@@ -117,6 +127,23 @@ pub struct ArmSpec {
     pub finger_open_m: f64,
     /// Arm joints of the home pose, radians (one per joint).
     pub home_qpos: Vec<f64>,
+    /// How the arm is driven.
+    pub control: ArmControl,
+}
+
+/// How [`Sim`] drives the arm.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum ArmControl {
+    /// Position actuators on the arm joints, targets from damped-least-squares IK each
+    /// substep; one gripper actuator commanded in metres of opening.
+    #[default]
+    JointPosition,
+    /// Torque motors on the arm joints driven by robosuite's OSC_POSE ([`osc`]), and two
+    /// finger position actuators driven by the Panda gripper's integrated command.
+    Osc {
+        /// The second finger actuator (the first is `gripper_actuator`).
+        second_gripper_actuator: String,
+    },
 }
 
 impl ArmSpec {
@@ -133,6 +160,7 @@ impl ArmSpec {
             tool_site: "panda_grip_site".to_string(),
             finger_open_m: FINGER_OPEN_M,
             home_qpos: PANDA_INIT_QPOS.to_vec(),
+            control: ArmControl::JointPosition,
         }
     }
 
@@ -160,6 +188,8 @@ struct ArmIndex {
     finger_qpos_adr: [usize; 2],
     grip_site: usize,
     finger_open_m: f64,
+    /// The second finger actuator of an OSC-driven gripper.
+    second_gripper_actuator: Option<usize>,
 }
 
 impl ArmIndex {
@@ -213,6 +243,17 @@ impl ArmIndex {
             finger_qpos_adr,
             grip_site: id_of(model, MjtObjBase::mjOBJ_SITE, "site", &spec.tool_site)?,
             finger_open_m: spec.finger_open_m,
+            second_gripper_actuator: match &spec.control {
+                ArmControl::JointPosition => None,
+                ArmControl::Osc {
+                    second_gripper_actuator,
+                } => Some(id_of(
+                    model,
+                    MjtObjBase::mjOBJ_ACTUATOR,
+                    "actuator",
+                    second_gripper_actuator,
+                )?),
+            },
         })
     }
 }
@@ -229,6 +270,15 @@ pub struct Sim {
     bad_qacc_count: i32,
     /// Wall time spent inside `mj_step`, for benchmarks.
     step_secs: f64,
+    /// The OSC drive, for [`ArmControl::Osc`] arms.
+    osc: Option<OscDrive>,
+}
+
+/// An OSC-driven arm's controller state and its gripper's integrated command.
+#[derive(Debug, Clone)]
+struct OscDrive {
+    osc: osc::Osc,
+    gripper: [f64; 2],
 }
 
 impl std::fmt::Debug for Sim {
@@ -278,8 +328,18 @@ impl Sim {
             target_quat: UnitQuaternion::identity(),
             bad_qacc_count: 0,
             step_secs: 0.0,
+            osc: None,
         };
         sim.set_arm_qpos(&spec.home_qpos)?;
+        if sim.arm.second_gripper_actuator.is_some() {
+            let home = osc::Joints::from_iterator(
+                spec.home_qpos.iter().copied().chain(std::iter::repeat(0.0)),
+            );
+            sim.osc = Some(OscDrive {
+                osc: osc::Osc::new(&sim.osc_state(), home),
+                gripper: [0.0; 2],
+            });
+        }
         Ok(sim)
     }
 
@@ -329,7 +389,7 @@ impl Sim {
         for i in 0..arm.dof {
             self.data.qvel_mut()[arm.dof_adr[i]] = 0.0;
         }
-        {
+        if arm.second_gripper_actuator.is_none() {
             let ctrl = self.data.ctrl_mut();
             for i in 0..arm.dof {
                 ctrl[arm.actuator[i]] = qpos[i];
@@ -524,6 +584,9 @@ impl Sim {
                 return Err(SimError::NonFiniteAction { index, value });
             }
         }
+        if self.osc.is_some() {
+            return self.step_osc(action);
+        }
         let clip = |v: f64| v.clamp(-1.0, 1.0);
         let dpos = Vector3::new(clip(action[0]), clip(action[1]), clip(action[2])) * MAX_DPOS_M;
         let drot = Vector3::new(clip(action[3]), clip(action[4]), clip(action[5])) * MAX_DROT_RAD;
@@ -597,6 +660,7 @@ impl Sim {
             gripper_ctrl_m: self.gripper_ctrl_m,
             bad_qacc_count: self.bad_qacc_count,
             step_secs: 0.0,
+            osc: self.osc.clone(),
         };
         let mut err = (f64::INFINITY, f64::INFINITY);
         for _ in 0..steps {

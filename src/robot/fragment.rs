@@ -568,6 +568,7 @@ pub fn write(tree: &Tree<'_>, chain: &ArmChain, cfg: &RobotConfig) -> Result<Rob
         tool_site,
         finger_open_m: open_m,
         home_qpos: chain.home_qpos.clone(),
+        control: crate::sim::ArmControl::JointPosition,
     };
     Ok(Robot {
         name: tree.robot().name.clone(),
