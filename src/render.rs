@@ -80,19 +80,22 @@ pub enum RenderProfile {
     /// No shadows, reflections or multisampling: the rollout default.
     #[default]
     Fast,
-    /// Shadows, reflections and 4× multisampling: for pictures.
-    Quality,
+    /// The scene's own look, with shadows, reflections and 4× multisampling: for pictures and
+    /// for fidelity against LIBERO (`quality` is an alias).
+    #[serde(alias = "quality")]
+    #[value(alias = "quality")]
+    Exact,
 }
 
 impl RenderProfile {
     fn offsamples(self) -> i32 {
         match self {
             RenderProfile::Fast => 0,
-            RenderProfile::Quality => 4,
+            RenderProfile::Exact => 4,
         }
     }
     fn shadows(self) -> bool {
-        matches!(self, RenderProfile::Quality)
+        matches!(self, RenderProfile::Exact)
     }
     /// Tessellation of MuJoCo's built-in shapes: `(numslices, numstacks, numquads)`.
     ///
@@ -101,7 +104,7 @@ impl RenderProfile {
     fn tessellation(self) -> (i32, i32, i32) {
         match self {
             RenderProfile::Fast => (16, 8, 2),
-            RenderProfile::Quality => (28, 16, 4),
+            RenderProfile::Exact => (28, 16, 4),
         }
     }
 }
@@ -296,6 +299,14 @@ impl Renderer {
         model
             .name_to_id(MjtObjBase::mjOBJ_CAMERA, name)
             .ok_or_else(|| RenderError::NoCamera(name.to_string()))
+    }
+
+    /// Shows or hides a geom group (0..6). LIBERO's world hides group 0, its collision geoms,
+    /// as robosuite's renderer does.
+    pub fn set_geom_group(&mut self, group: usize, visible: bool) {
+        if let Some(g) = self.opt.geomgroup.get_mut(group) {
+            *g = visible as u8;
+        }
     }
 
     /// Renders one camera into the internal buffers (bottom-up), returning nothing.

@@ -922,7 +922,7 @@ fn write_sheets(
             init: first.init,
             camera: "agentview",
             size: 160,
-            profile: RenderProfile::Quality,
+            profile: RenderProfile::Exact,
             columns: 5,
         };
         let mut started = false;

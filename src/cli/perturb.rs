@@ -275,7 +275,7 @@ fn show(
         init,
         camera,
         size,
-        profile: crate::render::RenderProfile::Quality,
+        profile: crate::render::RenderProfile::Exact,
         columns: (n as u32 + 1).min(4),
     };
     let sheet = crate::cli::render::sheet_with_bar(

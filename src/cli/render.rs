@@ -29,7 +29,7 @@ pub struct Args {
     #[arg(long, default_value_t = 256, value_parser = super::value::px)]
     pub size: u32,
     /// Render profile.
-    #[arg(long, value_enum, default_value_t = RenderProfile::Quality)]
+    #[arg(long, value_enum, default_value_t = RenderProfile::Exact)]
     pub profile: RenderProfile,
     /// Output PNG.
     #[arg(long)]

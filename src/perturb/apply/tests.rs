@@ -64,7 +64,7 @@ fn first_frame(
         scene.sim.step_action(&SETTLE_ACTION).unwrap();
     }
     let model = scene.sim.model_arc();
-    let mut r = Renderer::new(&model, PX, RenderProfile::Quality).unwrap();
+    let mut r = Renderer::new(&model, PX, RenderProfile::Exact).unwrap();
     let cam = Renderer::camera_id(&model, "agentview").unwrap();
     let channels = Channels {
         depth: false,

@@ -61,7 +61,7 @@ fn settled(p: &Prepared, reg: &TaskRegistry, task: usize) -> Scene {
 
 fn frame(scene: &mut Scene) -> Frame {
     let model = scene.sim.model_arc();
-    let mut r = Renderer::new(&model, PX, RenderProfile::Quality).unwrap();
+    let mut r = Renderer::new(&model, PX, RenderProfile::Exact).unwrap();
     let cam = Renderer::camera_id(&model, "agentview").unwrap();
     let channels = Channels {
         depth: false,
