@@ -75,7 +75,8 @@ impl FileError {
         }
     }
 
-    fn io(path: &Path, source: std::io::Error) -> Self {
+    /// An I/O error on `path`.
+    pub fn io(path: &Path, source: std::io::Error) -> Self {
         FileError::Io {
             path: path.to_path_buf(),
             source,

@@ -13,6 +13,27 @@ pub mod place;
 
 use std::path::PathBuf;
 
+/// Which world a scene is built in: the one choice at the scene layer.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    clap::ValueEnum,
+    serde::Deserialize,
+    serde::Serialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum WorldKind {
+    /// safecast's own LIBERO-Spatial-like world (`bddl/`, `assets/`).
+    #[default]
+    Safecast,
+    /// LIBERO's own world, composed from its published packages ([`libero`]).
+    Libero,
+}
+
 /// World z of the table top.
 pub const TABLE_TOP_Z_M: f64 = 0.90;
 

@@ -140,3 +140,31 @@ impl RobotArg {
         Ok(library)
     }
 }
+
+/// The world flags: `--world`, `--libero-suite`, `--state`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct WorldArg {
+    /// The world: `safecast` (our own LIBERO-Spatial-like world) or `libero` (LIBERO's own,
+    /// from its packages under target/libero).
+    #[arg(long, value_enum, default_value_t = crate::scene::WorldKind::Safecast)]
+    pub world: crate::scene::WorldKind,
+    /// The LIBERO suite whose `--task` index is meant (LIBERO world).
+    #[arg(long, default_value = "libero_spatial")]
+    pub libero_suite: String,
+    /// Start from a state file's exact state (LIBERO world; examples/libero_state.py writes
+    /// one): no warm-up steps are added.
+    #[arg(long)]
+    pub state: Option<std::path::PathBuf>,
+}
+
+impl WorldArg {
+    /// Whether the LIBERO world is selected; `--state` without it is an error.
+    pub fn is_libero(&self) -> anyhow::Result<bool> {
+        let libero = self.world == crate::scene::WorldKind::Libero;
+        anyhow::ensure!(
+            libero || self.state.is_none(),
+            "--state needs --world libero"
+        );
+        Ok(libero)
+    }
+}

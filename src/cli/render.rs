@@ -53,6 +53,41 @@ pub struct Args {
     /// Tiles per row of a variations sheet.
     #[arg(long, default_value_t = 4)]
     pub columns: u32,
+    /// The world (`--world`, `--libero-suite`, `--state`).
+    #[command(flatten)]
+    pub world: super::flags::WorldArg,
+}
+
+/// `safecast render --world libero`: one frame of LIBERO's world, as openpi's client sends it.
+fn run_libero(args: &Args) -> anyhow::Result<Outcome> {
+    use crate::scene::libero::{self, replay};
+    anyhow::ensure!(
+        !args.sheet && args.perturbations.is_none(),
+        "--sheet and --perturbations are not available in the LIBERO world yet"
+    );
+    anyhow::ensure!(
+        replay::camera_name(&args.camera).is_some(),
+        "--camera must be agentview or eye_in_hand, not `{}`",
+        args.camera
+    );
+    let lib = libero::LiberoRoot::locate()?;
+    let task: usize = args
+        .task
+        .parse()
+        .context("--task in the LIBERO world is a task index of --libero-suite")?;
+    let (_, mut sim) = libero::start(
+        &lib,
+        &args.world.libero_suite,
+        task,
+        args.init,
+        args.world.state.as_deref(),
+        7,
+    )?;
+    let mut renderer = replay::renderer(&sim, args.size, args.profile)?;
+    let img = replay::client_frame(&mut renderer, &mut sim, &args.camera)?;
+    crate::files::write_rgb_png(&args.out, img.width(), img.height(), img.as_raw())
+        .map_err(|e| anyhow::anyhow!("{}: {e}", args.out.display()))?;
+    Ok(Outcome::Ok)
 }
 
 /// [`variations_sheet`] with a progress bar over its tiles.
@@ -73,6 +108,9 @@ pub fn sheet_with_bar(
 
 /// Runs `safecast render`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    if args.world.is_libero()? {
+        return run_libero(&args);
+    }
     let reg = TaskRegistry::load(&args.suite.dir())?;
     let library = args.robot.library()?;
     let options = SceneOptions {

@@ -108,6 +108,17 @@ pub struct Args {
     /// nor failure).
     #[arg(long, requires = "monitor")]
     pub stop_on_alarm: bool,
+    /// The world (`--world`, `--libero-suite`, `--state`).
+    #[command(flatten)]
+    pub world: super::flags::WorldArg,
+    /// LIBERO world: replay these actions open-loop (CSV, 7 numbers per line) instead of
+    /// running a policy.
+    #[arg(long)]
+    pub actions: Option<PathBuf>,
+    /// With --actions: write the trace here (`step,eef_x,eef_y,eef_z,finger_l,finger_r`; row
+    /// 0 is the start, each later row is after that step).
+    #[arg(long, requires = "actions")]
+    pub trace: Option<PathBuf>,
 }
 
 /// `rollout`'s policy when `--policy` is not given.
@@ -186,6 +197,10 @@ fn plan(args: &Args) -> anyhow::Result<BatchPlan> {
 
 /// Runs `safecast rollout`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
+    if args.world.is_libero()? {
+        return run_libero(&args);
+    }
+    anyhow::ensure!(args.actions.is_none(), "--actions needs --world libero");
     let reg = TaskRegistry::load(&args.suite.dir())?;
     let tasks = select_tasks(&reg, &args.task)?;
     let inits =
@@ -313,4 +328,57 @@ fn print_summary(lines: &[EpisodeResult], json: bool) {
             println!("{}", monitor.text(dt));
         }
     }
+}
+
+/// `safecast rollout --world libero --actions A.csv [--trace T.csv]`: an open-loop replay in
+/// LIBERO's world, from `--state` or from `--task`/`--init`.
+fn run_libero(args: &Args) -> anyhow::Result<Outcome> {
+    use crate::scene::libero::{self, replay};
+    let Some(actions_path) = &args.actions else {
+        anyhow::bail!(
+            "in the LIBERO world, rollout replays --actions A.csv (policy rollouts come with the LIBERO default)"
+        );
+    };
+    let actions = replay::read_actions(actions_path)?;
+    let lib = libero::LiberoRoot::locate()?;
+    // A state file names its own task; --task and --init then do not apply.
+    let (task, init) = match args.world.state {
+        Some(_) => (0, 0),
+        None => (
+            args.task
+                .parse()
+                .context("--task in the LIBERO world is one task index of --libero-suite")?,
+            args.init
+                .parse()
+                .context("--init in the LIBERO world is one init index")?,
+        ),
+    };
+    let (_, mut sim) = libero::start(
+        &lib,
+        &args.world.libero_suite,
+        task,
+        init,
+        args.world.state.as_deref(),
+        7,
+    )?;
+    let rows = replay::replay(&mut sim, &actions)
+        .with_context(|| format!("replaying {}", actions_path.display()))?;
+    if let Some(trace) = &args.trace {
+        replay::write_trace(trace, &rows)?;
+    }
+    if let (Some(first), Some(last)) = (rows.first(), rows.last()) {
+        println!(
+            "replayed {} actions: eef ({:.4}, {:.4}, {:.4}) -> ({:.4}, {:.4}, {:.4}) m, fingers ({:.4}, {:.4}) m",
+            actions.len(),
+            first.eef_x,
+            first.eef_y,
+            first.eef_z,
+            last.eef_x,
+            last.eef_y,
+            last.eef_z,
+            last.finger_l,
+            last.finger_r
+        );
+    }
+    Ok(Outcome::Ok)
 }

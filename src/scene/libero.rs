@@ -5,6 +5,7 @@
 pub mod catalog;
 pub mod compose;
 pub mod init;
+pub mod replay;
 pub mod state;
 pub mod suites;
 pub mod world;
@@ -176,6 +177,32 @@ impl LiberoRoot {
             .collect();
         files.sort();
         Ok(files)
+    }
+}
+
+/// A simulation in the LIBERO world: at a state file's exact state when `state` is given
+/// (its suite and task are the file's), else at task `task` of `suite`, LIBERO's init `init`
+/// after the warm-up, with fixtures sampled from `seed`.
+pub fn start(
+    lib: &LiberoRoot,
+    suite: &str,
+    task: usize,
+    init: usize,
+    state: Option<&Path>,
+    seed: u64,
+) -> Result<(LiberoTask, crate::sim::Sim), LiberoError> {
+    match state {
+        Some(path) => {
+            let file = StateFile::read(path)?;
+            let task = LiberoTask::load(lib, &file.suite, file.task)?;
+            let sim = task.sim_at_state(&file, path)?;
+            Ok((task, sim))
+        }
+        None => {
+            let task = LiberoTask::load(lib, suite, task)?;
+            let sim = task.sim_at_init(lib, init, seed)?;
+            Ok((task, sim))
+        }
     }
 }
 
