@@ -27,15 +27,25 @@ import numpy as np  # noqa: E402
 SETTLE = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]
 
 
-def make_env(suite, task, size=256, seed=7):
-    """Build LIBERO's env for a task the way openpi's LIBERO evaluation does."""
+def make_env(suite, task, size=256, seed=7, hard_reset=True, cameras=True):
+    """Build LIBERO's env for a task the way openpi's LIBERO evaluation does.
+
+    `hard_reset=False` keeps the compiled model across resets (fixtures are still re-placed);
+    it saves the ~10 s recompilation of each reset. `cameras=False` renders no camera
+    observations at each step (the frames cost ~0.3 s a step on a CPU)."""
     from libero.libero import benchmark, get_libero_path
     from libero.libero.envs import OffScreenRenderEnv
 
     bench = benchmark.get_benchmark_dict()[suite]()
     t = bench.get_task(task)
     bddl = os.path.join(get_libero_path("bddl_files"), t.problem_folder, t.bddl_file)
-    env = OffScreenRenderEnv(bddl_file_name=bddl, camera_heights=size, camera_widths=size)
+    env = OffScreenRenderEnv(
+        bddl_file_name=bddl,
+        camera_heights=size,
+        camera_widths=size,
+        hard_reset=hard_reset,
+        use_camera_obs=cameras,
+    )
     env.seed(seed)
     return env, bench.get_task_init_states(task), bddl
 

@@ -119,6 +119,14 @@ pub struct Args {
     /// 0 is the start, each later row is after that step).
     #[arg(long, requires = "actions")]
     pub trace: Option<PathBuf>,
+    /// LIBERO world: replay --actions from every state file (`*.json`) in this folder, and
+    /// write `<stem>.trace.csv` and `<stem>.objects.json` (object positions at the end) into
+    /// --out-dir.
+    #[arg(long, requires_all = ["actions", "out_dir"], conflicts_with = "trace")]
+    pub states_dir: Option<PathBuf>,
+    /// The output folder of --states-dir.
+    #[arg(long, requires = "states_dir")]
+    pub out_dir: Option<PathBuf>,
 }
 
 /// `rollout`'s policy when `--policy` is not given.
@@ -341,6 +349,9 @@ fn run_libero(args: &Args) -> anyhow::Result<Outcome> {
     };
     let actions = replay::read_actions(actions_path)?;
     let lib = libero::LiberoRoot::locate()?;
+    if let (Some(dir), Some(out)) = (&args.states_dir, &args.out_dir) {
+        return replay_states(&lib, dir, out, &actions);
+    }
     // A state file names its own task; --task and --init then do not apply.
     let (task, init) = match args.world.state {
         Some(_) => (0, 0),
@@ -380,5 +391,54 @@ fn run_libero(args: &Args) -> anyhow::Result<Outcome> {
             last.finger_r
         );
     }
+    Ok(Outcome::Ok)
+}
+
+/// `--states-dir`: replays the actions from every state file of a folder.
+fn replay_states(
+    lib: &crate::scene::libero::LiberoRoot,
+    dir: &std::path::Path,
+    out: &std::path::Path,
+    actions: &[crate::sim::Action],
+) -> anyhow::Result<Outcome> {
+    use crate::scene::libero::{StateFile, TaskCache, replay};
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot list {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    files.sort();
+    anyhow::ensure!(
+        !files.is_empty(),
+        "{}: no state files (*.json)",
+        dir.display()
+    );
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut cache = TaskCache::default();
+    let bar = super::log::bar(files.len() as u64);
+    for path in &files {
+        let file = StateFile::read(path)?;
+        let task = cache.get(lib, &file.suite, file.task)?;
+        let mut sim = task.sim_at_state(&file, path)?;
+        let rows = replay::replay(&mut sim, actions)
+            .with_context(|| format!("replaying from {}", path.display()))?;
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        replay::write_trace(&out.join(format!("{stem}.trace.csv")), &rows)?;
+        let objects = serde_json::to_string(&replay::object_positions(&sim, task))?;
+        let obj_path = out.join(format!("{stem}.objects.json"));
+        std::fs::write(&obj_path, objects)
+            .with_context(|| format!("cannot write {}", obj_path.display()))?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    println!(
+        "replayed {} actions from {} states into {}",
+        actions.len(),
+        files.len(),
+        out.display()
+    );
     Ok(Outcome::Ok)
 }

@@ -206,6 +206,32 @@ pub fn start(
     }
 }
 
+/// Tasks loaded so far, by suite and index: composing and compiling a task takes seconds.
+#[derive(Debug, Default)]
+pub struct TaskCache {
+    tasks: Vec<((String, usize), LiberoTask)>,
+}
+
+impl TaskCache {
+    /// Task `index` of `suite`, loaded on first use.
+    pub fn get(
+        &mut self,
+        lib: &LiberoRoot,
+        suite: &str,
+        index: usize,
+    ) -> Result<&LiberoTask, LiberoError> {
+        let key = (suite.to_string(), index);
+        let at = match self.tasks.iter().position(|(k, _)| *k == key) {
+            Some(i) => i,
+            None => {
+                self.tasks.push((key, LiberoTask::load(lib, suite, index)?));
+                self.tasks.len() - 1
+            }
+        };
+        Ok(&self.tasks[at].1)
+    }
+}
+
 /// Reads a file, naming it on error.
 pub(crate) fn read(path: &Path) -> Result<String, LiberoError> {
     Ok(crate::files::read_to_string_capped(path, 64 << 20)?)

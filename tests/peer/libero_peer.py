@@ -2,8 +2,10 @@
 
     libero_peer.py OUT_DIR JOB.json
 
-JOB is {"cases": [{"suite", "task", "init", "warmup": 10, "actions": [[7]...] | null,
-"frames": [128, 256], "xml": bool, "objects": bool}]}. For each case it writes, under OUT_DIR,
+JOB is {"hard_reset": bool, "cameras": bool (camera observations; both default true), "cases": [{"suite", "task", "init", "warmup": 10, "actions": [[7]...] | null,
+"frames": [128, 256], "xml": bool, "objects": bool, "init_state": bool}]}. For each case it
+writes, under OUT_DIR, with `init_state` the state right after `set_init_state` (before the
+warm-up) as `init_states/<suite>_<task>_<init>.json`, then
 `<suite>_<task>_<init>.state.json` (examples/libero_state.py's layout), the frames as
 `..._<camera>_<size>.png` (flipped 180°, as openpi's client sends them), the trace
 `..._trace.csv` (`step,eef_x,eef_y,eef_z,finger_l,finger_r`; row 0 is the start), the object
@@ -21,7 +23,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "examples
 import numpy as np  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from libero_state import make_env, reset_to, state_record  # noqa: E402
+from libero_state import SETTLE, make_env, reset_to, state_record  # noqa: E402
 
 CAMERAS = {"agentview": "agentview_image", "eye_in_hand": "robot0_eye_in_hand_image"}
 
@@ -55,10 +57,23 @@ def main():
         key = (suite, task)
         if key not in envs:
             envs.clear()
-            envs[key] = make_env(suite, task)
+            envs[key] = make_env(
+                suite,
+                task,
+                hard_reset=bool(job.get("hard_reset", True)),
+                cameras=bool(job.get("cameras", True)),
+            )
         env, inits, _ = envs[key]
         stem = os.path.join(out_dir, f"{suite}_{task}_{init}")
-        reset_to(env, inits, init, int(case.get("warmup", 10)))
+        if case.get("init_state"):
+            os.makedirs(os.path.join(out_dir, "init_states"), exist_ok=True)
+            reset_to(env, inits, init, 0)
+            with open(os.path.join(out_dir, "init_states", f"{suite}_{task}_{init}.json"), "w") as f:
+                json.dump(state_record(env, suite, task, init), f)
+            for _ in range(int(case.get("warmup", 10))):
+                env.step(SETTLE)
+        else:
+            reset_to(env, inits, init, int(case.get("warmup", 10)))
         with open(stem + ".state.json", "w") as f:
             json.dump(state_record(env, suite, task, init), f)
         if case.get("xml"):

@@ -102,6 +102,22 @@ pub fn replay(sim: &mut Sim, actions: &[Action]) -> Result<Vec<TraceRow>, crate:
     Ok(rows)
 }
 
+/// The objects' root-body positions, world, metres, by body name.
+pub fn object_positions(
+    sim: &Sim,
+    task: &super::LiberoTask,
+) -> std::collections::BTreeMap<String, [f64; 3]> {
+    task.composed
+        .objects
+        .iter()
+        .filter_map(|o| {
+            let id = sim.body_id(&o.root_body).ok()?;
+            let p = sim.body_pos_m(id);
+            Some((o.root_body.clone(), [p.x, p.y, p.z]))
+        })
+        .collect()
+}
+
 /// Writes a trace as CSV with the header `step,eef_x,eef_y,eef_z,finger_l,finger_r`.
 pub fn write_trace(path: &Path, rows: &[TraceRow]) -> Result<(), LiberoError> {
     let io = |e: std::io::Error| LiberoError::File(crate::files::FileError::io(path, e));

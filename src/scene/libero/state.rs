@@ -36,8 +36,20 @@ pub struct ControllerState {
     pub goal_pos: [f64; 3],
     /// OSC orientation goal, a world-frame rotation matrix, row-major.
     pub goal_ori: [f64; 9],
-    /// The gripper's integrated command per finger actuator, in [-1, 1].
-    pub gripper: [f64; 2],
+    /// The gripper's integrated command per finger actuator, in [-1, 1]. One value (what
+    /// robosuite holds right after a reset) stands for both.
+    pub gripper: Vec<f64>,
+}
+
+impl ControllerState {
+    /// The gripper command of both finger actuators.
+    pub fn gripper_pair(&self) -> [f64; 2] {
+        match self.gripper[..] {
+            [a, b] => [a, b],
+            [a] => [a, a],
+            _ => [0.0, 0.0],
+        }
+    }
 }
 
 impl StateFile {

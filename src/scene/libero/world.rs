@@ -263,7 +263,7 @@ impl LiberoTask {
                     Vector3::from(c.goal_pos),
                     Matrix3::from_row_slice(&c.goal_ori),
                 );
-                sim.set_osc(Some(goal), None, c.gripper);
+                sim.set_osc(Some(goal), None, c.gripper_pair());
             }
             None => sim.set_osc(None, None, [0.0; 2]),
         }
