@@ -26,18 +26,35 @@ pub enum BddlCommand {
         /// Inits whose settled scene must not already satisfy the goal (0: parse only).
         #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u16).range(0..=50))]
         inits: u16,
+        /// The world to build in: `safecast` (our assets; checks the goal at --inits inits)
+        /// or `libero` (LIBERO's assets under target/libero; composes and compiles the model
+        /// and loads LIBERO's init states when the file has them).
+        #[arg(long, value_enum, default_value_t = crate::scene::WorldKind::Safecast)]
+        world: crate::scene::WorldKind,
     },
 }
 
 /// Runs `safecast bddl`.
 pub fn run(args: Args) -> anyhow::Result<Outcome> {
     match args.command {
-        BddlCommand::Check { files, inits } => check(&files, usize::from(inits)),
+        BddlCommand::Check {
+            files,
+            inits,
+            world,
+        } => check(&files, usize::from(inits), world),
     }
 }
 
-fn check(files: &[PathBuf], inits: usize) -> anyhow::Result<Outcome> {
+fn check(
+    files: &[PathBuf],
+    inits: usize,
+    world: crate::scene::WorldKind,
+) -> anyhow::Result<Outcome> {
     let library = crate::scene::AssetLibrary::bundled();
+    let libero = match world {
+        crate::scene::WorldKind::Libero => Some(crate::scene::libero::LiberoRoot::locate()?),
+        crate::scene::WorldKind::Safecast => None,
+    };
     let mut failed = 0usize;
     for file in files {
         let src = match crate::task::read_bddl(file) {
@@ -56,10 +73,29 @@ fn check(files: &[PathBuf], inits: usize) -> anyhow::Result<Outcome> {
                 continue;
             }
         };
-        match start_problem(&library, file, &problem, inits) {
-            None => println!("{}: ok", file.display()),
-            Some(problem) => {
-                println!("{}: {problem}", file.display());
+        let built = match &libero {
+            Some(lib) => crate::scene::libero::check_builds(lib, file).map_err(|e| e.to_string()),
+            None => match start_problem(&library, file, &problem, inits) {
+                None => Ok(format!(
+                    "settles at {inits} init(s) without its goal holding"
+                )),
+                Some(problem) => Err(problem),
+            },
+        };
+        let world_name = match world {
+            crate::scene::WorldKind::Libero => "libero",
+            crate::scene::WorldKind::Safecast => "safecast",
+        };
+        match built {
+            Ok(how) => println!(
+                "{}: parses; builds in the {world_name} world ({how})",
+                file.display()
+            ),
+            Err(problem) => {
+                println!(
+                    "{}: parses; does not build in the {world_name} world: {problem}",
+                    file.display()
+                );
                 failed += 1;
             }
         }

@@ -8,6 +8,7 @@ pub mod report;
 pub mod robots;
 pub mod trainer;
 pub mod workers;
+pub mod world;
 
 use crate::cli::Outcome;
 
@@ -38,6 +39,9 @@ pub enum Target {
     Report(report::Args),
     /// Control steps/s of URDF arms against the MJCF Panda, beside raw `mj_step`.
     Robots(robots::Args),
+    /// LIBERO's world: steps/s with no camera and with both cameras in each profile, beside
+    /// raw `mj_step` (+ render) and, with `--peer`, robosuite-LIBERO.
+    World(world::Args),
 }
 
 /// Runs `safecast bench`.
@@ -51,5 +55,6 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
         Target::Campaign(a) => campaign::run(a),
         Target::Report(a) => report::run(a),
         Target::Robots(a) => robots::run(a),
+        Target::World(a) => world::run(a),
     }
 }

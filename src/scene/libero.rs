@@ -6,6 +6,7 @@ pub mod catalog;
 pub mod compose;
 pub mod init;
 pub mod replay;
+pub mod speed;
 pub mod state;
 pub mod suites;
 pub mod world;
@@ -204,6 +205,25 @@ pub fn start(
             Ok((task, sim))
         }
     }
+}
+
+/// Whether a BDDL file builds in the LIBERO world: composes, compiles, and (when LIBERO ships
+/// init states for it) its 50 states have the model's length. Returns what was checked.
+pub fn check_builds(lib: &LiberoRoot, bddl: &Path) -> Result<String, LiberoError> {
+    let task = LiberoTask::from_bddl(lib, bddl)?;
+    let (nq, nv) = (task.model.ffi().nq as usize, task.model.ffi().nv as usize);
+    let mut how = format!("nq {nq}, nv {nv}");
+    let path = InitStates::path_for(&lib.init_files(), &task.suite, bddl);
+    if path.exists() {
+        let states = InitStates::read(&path)?;
+        for i in 0..states.rows.len() {
+            states.row(i, 1 + nq + nv)?;
+        }
+        how.push_str(&format!("; its {} init states load", states.rows.len()));
+    } else {
+        how.push_str("; LIBERO ships no init states for it");
+    }
+    Ok(how)
 }
 
 /// Tasks loaded so far, by suite and index: composing and compiling a task takes seconds.

@@ -55,8 +55,8 @@ impl Sim {
         }
     }
 
-    /// One 20 Hz step under OSC_POSE: the goal is set from the first substep's state, then
-    /// each of the 25 substeps runs forward, the controller, the gripper and `mj_step`.
+    /// One 20 Hz step under OSC_POSE: the goal is set from the first substep's state; each of
+    /// the 25 substeps runs the controller and the gripper between `mj_step1` and `mj_step2`.
     pub(super) fn step_osc(&mut self, action: &Action) -> Result<(), SimError> {
         let Some(mut drive) = self.osc.take() else {
             return Ok(());
@@ -66,7 +66,13 @@ impl Sim {
         ];
         let result = (|| {
             for sub in 0..SUBSTEPS {
-                self.data.forward();
+                // mj_step1 computes what the controller reads (kinematics, Jacobians, the
+                // inertia matrix, bias forces) at the current state; mj_step2 then applies
+                // the new controls and integrates. Together they are robosuite's
+                // `forward(); control(); mj_step()`, without computing the forward pass twice.
+                let t = std::time::Instant::now();
+                self.data.step1();
+                self.step_secs += t.elapsed().as_secs_f64();
                 let state = self.osc_state();
                 if sub == 0 {
                     drive.osc.set_goal(&delta, &state);
@@ -75,7 +81,7 @@ impl Sim {
                 let grip = osc::gripper_step(&mut drive.gripper, action[6]);
                 self.apply_osc_ctrl(&torques, grip);
                 let t = std::time::Instant::now();
-                self.data.step();
+                self.data.step2();
                 self.step_secs += t.elapsed().as_secs_f64();
                 self.check_stable()?;
             }
@@ -97,6 +103,21 @@ impl Sim {
         for (act, g) in [arm.gripper_actuator, second].into_iter().zip(grip) {
             let [lo, hi] = range[act];
             ctrl[act] = 0.5 * (hi + lo) + 0.5 * (hi - lo) * g;
+        }
+    }
+
+    /// An independent copy of this simulation: model shared, data and controller copied.
+    pub fn clone_state(&self) -> Sim {
+        Sim {
+            data: self.data.clone(),
+            arm: self.arm.clone(),
+            gains: self.gains,
+            target_pos_m: self.target_pos_m,
+            target_quat: self.target_quat,
+            gripper_ctrl_m: self.gripper_ctrl_m,
+            bad_qacc_count: self.bad_qacc_count,
+            step_secs: 0.0,
+            osc: self.osc.clone(),
         }
     }
 
