@@ -70,7 +70,7 @@ fn main() {
         Renderer::camera_id(&model, "agentview").expect("agentview"),
         Renderer::camera_id(&model, "eye_in_hand").expect("eye_in_hand"),
     ];
-    for profile in [RenderProfile::Fast, RenderProfile::Quality] {
+    for profile in [RenderProfile::Fast, RenderProfile::Exact] {
         for size in [128u32, 256] {
             bench_cameras(&mut s, &cams, profile, size);
         }
@@ -100,7 +100,7 @@ fn bench_cameras(s: &mut Scene, cams: &[usize; 2], profile: RenderProfile, size:
     let name = format!("{size:>3}px {profile:?}").to_lowercase();
     let (rounds, frames, steps) = match profile {
         RenderProfile::Fast => (7, 40, 20),
-        RenderProfile::Quality => (3, 10, 5),
+        RenderProfile::Exact => (3, 10, 5),
     };
     for i in 0..10 {
         r.render_raw(s.sim.data_mut(), cams[i % 2], false)

@@ -213,10 +213,10 @@ pub fn resolve_asset_files(root: &mut Element, folder: &Path) {
 pub fn add_prefix(el: &mut Element, prefix: &str) {
     walk_mut(el, &mut |e| {
         for key in NAMED_ATTRIBUTES {
-            if let Some(v) = e.attributes.get_mut(*key) {
-                if !v.starts_with(prefix) {
-                    *v = format!("{prefix}{v}");
-                }
+            if let Some(v) = e.attributes.get_mut(*key)
+                && !v.starts_with(prefix)
+            {
+                *v = format!("{prefix}{v}");
             }
         }
     });

@@ -414,7 +414,7 @@ fn keep_geoms(el: &mut Element, i: &mut usize, bad: &mut Option<String>) {
 
 /// The instances of a problem in LIBERO's order: grouped by category in order of first
 /// appearance, instances in declaration order.
-fn grouped<'p>(decls: &'p [crate::bddl::Declaration]) -> Vec<&'p crate::bddl::Declaration> {
+fn grouped(decls: &[crate::bddl::Declaration]) -> Vec<&crate::bddl::Declaration> {
     let mut cats: Vec<&str> = Vec::new();
     for d in decls {
         if !cats.contains(&d.type_name.as_str()) {
