@@ -8,6 +8,7 @@
 #![warn(missing_docs)]
 
 pub mod camera;
+pub mod fidelity;
 pub mod gl;
 pub mod noise;
 pub mod sheet;
