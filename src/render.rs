@@ -12,6 +12,7 @@ pub mod fidelity;
 pub mod gl;
 pub mod noise;
 pub mod sheet;
+pub mod simplify;
 pub mod threads;
 
 use std::mem::ManuallyDrop;
@@ -192,6 +193,9 @@ pub struct Renderer {
     perturb: MjvPerturb,
     gl: ManuallyDrop<GlContext>,
     size_px: u32,
+    /// Frames render at `supersample × size_px` and are box-filtered down.
+    supersample: u32,
+    lightening: Option<simplify::LighteningReport>,
     profile: RenderProfile,
     near_m: f64,
     far_m: f64,
@@ -204,6 +208,7 @@ impl std::fmt::Debug for Renderer {
         f.debug_struct("Renderer")
             .field("size_px", &self.size_px)
             .field("profile", &self.profile)
+            .field("lightening", &self.lightening)
             .field("device", &self.gl.device)
             .finish_non_exhaustive()
     }
@@ -226,8 +231,20 @@ impl Drop for Renderer {
 }
 
 impl Renderer {
-    /// Creates a renderer for square `size_px` frames.
+    /// Creates a renderer for square `size_px` frames. In the `fast` profile a heavy model is
+    /// lightened as [`simplify::Lightening::default`] says.
     pub fn new(model: &MjModel, size_px: u32, profile: RenderProfile) -> Result<Self, RenderError> {
+        Self::with_lightening(model, size_px, profile, &simplify::Lightening::default())
+    }
+
+    /// Creates a renderer whose `fast` profile lightens a heavy model as `lightening` says
+    /// (the `exact` profile ignores it).
+    pub fn with_lightening(
+        model: &MjModel,
+        size_px: u32,
+        profile: RenderProfile,
+        lightening: &simplify::Lightening,
+    ) -> Result<Self, RenderError> {
         let offscreen_px = model
             .vis()
             .global
@@ -240,10 +257,25 @@ impl Renderer {
                 offscreen_px,
             });
         }
-        let gl = GlContext::reuse_or_new(size_px, size_px)?;
-        // The context reads multisampling, shadow and tessellation settings from the model
-        // when it is created.
+        // The context reads multisampling, shadow and tessellation settings, meshes and
+        // textures from the model when it is created.
         let mut tuned = model.clone();
+        // The layout snapshot is taken before the lightening edits: the scene (made from
+        // `model`) and the context must agree on it, and the edits change only how many faces
+        // and texels the context uploads, not the ids `mjr_render` indexes by.
+        let _ = tuned.layout();
+        let report = match profile {
+            RenderProfile::Fast => lightening.apply(&mut tuned, size_px),
+            RenderProfile::Exact => None,
+        };
+        let supersample = report.map_or(1, |r| r.supersample);
+        let render_px = size_px * supersample;
+        if render_px > offscreen_px {
+            let global = &mut tuned.vis_mut().global;
+            global.offwidth = global.offwidth.max(render_px as i32);
+            global.offheight = global.offheight.max(render_px as i32);
+        }
+        let gl = GlContext::reuse_or_new(render_px, render_px)?;
         let (numslices, numstacks, numquads) = profile.tessellation();
         let quality = &mut tuned.vis_mut().quality;
         quality.offsamples = profile.offsamples();
@@ -258,13 +290,14 @@ impl Renderer {
             // SAFETY: only the render flags of our own scene are written.
             let flags = unsafe { &mut scene.ffi_mut().flags };
             flags[mjtRndFlag::mjRND_SHADOW as usize] = profile.shadows() as u8;
-            flags[mjtRndFlag::mjRND_REFLECTION as usize] = profile.shadows() as u8;
+            let reflection = profile.shadows() || report.is_some_and(|r| r.reflection);
+            flags[mjtRndFlag::mjRND_REFLECTION as usize] = reflection as u8;
             flags[mjtRndFlag::mjRND_SKYBOX as usize] = 0;
         }
         let extent = model.stat().extent;
         let near_m = model.vis().map.znear as f64 * extent;
         let far_m = model.vis().map.zfar as f64 * extent;
-        let n = (size_px * size_px) as usize;
+        let n = (render_px * render_px) as usize;
         Ok(Self {
             mjr: ManuallyDrop::new(mjr),
             scene,
@@ -272,6 +305,8 @@ impl Renderer {
             perturb: MjvPerturb::default(),
             gl: ManuallyDrop::new(gl),
             size_px,
+            supersample,
+            lightening: report,
             profile,
             near_m,
             far_m,
@@ -288,6 +323,11 @@ impl Renderer {
     /// The profile in use.
     pub fn profile(&self) -> RenderProfile {
         self.profile
+    }
+
+    /// What the `fast` profile did to lighten a heavy model, if anything.
+    pub fn lightening(&self) -> Option<&simplify::LighteningReport> {
+        self.lightening.as_ref()
     }
 
     /// Which EGL device renders.
@@ -323,7 +363,7 @@ impl Renderer {
         self.gl.make_current()?;
         let mut cam = MjvCamera::new_fixed(camera_id);
         self.scene.update(data, &self.opt, &self.perturb, &mut cam);
-        let s = self.size_px as i32;
+        let s = (self.size_px * self.supersample) as i32;
         let vp = MjrRectangle::new(0, 0, s, s);
         self.scene.render(&vp, &self.mjr);
         let depth_buf = if depth {
@@ -345,7 +385,12 @@ impl Renderer {
     ) -> Result<Frame, RenderError> {
         self.render_raw(data, camera_id, channels.depth)?;
         let w = self.size_px as usize;
-        let rgb = flip_rows(&self.rgb, w * 3);
+        let k = self.supersample as usize;
+        let rgb = if k > 1 {
+            flip_rows(&box_down_rgb(&self.rgb, w, k), w * 3)
+        } else {
+            flip_rows(&self.rgb, w * 3)
+        };
         let depth_m = channels.depth.then(|| {
             let (near, far) = (self.near_m, self.far_m);
             let linear: Vec<f32> = self
@@ -356,7 +401,7 @@ impl Renderer {
                     (near / (1.0 - z * (1.0 - near / far))) as f32
                 })
                 .collect();
-            flip_rows(&linear, w)
+            flip_rows(&pick_samples(&linear, w, k), w)
         });
         let segmentation = if channels.segmentation {
             Some(self.segmentation(data, camera_id)?)
@@ -402,6 +447,7 @@ impl Renderer {
             }
         }
         let w = self.size_px as usize;
+        let k = self.supersample as usize;
         let ids: Vec<i32> = self
             .rgb
             .chunks_exact(3)
@@ -414,8 +460,42 @@ impl Renderer {
                 }
             })
             .collect();
-        Ok(flip_rows(&ids, w))
+        Ok(flip_rows(&pick_samples(&ids, w, k), w))
     }
+}
+
+/// Box-filters a `(side·k)²` RGB image down to `side²`.
+fn box_down_rgb(src: &[u8], side: usize, k: usize) -> Vec<u8> {
+    let big = side * k;
+    let area = (k * k) as u32;
+    let mut out = vec![0u8; side * side * 3];
+    for y in 0..side {
+        for x in 0..side {
+            for c in 0..3 {
+                let mut sum = 0u32;
+                for dy in 0..k {
+                    let row = (y * k + dy) * big;
+                    for dx in 0..k {
+                        sum += src[(row + x * k + dx) * 3 + c] as u32;
+                    }
+                }
+                out[(y * side + x) * 3 + c] = ((sum + area / 2) / area) as u8;
+            }
+        }
+    }
+    out
+}
+
+/// One sample of each `k×k` block of a `(side·k)²` buffer (depth and geom ids do not
+/// average): the block's first.
+fn pick_samples<T: Copy>(src: &[T], side: usize, k: usize) -> Vec<T> {
+    if k <= 1 {
+        return src.to_vec();
+    }
+    let big = side * k;
+    (0..side * side)
+        .map(|i| src[(i / side) * k * big + (i % side) * k])
+        .collect()
 }
 
 /// Reverses the row order of a row-major buffer.
@@ -545,6 +625,42 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn supersampled_buffers_filter_down() {
+        // 2×2 RGB → 1×1: the rounded mean; ids and depths take the block's first sample.
+        let rgb = [0, 0, 0, 10, 10, 10, 20, 20, 20, 31, 31, 31];
+        assert_eq!(box_down_rgb(&rgb, 1, 2), vec![15, 15, 15]);
+        let ids = [7, 1, 2, 3, 8, 4, 5, 6, 9, 9, 9, 9, 9, 9, 9, 9];
+        assert_eq!(pick_samples(&ids, 2, 2), vec![7, 2, 9, 9]);
+        assert_eq!(pick_samples(&ids, 4, 1), ids.to_vec());
+    }
+
+    /// The own world is not heavy: its `fast` frames render its meshes and textures as they
+    /// are, without supersampling.
+    #[test]
+    fn the_own_world_is_not_lightened() {
+        use crate::scene::{AssetLibrary, SceneOptions, build};
+        use crate::task::TaskRegistry;
+        let reg = TaskRegistry::load_default().unwrap();
+        let t = &reg.tasks[0];
+        let s = build(
+            &AssetLibrary::bundled(),
+            &t.name,
+            &t.problem,
+            0,
+            &SceneOptions::default(),
+        )
+        .unwrap();
+        let model = s.sim.model_arc();
+        let faces = simplify::visual_face_count(&model);
+        assert!(
+            faces <= simplify::Lightening::default().heavy_faces,
+            "{faces}"
+        );
+        let r = Renderer::new(&model, 64, RenderProfile::Fast).unwrap();
+        assert!(r.lightening().is_none());
     }
 
     #[test]
