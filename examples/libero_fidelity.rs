@@ -143,8 +143,8 @@ fn main() -> Result<()> {
             .split_once('_')
             .with_context(|| format!("state `{state}` is not task_init"))?;
         let task: usize = task.parse()?;
-        if !tasks.contains_key(&task) {
-            tasks.insert(task, LiberoTask::load(&lib, "libero_spatial", task)?);
+        if let std::collections::btree_map::Entry::Vacant(e) = tasks.entry(task) {
+            e.insert(LiberoTask::load(&lib, "libero_spatial", task)?);
         }
         let t = &tasks[&task];
         let path = args.peer.join(format!("libero_spatial_{state}.state.json"));
