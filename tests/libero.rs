@@ -116,91 +116,48 @@ fn read_rgb(path: &Path) -> (u32, Vec<u8>) {
     (img.width(), img.into_raw())
 }
 
-/// PSNR over RGB, dB.
-fn psnr(a: &[u8], b: &[u8]) -> f64 {
-    let mse = a
-        .iter()
-        .zip(b)
-        .map(|(x, y)| (*x as f64 - *y as f64).powi(2))
-        .sum::<f64>()
-        / a.len() as f64;
-    10.0 * (255.0f64.powi(2) / mse.max(1e-12)).log10()
-}
-
-/// Mean SSIM (Wang et al. 2004: Gaussian 11×11, σ 1.5, K1 0.01, K2 0.03) over the channels.
-fn ssim(w: usize, a: &[u8], b: &[u8]) -> f64 {
-    let g: Vec<f64> = (0..11)
-        .map(|i| (-((i as f64 - 5.0).powi(2)) / (2.0 * 1.5 * 1.5)).exp())
-        .collect();
-    let gs: f64 = g.iter().sum();
-    let g: Vec<f64> = g.iter().map(|v| v / gs).collect();
-    let h = a.len() / 3 / w;
-    let (c1, c2) = ((0.01f64 * 255.0).powi(2), (0.03f64 * 255.0).powi(2));
-    let mut total = 0.0;
-    let mut n = 0usize;
-    for c in 0..3 {
-        let px = |img: &[u8], x: usize, y: usize| img[(y * w + x) * 3 + c] as f64;
-        for y in 5..h - 5 {
-            for x in 5..w - 5 {
-                let (mut ma, mut mb, mut saa, mut sbb, mut sab) = (0.0, 0.0, 0.0, 0.0, 0.0);
-                for (j, gy) in g.iter().enumerate() {
-                    for (i, gx) in g.iter().enumerate() {
-                        let k = gx * gy;
-                        let (va, vb) = (px(a, x + i - 5, y + j - 5), px(b, x + i - 5, y + j - 5));
-                        ma += k * va;
-                        mb += k * vb;
-                        saa += k * va * va;
-                        sbb += k * vb * vb;
-                        sab += k * va * vb;
-                    }
-                }
-                let (va, vb, cov) = (saa - ma * ma, sbb - mb * mb, sab - ma * mb);
-                total += ((2.0 * ma * mb + c1) * (2.0 * cov + c2))
-                    / ((ma * ma + mb * mb + c1) * (va + vb + c2));
-                n += 1;
-            }
-        }
-    }
-    total / n as f64
-}
-
 #[test]
-fn exact_frames_match_libero() {
+fn frames_match_libero_in_both_profiles() {
+    use safecast::render::fidelity::{psnr, ssim};
     let Some(peer) = peer("fidelity", fidelity_cases()) else {
         return;
     };
     let dir = tempfile_dir("frames");
-    for t in [0, 3, 7] {
-        for i in [0, 10] {
-            let state = peer.join(format!("libero_spatial_{t}_{i}.state.json"));
-            for cam in ["agentview", "eye_in_hand"] {
-                let ours = dir.join(format!("{t}_{i}_{cam}.png"));
-                assert_ok(
-                    &safecast()
-                        .args([
-                            "render",
-                            "--world",
-                            "libero",
-                            "--profile",
-                            "exact",
-                            "--size",
-                            "256",
-                        ])
-                        .arg("--state")
-                        .arg(&state)
-                        .args(["--camera", cam, "--out"])
-                        .arg(&ours)
-                        .output()
-                        .unwrap(),
-                );
-                let (w, a) = read_rgb(&ours);
-                let (_, b) = read_rgb(&peer.join(format!("libero_spatial_{t}_{i}_{cam}_256.png")));
-                let (p, s) = (psnr(&a, &b), ssim(w as usize, &a, &b));
-                eprintln!("task {t} init {i} {cam}: PSNR {p:.2} dB, SSIM {s:.4}");
-                assert!(
-                    p >= 35.0 && s >= 0.97,
-                    "task {t} init {i} {cam}: PSNR {p:.2} dB, SSIM {s:.4}"
-                );
+    for (profile, min_db, min_ssim) in [("exact", 35.0, 0.97), ("fast", 30.0, 0.93)] {
+        for t in [0, 3, 7] {
+            for i in [0, 10] {
+                let state = peer.join(format!("libero_spatial_{t}_{i}.state.json"));
+                for cam in ["agentview", "eye_in_hand"] {
+                    let ours = dir.join(format!("{profile}_{t}_{i}_{cam}.png"));
+                    assert_ok(
+                        &safecast()
+                            .args([
+                                "render",
+                                "--world",
+                                "libero",
+                                "--profile",
+                                profile,
+                                "--size",
+                                "256",
+                            ])
+                            .arg("--state")
+                            .arg(&state)
+                            .args(["--camera", cam, "--out"])
+                            .arg(&ours)
+                            .output()
+                            .unwrap(),
+                    );
+                    let (w, a) = read_rgb(&ours);
+                    let (_, b) =
+                        read_rgb(&peer.join(format!("libero_spatial_{t}_{i}_{cam}_256.png")));
+                    let (w, h) = (w as usize, a.len() / 3 / w as usize);
+                    let (p, s) = (psnr(&a, &b, w, h).unwrap(), ssim(&a, &b, w, h).unwrap());
+                    eprintln!("{profile} task {t} init {i} {cam}: PSNR {p:.2} dB, SSIM {s:.4}");
+                    assert!(
+                        p >= min_db && s >= min_ssim,
+                        "{profile} task {t} init {i} {cam}: PSNR {p:.2} dB, SSIM {s:.4}"
+                    );
+                }
             }
         }
     }
