@@ -87,10 +87,13 @@ fn check(
             crate::scene::WorldKind::Safecast => "safecast",
         };
         match built {
-            Ok(how) => println!(
-                "{}: parses; builds in the {world_name} world ({how})",
-                file.display()
-            ),
+            Ok(how) => match world {
+                crate::scene::WorldKind::Safecast => println!("{}: ok", file.display()),
+                crate::scene::WorldKind::Libero => println!(
+                    "{}: ok (parses; builds in the {world_name} world: {how})",
+                    file.display()
+                ),
+            },
             Err(problem) => {
                 println!(
                     "{}: parses; does not build in the {world_name} world: {problem}",
