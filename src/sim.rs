@@ -650,18 +650,7 @@ impl Sim {
         quat: &UnitQuaternion<f64>,
         steps: usize,
     ) -> (f64, f64) {
-        let data = self.data.clone();
-        let mut scratch = Self {
-            data,
-            arm: self.arm.clone(),
-            gains: self.gains,
-            target_pos_m: self.target_pos_m,
-            target_quat: self.target_quat,
-            gripper_ctrl_m: self.gripper_ctrl_m,
-            bad_qacc_count: self.bad_qacc_count,
-            step_secs: 0.0,
-            osc: self.osc.clone(),
-        };
+        let mut scratch = self.clone_state();
         let mut err = (f64::INFINITY, f64::INFINITY);
         for _ in 0..steps {
             err = scratch.ik_step(pos_m, quat);

@@ -1,18 +1,51 @@
-import os, json, inspect
-os.environ.setdefault("MUJOCO_GL","egl")
-from libero.libero.envs.base_object import OBJECTS_DICT
-from libero.libero import get_libero_path
-from robosuite.models.objects import MujocoXMLObject
-root=os.path.abspath(get_libero_path("assets"))
-out={}
-for key, cls in sorted(OBJECTS_DICT.items()):
-    try:
-        o=cls() if "name" not in inspect.signature(cls).parameters or inspect.signature(cls).parameters["name"].default is not inspect._empty else cls(name=key)
-    except Exception as e:
-        out[key]={"error":type(e).__name__+": "+str(e)[:100], "base":[b.__name__ for b in cls.__mro__[1:3]]}; continue
-    if isinstance(o, MujocoXMLObject):
-        out[key]={"file":os.path.relpath(o.file,root),"joints":o.joint_specs,"dup":o.duplicate_collision_geoms,"base":cls.__mro__[1].__name__}
-    else:
-        out[key]={"kind":type(o).__mro__[1].__name__}
-json.dump(out,open("registry.json","w"),indent=1)
-print(len(out))
+"""Dump LIBERO's object registry, to check src/scene/libero/catalog.rs against.
+
+    target/libero-venv/bin/python tests/peer/libero_catalog.py OUT.json
+
+For each registered category: the asset file (relative to LIBERO's assets), the joints it is
+loaded with and whether collision geoms are duplicated; or the error its construction raises
+(categories whose files LIBERO-PRO does not publish).
+"""
+
+import inspect
+import json
+import os
+import sys
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from libero.libero import get_libero_path  # noqa: E402
+from libero.libero.envs.base_object import OBJECTS_DICT  # noqa: E402
+from robosuite.models.objects import MujocoXMLObject  # noqa: E402
+
+
+def construct(key, cls):
+    name = inspect.signature(cls).parameters.get("name")
+    if name is None or name.default is not inspect.Parameter.empty:
+        return cls()
+    return cls(name=key)
+
+
+def main():
+    root = os.path.abspath(get_libero_path("assets"))
+    out = {}
+    for key, cls in sorted(OBJECTS_DICT.items()):
+        try:
+            obj = construct(key, cls)
+        except Exception as e:  # a category whose files are not published
+            out[key] = {"error": f"{type(e).__name__}: {str(e)[:100]}"}
+            continue
+        if isinstance(obj, MujocoXMLObject):
+            out[key] = {
+                "file": os.path.relpath(obj.file, root),
+                "joints": obj.joint_specs,
+                "dup": obj.duplicate_collision_geoms,
+            }
+        else:
+            out[key] = {"kind": type(obj).__mro__[1].__name__}
+    with open(sys.argv[1], "w") as f:
+        json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
