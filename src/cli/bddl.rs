@@ -95,10 +95,14 @@ fn check(
                 ),
             },
             Err(problem) => {
-                println!(
-                    "{}: parses; does not build in the {world_name} world: {problem}",
-                    file.display()
-                );
+                match world {
+                    // The own world's check is the settled scene's; its message says what failed.
+                    crate::scene::WorldKind::Safecast => println!("{}: {problem}", file.display()),
+                    crate::scene::WorldKind::Libero => println!(
+                        "{}: parses; does not build in the {world_name} world: {problem}",
+                        file.display()
+                    ),
+                }
                 failed += 1;
             }
         }
